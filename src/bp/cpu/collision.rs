@@ -1,0 +1,65 @@
+//! CPU twin of `shaders/collision.wgsl`: messages of the pairwise left/right collision factors,
+//! log f = -softplus(k (c - d)). Same phases and summation order as the shader.
+
+use super::{MAX_M, lanes};
+use crate::bp::types::BpParams;
+use crate::fastmath::{exp, ln, log_sum_exp, softplus};
+use rayon::prelude::*;
+
+#[inline(always)]
+fn log_factor(right: [f32; 3], left: [f32; 3], sharpness: f32, centre: f32) -> f32 {
+    let dx = right[0] - left[0];
+    let dy = right[1] - left[1];
+    let dz = right[2] - left[2];
+    let d = (dx * dx + dy * dy + dz * dz).sqrt();
+    -softplus(sharpness * (centre - d))
+}
+
+fn factor(params: &BpParams, vars: [u32; 2], positions: &[[f32; 4]], beliefs: &[f32], out: &mut [f32]) {
+    let m = params.m as usize;
+    let mut pos = [[[0.0f32; 3]; MAX_M]; 2];
+    let mut mu = [[0.0f32; MAX_M]; 2];
+    for r in 0..2 {
+        let v = vars[r] as usize;
+        for k in 0..m {
+            let p = positions[v * m + k];
+            pos[r][k] = [p[0], p[1], p[2]];
+            mu[r][k] = beliefs[v * m + k] - out[r * m + k];
+        }
+    }
+    let mut raw = [[0.0f32; MAX_M]; 2];
+    let mut xs = [0.0f32; MAX_M];
+    for r in 0..2 {
+        let o = 1 - r;
+        for a in 0..m {
+            let mut mx = f32::NEG_INFINITY;
+            for b in 0..m {
+                let (right, left) = if r == 0 { (pos[0][a], pos[1][b]) } else { (pos[0][b], pos[1][a]) };
+                xs[b] = log_factor(right, left, params.coef, params.centre) + mu[o][b];
+                mx = mx.max(xs[b]);
+            }
+            let mut acc = [0.0f32; 8];
+            for chunk in xs[..m].chunks_exact(8) {
+                for k in 0..8 {
+                    acc[k] += exp(chunk[k] - mx);
+                }
+            }
+            raw[r][a] = mx + ln(lanes(acc));
+        }
+    }
+    for r in 0..2 {
+        let z = log_sum_exp(&raw[r][..m]);
+        for a in 0..m {
+            out[r * m + a] = raw[r][a] - z;
+        }
+    }
+}
+
+/// Bindings in `@binding` order: params, factors, positions, beliefs, messages.
+pub fn collision(params: &BpParams, factors: &[[u32; 2]], positions: &[[f32; 4]], beliefs: &[f32], messages: &mut [f32]) {
+    let m = params.m as usize;
+    let (start, count) = (params.start as usize, params.count as usize);
+    let base = params.slot_base as usize;
+    let slots = &mut messages[(base + 2 * start) * m..(base + 2 * (start + count)) * m];
+    slots.par_chunks_mut(2 * m).enumerate().for_each(|(i, out)| factor(params, factors[start + i], positions, beliefs, out));
+}

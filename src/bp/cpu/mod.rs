@@ -1,0 +1,163 @@
+//! The CPU engine: the reference semantics, one file per shader with the same name, each
+//! taking the shader's bindings in `@binding` order. Parallel over factors and variables with
+//! rayon; every output is computed by one task in a fixed order, so results do not depend on
+//! the number of threads.
+
+mod argmax;
+mod belief;
+mod collision;
+mod data_term;
+mod temporal;
+
+pub use argmax::argmax;
+pub use belief::belief;
+pub use collision::collision;
+pub use data_term::data_term;
+pub use temporal::temporal;
+
+use super::engine::{Engine, Problem};
+use super::types::{BpParams, DataParams, MapInfo, PfInfo};
+use crate::camera::GpuCamera;
+use crate::crf::Graph;
+use crate::error::Result;
+use std::ops::Range;
+
+/// Largest M the kernels accept (workgroup memory on the GPU).
+pub const MAX_M: usize = 128;
+
+/// Sum of 8 lane accumulators in the fixed order the shaders use.
+#[inline(always)]
+pub fn lanes(a: [f32; 8]) -> f32 {
+    ((a[0] + a[1]) + (a[2] + a[3])) + ((a[4] + a[5]) + (a[6] + a[7]))
+}
+
+/// Uniforms of each BP dispatch, shared by both engines.
+pub fn temporal_params(graph: &Graph, params: &crate::crf::CrfParams, factors: Range<usize>) -> BpParams {
+    BpParams {
+        start: factors.start as u32,
+        count: factors.len() as u32,
+        m: graph.m as u32,
+        power: params.temporal_power,
+        coef: params.temporal_coef(),
+        centre: 0.0,
+        slot_base: 0,
+        radius2: 0.0,
+    }
+}
+
+pub fn collision_params(graph: &Graph, params: &crate::crf::CrfParams, factors: Range<usize>) -> BpParams {
+    BpParams {
+        start: factors.start as u32,
+        count: factors.len() as u32,
+        m: graph.m as u32,
+        power: 0,
+        coef: params.collision_sharpness_per_m,
+        centre: params.collision_centre_m,
+        slot_base: 3 * graph.temporal.len() as u32,
+        radius2: 0.0,
+    }
+}
+
+pub fn var_params(graph: &Graph, vars: Range<usize>, radius_m: f32) -> BpParams {
+    BpParams { start: vars.start as u32, count: vars.len() as u32, m: graph.m as u32, radius2: radius_m * radius_m, ..Default::default() }
+}
+
+/// Radius of the confidence mass around the chosen point, metres.
+pub const CONFIDENCE_RADIUS_M: f32 = 0.05;
+
+#[derive(Default)]
+pub struct CpuEngine {
+    graph: Graph,
+    params: crate::crf::CrfParams,
+    positions: Vec<[f32; 4]>,
+    cameras: Vec<GpuCamera>,
+    maps: Vec<MapInfo>,
+    pfs: Vec<PfInfo>,
+    unary: Vec<f32>,
+    beliefs: Vec<f32>,
+    messages: Vec<f32>,
+}
+
+impl CpuEngine {
+    pub fn new() -> CpuEngine {
+        CpuEngine::default()
+    }
+}
+
+impl Engine for CpuEngine {
+    fn backend(&self) -> String {
+        format!("cpu ({} threads)", rayon::current_num_threads())
+    }
+
+    fn prepare(&mut self, p: &Problem) -> Result<()> {
+        self.graph = p.graph.clone();
+        self.params = p.params.clone();
+        self.positions = p.positions.to_vec();
+        self.cameras = p.cameras.to_vec();
+        self.maps = p.maps.to_vec();
+        self.pfs = p.pfs.to_vec();
+        let n = p.graph.num_vars * p.graph.m;
+        self.unary = vec![0.0; n];
+        self.beliefs = vec![0.0; n];
+        self.messages = vec![0.0; p.graph.num_slots() * p.graph.m];
+        Ok(())
+    }
+
+    fn data_term(&mut self, vars: Range<usize>, chunk_first_frame: usize, heat: &[f32], frame_stride: usize) -> Result<()> {
+        let params = DataParams {
+            var_start: vars.start as u32,
+            var_count: vars.len() as u32,
+            m: self.graph.m as u32,
+            joints: crate::body::NUM_JOINTS as u32,
+            chunk_first_frame: chunk_first_frame as u32,
+            frame_stride: frame_stride as u32,
+            floor: self.params.data_floor,
+            cameras: self.cameras.len() as u32,
+        };
+        data_term(&params, &self.cameras, &self.maps, &self.pfs, &self.positions, heat, &mut self.unary);
+        Ok(())
+    }
+
+    fn reset_messages(&mut self) -> Result<()> {
+        let v = -(self.graph.m as f32).ln();
+        self.messages.iter_mut().for_each(|x| *x = v);
+        Ok(())
+    }
+
+    fn beliefs(&mut self, vars: Range<usize>) -> Result<()> {
+        belief(&var_params(&self.graph, vars, 0.0), &self.graph.incoming, &self.unary, &self.messages, &mut self.beliefs);
+        Ok(())
+    }
+
+    fn temporal(&mut self, factors: Range<usize>) -> Result<()> {
+        let p = temporal_params(&self.graph, &self.params, factors);
+        temporal(&p, &self.graph.temporal, &self.positions, &self.beliefs, &mut self.messages);
+        Ok(())
+    }
+
+    fn collision(&mut self, factors: Range<usize>) -> Result<()> {
+        let p = collision_params(&self.graph, &self.params, factors);
+        collision(&p, &self.graph.collision, &self.positions, &self.beliefs, &mut self.messages);
+        Ok(())
+    }
+
+    fn argmax(&mut self) -> Result<(Vec<u32>, Vec<f32>)> {
+        let n = self.graph.num_vars;
+        let (mut ch, mut conf) = (vec![0u32; n], vec![0.0f32; n]);
+        argmax(&var_params(&self.graph, 0..n, CONFIDENCE_RADIUS_M), &self.positions, &self.beliefs, &mut ch, &mut conf);
+        Ok((ch, conf))
+    }
+
+    fn read_beliefs(&mut self) -> Result<Vec<f32>> {
+        Ok(self.beliefs.clone())
+    }
+    fn read_unary(&mut self) -> Result<Vec<f32>> {
+        Ok(self.unary.clone())
+    }
+    fn read_messages(&mut self) -> Result<Vec<f32>> {
+        Ok(self.messages.clone())
+    }
+    fn finish(&mut self) -> Result<()> {
+        Ok(())
+    }
+}

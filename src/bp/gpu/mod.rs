@@ -1,0 +1,1 @@
+//! The GPU engine (wgpu): one file per shader.

@@ -1,0 +1,194 @@
+//! The CRF of the paper, in one place: which factors exist, their parameters and formulas, and
+//! the factor graph over (person-frame, joint) variables that the engines run on.
+
+use crate::associate::PersonFrame;
+use crate::body::{LR_PAIRS, NUM_JOINTS};
+use crate::error::Error;
+use serde::{Deserialize, Serialize};
+use std::ops::Range;
+
+/// Which factors are on (the paper's Table II rows).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Factors {
+    /// Data term only: the argmax of the data term, no BP (paper: "Data").
+    Data,
+    /// Data + temporal.
+    Temporal,
+    /// Data + collision.
+    Collision,
+    /// Data + temporal + collision.
+    All,
+}
+
+impl Factors {
+    pub fn temporal(self) -> bool {
+        matches!(self, Factors::Temporal | Factors::All)
+    }
+    pub fn collision(self) -> bool {
+        matches!(self, Factors::Collision | Factors::All)
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Schedule {
+    /// The paper's: temporal factors forward in time, then backward, each update seen at once.
+    Sweep,
+    /// All temporal factors at once from the same beliefs (one GPU dispatch), then collision.
+    Parallel,
+    /// Every factor message from the previous iteration's messages, no damping (the graph of
+    /// `shared/bench`'s reference figures).
+    Flooding,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CrfParams {
+    pub factors: Factors,
+    pub schedule: Schedule,
+    pub iterations: usize,
+    /// f_temp = exp(-r^p / (2 sigma^2)), r = |s[t] - (s[t-1] + s[t+1]) / 2| in metres.
+    pub temporal_sigma_m: f32,
+    /// The exponent p: 2 (a Gaussian on the constant-velocity residual) or 1 (the paper's
+    /// formula read literally).
+    pub temporal_power: u32,
+    /// f_col = 1 / (1 + exp(k (c - d))): c in metres is where it reaches 1/2.
+    pub collision_centre_m: f32,
+    /// k, per metre: how sharp the step from 0 (joints coincide) to 1 (far apart) is.
+    pub collision_sharpness_per_m: f32,
+    /// The data term is floored at this, so that no state has probability 0.
+    pub data_floor: f32,
+}
+
+impl Default for CrfParams {
+    fn default() -> Self {
+        CrfParams {
+            factors: Factors::All,
+            schedule: Schedule::Parallel,
+            iterations: 5,
+            temporal_sigma_m: 0.02,
+            temporal_power: 2,
+            collision_centre_m: 0.10,
+            collision_sharpness_per_m: 100.0,
+            data_floor: 1e-3,
+        }
+    }
+}
+
+impl CrfParams {
+    pub fn check(&self) -> Result<(), Error> {
+        let bad = |m: String| Err(Error::Config(m));
+        if !(self.temporal_sigma_m > 0.0 && self.temporal_sigma_m.is_finite()) {
+            return bad(format!("--temporal-sigma must be a positive number of metres, got {}", self.temporal_sigma_m));
+        }
+        if !matches!(self.temporal_power, 1 | 2) {
+            return bad(format!("--temporal-power must be 1 or 2, got {}", self.temporal_power));
+        }
+        if !(self.collision_centre_m.is_finite() && self.collision_sharpness_per_m.is_finite() && self.collision_sharpness_per_m > 0.0) {
+            return bad("--collision-centre and --collision-sharpness must be finite, the sharpness positive".into());
+        }
+        if !(self.data_floor > 0.0 && self.data_floor < 1.0) {
+            return bad(format!("--data-floor must be in (0, 1), got {}", self.data_floor));
+        }
+        if self.iterations > 1000 {
+            return bad(format!("--iterations {} is more than 1000", self.iterations));
+        }
+        Ok(())
+    }
+
+    /// Log of the temporal factor: -coef * r^p.
+    pub fn temporal_coef(&self) -> f32 {
+        1.0 / (2.0 * self.temporal_sigma_m * self.temporal_sigma_m)
+    }
+}
+
+/// The factor graph. Variable v = pf * NUM_JOINTS + joint, person-frames sorted by frame, so
+/// the variables of a range of frames are contiguous. Messages live in one buffer of slots of
+/// M floats: temporal factor f sends slot 3f + role (role 0: t-1, 1: t, 2: t+1); collision
+/// factor g sends slot 3 * n_temporal + 2g + role (role 0: right joint, 1: left joint).
+#[derive(Clone, Debug, Default)]
+pub struct Graph {
+    pub m: usize,
+    pub num_vars: usize,
+    /// Variables of each temporal factor (t-1, t, t+1), sorted by the frame of t.
+    pub temporal: Vec<[u32; 3]>,
+    /// Temporal factors grouped by middle frame, with the variables they touch: the units of
+    /// the sweep schedule, in time order.
+    pub temporal_groups: Vec<(Range<usize>, Range<usize>)>,
+    /// Variables of each collision factor (right, left).
+    pub collision: Vec<[u32; 2]>,
+    /// Incoming message slots per variable (`NO_SLOT` where unused).
+    pub incoming: Vec<[u32; 4]>,
+    /// First variable of each frame (relative frame index), len frames + 1.
+    pub frame_vars: Vec<usize>,
+}
+
+pub const NO_SLOT: u32 = u32::MAX;
+
+impl Graph {
+    pub fn num_slots(&self) -> usize {
+        3 * self.temporal.len() + 2 * self.collision.len()
+    }
+    pub fn collision_slot(&self, g: usize, role: usize) -> usize {
+        3 * self.temporal.len() + 2 * g + role
+    }
+
+    pub fn build(pfs: &[PersonFrame], frames: usize, m: usize, factors: Factors) -> Graph {
+        let j_n = NUM_JOINTS;
+        let num_vars = pfs.len() * j_n;
+        let mut frame_vars = vec![0usize; frames + 1];
+        for pf in pfs {
+            frame_vars[pf.frame + 1] += j_n;
+        }
+        for f in 0..frames {
+            frame_vars[f + 1] += frame_vars[f];
+        }
+        let index: std::collections::HashMap<(usize, usize), usize> = pfs.iter().enumerate().map(|(i, pf)| ((pf.person, pf.frame), i)).collect();
+        let mut temporal = Vec::new();
+        let mut temporal_groups = Vec::new();
+        if factors.temporal() {
+            for (i, pf) in pfs.iter().enumerate() {
+                if pf.frame == 0 {
+                    continue;
+                }
+                let (Some(&prev), Some(&next)) = (index.get(&(pf.person, pf.frame - 1)), index.get(&(pf.person, pf.frame + 1))) else { continue };
+                if temporal_groups.last().is_none_or(|(_, f): &(Range<usize>, usize)| *f != pf.frame) {
+                    temporal_groups.push((temporal.len()..temporal.len(), pf.frame));
+                }
+                for j in 0..j_n {
+                    temporal.push([(prev * j_n + j) as u32, (i * j_n + j) as u32, (next * j_n + j) as u32]);
+                }
+                temporal_groups.last_mut().unwrap().0.end = temporal.len();
+            }
+        }
+        let temporal_groups = temporal_groups
+            .into_iter()
+            .map(|(r, f)| (r, frame_vars[f - 1]..frame_vars[f + 2]))
+            .collect();
+        let mut collision = Vec::new();
+        if factors.collision() {
+            for i in 0..pfs.len() {
+                for &(r, l) in &LR_PAIRS {
+                    collision.push([(i * j_n + r) as u32, (i * j_n + l) as u32]);
+                }
+            }
+        }
+        let mut incoming = vec![[NO_SLOT; 4]; num_vars];
+        let mut add = |v: u32, slot: usize| {
+            let s = incoming[v as usize].iter_mut().find(|s| **s == NO_SLOT).expect("at most 4 factors per variable");
+            *s = slot as u32;
+        };
+        for (f, vars) in temporal.iter().enumerate() {
+            for (role, &v) in vars.iter().enumerate() {
+                add(v, 3 * f + role);
+            }
+        }
+        let base = 3 * temporal.len();
+        for (g, vars) in collision.iter().enumerate() {
+            for (role, &v) in vars.iter().enumerate() {
+                add(v, base + 2 * g + role);
+            }
+        }
+        Graph { m, num_vars, temporal, temporal_groups, collision, incoming, frame_vars }
+    }
+}

@@ -1,0 +1,188 @@
+//! Evaluation: PCP (strict and mean-endpoint, alpha = 0.5) per actor and per limb group, and
+//! MPJPE, against ground truth. Each ground-truth actor is matched, in each frame, to the
+//! estimated person with the smallest MPJPE; an actor with no estimate scores 0 on every part.
+
+use crate::body::{Endpoint, NUM_JOINTS, PCP_PARTS, PartGroup};
+use crate::pipeline::PoseFrame;
+use crate::scene::GroundTruth;
+use glam::DVec3;
+use serde::Serialize;
+use std::collections::BTreeMap;
+
+pub const ALPHA: f64 = 0.5;
+
+/// Percent correct per group (Table I order) and over all parts.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct PartScores {
+    pub head: f64,
+    pub torso: f64,
+    pub upper_arm: f64,
+    pub forearm: f64,
+    pub thigh: f64,
+    pub shin: f64,
+    pub all: f64,
+}
+
+impl PartScores {
+    pub fn groups(&self) -> [f64; 6] {
+        [self.head, self.torso, self.upper_arm, self.forearm, self.thigh, self.shin]
+    }
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct ActorScore {
+    pub id: usize,
+    pub frames: usize,
+    /// Frames in which no estimated person was there to match.
+    pub missed_frames: usize,
+    pub strict: PartScores,
+    pub mean_endpoint: PartScores,
+    pub mpjpe_m: f64,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct Evaluation {
+    pub actors: Vec<ActorScore>,
+    /// Unweighted mean over actors of the "all parts" score.
+    pub strict_average: f64,
+    pub mean_endpoint_average: f64,
+    /// Mean over actors weighted by their number of frames (the paper's Table I "Average").
+    pub strict_weighted: f64,
+    pub mean_endpoint_weighted: f64,
+    /// Mean per-joint position error over all matched actor-frames, metres.
+    pub mpjpe_m: f64,
+    pub frames: usize,
+}
+
+fn endpoint(j: &[DVec3; NUM_JOINTS], e: Endpoint) -> DVec3 {
+    match e {
+        Endpoint::Joint(i) => j[i],
+        Endpoint::MidHip => (j[crate::body::R_HIP] + j[crate::body::L_HIP]) * 0.5,
+    }
+}
+
+#[derive(Default)]
+struct Counts {
+    frames: usize,
+    missed: usize,
+    strict: [usize; 6],
+    mean: [usize; 6],
+    total: [usize; 6],
+    err_sum: f64,
+    err_n: usize,
+}
+
+fn scores(correct: &[usize; 6], total: &[usize; 6]) -> PartScores {
+    let pct = |i: usize| if total[i] > 0 { 100.0 * correct[i] as f64 / total[i] as f64 } else { 0.0 };
+    let all = 100.0 * correct.iter().sum::<usize>() as f64 / total.iter().sum::<usize>().max(1) as f64;
+    PartScores { head: pct(0), torso: pct(1), upper_arm: pct(2), forearm: pct(3), thigh: pct(4), shin: pct(5), all }
+}
+
+/// Score `poses` against `gt` on the frames `frames` selects (all GT frames when `None`),
+/// for the actors in `actor_ids` (every actor when `None`).
+pub fn evaluate(gt: &GroundTruth, poses: &[PoseFrame], frames: Option<(usize, usize)>, actor_ids: Option<&[usize]>) -> Evaluation {
+    let mut by_frame: BTreeMap<usize, Vec<[DVec3; NUM_JOINTS]>> = BTreeMap::new();
+    for p in poses {
+        by_frame.entry(p.frame).or_default().push(p.joints.map(|j| DVec3::new(j[0] as f64, j[1] as f64, j[2] as f64)));
+    }
+    let mut counts: BTreeMap<usize, Counts> = BTreeMap::new();
+    let mut n_frames = 0;
+    for gf in &gt.frames {
+        if frames.is_some_and(|(a, b)| gf.frame < a || gf.frame > b) {
+            continue;
+        }
+        n_frames += 1;
+        for actor in &gf.actors {
+            if actor_ids.is_some_and(|ids| !ids.contains(&actor.id)) {
+                continue;
+            }
+            let g = actor.joints_m.map(DVec3::from);
+            let c = counts.entry(actor.id).or_default();
+            c.frames += 1;
+            let best = by_frame.get(&gf.frame).and_then(|cands| {
+                cands
+                    .iter()
+                    .map(|p| (p.iter().zip(&g).map(|(a, b)| (*a - *b).length()).sum::<f64>() / NUM_JOINTS as f64, p))
+                    .min_by(|a, b| a.0.total_cmp(&b.0))
+            });
+            for &(a, b, group) in &PCP_PARTS {
+                c.total[group as usize] += 1;
+                let Some((_, p)) = best else { continue };
+                let len = (endpoint(&g, a) - endpoint(&g, b)).length();
+                let ea = (endpoint(p, a) - endpoint(&g, a)).length();
+                let eb = (endpoint(p, b) - endpoint(&g, b)).length();
+                if ea <= ALPHA * len && eb <= ALPHA * len {
+                    c.strict[group as usize] += 1;
+                }
+                if (ea + eb) / 2.0 <= ALPHA * len {
+                    c.mean[group as usize] += 1;
+                }
+            }
+            match best {
+                Some((e, _)) => {
+                    c.err_sum += e;
+                    c.err_n += 1;
+                }
+                None => c.missed += 1,
+            }
+        }
+    }
+    let actors: Vec<ActorScore> = counts
+        .iter()
+        .map(|(&id, c)| ActorScore {
+            id,
+            frames: c.frames,
+            missed_frames: c.missed,
+            strict: scores(&c.strict, &c.total),
+            mean_endpoint: scores(&c.mean, &c.total),
+            mpjpe_m: if c.err_n > 0 { c.err_sum / c.err_n as f64 } else { f64::NAN },
+        })
+        .collect();
+    let n = actors.len().max(1) as f64;
+    let w: f64 = actors.iter().map(|a| a.frames as f64).sum::<f64>().max(1.0);
+    let (es, en): (f64, usize) = counts.values().fold((0.0, 0), |acc, c| (acc.0 + c.err_sum, acc.1 + c.err_n));
+    Evaluation {
+        strict_average: actors.iter().map(|a| a.strict.all).sum::<f64>() / n,
+        mean_endpoint_average: actors.iter().map(|a| a.mean_endpoint.all).sum::<f64>() / n,
+        strict_weighted: actors.iter().map(|a| a.strict.all * a.frames as f64).sum::<f64>() / w,
+        mean_endpoint_weighted: actors.iter().map(|a| a.mean_endpoint.all * a.frames as f64).sum::<f64>() / w,
+        mpjpe_m: if en > 0 { es / en as f64 } else { f64::NAN },
+        actors,
+        frames: n_frames,
+    }
+}
+
+/// Group labels in Table I order.
+pub fn group_names() -> [&'static str; 6] {
+    PartGroup::ALL.map(|g| g.name())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::{GtActor, GtFrame};
+
+    fn gt_pose(shift: f64) -> [[f64; 3]; NUM_JOINTS] {
+        std::array::from_fn(|j| [j as f64 * 0.1 + shift, (j % 3) as f64 * 0.2, 0.1 * j as f64])
+    }
+
+    #[test]
+    fn perfect_poses_score_100_and_missing_ones_0() {
+        let gt = GroundTruth {
+            frames: (0..4).map(|f| GtFrame { frame: f, actors: vec![GtActor { id: 0, joints_m: gt_pose(0.0) }, GtActor { id: 1, joints_m: gt_pose(5.0) }] }).collect(),
+        };
+        let poses: Vec<PoseFrame> = (0..4)
+            .map(|f| PoseFrame { person: 7, frame: f, joints: gt_pose(0.0).map(|p| [p[0] as f32, p[1] as f32, p[2] as f32, 1.0]) })
+            .collect();
+        let e = evaluate(&gt, &poses, None, None);
+        // Actor 0 is matched exactly; actor 1 is matched to the same estimate, 5 m away.
+        assert!((e.actors[0].strict.all - 100.0).abs() < 1e-9);
+        assert!(e.actors[0].mpjpe_m < 1e-6);
+        assert_eq!(e.actors[1].mean_endpoint.all, 0.0);
+        assert!((e.mean_endpoint_average - 50.0).abs() < 1e-9);
+        let none = evaluate(&gt, &[], Some((1, 2)), Some(&[0]));
+        assert_eq!(none.frames, 2);
+        assert_eq!(none.actors[0].missed_frames, 2);
+        assert_eq!(none.actors[0].strict.all, 0.0);
+    }
+}

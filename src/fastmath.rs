@@ -1,0 +1,117 @@
+//! `exp` and `ln` written with + - * and bit operations only, operation for operation the same
+//! as `shaders/common.wgsl`. Using these on both engines, instead of each platform's own `exp`,
+//! makes the CPU and GPU compute the same bits where the GPU does not contract a*b+c into an FMA
+//! (lavapipe does not), and it fixes the subnormal range by construction: arguments below
+//! `EXP_MIN_ARG` give exactly 0 on both engines.
+
+pub const EXP_MIN_ARG: f32 = -87.0;
+// Constants as bit patterns, the same in `shaders/common.wgsl`, so no literal is rounded twice.
+const LOG2E: f32 = f32::from_bits(0x3fb8_aa3b);
+// Cody-Waite split of ln 2: the high part has few mantissa bits so n * LN2_HI is exact.
+const LN2_HI: f32 = f32::from_bits(0x3f31_7200);
+const LN2_LO: f32 = f32::from_bits(0x35bf_be8e);
+const LN2: f32 = f32::from_bits(0x3f31_7218);
+const SQRT2: f32 = f32::from_bits(0x3fb5_04f3);
+const C3: f32 = f32::from_bits(0x3e2a_aaab);
+const C4: f32 = f32::from_bits(0x3d2a_aaab);
+const C5: f32 = f32::from_bits(0x3c08_8889);
+const C6: f32 = f32::from_bits(0x3ab6_0b61);
+const C7: f32 = f32::from_bits(0x3950_0d01);
+const T3: f32 = f32::from_bits(0x3eaa_aaab);
+const T5: f32 = f32::from_bits(0x3e4c_cccd);
+const T7: f32 = f32::from_bits(0x3e12_4925);
+const T9: f32 = f32::from_bits(0x3de3_8e39);
+
+/// floor(t) for |t| < 2^31 without a library call, so that the loop vectorises.
+#[inline(always)]
+fn floor(t: f32) -> f32 {
+    let f = t as i32 as f32;
+    if f > t { f - 1.0 } else { f }
+}
+
+/// e^x, relative error below 2e-7 for x in [-87, 88]; 0 for x < -87 (and for NaN).
+#[inline(always)]
+pub fn exp(x: f32) -> f32 {
+    let xc = x.clamp(EXP_MIN_ARG, 88.0);
+    let n = floor(xc * LOG2E + 0.5);
+    let r = (xc - n * LN2_HI) - n * LN2_LO;
+    // Taylor series of e^r for |r| <= 0.347, Horner form (degree 7: truncation below 1e-8).
+    let p = 1.0 + r * (1.0 + r * (0.5 + r * (C3 + r * (C4 + r * (C5 + r * (C6 + r * C7))))));
+    let scale = f32::from_bits(((n as i32 + 127) as u32) << 23);
+    if x >= EXP_MIN_ARG { p * scale } else { 0.0 }
+}
+
+/// Natural log for positive normal x; values at or below the smallest normal f32 give
+/// ln(f32::MIN_POSITIVE) (about -87.34), the same as the GPU.
+#[inline(always)]
+pub fn ln(x: f32) -> f32 {
+    let xc = x.max(f32::MIN_POSITIVE);
+    let bits = xc.to_bits();
+    let mut e = ((bits >> 23) as i32 - 127) as f32;
+    let mut m = f32::from_bits((bits & 0x007f_ffff) | 0x3f80_0000);
+    if m > SQRT2 {
+        m *= 0.5;
+        e += 1.0;
+    }
+    // ln m = 2 atanh(s), s = (m - 1) / (m + 1), |s| <= 0.1716.
+    let s = (m - 1.0) / (m + 1.0);
+    let s2 = s * s;
+    let series = 2.0 * s * (1.0 + s2 * (T3 + s2 * (T5 + s2 * (T7 + s2 * T9))));
+    e * LN2 + series
+}
+
+/// ln(sum_i e^{x_i}) with the maximum subtracted, summed in index order.
+pub fn log_sum_exp(xs: &[f32]) -> f32 {
+    let mx = xs.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b));
+    let mut s = 0.0f32;
+    for &x in xs {
+        s += exp(x - mx);
+    }
+    mx + ln(s)
+}
+
+/// Subtract the log-sum-exp, so that the values are a normalised log distribution.
+pub fn normalise(xs: &mut [f32]) {
+    let z = log_sum_exp(xs);
+    for x in xs {
+        *x -= z;
+    }
+}
+
+/// ln(1 + e^x), stable for any x.
+#[inline(always)]
+pub fn softplus(x: f32) -> f32 {
+    x.max(0.0) + ln(1.0 + exp(-x.abs()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn exp_and_ln_are_accurate() {
+        let mut worst = (0.0f64, 0.0f64);
+        for i in 0..200_000 {
+            let x = -87.0 + 175.0 * i as f32 / 200_000.0;
+            let rel = ((exp(x) as f64 - (x as f64).exp()) / (x as f64).exp()).abs();
+            worst.0 = worst.0.max(rel);
+            let y = 1e-37f32 * 1.0007f32.powi(i / 2) + i as f32;
+            let err = (ln(y) as f64 - (y as f64).ln()).abs();
+            worst.1 = worst.1.max(err / (y as f64).ln().abs().max(1.0));
+        }
+        assert!(worst.0 < 3e-7, "exp rel err {}", worst.0);
+        assert!(worst.1 < 3e-7, "ln err {}", worst.1);
+        assert_eq!(exp(-87.5), 0.0);
+        assert_eq!(exp(f32::NEG_INFINITY), 0.0);
+        assert!((ln(0.0) - f32::MIN_POSITIVE.ln()).abs() < 1e-4);
+    }
+
+    #[test]
+    fn log_sum_exp_handles_wide_ranges() {
+        let xs = [-750.0, -3.0, -1000.0, -2.5];
+        let expect = (-3.0f64).exp() + (-2.5f64).exp();
+        assert!((log_sum_exp(&xs) as f64 - expect.ln()).abs() < 1e-6);
+        assert!((softplus(30.0) - 30.0).abs() < 1e-6);
+        assert!((softplus(-30.0) as f64 - (-30.0f64).exp()).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,243 @@
+//! Heat-map storage: one f32 map in [0, 1] per (frame, camera, joint), with its own resolution
+//! and scale to image pixels. Bilinear sampling at cell centres (0 outside), sampling from the
+//! map as a PMF inside a region, and rendering of keypoints as Gaussians.
+
+use serde::{Deserialize, Serialize};
+
+/// Resolution of one camera's maps. A cell (i, k) covers image pixels
+/// [i * scale, (i + 1) * scale) x [k * scale, (k + 1) * scale); its value sits at its centre.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MapLayout {
+    pub width: u32,
+    pub height: u32,
+    /// Image pixels per cell.
+    pub scale: f32,
+}
+
+impl MapLayout {
+    /// The layout covering an image of `w x h` pixels with cells of `scale` pixels.
+    pub fn for_image(w: u32, h: u32, scale: f32) -> MapLayout {
+        MapLayout { width: (w as f32 / scale).ceil() as u32, height: (h as f32 / scale).ceil() as u32, scale }
+    }
+    pub fn cells(&self) -> usize {
+        (self.width * self.height) as usize
+    }
+}
+
+/// Heat maps of `frames` consecutive frames, laid out [frame][camera][joint][row][column].
+#[derive(Clone, Debug)]
+pub struct HeatMaps {
+    pub first_frame: usize,
+    pub frames: usize,
+    pub joints: usize,
+    pub layouts: Vec<MapLayout>,
+    cam_offsets: Vec<usize>,
+    frame_stride: usize,
+    pub data: Vec<f32>,
+}
+
+impl HeatMaps {
+    pub fn zeros(first_frame: usize, frames: usize, joints: usize, layouts: Vec<MapLayout>) -> HeatMaps {
+        let mut cam_offsets = Vec::with_capacity(layouts.len());
+        let mut acc = 0;
+        for l in &layouts {
+            cam_offsets.push(acc);
+            acc += l.cells() * joints;
+        }
+        HeatMaps { first_frame, frames, joints, layouts, cam_offsets, frame_stride: acc, data: vec![0.0; acc * frames] }
+    }
+
+    pub fn cameras(&self) -> usize {
+        self.layouts.len()
+    }
+
+    /// Floats per frame (all cameras and joints).
+    pub fn frame_stride(&self) -> usize {
+        self.frame_stride
+    }
+
+    /// Offset of map (frame, cam, joint) within `data`; `frame` is relative to `first_frame`.
+    pub fn offset(&self, frame: usize, cam: usize, joint: usize) -> usize {
+        frame * self.frame_stride + self.cam_offsets[cam] + joint * self.layouts[cam].cells()
+    }
+
+    /// Offset of (cam, joint) within one frame.
+    pub fn offset_in_frame(&self, cam: usize, joint: usize) -> usize {
+        self.cam_offsets[cam] + joint * self.layouts[cam].cells()
+    }
+
+    pub fn map(&self, frame: usize, cam: usize, joint: usize) -> &[f32] {
+        let o = self.offset(frame, cam, joint);
+        &self.data[o..o + self.layouts[cam].cells()]
+    }
+
+    pub fn map_mut(&mut self, frame: usize, cam: usize, joint: usize) -> &mut [f32] {
+        let o = self.offset(frame, cam, joint);
+        let n = self.layouts[cam].cells();
+        &mut self.data[o..o + n]
+    }
+
+    /// The frames [start, start + n) (relative) as a new set.
+    pub fn slice_frames(&self, start: usize, n: usize) -> HeatMaps {
+        let mut out = HeatMaps::zeros(self.first_frame + start, n, self.joints, self.layouts.clone());
+        out.data.copy_from_slice(&self.data[start * self.frame_stride..(start + n) * self.frame_stride]);
+        out
+    }
+
+    /// The first value that is not finite or not in [0, 1], as (frame, camera, joint, value).
+    pub fn find_invalid(&self) -> Option<(usize, usize, usize, f32)> {
+        let i = self.data.iter().position(|v| !(0.0..=1.0).contains(v))?;
+        let frame = i / self.frame_stride;
+        let in_frame = i % self.frame_stride;
+        let cam = self.cam_offsets.iter().rposition(|&o| o <= in_frame).unwrap_or(0);
+        let joint = (in_frame - self.cam_offsets[cam]) / self.layouts[cam].cells();
+        Some((self.first_frame + frame, cam, joint, self.data[i]))
+    }
+
+    /// Render a keypoint at image pixel `p` as a Gaussian of height `peak` and standard
+    /// deviation `sigma_px` (image pixels); overlapping keypoints combine by maximum, as in
+    /// OpenPose's confidence maps.
+    pub fn splat(&mut self, frame: usize, cam: usize, joint: usize, p: [f32; 2], peak: f32, sigma_px: f32) {
+        let l = self.layouts[cam];
+        let map = self.map_mut(frame, cam, joint);
+        let (cx, cy) = (p[0] / l.scale - 0.5, p[1] / l.scale - 0.5);
+        let s = sigma_px / l.scale;
+        let reach = (3.0 * s).ceil() as i64 + 1;
+        let inv = 1.0 / (2.0 * s * s);
+        let (ix, iy) = (cx.round() as i64, cy.round() as i64);
+        for y in (iy - reach).max(0)..(iy + reach + 1).min(l.height as i64) {
+            for x in (ix - reach).max(0)..(ix + reach + 1).min(l.width as i64) {
+                let d2 = (x as f32 - cx).powi(2) + (y as f32 - cy).powi(2);
+                let v = peak * (-d2 * inv).exp();
+                let cell = &mut map[y as usize * l.width as usize + x as usize];
+                *cell = cell.max(v);
+            }
+        }
+    }
+}
+
+/// Bilinear sample of one map at image pixel (u, v), 0 outside; operation for operation
+/// `sample_map` in `shaders/data_term.wgsl`.
+#[inline]
+pub fn bilinear(map: &[f32], width: u32, height: u32, inv_scale: f32, u: f32, v: f32) -> f32 {
+    let x = u * inv_scale - 0.5;
+    let y = v * inv_scale - 0.5;
+    let x0 = x.floor();
+    let y0 = y.floor();
+    let fx = x - x0;
+    let fy = y - y0;
+    let (xi, yi) = (x0 as i32, y0 as i32);
+    let tap = |dx: i32, dy: i32| -> f32 {
+        let (px, py) = (xi + dx, yi + dy);
+        if px < 0 || py < 0 || px >= width as i32 || py >= height as i32 {
+            0.0
+        } else {
+            map[py as usize * width as usize + px as usize]
+        }
+    };
+    let top = (1.0 - fx) * tap(0, 0) + fx * tap(1, 0);
+    let bottom = (1.0 - fx) * tap(0, 1) + fx * tap(1, 1);
+    (1.0 - fy) * top + fy * bottom
+}
+
+/// A map restricted to a rectangle of cells, as a probability mass function.
+pub struct RegionPmf {
+    x0: u32,
+    y0: u32,
+    w: u32,
+    cdf: Vec<f64>,
+    /// The largest value in the region.
+    pub peak: f32,
+}
+
+impl RegionPmf {
+    /// `region` is in image pixels: (xmin, ymin, xmax, ymax). `None` when the region is empty or
+    /// holds no mass.
+    pub fn new(map: &[f32], layout: MapLayout, region: [f32; 4]) -> Option<RegionPmf> {
+        let s = layout.scale;
+        let x0 = ((region[0] / s).floor().max(0.0) as u32).min(layout.width);
+        let y0 = ((region[1] / s).floor().max(0.0) as u32).min(layout.height);
+        let x1 = ((region[2] / s).ceil().max(0.0) as u32).min(layout.width);
+        let y1 = ((region[3] / s).ceil().max(0.0) as u32).min(layout.height);
+        if x1 <= x0 || y1 <= y0 {
+            return None;
+        }
+        let w = x1 - x0;
+        let mut cdf = Vec::with_capacity((w * (y1 - y0)) as usize);
+        let mut acc = 0.0f64;
+        let mut peak = 0.0f32;
+        for y in y0..y1 {
+            for x in x0..x1 {
+                let v = map[(y * layout.width + x) as usize];
+                peak = peak.max(v);
+                acc += v as f64;
+                cdf.push(acc);
+            }
+        }
+        (acc > 0.0).then_some(RegionPmf { x0, y0, w, cdf, peak })
+    }
+
+    /// Draw a cell with probability proportional to its value (u01 in [0, 1)), then a point
+    /// uniformly inside it (jx, jy in [0, 1)); returns image pixels.
+    pub fn sample(&self, layout: MapLayout, u01: f64, jx: f64, jy: f64) -> [f64; 2] {
+        let target = u01 * self.cdf.last().copied().unwrap_or(0.0);
+        let i = self.cdf.partition_point(|&c| c <= target).min(self.cdf.len() - 1) as u32;
+        let (cx, cy) = (self.x0 + i % self.w, self.y0 + i / self.w);
+        let s = layout.scale as f64;
+        [(cx as f64 + jx) * s, (cy as f64 + jy) * s]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bilinear_reproduces_cell_centres_and_is_zero_outside() {
+        let l = MapLayout { width: 5, height: 4, scale: 4.0 };
+        let map: Vec<f32> = (0..20).map(|i| i as f32 / 20.0).collect();
+        let inv = 1.0 / l.scale;
+        for y in 0..4 {
+            for x in 0..5 {
+                let (u, v) = ((x as f32 + 0.5) * 4.0, (y as f32 + 0.5) * 4.0);
+                assert_eq!(bilinear(&map, 5, 4, inv, u, v), map[y * 5 + x]);
+            }
+        }
+        // Halfway between two centres: the mean.
+        let mid = bilinear(&map, 5, 4, inv, 4.0, 2.0);
+        assert!((mid - (map[0] + map[1]) / 2.0).abs() < 1e-7);
+        assert_eq!(bilinear(&map, 5, 4, inv, -10.0, 3.0), 0.0);
+        assert_eq!(bilinear(&map, 5, 4, inv, 30.0, 200.0), 0.0);
+    }
+
+    #[test]
+    fn pmf_samples_follow_the_map_inside_the_region() {
+        let l = MapLayout::for_image(64, 64, 4.0);
+        let mut h = HeatMaps::zeros(0, 1, 1, vec![l]);
+        h.splat(0, 0, 0, [10.0, 10.0], 1.0, 3.0);
+        h.splat(0, 0, 0, [50.0, 50.0], 1.0, 3.0);
+        // Only the first peak is inside the region.
+        let pmf = RegionPmf::new(h.map(0, 0, 0), l, [0.0, 0.0, 30.0, 30.0]).unwrap();
+        let n = 4000;
+        let mut mean = [0.0; 2];
+        for i in 0..n {
+            let p = pmf.sample(l, crate::rng::uniform(3, &[i, 0]), crate::rng::uniform(3, &[i, 1]), crate::rng::uniform(3, &[i, 2]));
+            assert!(p[0] < 30.0 && p[1] < 30.0);
+            mean[0] += p[0] / n as f64;
+            mean[1] += p[1] / n as f64;
+        }
+        assert!((mean[0] - 10.0).abs() < 1.0 && (mean[1] - 10.0).abs() < 1.0, "{mean:?}");
+        assert!(RegionPmf::new(h.map(0, 0, 0), l, [20.0, 0.0, 40.0, 20.0]).is_none_or(|p| p.peak < 0.01));
+    }
+
+    #[test]
+    fn invalid_values_are_located() {
+        let l = MapLayout::for_image(16, 8, 4.0);
+        let mut h = HeatMaps::zeros(10, 3, 2, vec![l, l]);
+        assert!(h.find_invalid().is_none());
+        h.map_mut(2, 1, 1)[3] = f32::NAN;
+        let (f, c, j, v) = h.find_invalid().unwrap();
+        assert_eq!((f, c, j), (12, 1, 1));
+        assert!(v.is_nan());
+    }
+}

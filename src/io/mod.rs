@@ -1,0 +1,22 @@
+//! Readers and writers, one file per format.
+
+pub mod poses_json;
+pub mod scene_dir;
+
+use crate::error::{Error, Result};
+use std::path::Path;
+
+pub(crate) fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    serde_json::from_str(&text).map_err(|e| Error::input(path.display(), format!("invalid JSON: {e}")))
+}
+
+pub(crate) fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    }
+    // Write to a temporary name and rename, so that an interrupted run never leaves half a file.
+    let tmp = path.with_extension("tmp-posefuse");
+    std::fs::write(&tmp, bytes).map_err(|e| Error::io(&tmp, e))?;
+    std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
+}

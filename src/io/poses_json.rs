@@ -1,0 +1,91 @@
+//! `poses.json`: the reconstruction and the options that shaped it, nothing else (no timings,
+//! dates or backend), so equal results are equal bytes. One line per frame.
+//!
+//! ```text
+//! {"format": "posefuse.poses/1", "units": "m", "joint_names": [...14],
+//!  "options": {...}, "people": [0, 1, ...],
+//!  "frames": [{"frame": 0, "people": [{"id": 0, "joints": [[x, y, z, confidence] x 14]}]}, ...]}
+//! ```
+//! Confidence (belief mass within 5 cm of the chosen point) is rounded to 3 decimals: engines
+//! may differ in the last bits of a float, not in what a user reads.
+
+use crate::body::{JOINT_NAMES, NUM_JOINTS};
+use crate::error::{Error, Result};
+use crate::pipeline::{Config, PoseFrame};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+pub const FORMAT: &str = "posefuse.poses/1";
+
+#[derive(Serialize, Deserialize)]
+struct PersonOut {
+    id: usize,
+    joints: Vec<(f32, f32, f32, f64)>,
+}
+
+#[derive(Serialize, Deserialize)]
+struct FrameOut {
+    frame: usize,
+    people: Vec<PersonOut>,
+}
+
+#[derive(Deserialize)]
+struct FileIn {
+    format: String,
+    frames: Vec<FrameOut>,
+}
+
+fn round3(x: f32) -> f64 {
+    (x as f64 * 1000.0).round() / 1000.0
+}
+
+pub fn to_string(poses: &[PoseFrame], cfg: &Config) -> String {
+    let mut people: Vec<usize> = poses.iter().map(|p| p.person).collect();
+    people.sort();
+    people.dedup();
+    let mut frames: Vec<FrameOut> = Vec::new();
+    let mut sorted: Vec<&PoseFrame> = poses.iter().collect();
+    sorted.sort_by_key(|p| (p.frame, p.person));
+    for p in sorted {
+        if frames.last().is_none_or(|f| f.frame != p.frame) {
+            frames.push(FrameOut { frame: p.frame, people: Vec::new() });
+        }
+        let joints = p.joints.iter().map(|j| (j[0], j[1], j[2], round3(j[3]))).collect();
+        frames.last_mut().unwrap().people.push(PersonOut { id: p.person, joints });
+    }
+    let mut s = String::new();
+    s.push_str(&format!("{{\"format\": \"{FORMAT}\", \"units\": \"m\",\n"));
+    s.push_str(&format!(" \"joint_names\": {},\n", serde_json::to_string(&JOINT_NAMES).unwrap()));
+    s.push_str(&format!(" \"options\": {},\n", serde_json::to_string(cfg).unwrap()));
+    s.push_str(&format!(" \"people\": {},\n", serde_json::to_string(&people).unwrap()));
+    s.push_str(" \"frames\": [");
+    for (i, f) in frames.iter().enumerate() {
+        s.push_str(if i == 0 { "\n  " } else { ",\n  " });
+        s.push_str(&serde_json::to_string(f).unwrap());
+    }
+    s.push_str("\n ]}\n");
+    s
+}
+
+/// Positions print as the shortest digits that give back the same f32.
+pub fn write(path: &Path, poses: &[PoseFrame], cfg: &Config) -> Result<()> {
+    super::write_file(path, to_string(poses, cfg).as_bytes())
+}
+
+/// Read poses back (for evaluation of a saved result, and round-trip tests).
+pub fn read(path: &Path) -> Result<Vec<PoseFrame>> {
+    let file: FileIn = super::read_json(path)?;
+    if file.format != FORMAT {
+        return Err(Error::input(path.display(), format!("format is \"{}\", expected \"{FORMAT}\"", file.format)));
+    }
+    let mut out = Vec::new();
+    for f in file.frames {
+        for p in f.people {
+            if p.joints.len() != NUM_JOINTS {
+                return Err(Error::input(path.display(), format!("frame {}, person {}: {} joints, expected {NUM_JOINTS}", f.frame, p.id, p.joints.len())));
+            }
+            out.push(PoseFrame { person: p.id, frame: f.frame, joints: std::array::from_fn(|j| { let (x, y, z, c) = p.joints[j]; [x, y, z, c as f32] }) });
+        }
+    }
+    Ok(out)
+}

@@ -1,0 +1,24 @@
+//! posefuse: multi-view, multi-person 3D human pose from 2D heat maps (Schwarcz & Pollard 2018).
+//!
+//! calibration + per-camera heat maps -> association -> M hypotheses per joint and frame ->
+//! CRF (data, temporal, collision) -> sum-product BP on the GPU or CPU -> 3D poses.
+
+pub mod associate;
+pub mod body;
+pub mod bp;
+pub mod camera;
+pub mod crf;
+pub mod error;
+pub mod eval;
+pub mod fastmath;
+pub mod heatmap;
+pub mod hypotheses;
+pub mod io;
+pub mod pipeline;
+pub mod rng;
+pub mod scene;
+pub mod synth;
+
+pub use error::{Error, Result};
+pub use pipeline::{Config, Reconstruction, reconstruct};
+pub use scene::Scene;

@@ -1,0 +1,122 @@
+//! A scene: calibrated cameras, per-camera 2D evidence (heat maps and detected 2D people) over
+//! a range of frames, and optionally the 3D ground truth.
+
+use crate::body::NUM_JOINTS;
+use crate::camera::Camera;
+use crate::error::Error;
+use crate::heatmap::HeatMaps;
+use serde::{Deserialize, Serialize};
+
+/// One detected 2D person: per joint (x px, y px, score); score 0 means not detected.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Detection2D {
+    pub joints: [[f32; 3]; NUM_JOINTS],
+}
+
+impl Detection2D {
+    /// Bounding box (xmin, ymin, xmax, ymax) of the detected joints.
+    pub fn bbox(&self) -> Option<[f32; 4]> {
+        let mut b = [f32::MAX, f32::MAX, f32::MIN, f32::MIN];
+        let mut any = false;
+        for j in self.joints.iter().filter(|j| j[2] > 0.0) {
+            any = true;
+            b = [b[0].min(j[0]), b[1].min(j[1]), b[2].max(j[0]), b[3].max(j[1])];
+        }
+        any.then_some(b)
+    }
+}
+
+/// Ground-truth 3D poses, metres, in the same layout as Shelf's `shelf_gt3d_dev.json`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct GroundTruth {
+    pub frames: Vec<GtFrame>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GtFrame {
+    pub frame: usize,
+    pub actors: Vec<GtActor>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GtActor {
+    pub id: usize,
+    pub joints_m: [[f64; 3]; NUM_JOINTS],
+}
+
+#[derive(Clone, Debug)]
+pub struct Scene {
+    pub name: String,
+    pub cameras: Vec<Camera>,
+    pub fps: f32,
+    /// Heat maps of every frame; their `first_frame` and `frames` define the scene's frames.
+    pub heatmaps: HeatMaps,
+    /// `detections[camera][frame - first_frame]`: the 2D people found there.
+    pub detections: Vec<Vec<Vec<Detection2D>>>,
+    pub gt: Option<GroundTruth>,
+}
+
+impl Scene {
+    pub fn first_frame(&self) -> usize {
+        self.heatmaps.first_frame
+    }
+    pub fn frames(&self) -> usize {
+        self.heatmaps.frames
+    }
+
+    /// Check the parts against each other; `source` names where the scene came from, for the
+    /// message.
+    pub fn validate(&self, source: &str) -> Result<(), Error> {
+        let bad = |msg: String| Err(Error::input(source, msg));
+        if self.cameras.is_empty() {
+            return bad("the scene has no cameras".into());
+        }
+        if self.frames() == 0 {
+            return bad("the scene has no frames".into());
+        }
+        if self.heatmaps.cameras() != self.cameras.len() {
+            return bad(format!(
+                "the calibration has {} cameras but the heat maps have {}",
+                self.cameras.len(),
+                self.heatmaps.cameras()
+            ));
+        }
+        if self.detections.len() != self.cameras.len() {
+            return bad(format!(
+                "the calibration has {} cameras but the detections have {}",
+                self.cameras.len(),
+                self.detections.len()
+            ));
+        }
+        for (c, per_cam) in self.detections.iter().enumerate() {
+            if per_cam.len() != self.frames() {
+                return bad(format!(
+                    "camera {c} ({}) has detections for {} frames, the heat maps for {}",
+                    self.cameras[c].name,
+                    per_cam.len(),
+                    self.frames()
+                ));
+            }
+            for (f, people) in per_cam.iter().enumerate() {
+                for (k, d) in people.iter().enumerate() {
+                    if d.joints.iter().flatten().any(|v| !v.is_finite()) {
+                        return bad(format!(
+                            "frame {}, camera {c} ({}), person {k}: a detection holds a non-finite value",
+                            self.first_frame() + f,
+                            self.cameras[c].name
+                        ));
+                    }
+                }
+            }
+        }
+        if let Some((f, c, j, v)) = self.heatmaps.find_invalid() {
+            return bad(format!(
+                "frame {f}, camera {c} ({}), joint {} ({}): heat-map value {v} is not a finite number in [0, 1]",
+                self.cameras[c].name,
+                j,
+                crate::body::JOINT_NAMES.get(j).unwrap_or(&"?")
+            ));
+        }
+        Ok(())
+    }
+}
