@@ -58,6 +58,9 @@ pub struct CrfParams {
     pub collision_sharpness_per_m: f32,
     /// The data term is floored at this, so that no state has probability 0.
     pub data_floor: f32,
+    /// Message damping in the log domain, for the sweep and parallel schedules (flooding
+    /// runs undamped): without it, updating overlapping ternary factors together oscillates.
+    pub damping: f32,
 }
 
 impl Default for CrfParams {
@@ -71,6 +74,7 @@ impl Default for CrfParams {
             collision_centre_m: 0.10,
             collision_sharpness_per_m: 100.0,
             data_floor: 1e-3,
+            damping: 0.5,
         }
     }
 }
@@ -90,10 +94,17 @@ impl CrfParams {
         if !(self.data_floor > 0.0 && self.data_floor < 1.0) {
             return bad(format!("--data-floor must be in (0, 1), got {}", self.data_floor));
         }
+        if !(0.0..1.0).contains(&self.damping) {
+            return bad(format!("--damping must be in [0, 1), got {}", self.damping));
+        }
         if self.iterations > 1000 {
             return bad(format!("--iterations {} is more than 1000", self.iterations));
         }
         Ok(())
+    }
+
+    pub fn effective_damping(&self) -> f32 {
+        if self.schedule == Schedule::Flooding { 0.0 } else { self.damping }
     }
 
     /// Log of the temporal factor: -coef * r^p.

@@ -22,22 +22,19 @@ const T5: f32 = f32::from_bits(0x3e4c_cccd);
 const T7: f32 = f32::from_bits(0x3e12_4925);
 const T9: f32 = f32::from_bits(0x3de3_8e39);
 
-/// floor(t) for |t| < 2^31 without a library call, so that the loop vectorises.
-#[inline(always)]
-fn floor(t: f32) -> f32 {
-    let f = t as i32 as f32;
-    if f > t { f - 1.0 } else { f }
-}
-
 /// e^x, relative error below 2e-7 for x in [-87, 88]; 0 for x < -87 (and for NaN).
 #[inline(always)]
 pub fn exp(x: f32) -> f32 {
-    let xc = x.clamp(EXP_MIN_ARG, 88.0);
-    let n = floor(xc * LOG2E + 0.5);
+    // max/min (not clamp) so that NaN becomes EXP_MIN_ARG here and 0 below.
+    let xc = x.max(EXP_MIN_ARG).min(88.0);
+    let n = (xc * LOG2E + 0.5).floor();
     let r = (xc - n * LN2_HI) - n * LN2_LO;
     // Taylor series of e^r for |r| <= 0.347, Horner form (degree 7: truncation below 1e-8).
     let p = 1.0 + r * (1.0 + r * (0.5 + r * (C3 + r * (C4 + r * (C5 + r * (C6 + r * C7))))));
-    let scale = f32::from_bits(((n as i32 + 127) as u32) << 23);
+    // SAFETY: n is an integer in [-126, 128], so the conversion is exact and in range. (A
+    // saturating `as` would keep the loop from vectorising.)
+    let ni: i32 = unsafe { n.to_int_unchecked() };
+    let scale = f32::from_bits(((ni + 127) as u32) << 23);
     if x >= EXP_MIN_ARG { p * scale } else { 0.0 }
 }
 

@@ -79,6 +79,9 @@ struct MethodArgs {
     /// Collision factor sharpness k, per metre.
     #[arg(long, default_value_t = 100.0)]
     collision_sharpness: f32,
+    /// Message damping (log domain) for sweep and parallel; flooding is undamped.
+    #[arg(long, default_value_t = 0.5)]
+    damping: f32,
     /// Floor of the data term.
     #[arg(long, default_value_t = 1e-3)]
     data_floor: f32,
@@ -104,6 +107,7 @@ impl MethodArgs {
         c.crf.collision_centre_m = self.collision_centre;
         c.crf.collision_sharpness_per_m = self.collision_sharpness;
         c.crf.data_floor = self.data_floor;
+        c.crf.damping = self.damping;
         c.hypotheses.m = self.hypotheses;
         c.hypotheses.seed = self.seed;
         c.association.iou_min = self.iou;
@@ -125,12 +129,24 @@ struct ReconstructArgs {
     /// Where to write the poses.
     #[arg(long, default_value = "posefuse-out/poses.json")]
     out: PathBuf,
+    /// Reconstruct only frames A..B (inclusive, absolute frame numbers).
+    #[arg(long, value_parser = parse_range)]
+    frames_range: Option<(usize, usize)>,
     /// Print the summary as one JSON object on stdout instead of a table.
     #[arg(long)]
     json: bool,
     /// Worker threads of the CPU engine (default: all cores).
     #[arg(long)]
     threads: Option<usize>,
+}
+
+/// "A..B" (inclusive) or a single frame "A".
+fn parse_range(s: &str) -> Result<(usize, usize), String> {
+    let num = |t: &str| t.trim().parse::<usize>().map_err(|_| format!("{s:?} is not a frame range like 300..449"));
+    match s.split_once("..") {
+        Some((a, b)) => Ok((num(a)?, num(b.trim_start_matches('='))?)),
+        None => num(s).map(|a| (a, a)),
+    }
 }
 
 fn load_scene(scene: &Option<PathBuf>, synth: &SynthArgs) -> Result<Scene> {
@@ -160,7 +176,10 @@ fn reconstruct(a: ReconstructArgs) -> Result<()> {
     if let Some(t) = a.threads {
         rayon::ThreadPoolBuilder::new().num_threads(t).build_global().context("setting the thread count")?;
     }
-    let scene = load_scene(&a.scene, &a.synth)?;
+    let mut scene = load_scene(&a.scene, &a.synth)?;
+    if let Some((first, last)) = a.frames_range {
+        scene = scene.select_frames(first, last)?;
+    }
     let cfg = a.method.config();
     let mut engine = posefuse::bp::cpu::CpuEngine::new();
     let rec = posefuse::reconstruct(&scene, &cfg, &mut engine)?;

@@ -120,3 +120,23 @@ impl Scene {
         Ok(())
     }
 }
+
+impl Scene {
+    /// The frames `first..=last` (absolute numbers) as a scene of their own.
+    pub fn select_frames(&self, first: usize, last: usize) -> Result<Scene, Error> {
+        let (a, b) = (self.first_frame(), self.first_frame() + self.frames() - 1);
+        if first > last || first < a || last > b {
+            return Err(Error::input(&self.name, format!("frames {first}..{last} are outside the data, which holds frames {a}..{b}")));
+        }
+        let (s, n) = (first - a, last - first + 1);
+        let gt = self.gt.as_ref().map(|g| GroundTruth { frames: g.frames.iter().filter(|f| f.frame >= first && f.frame <= last).cloned().collect() });
+        Ok(Scene {
+            name: self.name.clone(),
+            cameras: self.cameras.clone(),
+            fps: self.fps,
+            heatmaps: self.heatmaps.slice_frames(s, n),
+            detections: self.detections.iter().map(|d| d[s..s + n].to_vec()).collect(),
+            gt,
+        })
+    }
+}

@@ -61,4 +61,7 @@ pub struct BpParams {
     pub slot_base: u32,
     /// Argmax: squared radius (m^2) of the confidence mass around the chosen point.
     pub radius2: f32,
+    /// Messages: new = normalise((1 - damping) * computed + damping * old), in the log domain.
+    pub damping: f32,
+    pub _pad: [u32; 3],
 }

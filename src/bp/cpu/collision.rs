@@ -1,9 +1,9 @@
 //! CPU twin of `shaders/collision.wgsl`: messages of the pairwise left/right collision factors,
 //! log f = -softplus(k (c - d)). Same phases and summation order as the shader.
 
-use super::{MAX_M, lanes};
+use super::{MAX_M, lanes, write_message};
 use crate::bp::types::BpParams;
-use crate::fastmath::{exp, ln, log_sum_exp, softplus};
+use crate::fastmath::{exp, ln, softplus};
 use rayon::prelude::*;
 
 #[inline(always)]
@@ -48,10 +48,7 @@ fn factor(params: &BpParams, vars: [u32; 2], positions: &[[f32; 4]], beliefs: &[
         }
     }
     for r in 0..2 {
-        let z = log_sum_exp(&raw[r][..m]);
-        for a in 0..m {
-            out[r * m + a] = raw[r][a] - z;
-        }
+        write_message(&raw[r][..m], &mut out[r * m..(r + 1) * m], params.damping);
     }
 }
 

@@ -25,6 +25,22 @@ use std::ops::Range;
 /// Largest M the kernels accept (workgroup memory on the GPU).
 pub const MAX_M: usize = 128;
 
+/// Write a factor's new message: `raw` unnormalised, `out` holding the old message.
+#[inline(always)]
+pub(crate) fn write_message(raw: &[f32], out: &mut [f32], damping: f32) {
+    let z = crate::fastmath::log_sum_exp(raw);
+    if damping == 0.0 {
+        for (o, r) in out.iter_mut().zip(raw) {
+            *o = r - z;
+        }
+        return;
+    }
+    for (o, r) in out.iter_mut().zip(raw) {
+        *o = (1.0 - damping) * (r - z) + damping * *o;
+    }
+    crate::fastmath::normalise(out);
+}
+
 /// Sum of 8 lane accumulators in the fixed order the shaders use.
 #[inline(always)]
 pub fn lanes(a: [f32; 8]) -> f32 {
@@ -42,6 +58,8 @@ pub fn temporal_params(graph: &Graph, params: &crate::crf::CrfParams, factors: R
         centre: 0.0,
         slot_base: 0,
         radius2: 0.0,
+        damping: params.effective_damping(),
+        _pad: [0; 3],
     }
 }
 
@@ -55,6 +73,8 @@ pub fn collision_params(graph: &Graph, params: &crate::crf::CrfParams, factors: 
         centre: params.collision_centre_m,
         slot_base: 3 * graph.temporal.len() as u32,
         radius2: 0.0,
+        damping: params.effective_damping(),
+        _pad: [0; 3],
     }
 }
 
@@ -81,6 +101,12 @@ pub struct CpuEngine {
 impl CpuEngine {
     pub fn new() -> CpuEngine {
         CpuEngine::default()
+    }
+
+    /// Replace the data term (log potentials, [V * M]): for BP on given potentials, as in
+    /// `shared/bench`'s instances and the kernel tests.
+    pub fn set_unary(&mut self, unary: &[f32]) {
+        self.unary.copy_from_slice(unary);
     }
 }
 

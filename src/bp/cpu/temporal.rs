@@ -6,9 +6,9 @@
 //! (b outer, c inner) of log f + mu_b + mu_c, with the maximum found first and the exps summed
 //! in 8 lanes (lane = c mod 8), exactly as each shader invocation does it.
 
-use super::{MAX_M, lanes};
+use super::{MAX_M, lanes, write_message};
 use crate::bp::types::BpParams;
-use crate::fastmath::{exp, ln, log_sum_exp};
+use crate::fastmath::{exp, ln};
 use rayon::prelude::*;
 
 /// Positions of one factor's three variables, structure of arrays.
@@ -19,54 +19,80 @@ struct Loaded {
     mu: [[f32; MAX_M]; 3],
 }
 
-/// log f for the residual e = mid - (prev + next) / 2.
+/// One row b of the (b, c) table for a fixed target state: x[c] = log f + mu_b + mu_c, where
+/// the residual is e = mid - (prev + next) / 2 and the c-indexed point `v` is `next` (with
+/// `mid` = s, `prev` = q) or, when `V_IS_MID`, `mid` (with (prev + next) / 2 = h given).
+/// A plain map over c, so that it vectorises; the arithmetic is the shader's.
 #[inline(always)]
-fn log_factor(mid: [f32; 3], prev: [f32; 3], next: [f32; 3], coef: f32, power: u32) -> f32 {
-    let ex = mid[0] - (prev[0] + next[0]) * 0.5;
-    let ey = mid[1] - (prev[1] + next[1]) * 0.5;
-    let ez = mid[2] - (prev[2] + next[2]) * 0.5;
-    let r2 = ex * ex + ey * ey + ez * ez;
-    if power == 1 { -coef * r2.sqrt() } else { -coef * r2 }
+#[allow(clippy::too_many_arguments)]
+fn row<const V_IS_MID: bool, const P1: bool>(x: &mut [f32], v: [&[f32]; 3], muc: &[f32], s: [f32; 3], q: [f32; 3], h: [f32; 3], mub: f32, coef: f32) {
+    let n = x.len();
+    let (vx, vy, vz, muc) = (&v[0][..n], &v[1][..n], &v[2][..n], &muc[..n]);
+    for c in 0..n {
+        let (ex, ey, ez) = if V_IS_MID {
+            (vx[c] - h[0], vy[c] - h[1], vz[c] - h[2])
+        } else {
+            (s[0] - (q[0] + vx[c]) * 0.5, s[1] - (q[1] + vy[c]) * 0.5, s[2] - (q[2] + vz[c]) * 0.5)
+        };
+        let r2 = ex * ex + ey * ey + ez * ez;
+        let lf = if P1 { -coef * r2.sqrt() } else { -coef * r2 };
+        x[c] = lf + mub + muc[c];
+    }
 }
 
+/// Log-sum-exp of a table whose length is a multiple of 8: the maximum, then the exps summed
+/// in 8 lanes (lane = index mod 8) combined by `lanes`, as each shader invocation does it.
 #[inline(always)]
-fn at(l: &Loaded, role: usize, k: usize) -> [f32; 3] {
-    [l.x[role][k], l.y[role][k], l.z[role][k]]
-}
-
-/// The unnormalised message entry for target `ROLE`, state `a`. `tmp` holds M*M scratch.
-#[inline(always)]
-fn entry<const ROLE: usize>(l: &Loaded, a: usize, m: usize, coef: f32, power: u32, tmp: &mut [f32]) -> f32 {
-    // The other two roles, lower index first: b runs over `ob`, c over `oc`.
-    let (ob, oc) = match ROLE {
-        0 => (1, 2),
-        1 => (0, 2),
-        _ => (0, 1),
-    };
-    let mut mx = f32::NEG_INFINITY;
-    for b in 0..m {
-        let mub = l.mu[ob][b];
-        let row = &mut tmp[b * m..(b + 1) * m];
-        for c in 0..m {
-            let (mid, prev, next) = match ROLE {
-                0 => (at(l, 1, b), at(l, 0, a), at(l, 2, c)),
-                1 => (at(l, 1, a), at(l, 0, b), at(l, 2, c)),
-                _ => (at(l, 1, c), at(l, 0, b), at(l, 2, a)),
-            };
-            let x = log_factor(mid, prev, next, coef, power) + mub + l.mu[oc][c];
-            row[c] = x;
-            mx = mx.max(x);
+pub(super) fn lse_lanes(x: &mut [f32]) -> f32 {
+    let mut m8 = [f32::NEG_INFINITY; 8];
+    for ch in x.chunks_exact(8) {
+        for k in 0..8 {
+            m8[k] = if ch[k] > m8[k] { ch[k] } else { m8[k] };
         }
     }
+    let mx = m8.iter().fold(f32::NEG_INFINITY, |a, &b| if b > a { b } else { a });
+    for v in x.iter_mut() {
+        *v = exp(*v - mx);
+    }
     let mut acc = [0.0f32; 8];
-    for chunk in tmp[..m * m].chunks_exact(8) {
+    for ch in x.chunks_exact(8) {
         for k in 0..8 {
-            acc[k] += exp(chunk[k] - mx);
+            acc[k] += ch[k];
         }
     }
     mx + ln(lanes(acc))
 }
 
+/// The unnormalised message entry for target `ROLE`, state `a`: b runs over the lower-index
+/// other role, c over the higher one. `tmp` holds M*M scratch.
+#[inline(always)]
+fn entry<const ROLE: usize, const P1: bool>(l: &Loaded, a: usize, m: usize, coef: f32, tmp: &mut [f32]) -> f32 {
+    let (ob, oc) = match ROLE {
+        0 => (1, 2),
+        1 => (0, 2),
+        _ => (0, 1),
+    };
+    let v = [&l.x[oc][..], &l.y[oc][..], &l.z[oc][..]];
+    let pt = |r: usize, k: usize| [l.x[r][k], l.y[r][k], l.z[r][k]];
+    for (b, xrow) in tmp[..m * m].chunks_exact_mut(m).enumerate() {
+        let mub = l.mu[ob][b];
+        match ROLE {
+            // e = M_b - (P_a + N_c) / 2
+            0 => row::<false, P1>(xrow, v, &l.mu[oc], pt(1, b), pt(0, a), [0.0; 3], mub, coef),
+            // e = M_a - (P_b + N_c) / 2
+            1 => row::<false, P1>(xrow, v, &l.mu[oc], pt(1, a), pt(0, b), [0.0; 3], mub, coef),
+            // e = M_c - (P_b + N_a) / 2
+            _ => {
+                let (p, n) = (pt(0, b), pt(2, a));
+                let h = [(p[0] + n[0]) * 0.5, (p[1] + n[1]) * 0.5, (p[2] + n[2]) * 0.5];
+                row::<true, P1>(xrow, v, &l.mu[oc], [0.0; 3], [0.0; 3], h, mub, coef)
+            }
+        }
+    }
+    lse_lanes(&mut tmp[..m * m])
+}
+
+#[inline(always)]
 fn factor(params: &BpParams, vars: [u32; 3], positions: &[[f32; 4]], beliefs: &[f32], out: &mut [f32]) {
     let m = params.m as usize;
     let mut l = Loaded { x: [[0.0; MAX_M]; 3], y: [[0.0; MAX_M]; 3], z: [[0.0; MAX_M]; 3], mu: [[0.0; MAX_M]; 3] };
@@ -82,16 +108,20 @@ fn factor(params: &BpParams, vars: [u32; 3], positions: &[[f32; 4]], beliefs: &[
     }
     let mut tmp = vec![0.0f32; m * m];
     let mut raw = [[0.0f32; MAX_M]; 3];
+    let coef = params.coef;
     for a in 0..m {
-        raw[0][a] = entry::<0>(&l, a, m, params.coef, params.power, &mut tmp);
-        raw[1][a] = entry::<1>(&l, a, m, params.coef, params.power, &mut tmp);
-        raw[2][a] = entry::<2>(&l, a, m, params.coef, params.power, &mut tmp);
+        if params.power == 1 {
+            raw[0][a] = entry::<0, true>(&l, a, m, coef, &mut tmp);
+            raw[1][a] = entry::<1, true>(&l, a, m, coef, &mut tmp);
+            raw[2][a] = entry::<2, true>(&l, a, m, coef, &mut tmp);
+        } else {
+            raw[0][a] = entry::<0, false>(&l, a, m, coef, &mut tmp);
+            raw[1][a] = entry::<1, false>(&l, a, m, coef, &mut tmp);
+            raw[2][a] = entry::<2, false>(&l, a, m, coef, &mut tmp);
+        }
     }
     for r in 0..3 {
-        let z = log_sum_exp(&raw[r][..m]);
-        for a in 0..m {
-            out[r * m + a] = raw[r][a] - z;
-        }
+        write_message(&raw[r][..m], &mut out[r * m..(r + 1) * m], params.damping);
     }
 }
 

@@ -1,0 +1,91 @@
+//! On a tree (one factor), sum-product BP is exact: its beliefs must equal the brute-force
+//! marginals. This checks the message arithmetic of both factor kinds, all roles.
+
+use posefuse::bp::engine::{Engine, Problem};
+use posefuse::bp::schedule::belief_propagation;
+use posefuse::crf::{CrfParams, Factors, Graph, NO_SLOT, Schedule};
+use posefuse::rng::uniform;
+
+const M: usize = 8;
+
+fn engine_with(graph: &Graph, positions: &[[f32; 4]], unary: &[f32], params: &CrfParams) -> posefuse::bp::cpu::CpuEngine {
+    let mut e = posefuse::bp::cpu::CpuEngine::new();
+    e.prepare(&Problem { graph, positions, cameras: &[], maps: &[], pfs: &[], params }).unwrap();
+    e.set_unary(unary);
+    e
+}
+
+fn random_problem(n_vars: usize, seed: u64) -> (Vec<[f32; 4]>, Vec<f32>) {
+    let pos = (0..n_vars * M).map(|i| std::array::from_fn(|k| if k < 3 { 0.08 * uniform(seed, &[i as u64, k as u64]) as f32 } else { 0.0 })).collect();
+    let unary = (0..n_vars * M).map(|i| -3.0 * uniform(seed, &[i as u64, 9]) as f32).collect();
+    (pos, unary)
+}
+
+fn marginals(n_vars: usize, joint: impl Fn(&[usize]) -> f64) -> Vec<Vec<f64>> {
+    let mut marg = vec![vec![0.0; M]; n_vars];
+    let total = M.pow(n_vars as u32);
+    for code in 0..total {
+        let s: Vec<usize> = (0..n_vars).map(|v| code / M.pow(v as u32) % M).collect();
+        let p = joint(&s);
+        for v in 0..n_vars {
+            marg[v][s[v]] += p;
+        }
+    }
+    for m in &mut marg {
+        let z: f64 = m.iter().sum();
+        m.iter_mut().for_each(|x| *x /= z);
+    }
+    marg
+}
+
+fn dist(a: [f32; 4], b: [f32; 4]) -> f64 {
+    (0..3).map(|k| ((a[k] - b[k]) as f64).powi(2)).sum::<f64>().sqrt()
+}
+
+#[test]
+fn one_temporal_factor_gives_exact_marginals() {
+    for power in [1, 2] {
+        let (pos, unary) = random_problem(3, 11 + power as u64);
+        let graph = Graph { m: M, num_vars: 3, temporal: vec![[0, 1, 2]], temporal_groups: vec![(0..1, 0..3)], collision: vec![], incoming: vec![[0, NO_SLOT, NO_SLOT, NO_SLOT], [1, NO_SLOT, NO_SLOT, NO_SLOT], [2, NO_SLOT, NO_SLOT, NO_SLOT]], frame_vars: vec![] };
+        let params = CrfParams { factors: Factors::Temporal, schedule: Schedule::Flooding, iterations: 2, temporal_power: power, ..Default::default() };
+        let mut e = engine_with(&graph, &pos, &unary, &params);
+        belief_propagation(&mut e, &graph, &params).unwrap();
+        let b = e.read_beliefs().unwrap();
+        let coef = params.temporal_coef() as f64;
+        let marg = marginals(3, |s| {
+            let mid = pos[M + s[1]];
+            let (p, n) = (pos[s[0]], pos[2 * M + s[2]]);
+            let pred = [(p[0] + n[0]) / 2.0, (p[1] + n[1]) / 2.0, (p[2] + n[2]) / 2.0, 0.0];
+            let r = dist(mid, pred);
+            let lf = -coef * if power == 1 { r } else { r * r };
+            (lf + unary[s[0]] as f64 + unary[M + s[1]] as f64 + unary[2 * M + s[2]] as f64).exp()
+        });
+        for v in 0..3 {
+            for k in 0..M {
+                let got = (b[v * M + k] as f64).exp();
+                assert!((got - marg[v][k]).abs() < 2e-5, "power {power}, var {v}, state {k}: {got} vs {}", marg[v][k]);
+            }
+        }
+    }
+}
+
+#[test]
+fn one_collision_factor_gives_exact_marginals() {
+    let (pos, unary) = random_problem(2, 5);
+    let graph = Graph { m: M, num_vars: 2, temporal: vec![], temporal_groups: vec![], collision: vec![[0, 1]], incoming: vec![[0, NO_SLOT, NO_SLOT, NO_SLOT], [1, NO_SLOT, NO_SLOT, NO_SLOT]], frame_vars: vec![] };
+    let params = CrfParams { factors: Factors::Collision, schedule: Schedule::Sweep, iterations: 3, damping: 0.0, collision_centre_m: 0.04, ..Default::default() };
+    let mut e = engine_with(&graph, &pos, &unary, &params);
+    belief_propagation(&mut e, &graph, &params).unwrap();
+    let b = e.read_beliefs().unwrap();
+    let (k, c) = (params.collision_sharpness_per_m as f64, params.collision_centre_m as f64);
+    let marg = marginals(2, |s| {
+        let d = dist(pos[s[0]], pos[M + s[1]]);
+        (unary[s[0]] as f64 + unary[M + s[1]] as f64).exp() / (1.0 + (k * (c - d)).exp())
+    });
+    for v in 0..2 {
+        for s in 0..M {
+            let got = (b[v * M + s] as f64).exp();
+            assert!((got - marg[v][s]).abs() < 2e-5, "var {v}, state {s}: {got} vs {}", marg[v][s]);
+        }
+    }
+}

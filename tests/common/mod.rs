@@ -1,0 +1,41 @@
+//! Helpers shared by the integration tests.
+#![allow(dead_code)]
+
+use glam::DVec3;
+use posefuse::bp::cpu::CpuEngine;
+use posefuse::crf::Factors;
+use posefuse::pipeline::PoseFrame;
+use posefuse::synth::{SynthConfig, generate};
+use posefuse::{Config, Reconstruction, Scene};
+
+/// A small scene that keeps tests quick: 2 people, 3 cameras.
+pub fn small_scene(frames: usize, seed: u64) -> Scene {
+    generate(&SynthConfig { people: 2, cameras: 3, frames, seed, ..Default::default() })
+}
+
+pub fn config(factors: Factors, m: usize) -> Config {
+    let mut c = Config::default();
+    c.crf.factors = factors;
+    c.hypotheses.m = m;
+    c
+}
+
+pub fn run_cpu(scene: &Scene, cfg: &Config) -> Reconstruction {
+    posefuse::reconstruct(scene, cfg, &mut CpuEngine::new()).expect("reconstruction")
+}
+
+/// The estimated pose of ground-truth actor `actor` at `frame` (nearest by MPJPE).
+pub fn matched(scene: &Scene, poses: &[PoseFrame], actor: usize, frame: usize) -> ([DVec3; 14], [DVec3; 14]) {
+    let gt = scene.gt.as_ref().unwrap().frames.iter().find(|f| f.frame == frame).unwrap();
+    let g = gt.actors.iter().find(|a| a.id == actor).unwrap().joints_m.map(DVec3::from);
+    let p = poses
+        .iter()
+        .filter(|p| p.frame == frame)
+        .map(|p| p.joints.map(|j| DVec3::new(j[0] as f64, j[1] as f64, j[2] as f64)))
+        .min_by(|a, b| {
+            let e = |x: &[DVec3; 14]| x.iter().zip(&g).map(|(u, v)| (*u - *v).length()).sum::<f64>();
+            e(a).total_cmp(&e(b))
+        })
+        .expect("a pose at that frame");
+    (p, g)
+}

@@ -1,0 +1,155 @@
+//! End-to-end properties of the CPU pipeline on synthetic scenes.
+
+mod common;
+
+use common::*;
+use glam::DVec3;
+use posefuse::body::*;
+use posefuse::crf::{Factors, Schedule};
+use posefuse::eval::evaluate;
+use posefuse::synth::{SynthConfig, generate};
+
+#[test]
+fn all_factors_reach_95_pcp_and_beat_the_data_term() {
+    let scene = generate(&SynthConfig { frames: 30, ..Default::default() });
+    let gt = scene.gt.as_ref().unwrap();
+    let all = run_cpu(&scene, &config(Factors::All, 64));
+    let data = run_cpu(&scene, &config(Factors::Data, 64));
+    let (ea, ed) = (evaluate(gt, &all.poses, None, None), evaluate(gt, &data.poses, None, None));
+    assert!(ea.mean_endpoint_average >= 95.0, "PCP {}", ea.mean_endpoint_average);
+    assert!(ea.mpjpe_m < ed.mpjpe_m * 0.9, "BP MPJPE {} vs data only {}", ea.mpjpe_m, ed.mpjpe_m);
+    assert_eq!(ea.actors.len(), 3);
+}
+
+/// Move joint `j` of actor `actor` at `frame` in every camera's heat map: erase its peak and
+/// draw one where `to` projects.
+fn move_peak(scene: &mut posefuse::Scene, frame: usize, j: usize, from: DVec3, to: DVec3, peak: f32) {
+    for c in 0..scene.cameras.len() {
+        let cam = scene.cameras[c].clone();
+        let Some(p) = cam.project(from) else { continue };
+        let l = scene.heatmaps.layouts[c];
+        let map = scene.heatmaps.map_mut(frame, c, j);
+        for y in 0..l.height {
+            for x in 0..l.width {
+                let (u, v) = ((x as f64 + 0.5) * l.scale as f64, (y as f64 + 0.5) * l.scale as f64);
+                if (u - p.x).hypot(v - p.y) < 25.0 {
+                    map[(y * l.width + x) as usize] = 0.0;
+                }
+            }
+        }
+        if let Some(q) = cam.project(to) {
+            scene.heatmaps.splat(frame, c, j, [q.x as f32, q.y as f32], peak, 6.0);
+        }
+    }
+}
+
+#[test]
+fn temporal_term_repairs_a_joint_wrong_in_one_frame() {
+    let mut scene = small_scene(24, 3);
+    let (frame, j) = (12, R_WRIST);
+    let truth = DVec3::from(scene.gt.as_ref().unwrap().frames[frame].actors[0].joints_m[j]);
+    let wrong = truth + DVec3::new(0.0, 0.0, 0.35);
+    move_peak(&mut scene, frame, j, truth, wrong, 0.9);
+    // Keep a weak trace of the true position (the detector is unsure, not blind).
+    for c in 0..scene.cameras.len() {
+        if let Some(p) = scene.cameras[c].project(truth) {
+            scene.heatmaps.splat(frame, c, j, [p.x as f32, p.y as f32], 0.25, 6.0);
+        }
+    }
+    let data = run_cpu(&scene, &config(Factors::Data, 64));
+    let temp = run_cpu(&scene, &config(Factors::Temporal, 64));
+    let (pd, _) = matched(&scene, &data.poses, 0, frame);
+    let (pt, _) = matched(&scene, &temp.poses, 0, frame);
+    assert!((pd[j] - truth).length() > 0.2, "data term alone should follow the wrong peak: {}", (pd[j] - truth).length());
+    // Back within the scene's ordinary error (median about 4 cm with this detector noise).
+    assert!((pt[j] - truth).length() < 0.10, "temporal term should repair it: {}", (pt[j] - truth).length());
+}
+
+#[test]
+fn collision_term_separates_a_left_right_pair() {
+    let mut scene = small_scene(16, 4);
+    let gt = scene.gt.clone().unwrap();
+    // A frame where the ankles are well apart.
+    let frame = (0..16).max_by(|&a, &b| {
+        let d = |f: usize| (DVec3::from(gt.frames[f].actors[0].joints_m[R_ANKLE]) - DVec3::from(gt.frames[f].actors[0].joints_m[L_ANKLE])).length();
+        d(a).total_cmp(&d(b))
+    }).unwrap();
+    let (r, l) = (DVec3::from(gt.frames[frame].actors[0].joints_m[R_ANKLE]), DVec3::from(gt.frames[frame].actors[0].joints_m[L_ANKLE]));
+    assert!((r - l).length() > 0.2);
+    // The left-ankle map peaks on the right ankle, with a slightly weaker peak where the left
+    // ankle is (a left/right confusion of the detector).
+    move_peak(&mut scene, frame, L_ANKLE, l, r, 0.9);
+    for c in 0..scene.cameras.len() {
+        if let Some(p) = scene.cameras[c].project(l) {
+            scene.heatmaps.splat(frame, c, L_ANKLE, [p.x as f32, p.y as f32], 0.75, 6.0);
+        }
+    }
+    let data = run_cpu(&scene, &config(Factors::Data, 64));
+    let col = run_cpu(&scene, &config(Factors::Collision, 64));
+    let (pd, _) = matched(&scene, &data.poses, 0, frame);
+    let (pc, _) = matched(&scene, &col.poses, 0, frame);
+    println!("data: l-r {:.3}, l-truth {:.3}; collision: l-r {:.3} l-truth {:.3}", (pd[L_ANKLE] - pd[R_ANKLE]).length(), (pd[L_ANKLE] - l).length(), (pc[L_ANKLE] - pc[R_ANKLE]).length(), (pc[L_ANKLE] - l).length());
+    assert!((pd[L_ANKLE] - pd[R_ANKLE]).length() < 0.10, "data term should put both ankles on one peak");
+    assert!((pc[L_ANKLE] - l).length() < 0.06, "collision term should move the left ankle back: {}", (pc[L_ANKLE] - l).length());
+}
+
+/// Loopy BP on this graph does not reach a fixed point in five iterations: overlapping ternary
+/// factors with a 2 cm sigma span hundreds of nats. Measured on this scene (max |change| of a
+/// belief probability, iterations 4 -> 5; chosen hypotheses that change): sweep 0.41, 12 of
+/// 560; parallel 0.39, 36 of 560 (both with damping 0.5). What is guarded here: the changes
+/// shrink, and fewer than 10% of the chosen hypotheses still move.
+#[test]
+fn both_schedules_settle_in_five_iterations() {
+    use posefuse::bp::engine::{Engine, Problem};
+    let scene = small_scene(20, 5);
+    for schedule in [Schedule::Sweep, Schedule::Parallel] {
+        let run = |iterations: usize| {
+            let mut cfg = config(Factors::All, 32);
+            cfg.crf.schedule = schedule;
+            cfg.crf.iterations = iterations;
+            let pfs = posefuse::associate::associate(&scene, &cfg.association);
+            let pos = posefuse::hypotheses::generate(&scene, &pfs, &cfg.hypotheses);
+            let graph = posefuse::crf::Graph::build(&pfs, scene.frames(), 32, Factors::All);
+            let cams: Vec<_> = scene.cameras.iter().map(|c| c.gpu()).collect();
+            let (maps, infos) = posefuse::pipeline::engine_inputs(&scene, &pfs).unwrap();
+            let mut e = posefuse::bp::cpu::CpuEngine::new();
+            e.prepare(&Problem { graph: &graph, positions: &pos, cameras: &cams, maps: &maps, pfs: &infos, params: &cfg.crf }).unwrap();
+            posefuse::bp::schedule::data_term(&mut e, &graph, &scene.heatmaps, 7).unwrap();
+            posefuse::bp::schedule::belief_propagation(&mut e, &graph, &cfg.crf).unwrap();
+            (e.read_beliefs().unwrap(), e.argmax().unwrap().0)
+        };
+        let change = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(a, b)| (a.exp() - b.exp()).abs()).fold(0.0f32, f32::max);
+        let (r1, r2, r4, r5) = (run(1), run(2), run(4), run(5));
+        assert!(change(&r4.0, &r5.0) < change(&r1.0, &r2.0), "{schedule:?}: beliefs do not settle");
+        let flips = r4.1.iter().zip(&r5.1).filter(|(a, b)| a != b).count();
+        eprintln!("{schedule:?}: belief change 4->5 {}, {flips} of {} argmax flips", change(&r4.0, &r5.0), r5.1.len());
+        assert!(flips * 10 < r5.1.len(), "{schedule:?}: {flips} of {} chosen hypotheses changed between iterations 4 and 5", r5.1.len());
+    }
+}
+
+#[test]
+fn same_seed_gives_identical_bytes_whatever_the_thread_count() {
+    let scene = small_scene(14, 6);
+    let cfg = config(Factors::All, 32);
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        pool.install(|| posefuse::io::poses_json::to_string(&run_cpu(&scene, &cfg).poses, &cfg))
+    };
+    let one = run(1);
+    assert_eq!(one, run(2));
+    assert_eq!(one, run(3));
+    let mut other = cfg.clone();
+    other.hypotheses.seed = 99;
+    assert_ne!(one, posefuse::io::poses_json::to_string(&run_cpu(&scene, &other).poses, &other));
+}
+
+#[test]
+fn sweep_and_parallel_both_reconstruct_well() {
+    let scene = small_scene(20, 7);
+    for schedule in [Schedule::Sweep, Schedule::Parallel] {
+        let mut cfg = config(Factors::All, 32);
+        cfg.crf.schedule = schedule;
+        let e = evaluate(scene.gt.as_ref().unwrap(), &run_cpu(&scene, &cfg).poses, None, None);
+        assert!(e.mean_endpoint_average >= 95.0, "{schedule:?}: {}", e.mean_endpoint_average);
+    }
+}
