@@ -122,6 +122,10 @@ impl HeatMaps {
 pub fn bilinear(map: &[f32], width: u32, height: u32, inv_scale: f32, u: f32, v: f32) -> f32 {
     let x = u * inv_scale - 0.5;
     let y = v * inv_scale - 0.5;
+    // Far outside: 0, before any integer conversion.
+    if !(x > -2.0 && y > -2.0 && x < width as f32 + 1.0 && y < height as f32 + 1.0) {
+        return 0.0;
+    }
     let x0 = x.floor();
     let y0 = y.floor();
     let fx = x - x0;

@@ -11,6 +11,7 @@ pub mod crf;
 pub mod error;
 pub mod eval;
 pub mod fastmath;
+pub mod gpu;
 pub mod heatmap;
 pub mod hypotheses;
 pub mod io;

@@ -19,6 +19,8 @@ struct Cli {
 enum Command {
     /// Reconstruct 3D poses (the built-in synthetic scene unless --scene is given).
     Reconstruct(ReconstructArgs),
+    /// List the GPU adapters wgpu sees and which one posefuse would use.
+    Info,
     /// Write a synthetic scene to a folder that `reconstruct --scene` reads.
     Synth {
         #[arg(long)]
@@ -138,6 +140,54 @@ struct ReconstructArgs {
     /// Worker threads of the CPU engine (default: all cores).
     #[arg(long)]
     threads: Option<usize>,
+    /// Which engine runs the data term and BP: gpu, cpu, or auto (the GPU when an adapter
+    /// exists, else the CPU with a notice). WGPU_BACKEND and WGPU_ADAPTER_NAME pick the adapter.
+    #[arg(long, value_enum, default_value_t = Backend::Auto)]
+    backend: Backend,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum Backend {
+    Auto,
+    Gpu,
+    Cpu,
+}
+
+fn engine(backend: Backend) -> Result<Box<dyn posefuse::bp::Engine>> {
+    Ok(match backend {
+        Backend::Cpu => Box::new(posefuse::bp::cpu::CpuEngine::new()),
+        Backend::Gpu => Box::new(posefuse::bp::gpu::GpuEngine::new()?),
+        Backend::Auto => match posefuse::bp::gpu::GpuEngine::new() {
+            Ok(e) => Box::new(e),
+            Err(e) => {
+                eprintln!("posefuse: using the CPU engine: {e}");
+                Box::new(posefuse::bp::cpu::CpuEngine::new())
+            }
+        },
+    })
+}
+
+fn info() -> Result<()> {
+    let (list, pick) = posefuse::gpu::adapters();
+    if list.is_empty() {
+        println!("no GPU adapter found; the CPU engine will be used (for a software Vulkan driver: apt-get install mesa-vulkan-drivers libvulkan1)");
+    }
+    for (i, a) in list.iter().enumerate() {
+        let mark = if Some(i) == pick { "*" } else { " " };
+        println!("{mark} [{i}] {} ({}, {}) driver: {}", a.name, a.backend, a.device_type, a.driver);
+        println!(
+            "      max storage binding {} MiB, max buffer {} MiB, workgroups/dim {}, workgroup memory {} KiB, storage buffers/stage {}",
+            a.max_storage_buffer_binding_size >> 20,
+            a.max_buffer_size >> 20,
+            a.max_compute_workgroups_per_dimension,
+            a.max_compute_workgroup_storage_size >> 10,
+            a.max_storage_buffers_per_shader_stage
+        );
+    }
+    if let Some(i) = pick {
+        println!("posefuse would use [{i}] {} (WGPU_BACKEND, WGPU_ADAPTER_NAME and WGPU_POWER_PREF change the choice)", list[i].name);
+    }
+    Ok(())
 }
 
 /// "A..B" (inclusive) or a single frame "A".
@@ -181,8 +231,8 @@ fn reconstruct(a: ReconstructArgs) -> Result<()> {
         scene = scene.select_frames(first, last)?;
     }
     let cfg = a.method.config();
-    let mut engine = posefuse::bp::cpu::CpuEngine::new();
-    let rec = posefuse::reconstruct(&scene, &cfg, &mut engine)?;
+    let mut engine = engine(a.backend)?;
+    let rec = posefuse::reconstruct(&scene, &cfg, engine.as_mut())?;
     posefuse::io::poses_json::write(&a.out, &rec.poses, &cfg)?;
     let eval = scene.gt.as_ref().map(|gt| evaluate(gt, &rec.poses, None, None));
     if a.json {
@@ -208,6 +258,7 @@ fn reconstruct(a: ReconstructArgs) -> Result<()> {
 fn main() -> Result<()> {
     match Cli::parse().command {
         Command::Reconstruct(a) => reconstruct(a),
+        Command::Info => info(),
         Command::Synth { out, synth } => {
             let cfg = synth.config();
             cfg.check()?;

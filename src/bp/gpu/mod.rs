@@ -1,1 +1,397 @@
-//! The GPU engine (wgpu): one file per shader.
+//! The GPU engine: the same stages as the CPU engine, as WGSL compute kernels through wgpu,
+//! batched over all people, joints and frames. Calls record dispatches; they are submitted
+//! together when the host needs a result (`finish`, a readback, an upload), so a BP run is a
+//! handful of submissions, not one per dispatch. One file per shader, same name.
+
+mod argmax;
+mod belief;
+mod collision;
+mod data_term;
+mod temporal;
+
+use super::engine::{Engine, Problem};
+use super::types::{BpParams, DataParams};
+use crate::crf::{CrfParams, Graph};
+use crate::error::{Error, Result};
+use crate::gpu::Gpu;
+use std::ops::Range;
+use wgpu::util::DeviceExt;
+
+const COMMON: &str = include_str!("../../../shaders/common.wgsl");
+const WG: u32 = 64;
+/// Uniforms of recorded dispatches live in one buffer, one aligned slot each.
+const PARAM_SLOT: u64 = 256;
+
+/// A compiled kernel: `shaders/<name>.wgsl` with `common.wgsl` in front.
+pub(crate) struct Kernel {
+    pipeline: wgpu::ComputePipeline,
+    layout: wgpu::BindGroupLayout,
+    name: &'static str,
+}
+
+/// The full source of a stage's shader, as compiled (also what the naga tests validate).
+pub fn shader_source(stage_source: &str) -> String {
+    format!("{COMMON}\n{stage_source}")
+}
+
+impl Kernel {
+    fn new(gpu: &Gpu, name: &'static str, source: &str) -> Result<Kernel> {
+        gpu.scoped(&format!("compiling shaders/{name}.wgsl"), || {
+            let module = gpu.device.create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some(name),
+                source: wgpu::ShaderSource::Wgsl(shader_source(source).into()),
+            });
+            let pipeline = gpu.device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some(name),
+                layout: None,
+                module: &module,
+                entry_point: Some("main"),
+                compilation_options: Default::default(),
+                cache: None,
+            });
+            let layout = pipeline.get_bind_group_layout(0);
+            Kernel { pipeline, layout, name }
+        })
+    }
+}
+
+struct Kernels {
+    data_term: Kernel,
+    temporal: Kernel,
+    collision: Kernel,
+    belief: Kernel,
+    argmax: Kernel,
+}
+
+/// Device buffers of one problem.
+struct Buffers {
+    cameras: wgpu::Buffer,
+    maps: wgpu::Buffer,
+    pfs: wgpu::Buffer,
+    positions: wgpu::Buffer,
+    unary: wgpu::Buffer,
+    beliefs: wgpu::Buffer,
+    messages: wgpu::Buffer,
+    temporal: wgpu::Buffer,
+    collision: wgpu::Buffer,
+    incoming: wgpu::Buffer,
+    chosen: wgpu::Buffer,
+    confidence: wgpu::Buffer,
+    heat: Option<wgpu::Buffer>,
+}
+
+#[derive(Clone, Copy)]
+enum Stage {
+    DataTerm,
+    Temporal,
+    Collision,
+    Belief,
+    Argmax,
+}
+
+struct Dispatch {
+    stage: Stage,
+    params: Vec<u8>,
+    workgroups: (u32, u32),
+}
+
+/// Splits of work that stay inside the adapter's limits; tests set them small to force chunking.
+#[derive(Clone, Copy, Debug)]
+pub struct ChunkLimits {
+    /// Workgroups per dispatch dimension.
+    pub max_workgroups: u32,
+    /// Bytes of heat maps per upload.
+    pub max_heat_bytes: u64,
+}
+
+pub struct GpuEngine {
+    gpu: Gpu,
+    kernels: Kernels,
+    limits: ChunkLimits,
+    graph: Graph,
+    params: CrfParams,
+    n_cameras: u32,
+    bufs: Option<Buffers>,
+    pending: Vec<Dispatch>,
+}
+
+fn storage(gpu: &Gpu, label: &str, bytes: &[u8], writable: bool) -> Result<wgpu::Buffer> {
+    let limit = gpu.limits.max_storage_buffer_binding_size as u64;
+    if bytes.len() as u64 > limit {
+        return Err(Error::Gpu(format!(
+            "the {label} buffer needs {} MiB but {} binds at most {} MiB per buffer; reconstruct a shorter clip or use --backend cpu",
+            bytes.len() >> 20,
+            gpu.info.name,
+            limit >> 20
+        )));
+    }
+    // Zero-sized bindings are invalid: keep at least one element.
+    let data: Vec<u8> = if bytes.is_empty() { vec![0; 16] } else { bytes.to_vec() };
+    let mut usage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST;
+    if !writable {
+        usage -= wgpu::BufferUsages::COPY_SRC;
+    }
+    Ok(gpu.device.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: Some(label), contents: &data, usage }))
+}
+
+impl GpuEngine {
+    /// Open the adapter chosen from the environment and compile the kernels.
+    pub fn new() -> Result<GpuEngine> {
+        let gpu = Gpu::open()?;
+        let limits = ChunkLimits {
+            max_workgroups: gpu.limits.max_compute_workgroups_per_dimension,
+            max_heat_bytes: gpu.limits.max_storage_buffer_binding_size as u64,
+        };
+        let kernels = Kernels {
+            data_term: Kernel::new(&gpu, "data_term", data_term::SOURCE)?,
+            temporal: Kernel::new(&gpu, "temporal", temporal::SOURCE)?,
+            collision: Kernel::new(&gpu, "collision", collision::SOURCE)?,
+            belief: Kernel::new(&gpu, "belief", belief::SOURCE)?,
+            argmax: Kernel::new(&gpu, "argmax", argmax::SOURCE)?,
+        };
+        Ok(GpuEngine { gpu, kernels, limits, graph: Graph::default(), params: CrfParams::default(), n_cameras: 0, bufs: None, pending: Vec::new() })
+    }
+
+    /// Use smaller chunks than the adapter allows (for tests of the chunking itself).
+    pub fn with_limits(mut self, max_workgroups: u32, max_heat_bytes: u64) -> GpuEngine {
+        self.limits.max_workgroups = max_workgroups.clamp(1, self.limits.max_workgroups);
+        self.limits.max_heat_bytes = max_heat_bytes.clamp(1, self.limits.max_heat_bytes);
+        self
+    }
+
+    pub fn adapter_name(&self) -> &str {
+        &self.gpu.info.name
+    }
+
+    fn bufs(&self) -> Result<&Buffers> {
+        self.bufs.as_ref().ok_or_else(|| Error::Gpu("the GPU engine was used before prepare()".into()))
+    }
+
+    fn record(&mut self, stage: Stage, params: &[u8], workgroups: (u32, u32)) {
+        if workgroups.0 > 0 && workgroups.1 > 0 {
+            self.pending.push(Dispatch { stage, params: params.to_vec(), workgroups });
+        }
+    }
+
+    /// Record `stage` over `items`, one workgroup per item, in dispatches of at most
+    /// `max_workgroups`.
+    fn record_per_item(&mut self, stage: Stage, items: Range<usize>, base: BpParams) {
+        let step = self.limits.max_workgroups as usize;
+        let mut s = items.start;
+        while s < items.end {
+            let n = step.min(items.end - s);
+            let p = BpParams { start: s as u32, count: n as u32, ..base };
+            self.record(stage, bytemuck::bytes_of(&p), (n as u32, 1));
+            s += n;
+        }
+    }
+
+    /// Record `stage` over variables `vars`, one invocation per variable.
+    fn record_per_var(&mut self, stage: Stage, vars: Range<usize>, base: BpParams) {
+        let step = self.limits.max_workgroups as usize * WG as usize;
+        let mut s = vars.start;
+        while s < vars.end {
+            let n = step.min(vars.end - s);
+            let p = BpParams { start: s as u32, count: n as u32, ..base };
+            self.record(stage, bytemuck::bytes_of(&p), ((n as u32).div_ceil(WG), 1));
+            s += n;
+        }
+    }
+
+    fn bind_group(&self, stage: Stage, arena: &wgpu::Buffer, slot: u64, size: u64) -> Result<wgpu::BindGroup> {
+        let b = self.bufs()?;
+        let uniform = wgpu::BindingResource::Buffer(wgpu::BufferBinding { buffer: arena, offset: slot * PARAM_SLOT, size: wgpu::BufferSize::new(size) });
+        let (kernel, rest): (&Kernel, Vec<&wgpu::Buffer>) = match stage {
+            Stage::DataTerm => {
+                let heat = b.heat.as_ref().ok_or_else(|| Error::Gpu("data term dispatched before its heat maps".into()))?;
+                (&self.kernels.data_term, vec![&b.cameras, &b.maps, &b.pfs, &b.positions, heat, &b.unary])
+            }
+            Stage::Temporal => (&self.kernels.temporal, vec![&b.temporal, &b.positions, &b.beliefs, &b.messages]),
+            Stage::Collision => (&self.kernels.collision, vec![&b.collision, &b.positions, &b.beliefs, &b.messages]),
+            Stage::Belief => (&self.kernels.belief, vec![&b.incoming, &b.unary, &b.messages, &b.beliefs]),
+            Stage::Argmax => (&self.kernels.argmax, vec![&b.positions, &b.beliefs, &b.chosen, &b.confidence]),
+        };
+        let mut entries = vec![wgpu::BindGroupEntry { binding: 0, resource: uniform }];
+        for (i, buf) in rest.iter().enumerate() {
+            entries.push(wgpu::BindGroupEntry { binding: i as u32 + 1, resource: buf.as_entire_binding() });
+        }
+        Ok(self.gpu.device.create_bind_group(&wgpu::BindGroupDescriptor { label: Some(kernel.name), layout: &kernel.layout, entries: &entries }))
+    }
+
+    fn kernel(&self, stage: Stage) -> &Kernel {
+        match stage {
+            Stage::DataTerm => &self.kernels.data_term,
+            Stage::Temporal => &self.kernels.temporal,
+            Stage::Collision => &self.kernels.collision,
+            Stage::Belief => &self.kernels.belief,
+            Stage::Argmax => &self.kernels.argmax,
+        }
+    }
+
+    /// Submit every recorded dispatch, in order, in one command buffer.
+    fn flush(&mut self) -> Result<()> {
+        if self.pending.is_empty() {
+            return Ok(());
+        }
+        let pending = std::mem::take(&mut self.pending);
+        let mut arena_bytes = vec![0u8; pending.len() * PARAM_SLOT as usize];
+        for (i, d) in pending.iter().enumerate() {
+            arena_bytes[i * PARAM_SLOT as usize..][..d.params.len()].copy_from_slice(&d.params);
+        }
+        self.gpu.scoped("running the BP kernels", || -> Result<()> {
+            let arena = self.gpu.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some("dispatch params"),
+                contents: &arena_bytes,
+                usage: wgpu::BufferUsages::UNIFORM,
+            });
+            let groups: Vec<wgpu::BindGroup> =
+                pending.iter().enumerate().map(|(i, d)| self.bind_group(d.stage, &arena, i as u64, d.params.len() as u64)).collect::<Result<_>>()?;
+            let mut enc = self.gpu.device.create_command_encoder(&Default::default());
+            {
+                let mut pass = enc.begin_compute_pass(&Default::default());
+                for (d, g) in pending.iter().zip(&groups) {
+                    pass.set_pipeline(&self.kernel(d.stage).pipeline);
+                    pass.set_bind_group(0, g, &[]);
+                    pass.dispatch_workgroups(d.workgroups.0, d.workgroups.1, 1);
+                }
+            }
+            self.gpu.queue.submit([enc.finish()]);
+            Ok(())
+        })?
+    }
+
+    fn read_f32(&mut self, which: fn(&Buffers) -> &wgpu::Buffer, n: usize) -> Result<Vec<f32>> {
+        self.flush()?;
+        let bytes = self.gpu.read(which(self.bufs()?), (n * 4) as u64)?;
+        Ok(bytemuck::cast_slice(&bytes).to_vec())
+    }
+}
+
+impl Engine for GpuEngine {
+    fn backend(&self) -> String {
+        format!("gpu ({}, {})", self.gpu.info.name, self.gpu.info.backend)
+    }
+
+    fn prepare(&mut self, p: &Problem) -> Result<()> {
+        self.pending.clear();
+        let g = p.graph;
+        self.graph = g.clone();
+        self.params = p.params.clone();
+        self.n_cameras = p.cameras.len() as u32;
+        let n = g.num_vars * g.m;
+        let zeros = vec![0u8; n * 4];
+        let gpu = &self.gpu;
+        let bufs = gpu.scoped("allocating GPU buffers", || -> Result<Buffers> {
+            Ok(Buffers {
+                cameras: storage(gpu, "cameras", bytemuck::cast_slice(p.cameras), false)?,
+                maps: storage(gpu, "heat-map layout", bytemuck::cast_slice(p.maps), false)?,
+                pfs: storage(gpu, "person-frame", bytemuck::cast_slice(p.pfs), false)?,
+                positions: storage(gpu, "hypothesis", bytemuck::cast_slice(p.positions), false)?,
+                unary: storage(gpu, "data-term", &zeros, true)?,
+                beliefs: storage(gpu, "belief", &zeros, true)?,
+                messages: storage(gpu, "message", &vec![0u8; g.num_slots() * g.m * 4], true)?,
+                temporal: storage(gpu, "temporal-factor", bytemuck::cast_slice(&g.temporal), false)?,
+                collision: storage(gpu, "collision-factor", bytemuck::cast_slice(&g.collision), false)?,
+                incoming: storage(gpu, "incoming-slot", bytemuck::cast_slice(&g.incoming), false)?,
+                chosen: storage(gpu, "argmax", &vec![0u8; g.num_vars * 4], true)?,
+                confidence: storage(gpu, "confidence", &vec![0u8; g.num_vars * 4], true)?,
+                heat: None,
+            })
+        })??;
+        self.bufs = Some(bufs);
+        Ok(())
+    }
+
+    fn data_term(&mut self, vars: Range<usize>, chunk_first_frame: usize, heat: &[f32], frame_stride: usize) -> Result<()> {
+        let frames = heat.len() / frame_stride.max(1);
+        let per_upload = ((self.limits.max_heat_bytes / (frame_stride as u64 * 4).max(1)) as usize).max(1);
+        if per_upload == 0 || frame_stride as u64 * 4 > self.limits.max_heat_bytes {
+            return Err(Error::Gpu(format!("one frame of heat maps ({} MiB) exceeds the adapter's binding limit", (frame_stride * 4) >> 20)));
+        }
+        let mut f0 = 0;
+        while f0 < frames {
+            let f1 = (f0 + per_upload).min(frames);
+            let (a, b) = (self.graph.frame_vars[chunk_first_frame + f0], self.graph.frame_vars[chunk_first_frame + f1]);
+            let sub = a.max(vars.start)..b.min(vars.end);
+            if !sub.is_empty() {
+                self.flush()?;
+                let data = &heat[f0 * frame_stride..f1 * frame_stride];
+                let buf = storage(&self.gpu, "heat-map", bytemuck::cast_slice(data), false)?;
+                self.bufs.as_mut().unwrap().heat = Some(buf);
+                let m = self.graph.m;
+                let step = (self.limits.max_workgroups as usize * WG as usize / m).max(1);
+                let mut s = sub.start;
+                while s < sub.end {
+                    let n = step.min(sub.end - s);
+                    let p = DataParams {
+                        var_start: s as u32,
+                        var_count: n as u32,
+                        m: m as u32,
+                        joints: crate::body::NUM_JOINTS as u32,
+                        chunk_first_frame: (chunk_first_frame + f0) as u32,
+                        frame_stride: frame_stride as u32,
+                        floor: self.params.data_floor,
+                        cameras: self.n_cameras,
+                    };
+                    self.record(Stage::DataTerm, bytemuck::bytes_of(&p), (((n * m) as u32).div_ceil(WG), 1));
+                    s += n;
+                }
+                self.flush()?;
+            }
+            f0 = f1;
+        }
+        Ok(())
+    }
+
+    fn reset_messages(&mut self) -> Result<()> {
+        self.flush()?;
+        let v = -(self.graph.m as f32).ln();
+        let n = self.graph.num_slots() * self.graph.m;
+        if n > 0 {
+            let data = vec![v; n];
+            self.gpu.queue.write_buffer(&self.bufs()?.messages, 0, bytemuck::cast_slice(&data));
+        }
+        Ok(())
+    }
+
+    fn beliefs(&mut self, vars: Range<usize>) -> Result<()> {
+        let p = super::cpu::var_params(&self.graph, 0..0, 0.0);
+        self.record_per_var(Stage::Belief, vars, p);
+        Ok(())
+    }
+
+    fn temporal(&mut self, factors: Range<usize>) -> Result<()> {
+        let p = super::cpu::temporal_params(&self.graph, &self.params, 0..0);
+        self.record_per_item(Stage::Temporal, factors, p);
+        Ok(())
+    }
+
+    fn collision(&mut self, factors: Range<usize>) -> Result<()> {
+        let p = super::cpu::collision_params(&self.graph, &self.params, 0..0);
+        self.record_per_item(Stage::Collision, factors, p);
+        Ok(())
+    }
+
+    fn argmax(&mut self) -> Result<(Vec<u32>, Vec<f32>)> {
+        let n = self.graph.num_vars;
+        let p = super::cpu::var_params(&self.graph, 0..0, super::cpu::CONFIDENCE_RADIUS_M);
+        self.record_per_var(Stage::Argmax, 0..n, p);
+        let chosen: Vec<u32> = self.read_f32(|b| &b.chosen, n)?.into_iter().map(f32::to_bits).collect();
+        let conf = self.read_f32(|b| &b.confidence, n)?;
+        Ok((chosen, conf))
+    }
+
+    fn read_beliefs(&mut self) -> Result<Vec<f32>> {
+        self.read_f32(|b| &b.beliefs, self.graph.num_vars * self.graph.m)
+    }
+    fn read_unary(&mut self) -> Result<Vec<f32>> {
+        self.read_f32(|b| &b.unary, self.graph.num_vars * self.graph.m)
+    }
+    fn read_messages(&mut self) -> Result<Vec<f32>> {
+        self.read_f32(|b| &b.messages, self.graph.num_slots() * self.graph.m)
+    }
+    fn finish(&mut self) -> Result<()> {
+        self.flush()?;
+        self.gpu.wait()
+    }
+}

@@ -1,0 +1,94 @@
+// Messages of the pairwise left/right collision factors, log f = -softplus(k (c - d))
+// (CPU twin: src/bp/cpu/collision.rs). One workgroup per factor, same phases as temporal.wgsl.
+
+@group(0) @binding(0) var<uniform> params: BpParams;
+@group(0) @binding(1) var<storage, read> factors: array<u32>;
+@group(0) @binding(2) var<storage, read> positions: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read> beliefs: array<f32>;
+@group(0) @binding(4) var<storage, read_write> messages: array<f32>;
+
+var<workgroup> px: array<f32, 256>;
+var<workgroup> py: array<f32, 256>;
+var<workgroup> pz: array<f32, 256>;
+var<workgroup> mu: array<f32, 256>;
+var<workgroup> raw: array<f32, 256>;
+var<workgroup> z: array<f32, 2>;
+
+// x(b) for target role r (0: right, 1: left), state a.
+fn term(r: u32, a: u32, b: u32, m: u32) -> f32 {
+    var right: u32; var left: u32;
+    if (r == 0u) { right = a; left = m + b; } else { right = b; left = m + a; }
+    let dx = px[right] - px[left];
+    let dy = py[right] - py[left];
+    let dz = pz[right] - pz[left];
+    let d = sqrt(dx * dx + dy * dy + dz * dz);
+    let o = (1u - r) * m + b;
+    return -softplus(params.coef * (params.centre - d)) + mu[o];
+}
+
+fn entry(r: u32, a: u32, m: u32) -> f32 {
+    var mx = -3.0e38;
+    for (var b = 0u; b < m; b++) { mx = max(mx, term(r, a, b, m)); }
+    var a0 = 0.0; var a1 = 0.0; var a2 = 0.0; var a3 = 0.0;
+    var a4 = 0.0; var a5 = 0.0; var a6 = 0.0; var a7 = 0.0;
+    for (var b = 0u; b < m; b += 8u) {
+        a0 += fast_exp(term(r, a, b, m) - mx);
+        a1 += fast_exp(term(r, a, b + 1u, m) - mx);
+        a2 += fast_exp(term(r, a, b + 2u, m) - mx);
+        a3 += fast_exp(term(r, a, b + 3u, m) - mx);
+        a4 += fast_exp(term(r, a, b + 4u, m) - mx);
+        a5 += fast_exp(term(r, a, b + 5u, m) - mx);
+        a6 += fast_exp(term(r, a, b + 6u, m) - mx);
+        a7 += fast_exp(term(r, a, b + 7u, m) - mx);
+    }
+    return mx + fast_ln(lanes(a0, a1, a2, a3, a4, a5, a6, a7));
+}
+
+fn lse(base: u32, m: u32) -> f32 {
+    var mx = -3.0e38;
+    for (var k = 0u; k < m; k++) { mx = max(mx, raw[base + k]); }
+    var s = 0.0;
+    for (var k = 0u; k < m; k++) { s += fast_exp(raw[base + k] - mx); }
+    return mx + fast_ln(s);
+}
+
+@compute @workgroup_size(64)
+fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let f = params.start + wid.x;
+    let m = params.m;
+    let slot0 = params.slot_base + 2u * f;
+    for (var i = lid; i < 2u * m; i += WG) {
+        let r = i / m;
+        let k = i % m;
+        let v = factors[2u * f + r];
+        let p = positions[v * m + k];
+        px[i] = p.x;
+        py[i] = p.y;
+        pz[i] = p.z;
+        mu[i] = beliefs[v * m + k] - messages[(slot0 + r) * m + k];
+    }
+    workgroupBarrier();
+    for (var i = lid; i < 2u * m; i += WG) {
+        raw[i] = entry(i / m, i % m, m);
+    }
+    workgroupBarrier();
+    if (lid < 2u) { z[lid] = lse(lid * m, m); }
+    workgroupBarrier();
+    let damping = params.damping;
+    if (damping == 0.0) {
+        for (var i = lid; i < 2u * m; i += WG) {
+            messages[(slot0 + i / m) * m + i % m] = raw[i] - z[i / m];
+        }
+        return;
+    }
+    for (var i = lid; i < 2u * m; i += WG) {
+        let old = messages[(slot0 + i / m) * m + i % m];
+        raw[i] = (1.0 - damping) * (raw[i] - z[i / m]) + damping * old;
+    }
+    workgroupBarrier();
+    if (lid < 2u) { z[lid] = lse(lid * m, m); }
+    workgroupBarrier();
+    for (var i = lid; i < 2u * m; i += WG) {
+        messages[(slot0 + i / m) * m + i % m] = raw[i] - z[i / m];
+    }
+}

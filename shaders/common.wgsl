@@ -1,0 +1,60 @@
+// Shared by every posefuse kernel (prepended to each shader's source): exp and ln from + - *
+// and bit operations, operation for operation the same as src/fastmath.rs, and the uniform of
+// the BP dispatches (src/bp/types.rs: BpParams).
+
+struct BpParams {
+    start: u32,
+    count: u32,
+    m: u32,
+    power: u32,
+    coef: f32,
+    centre: f32,
+    slot_base: u32,
+    radius2: f32,
+    damping: f32,
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
+}
+
+const EXP_MIN_ARG: f32 = -87.0;
+const MAX_M: u32 = 128u;
+const WG: u32 = 64u;
+
+fn fast_exp(x: f32) -> f32 {
+    let xc = min(max(x, EXP_MIN_ARG), 88.0);
+    let n = floor(xc * bitcast<f32>(0x3fb8aa3bu) + 0.5);
+    let r = (xc - n * bitcast<f32>(0x3f317200u)) - n * bitcast<f32>(0x35bfbe8eu);
+    let c3 = bitcast<f32>(0x3e2aaaabu);
+    let c4 = bitcast<f32>(0x3d2aaaabu);
+    let c5 = bitcast<f32>(0x3c088889u);
+    let c6 = bitcast<f32>(0x3ab60b61u);
+    let c7 = bitcast<f32>(0x39500d01u);
+    let p = 1.0 + r * (1.0 + r * (0.5 + r * (c3 + r * (c4 + r * (c5 + r * (c6 + r * c7))))));
+    let scale = bitcast<f32>(u32(i32(n) + 127) << 23u);
+    return select(0.0, p * scale, x >= EXP_MIN_ARG);
+}
+
+fn fast_ln(x: f32) -> f32 {
+    let xc = max(x, bitcast<f32>(0x00800000u));
+    let bits = bitcast<u32>(xc);
+    var e = f32(i32(bits >> 23u) - 127);
+    var m = bitcast<f32>((bits & 0x007fffffu) | 0x3f800000u);
+    if (m > bitcast<f32>(0x3fb504f3u)) {
+        m = m * 0.5;
+        e = e + 1.0;
+    }
+    let s = (m - 1.0) / (m + 1.0);
+    let s2 = s * s;
+    let series = 2.0 * s * (1.0 + s2 * (bitcast<f32>(0x3eaaaaabu) + s2 * (bitcast<f32>(0x3e4ccccdu)
+        + s2 * (bitcast<f32>(0x3e124925u) + s2 * bitcast<f32>(0x3de38e39u)))));
+    return e * bitcast<f32>(0x3f317218u) + series;
+}
+
+fn softplus(x: f32) -> f32 {
+    return max(x, 0.0) + fast_ln(1.0 + fast_exp(-abs(x)));
+}
+
+fn lanes(a0: f32, a1: f32, a2: f32, a3: f32, a4: f32, a5: f32, a6: f32, a7: f32) -> f32 {
+    return ((a0 + a1) + (a2 + a3)) + ((a4 + a5) + (a6 + a7));
+}

@@ -1,0 +1,4 @@
+//! `shaders/temporal.wgsl` (CPU twin: `src/bp/cpu/temporal.rs`). Bindings, in order: params, factors, positions, beliefs, messages.
+//! The engine (`mod.rs`) records its dispatches and binds those buffers.
+
+pub const SOURCE: &str = include_str!("../../../shaders/temporal.wgsl");
