@@ -11,7 +11,7 @@ const M: usize = 8;
 fn engine_with(graph: &Graph, positions: &[[f32; 4]], unary: &[f32], params: &CrfParams) -> posefuse::bp::cpu::CpuEngine {
     let mut e = posefuse::bp::cpu::CpuEngine::new();
     e.prepare(&Problem { graph, positions, cameras: &[], maps: &[], pfs: &[], params }).unwrap();
-    e.set_unary(unary);
+    e.set_unary(unary).unwrap();
     e
 }
 

@@ -24,6 +24,8 @@ pub trait Engine {
     /// Data term of the variables `vars`, all of whose frames lie in the heat-map chunk that
     /// starts at `chunk_first_frame` (`frame_stride` floats per frame).
     fn data_term(&mut self, vars: Range<usize>, chunk_first_frame: usize, heat: &[f32], frame_stride: usize) -> Result<()>;
+    /// Set the data term directly (log potentials, [V * M]), for BP on given potentials.
+    fn set_unary(&mut self, unary: &[f32]) -> Result<()>;
     /// All messages to the uniform distribution.
     fn reset_messages(&mut self) -> Result<()>;
     /// beliefs = data term + incoming messages, normalised.

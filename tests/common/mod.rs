@@ -39,3 +39,18 @@ pub fn matched(scene: &Scene, poses: &[PoseFrame], actor: usize, frame: usize) -
         .expect("a pose at that frame");
     (p, g)
 }
+
+/// The GPU engine, or `None` (test skipped) when no adapter exists. With
+/// `POSEFUSE_REQUIRE_GPU=1` (as `.ci/run` sets) a missing adapter fails the test instead.
+pub fn gpu_engine() -> Option<posefuse::bp::gpu::GpuEngine> {
+    match posefuse::bp::gpu::GpuEngine::new() {
+        Ok(e) => Some(e),
+        Err(e) => {
+            if std::env::var("POSEFUSE_REQUIRE_GPU").is_ok_and(|v| v == "1") {
+                panic!("POSEFUSE_REQUIRE_GPU=1 but the GPU engine is not available: {e}");
+            }
+            eprintln!("skipping a GPU test: {e}");
+            None
+        }
+    }
+}

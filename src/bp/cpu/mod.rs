@@ -103,11 +103,6 @@ impl CpuEngine {
         CpuEngine::default()
     }
 
-    /// Replace the data term (log potentials, [V * M]): for BP on given potentials, as in
-    /// `shared/bench`'s instances and the kernel tests.
-    pub fn set_unary(&mut self, unary: &[f32]) {
-        self.unary.copy_from_slice(unary);
-    }
 }
 
 impl Engine for CpuEngine {
@@ -123,8 +118,9 @@ impl Engine for CpuEngine {
         self.maps = p.maps.to_vec();
         self.pfs = p.pfs.to_vec();
         let n = p.graph.num_vars * p.graph.m;
-        self.unary = vec![0.0; n];
-        self.beliefs = vec![0.0; n];
+        // NaN until written, as on the GPU: an element no stage wrote cannot pass a comparison.
+        self.unary = vec![f32::NAN; n];
+        self.beliefs = vec![f32::NAN; n];
         self.messages = vec![0.0; p.graph.num_slots() * p.graph.m];
         Ok(())
     }
@@ -141,6 +137,14 @@ impl Engine for CpuEngine {
             cameras: self.cameras.len() as u32,
         };
         data_term(&params, &self.cameras, &self.maps, &self.pfs, &self.positions, heat, &mut self.unary);
+        Ok(())
+    }
+
+    fn set_unary(&mut self, unary: &[f32]) -> Result<()> {
+        if unary.len() != self.unary.len() {
+            return Err(crate::Error::Config(format!("{} data-term values for {} variable states", unary.len(), self.unary.len())));
+        }
+        self.unary.copy_from_slice(unary);
         Ok(())
     }
 

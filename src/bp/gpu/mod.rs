@@ -279,7 +279,10 @@ impl Engine for GpuEngine {
         self.params = p.params.clone();
         self.n_cameras = p.cameras.len() as u32;
         let n = g.num_vars * g.m;
-        let zeros = vec![0u8; n * 4];
+        // Outputs start as NaN (argmax as u32::MAX): an element a kernel never wrote cannot pass.
+        let nans: Vec<u8> = bytemuck::cast_slice(&vec![f32::NAN; n]).to_vec();
+        let unset: Vec<u8> = bytemuck::cast_slice(&vec![u32::MAX; g.num_vars]).to_vec();
+        let nan_vars: Vec<u8> = bytemuck::cast_slice(&vec![f32::NAN; g.num_vars]).to_vec();
         let gpu = &self.gpu;
         let bufs = gpu.scoped("allocating GPU buffers", || -> Result<Buffers> {
             Ok(Buffers {
@@ -287,14 +290,14 @@ impl Engine for GpuEngine {
                 maps: storage(gpu, "heat-map layout", bytemuck::cast_slice(p.maps), false)?,
                 pfs: storage(gpu, "person-frame", bytemuck::cast_slice(p.pfs), false)?,
                 positions: storage(gpu, "hypothesis", bytemuck::cast_slice(p.positions), false)?,
-                unary: storage(gpu, "data-term", &zeros, true)?,
-                beliefs: storage(gpu, "belief", &zeros, true)?,
+                unary: storage(gpu, "data-term", &nans, true)?,
+                beliefs: storage(gpu, "belief", &nans, true)?,
                 messages: storage(gpu, "message", &vec![0u8; g.num_slots() * g.m * 4], true)?,
                 temporal: storage(gpu, "temporal-factor", bytemuck::cast_slice(&g.temporal), false)?,
                 collision: storage(gpu, "collision-factor", bytemuck::cast_slice(&g.collision), false)?,
                 incoming: storage(gpu, "incoming-slot", bytemuck::cast_slice(&g.incoming), false)?,
-                chosen: storage(gpu, "argmax", &vec![0u8; g.num_vars * 4], true)?,
-                confidence: storage(gpu, "confidence", &vec![0u8; g.num_vars * 4], true)?,
+                chosen: storage(gpu, "argmax", &unset, true)?,
+                confidence: storage(gpu, "confidence", &nan_vars, true)?,
                 heat: None,
             })
         })??;
@@ -340,6 +343,15 @@ impl Engine for GpuEngine {
             }
             f0 = f1;
         }
+        Ok(())
+    }
+
+    fn set_unary(&mut self, unary: &[f32]) -> Result<()> {
+        if unary.len() != self.graph.num_vars * self.graph.m {
+            return Err(Error::Config(format!("{} data-term values for {} variable states", unary.len(), self.graph.num_vars * self.graph.m)));
+        }
+        self.flush()?;
+        self.gpu.queue.write_buffer(&self.bufs()?.unary, 0, bytemuck::cast_slice(unary));
         Ok(())
     }
 

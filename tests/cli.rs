@@ -1,0 +1,84 @@
+//! The binary as a user runs it.
+
+use std::process::Command;
+
+fn posefuse(args: &[&str], envs: &[(&str, &str)]) -> std::process::Output {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_posefuse"));
+    c.args(args).env("NODEVICE_SELECT", "1");
+    for (k, v) in envs {
+        c.env(k, v);
+    }
+    c.output().unwrap()
+}
+
+fn tmp(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("posefuse-cli-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+const SMALL: &[&str] = &["--people", "2", "--cameras", "3", "--frames", "8", "--hypotheses", "16", "--backend", "cpu"];
+
+#[test]
+fn reconstruct_json_summary_has_the_documented_fields() {
+    let out = tmp("json").join("poses.json");
+    let mut args = vec!["reconstruct", "--json", "--out", out.to_str().unwrap()];
+    args.extend_from_slice(SMALL);
+    let o = posefuse(&args, &[]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    for key in ["frames", "people", "cameras", "backend", "mpjpe_m", "timings_s"] {
+        assert!(!v[key].is_null(), "missing {key}: {v}");
+    }
+    assert_eq!(v["frames"], 8);
+    assert!(v["pcp"]["mean_endpoint"].as_f64().unwrap() > 80.0);
+    assert!(v["pcp"]["strict"].as_f64().is_some());
+    assert!(v["timings_s"]["bp"].as_f64().is_some());
+    let poses = std::fs::read_to_string(&out).unwrap();
+    assert!(poses.contains("\"format\": \"posefuse.poses/1\"") && !poses.contains("backend") && !poses.contains("timings"));
+}
+
+#[test]
+fn synth_then_reconstruct_scene_equals_the_in_memory_scene() {
+    let dir = tmp("synth");
+    let o = posefuse(&["synth", "--out", dir.to_str().unwrap(), "--people", "2", "--cameras", "3", "--frames", "8"], &[]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (a, b) = (dir.join("a.json"), dir.join("b.json"));
+    let mut args = vec!["reconstruct", "--out", a.to_str().unwrap()];
+    args.extend_from_slice(SMALL);
+    assert!(posefuse(&args, &[]).status.success());
+    let o = posefuse(&["reconstruct", "--scene", dir.to_str().unwrap(), "--hypotheses", "16", "--backend", "cpu", "--out", b.to_str().unwrap()], &[]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+}
+
+#[test]
+fn gpu_without_an_adapter_fails_clearly_and_auto_falls_back() {
+    let out = tmp("noadapter").join("p.json");
+    let env = [("WGPU_ADAPTER_NAME", "no-such-adapter-anywhere")];
+    let mut args = vec!["reconstruct", "--out", out.to_str().unwrap()];
+    args.extend_from_slice(&SMALL[..8]);
+    let mut gpu = args.clone();
+    gpu.extend(["--backend", "gpu"]);
+    let o = posefuse(&gpu, &env);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("no GPU adapter") && err.contains("mesa-vulkan-drivers") && err.contains("--backend cpu"), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    let mut auto = args.clone();
+    auto.extend(["--backend", "auto"]);
+    let o = posefuse(&auto, &env);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("using the CPU engine"));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("backend cpu"));
+}
+
+#[test]
+fn bad_options_are_errors_not_panics() {
+    for bad in [&["reconstruct", "--hypotheses", "20"][..], &["reconstruct", "--frames-range", "50..70", "--frames", "10"], &["reconstruct", "--scene", "/nonexistent/dir"]] {
+        let o = posefuse(bad, &[]);
+        assert!(!o.status.success(), "{bad:?} should fail");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.starts_with("Error:") && !err.contains("panicked"), "{bad:?}: {err}");
+    }
+}

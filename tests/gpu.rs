@@ -1,0 +1,168 @@
+//! The GPU engine against its CPU twins: each kernel on seeded random inputs (sizes that are not
+//! multiples of the workgroup size, outputs starting as NaN), end to end on synthetic scenes for
+//! every schedule and factor combination, and through forced small chunks.
+
+mod common;
+
+use common::*;
+use posefuse::bp::Engine;
+use posefuse::bp::engine::Problem;
+use posefuse::bp::schedule;
+use posefuse::crf::{CrfParams, Factors, Graph, NO_SLOT, Schedule};
+use posefuse::rng::uniform;
+
+/// Largest difference of normalised distributions given as logs, compared as probabilities
+/// (a log-domain difference of a state with probability e^-80 says nothing). NaN never passes.
+fn max_prob_diff(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len());
+    a.iter().zip(b).map(|(x, y)| if x.is_nan() || y.is_nan() { f32::INFINITY } else { (x.exp() - y.exp()).abs() }).fold(0.0, f32::max)
+}
+
+fn max_diff(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len());
+    a.iter().zip(b).map(|(x, y)| if x.is_nan() || y.is_nan() { f32::INFINITY } else { (x - y).abs() }).fold(0.0, f32::max)
+}
+
+/// A random graph: `n` variables, temporal triples and collision pairs over them.
+fn random_graph(n: usize, m: usize, seed: u64) -> Graph {
+    let u = |k: u64, w: u64| (uniform(seed, &[k, w]) * n as f64) as u32;
+    let mut incoming = vec![[NO_SLOT; 4]; n];
+    fn free(incoming: &mut [[u32; 4]], v: u32, slot: usize) -> bool {
+        match incoming[v as usize].iter_mut().find(|s| **s == NO_SLOT) {
+            Some(s) => {
+                *s = slot as u32;
+                true
+            }
+            None => false,
+        }
+    }
+    let mut temporal = Vec::new();
+    for k in 0..(n as u64 * 2) {
+        let t = [u(k, 0), u(k, 1), u(k, 2)];
+        if t[0] == t[1] || t[1] == t[2] || t[0] == t[2] || temporal.len() >= 70 {
+            continue;
+        }
+        let f = temporal.len();
+        if (0..3).all(|r| incoming[t[r] as usize].iter().filter(|s| **s == NO_SLOT).count() >= 2) {
+            for (r, &v) in t.iter().enumerate() {
+                assert!(free(&mut incoming, v, 3 * f + r));
+            }
+            temporal.push(t);
+        }
+    }
+    let base = 3 * temporal.len();
+    let mut collision = Vec::new();
+    for k in 0..n as u64 {
+        let p = [u(k, 7), u(k, 8)];
+        if p[0] != p[1] && (0..2).all(|r| incoming[p[r] as usize].contains(&NO_SLOT)) && collision.len() < 29 {
+            let g = collision.len();
+            assert!(free(&mut incoming, p[0], base + 2 * g));
+            assert!(free(&mut incoming, p[1], base + 2 * g + 1));
+            collision.push(p);
+        }
+    }
+    Graph { m, num_vars: n, temporal_groups: vec![], temporal, collision, incoming, frame_vars: vec![0, n] }
+}
+
+#[test]
+fn each_kernel_matches_its_cpu_twin_on_random_inputs() {
+    let Some(mut gpu) = gpu_engine() else { return };
+    for (seed, m, n) in [(1u64, 16usize, 67usize), (2, 24, 45)] {
+        let graph = random_graph(n, m, seed);
+        assert!(graph.temporal.len() % 64 != 0 && !graph.collision.is_empty());
+        let positions: Vec<[f32; 4]> = (0..n * m).map(|i| std::array::from_fn(|k| if k < 3 { 0.3 * uniform(seed, &[i as u64, k as u64, 5]) as f32 } else { 0.0 })).collect();
+        let unary: Vec<f32> = (0..n * m).map(|i| -6.0 * uniform(seed, &[i as u64, 9]) as f32).collect();
+        for (power, damping) in [(2u32, 0.0f32), (1, 0.5)] {
+            let params = CrfParams { temporal_power: power, damping, ..Default::default() };
+            let problem = Problem { graph: &graph, positions: &positions, cameras: &[], maps: &[], pfs: &[], params: &params };
+            let mut cpu = posefuse::bp::cpu::CpuEngine::new();
+            for e in [&mut cpu as &mut dyn Engine, &mut gpu] {
+                e.prepare(&problem).unwrap();
+                e.set_unary(&unary).unwrap();
+                e.reset_messages().unwrap();
+            }
+            let compare = |what: &str, a: &mut dyn Engine, b: &mut dyn Engine| {
+                let d = max_prob_diff(&a.read_beliefs().unwrap(), &b.read_beliefs().unwrap());
+                let dm = max_prob_diff(&a.read_messages().unwrap(), &b.read_messages().unwrap());
+                assert!(d <= 1e-5 && dm <= 1e-5, "{what} (seed {seed}, M {m}, power {power}): beliefs differ by {d}, messages by {dm}");
+            };
+            let (c, g): (&mut dyn Engine, &mut dyn Engine) = (&mut cpu, &mut gpu);
+            c.beliefs(0..n).unwrap();
+            g.beliefs(0..n).unwrap();
+            compare("belief", c, g);
+            for it in 0..2 {
+                c.temporal(0..graph.temporal.len()).unwrap();
+                g.temporal(0..graph.temporal.len()).unwrap();
+                compare(&format!("temporal, iteration {it}"), c, g);
+                c.collision(0..graph.collision.len()).unwrap();
+                g.collision(0..graph.collision.len()).unwrap();
+                compare(&format!("collision, iteration {it}"), c, g);
+                // Beliefs of a range that does not start at 0 or end on a workgroup boundary.
+                c.beliefs(3..n).unwrap();
+                g.beliefs(3..n).unwrap();
+                compare(&format!("belief, iteration {it}"), c, g);
+            }
+            let (ca, cc) = c.argmax().unwrap();
+            let (ga, gc) = g.argmax().unwrap();
+            assert_eq!(ca, ga, "argmax");
+            assert!(max_diff(&cc, &gc) <= 1e-5, "confidence");
+        }
+    }
+}
+
+#[test]
+fn data_term_matches_its_cpu_twin() {
+    let Some(mut gpu) = gpu_engine() else { return };
+    let scene = small_scene(5, 21);
+    let mut cfg = config(Factors::All, 24);
+    cfg.hypotheses.seed = 4;
+    let pfs = posefuse::associate::associate(&scene, &cfg.association);
+    let positions = posefuse::hypotheses::generate(&scene, &pfs, &cfg.hypotheses);
+    let graph = Graph::build(&pfs, scene.frames(), 24, Factors::All);
+    assert!(graph.num_vars * 24 % 64 != 0 || graph.num_vars % 64 != 0);
+    let cams: Vec<_> = scene.cameras.iter().map(|c| c.gpu()).collect();
+    let (maps, infos) = posefuse::pipeline::engine_inputs(&scene, &pfs).unwrap();
+    let problem = Problem { graph: &graph, positions: &positions, cameras: &cams, maps: &maps, pfs: &infos, params: &cfg.crf };
+    let mut cpu = posefuse::bp::cpu::CpuEngine::new();
+    cpu.prepare(&problem).unwrap();
+    gpu.prepare(&problem).unwrap();
+    schedule::data_term(&mut cpu, &graph, &scene.heatmaps, 2).unwrap();
+    schedule::data_term(&mut gpu, &graph, &scene.heatmaps, 2).unwrap();
+    let (a, b) = (cpu.read_unary().unwrap(), gpu.read_unary().unwrap());
+    assert!(a.iter().all(|x| x.is_finite()));
+    let d = max_diff(&a, &b);
+    assert!(d <= 1e-5, "data term differs by {d}");
+}
+
+#[test]
+fn gpu_and_cpu_choose_the_same_hypotheses_end_to_end() {
+    let Some(mut gpu) = gpu_engine() else { return };
+    for seed in [1u64, 2, 3] {
+        let scene = small_scene(8, seed);
+        for schedule in [Schedule::Parallel, Schedule::Sweep, Schedule::Flooding] {
+            for factors in [Factors::Data, Factors::Temporal, Factors::Collision, Factors::All] {
+                let mut cfg = config(factors, 16);
+                cfg.crf.schedule = schedule;
+                let c = run_cpu(&scene, &cfg);
+                let g = posefuse::reconstruct(&scene, &cfg, &mut gpu).unwrap();
+                assert_eq!(c.chosen, g.chosen, "seed {seed}, {schedule:?}, {factors:?}");
+                assert_eq!(posefuse::io::poses_json::to_string(&c.poses, &cfg), posefuse::io::poses_json::to_string(&g.poses, &cfg));
+            }
+        }
+    }
+}
+
+#[test]
+fn small_chunks_give_the_same_result_as_one_chunk() {
+    let Some(gpu) = gpu_engine() else { return };
+    let scene = small_scene(9, 11);
+    let mut cfg = config(Factors::All, 16);
+    let whole = posefuse::reconstruct(&scene, &cfg, &mut gpu_engine().unwrap()).unwrap();
+    // 3 workgroups per dispatch, two frames of heat maps per upload, 3-frame data-term chunks.
+    let frame_bytes = (scene.heatmaps.frame_stride() * 4) as u64;
+    let mut small = gpu.with_limits(3, 2 * frame_bytes);
+    cfg.chunk_frames = 3;
+    let chunked = posefuse::reconstruct(&scene, &cfg, &mut small).unwrap();
+    assert_eq!(whole.chosen, chunked.chosen);
+    assert_eq!(whole.poses, chunked.poses);
+}
