@@ -25,12 +25,10 @@ fn fast_exp(x: f32) -> f32 {
     let xc = min(max(x, EXP_MIN_ARG), 88.0);
     let n = floor(xc * bitcast<f32>(0x3fb8aa3bu) + 0.5);
     let r = (xc - n * bitcast<f32>(0x3f317200u)) - n * bitcast<f32>(0x35bfbe8eu);
-    let c3 = bitcast<f32>(0x3e2aaaabu);
-    let c4 = bitcast<f32>(0x3d2aaaabu);
-    let c5 = bitcast<f32>(0x3c088889u);
-    let c6 = bitcast<f32>(0x3ab60b61u);
-    let c7 = bitcast<f32>(0x39500d01u);
-    let p = 1.0 + r * (1.0 + r * (0.5 + r * (c3 + r * (c4 + r * (c5 + r * (c6 + r * c7))))));
+    let r2 = r * r;
+    let p = (bitcast<f32>(0x3f800001u) + bitcast<f32>(0x3f7ffffbu) * r)
+        + r2 * ((bitcast<f32>(0x3efffe8du) + bitcast<f32>(0x3e2aad0cu) * r)
+        + r2 * (bitcast<f32>(0x3d2baf77u) + bitcast<f32>(0x3c07f2deu) * r));
     let scale = bitcast<f32>(u32(i32(n) + 127) << 23u);
     return select(0.0, p * scale, x >= EXP_MIN_ARG);
 }

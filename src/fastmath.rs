@@ -12,25 +12,30 @@ const LN2_HI: f32 = f32::from_bits(0x3f31_7200);
 const LN2_LO: f32 = f32::from_bits(0x35bf_be8e);
 const LN2: f32 = f32::from_bits(0x3f31_7218);
 const SQRT2: f32 = f32::from_bits(0x3fb5_04f3);
-const C3: f32 = f32::from_bits(0x3e2a_aaab);
-const C4: f32 = f32::from_bits(0x3d2a_aaab);
-const C5: f32 = f32::from_bits(0x3c08_8889);
-const C6: f32 = f32::from_bits(0x3ab6_0b61);
-const C7: f32 = f32::from_bits(0x3950_0d01);
+// Near-minimax degree-5 polynomial for e^r on [-ln2/2, ln2/2] (relative error 1.35e-7),
+// fitted by iteratively reweighted least squares and rounded to f32.
+const E0: f32 = f32::from_bits(0x3f80_0001);
+const E1: f32 = f32::from_bits(0x3f7f_fffb);
+const E2: f32 = f32::from_bits(0x3eff_fe8d);
+const E3: f32 = f32::from_bits(0x3e2a_ad0c);
+const E4: f32 = f32::from_bits(0x3d2b_af77);
+const E5: f32 = f32::from_bits(0x3c07_f2de);
 const T3: f32 = f32::from_bits(0x3eaa_aaab);
 const T5: f32 = f32::from_bits(0x3e4c_cccd);
 const T7: f32 = f32::from_bits(0x3e12_4925);
 const T9: f32 = f32::from_bits(0x3de3_8e39);
 
-/// e^x, relative error below 2e-7 for x in [-87, 88]; 0 for x < -87 (and for NaN).
+/// e^x, relative error below 3e-7 for x in [-87, 88]; 0 for x < -87 (and for NaN).
 #[inline(always)]
 pub fn exp(x: f32) -> f32 {
     // max/min (not clamp) so that NaN becomes EXP_MIN_ARG here and 0 below.
     let xc = x.max(EXP_MIN_ARG).min(88.0);
     let n = (xc * LOG2E + 0.5).floor();
     let r = (xc - n * LN2_HI) - n * LN2_LO;
-    // Taylor series of e^r for |r| <= 0.347, Horner form (degree 7: truncation below 1e-8).
-    let p = 1.0 + r * (1.0 + r * (0.5 + r * (C3 + r * (C4 + r * (C5 + r * (C6 + r * C7))))));
+    // Estrin's scheme: a shorter dependency chain than Horner's, which is what bounds the
+    // speed of the BP kernels on a CPU.
+    let r2 = r * r;
+    let p = (E0 + E1 * r) + r2 * ((E2 + E3 * r) + r2 * (E4 + E5 * r));
     // SAFETY: n is an integer in [-126, 128], so the conversion is exact and in range. (A
     // saturating `as` would keep the loop from vectorising.)
     let ni: i32 = unsafe { n.to_int_unchecked() };

@@ -8,7 +8,7 @@
 
 use super::{MAX_M, lanes, write_message};
 use crate::bp::types::BpParams;
-use crate::fastmath::{exp, ln};
+use crate::fastmath::{EXP_MIN_ARG, exp, ln};
 use rayon::prelude::*;
 
 /// Positions of one factor's three variables, structure of arrays.
@@ -51,6 +51,19 @@ pub(super) fn lse_lanes(x: &mut [f32]) -> f32 {
         }
     }
     let mx = m8.iter().fold(f32::NEG_INFINITY, |a, &b| if b > a { b } else { a });
+    // A group of 8 whose exps are all exactly 0 (arguments below EXP_MIN_ARG) adds nothing:
+    // compacting it away changes no bit of the lane sums, and about a third of the groups are
+    // such on synthetic scenes (hypotheses far from the constant-velocity prediction).
+    let mut live = 0;
+    for ci in 0..x.len() / 8 {
+        let ch = &x[ci * 8..ci * 8 + 8];
+        let cmax = ch.iter().fold(f32::NEG_INFINITY, |a, &b| if b > a { b } else { a });
+        if cmax - mx >= EXP_MIN_ARG {
+            x.copy_within(ci * 8..ci * 8 + 8, live * 8);
+            live += 1;
+        }
+    }
+    let x = &mut x[..live * 8];
     for v in x.iter_mut() {
         *v = exp(*v - mx);
     }
