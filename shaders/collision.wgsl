@@ -13,6 +13,7 @@ var<workgroup> pz: array<f32, 256>;
 var<workgroup> mu: array<f32, 256>;
 var<workgroup> raw: array<f32, 256>;
 var<workgroup> z: array<f32, 2>;
+var<workgroup> top: array<f32, 2>;
 
 // x(b) for target role r (0: right, 1: left), state a.
 fn term(r: u32, a: u32, b: u32, m: u32) -> f32 {
@@ -61,11 +62,25 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
         let r = i / m;
         let k = i % m;
         let v = factors[2u * f + r];
+        // Relative to one hypothesis of the factor: small differences stay precise in f32.
+        let o = positions[factors[2u * f + 0u] * m];
         let p = positions[v * m + k];
-        px[i] = p.x;
-        py[i] = p.y;
-        pz[i] = p.z;
+        px[i] = p.x - o.x;
+        py[i] = p.y - o.y;
+        pz[i] = p.z - o.z;
         mu[i] = beliefs[v * m + k] - messages[(slot0 + r) * m + k];
+    }
+    workgroupBarrier();
+    // Shift each incoming message to a maximum of 0 (the output is normalised): small sums
+    // where f32 is precise.
+    if (lid < 2u) {
+        var t = -3.0e38;
+        for (var k = 0u; k < m; k++) { t = max(t, mu[lid * m + k]); }
+        top[lid] = t;
+    }
+    workgroupBarrier();
+    for (var i = lid; i < 2u * m; i += WG) {
+        mu[i] = mu[i] - top[i / m];
     }
     workgroupBarrier();
     for (var i = lid; i < 2u * m; i += WG) {

@@ -15,6 +15,7 @@ var<workgroup> pz: array<f32, 384>;
 var<workgroup> mu: array<f32, 384>;
 var<workgroup> raw: array<f32, 384>;
 var<workgroup> z: array<f32, 3>;
+var<workgroup> top: array<f32, 3>;
 
 fn log_factor(ex: f32, ey: f32, ez: f32) -> f32 {
     let r2 = ex * ex + ey * ey + ez * ez;
@@ -97,11 +98,25 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
         let r = i / m;
         let k = i % m;
         let v = factors[3u * f + r];
+        // Relative to one hypothesis of the factor: small differences stay precise in f32.
+        let o = positions[factors[3u * f + 1u] * m];
         let p = positions[v * m + k];
-        px[i] = p.x;
-        py[i] = p.y;
-        pz[i] = p.z;
+        px[i] = p.x - o.x;
+        py[i] = p.y - o.y;
+        pz[i] = p.z - o.z;
         mu[i] = beliefs[v * m + k] - messages[(slot0 + r) * m + k];
+    }
+    workgroupBarrier();
+    // Shift each incoming message to a maximum of 0 (the output is normalised): small sums
+    // where f32 is precise.
+    if (lid < 3u) {
+        var t = -3.0e38;
+        for (var k = 0u; k < m; k++) { t = max(t, mu[lid * m + k]); }
+        top[lid] = t;
+    }
+    workgroupBarrier();
+    for (var i = lid; i < 3u * m; i += WG) {
+        mu[i] = mu[i] - top[i / m];
     }
     workgroupBarrier();
     for (var i = lid; i < 3u * m; i += WG) {

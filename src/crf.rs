@@ -144,8 +144,14 @@ impl Graph {
         3 * self.temporal.len() + 2 * g + role
     }
 
+    /// The graph of the 14-joint body model.
     pub fn build(pfs: &[PersonFrame], frames: usize, m: usize, factors: Factors) -> Graph {
-        let j_n = NUM_JOINTS;
+        Graph::build_with(pfs, frames, m, factors, NUM_JOINTS, &LR_PAIRS)
+    }
+
+    /// The graph for `joints` joints per person-frame with collision factors on `pairs`.
+    pub fn build_with(pfs: &[PersonFrame], frames: usize, m: usize, factors: Factors, joints: usize, pairs: &[(usize, usize)]) -> Graph {
+        let j_n = joints;
         let num_vars = pfs.len() * j_n;
         let mut frame_vars = vec![0usize; frames + 1];
         for pf in pfs {
@@ -179,7 +185,7 @@ impl Graph {
         let mut collision = Vec::new();
         if factors.collision() {
             for i in 0..pfs.len() {
-                for &(r, l) in &LR_PAIRS {
+                for &(r, l) in pairs {
                     collision.push([(i * j_n + r) as u32, (i * j_n + l) as u32]);
                 }
             }

@@ -1,5 +1,6 @@
 //! Readers and writers, one file per format.
 
+pub mod bench_instance;
 pub mod poses_json;
 pub mod scene_dir;
 

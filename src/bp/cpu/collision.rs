@@ -19,12 +19,19 @@ fn factor(params: &BpParams, vars: [u32; 2], positions: &[[f32; 4]], beliefs: &[
     let m = params.m as usize;
     let mut pos = [[[0.0f32; 3]; MAX_M]; 2];
     let mut mu = [[0.0f32; MAX_M]; 2];
+    // Relative to the right joint's first hypothesis, as in temporal.rs.
+    let o = positions[vars[0] as usize * m];
     for r in 0..2 {
         let v = vars[r] as usize;
         for k in 0..m {
             let p = positions[v * m + k];
-            pos[r][k] = [p[0], p[1], p[2]];
+            pos[r][k] = [p[0] - o[0], p[1] - o[1], p[2] - o[2]];
             mu[r][k] = beliefs[v * m + k] - out[r * m + k];
+        }
+        // Shifted to a maximum of 0, as in temporal.rs.
+        let top = super::temporal::max_of(&mu[r][..m]);
+        for k in 0..m {
+            mu[r][k] -= top;
         }
     }
     let mut raw = [[0.0f32; MAX_M]; 2];

@@ -11,6 +11,11 @@ use crate::bp::types::BpParams;
 use crate::fastmath::{EXP_MIN_ARG, exp, ln};
 use rayon::prelude::*;
 
+/// Maximum in index order (the shaders' order; max is exact in any order anyway).
+pub(super) fn max_of(x: &[f32]) -> f32 {
+    x.iter().fold(-3.0e38f32, |a, &b| if b > a { b } else { a })
+}
+
 /// Positions of one factor's three variables, structure of arrays.
 struct Loaded {
     x: [[f32; MAX_M]; 3],
@@ -109,14 +114,24 @@ fn entry<const ROLE: usize, const P1: bool>(l: &Loaded, a: usize, m: usize, coef
 fn factor(params: &BpParams, vars: [u32; 3], positions: &[[f32; 4]], beliefs: &[f32], out: &mut [f32]) {
     let m = params.m as usize;
     let mut l = Loaded { x: [[0.0; MAX_M]; 3], y: [[0.0; MAX_M]; 3], z: [[0.0; MAX_M]; 3], mu: [[0.0; MAX_M]; 3] };
+    // Coordinates relative to the middle variable's first hypothesis: the residual is a small
+    // difference of points metres from the origin, and in f32 it would otherwise lose about
+    // 3e-7 m, 4e-4 nats of a -1250/m factor.
+    let o = positions[vars[1] as usize * m];
     for r in 0..3 {
         let v = vars[r] as usize;
         for k in 0..m {
             let p = positions[v * m + k];
-            l.x[r][k] = p[0];
-            l.y[r][k] = p[1];
-            l.z[r][k] = p[2];
+            l.x[r][k] = p[0] - o[0];
+            l.y[r][k] = p[1] - o[1];
+            l.z[r][k] = p[2] - o[2];
             l.mu[r][k] = beliefs[v * m + k] - out[r * m + k];
+        }
+        // Shift each incoming message to a maximum of 0: the output is normalised, so this
+        // changes nothing mathematically, and it keeps the sums small where f32 is precise.
+        let top = max_of(&l.mu[r][..m]);
+        for k in 0..m {
+            l.mu[r][k] -= top;
         }
     }
     let mut tmp = vec![0.0f32; m * m];
