@@ -47,6 +47,13 @@ impl HeatMaps {
         HeatMaps { first_frame, frames, joints, layouts, cam_offsets, frame_stride: acc, data: vec![0.0; acc * frames] }
     }
 
+    /// Layouts and frame range only, no data: for scenes whose maps are rendered on demand.
+    pub fn layout_only(first_frame: usize, frames: usize, joints: usize, layouts: Vec<MapLayout>) -> HeatMaps {
+        let mut h = HeatMaps::zeros(first_frame, 0, joints, layouts);
+        h.frames = frames;
+        h
+    }
+
     pub fn cameras(&self) -> usize {
         self.layouts.len()
     }

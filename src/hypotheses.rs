@@ -11,7 +11,7 @@
 use crate::body::NUM_JOINTS;
 use crate::associate::PersonFrame;
 use crate::camera::{Ray, triangulate};
-use crate::heatmap::{MapLayout, RegionPmf};
+use crate::heatmap::{HeatMaps, MapLayout, RegionPmf};
 use crate::rng;
 use crate::scene::Scene;
 use glam::{DVec2, DVec3};
@@ -58,10 +58,18 @@ fn region(scene: &Scene, f: usize, cam: usize, det: usize, margin: f32) -> [f32;
 
 /// Hypotheses for every variable: `[V * M]` points (x, y, z, 0) in metres.
 pub fn generate(scene: &Scene, pfs: &[PersonFrame], cfg: &HypConfig) -> Vec<[f32; 4]> {
+    let mut out = vec![[0.0f32; 4]; pfs.len() * NUM_JOINTS * cfg.m];
+    generate_into(scene, &scene.heat_chunk(0, scene.frames()), pfs, cfg, &mut out);
+    out
+}
+
+/// Hypotheses of `pfs`, all of whose frames lie in the heat-map chunk `heat`, into `out`.
+pub fn generate_into(scene: &Scene, heat: &HeatMaps, pfs: &[PersonFrame], cfg: &HypConfig, out: &mut [[f32; 4]]) {
     let m = cfg.m;
-    let mut out = vec![[0.0f32; 4]; pfs.len() * NUM_JOINTS * m];
+    let base = heat.first_frame - scene.first_frame();
     out.par_chunks_mut(NUM_JOINTS * m).zip(pfs.par_iter()).for_each(|(chunk, pf)| {
         let f = pf.frame;
+        let hf = f - base;
         let frame_abs = (scene.first_frame() + f) as u64;
         let regions: Vec<[f32; 4]> = pf.views.iter().map(|&(c, k)| region(scene, f, c, k, cfg.region_margin)).collect();
         // Where the person is, for the rare sample whose rays are parallel.
@@ -78,7 +86,7 @@ pub fn generate(scene: &Scene, pfs: &[PersonFrame], cfg: &HypConfig) -> Vec<[f32
                 .views
                 .iter()
                 .enumerate()
-                .map(|(vi, &(c, _))| (vi, RegionPmf::new(scene.heatmaps.map(f, c, j), scene.heatmaps.layouts[c], regions[vi])))
+                .map(|(vi, &(c, _))| (vi, RegionPmf::new(heat.map(hf, c, j), heat.layouts[c], regions[vi])))
                 .collect();
             ranked.sort_by(|a, b| {
                 let pa = a.1.as_ref().map_or(0.0, |p| p.peak);
@@ -100,7 +108,7 @@ pub fn generate(scene: &Scene, pfs: &[PersonFrame], cfg: &HypConfig) -> Vec<[f32
                                 let cam = pf.views[*vi].0;
                                 let key = |w: u64| [frame_abs, pf.person as u64, j as u64, s_idx as u64, attempt, cam as u64, w];
                                 let u = |w: u64| rng::uniform(cfg.seed, &key(w));
-                                let layout: MapLayout = scene.heatmaps.layouts[cam];
+                                let layout: MapLayout = heat.layouts[cam];
                                 let px = match pmf {
                                     Some(p) => p.sample(layout, u(0), u(1), u(2)),
                                     None => {
@@ -123,7 +131,6 @@ pub fn generate(scene: &Scene, pfs: &[PersonFrame], cfg: &HypConfig) -> Vec<[f32
             }
         }
     });
-    out
 }
 
 #[cfg(test)]

@@ -12,6 +12,9 @@ use crate::scene::Scene;
 use serde::{Deserialize, Serialize};
 use std::time::Instant;
 
+/// Frames of heat maps per chunk unless `Config::chunk_frames` says otherwise.
+pub const DEFAULT_CHUNK_FRAMES: usize = 64;
+
 /// Every option that shapes a reconstruction. Plain fields with defaults.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Config {
@@ -113,15 +116,42 @@ pub fn reconstruct(scene: &Scene, cfg: &Config, engine: &mut dyn Engine) -> Resu
     }
     let people = pfs.iter().map(|p| p.person).max().map_or(0, |p| p + 1);
 
-    let positions = hypotheses::generate(scene, &pfs, &cfg.hypotheses);
-    let graph = Graph::build(&pfs, scene.frames(), cfg.hypotheses.m, cfg.crf.factors);
+    // Heat maps a chunk of frames at a time (rendered from keypoints, or sliced), once for
+    // the hypotheses and once for the data term, so that memory follows the chunk.
+    let chunk = if cfg.chunk_frames == 0 { DEFAULT_CHUNK_FRAMES } else { cfg.chunk_frames };
+    let m = cfg.hypotheses.m;
+    let graph = Graph::build(&pfs, scene.frames(), m, cfg.crf.factors);
+    let chunks: Vec<(usize, usize)> = (0..scene.frames()).step_by(chunk).map(|f0| (f0, (f0 + chunk).min(scene.frames()))).collect();
+    let pf_range = |f0: usize, f1: usize| graph.frame_vars[f0] / NUM_JOINTS..graph.frame_vars[f1] / NUM_JOINTS;
+    let mut positions = vec![[0.0f32; 4]; pfs.len() * NUM_JOINTS * m];
+    let mut kept = None;
+    for &(f0, f1) in &chunks {
+        let r = pf_range(f0, f1);
+        if r.is_empty() {
+            continue;
+        }
+        let heat = scene.heat_chunk(f0, f1 - f0);
+        hypotheses::generate_into(scene, &heat, &pfs[r.clone()], &cfg.hypotheses, &mut positions[r.start * NUM_JOINTS * m..r.end * NUM_JOINTS * m]);
+        if chunks.len() == 1 {
+            kept = Some(heat);
+        }
+    }
     lap("hypotheses", &mut timings);
 
     let cameras: Vec<_> = scene.cameras.iter().map(|c| c.gpu()).collect();
     let (maps, infos) = engine_inputs(scene, &pfs)?;
     engine.prepare(&Problem { graph: &graph, positions: &positions, cameras: &cameras, maps: &maps, pfs: &infos, params: &cfg.crf })?;
-    let chunk = if cfg.chunk_frames == 0 { scene.frames() } else { cfg.chunk_frames };
-    schedule::data_term(engine, &graph, &scene.heatmaps, chunk)?;
+    for &(f0, f1) in &chunks {
+        let vars = graph.frame_vars[f0]..graph.frame_vars[f1];
+        if vars.is_empty() {
+            continue;
+        }
+        let heat = match kept.take() {
+            Some(h) => h,
+            None => scene.heat_chunk(f0, f1 - f0),
+        };
+        engine.data_term(vars, f0, &heat.data, heat.frame_stride())?;
+    }
     engine.finish()?;
     lap("data_term", &mut timings);
 
@@ -132,7 +162,6 @@ pub fn reconstruct(scene: &Scene, cfg: &Config, engine: &mut dyn Engine) -> Resu
     let (chosen, confidence) = engine.argmax()?;
     lap("argmax", &mut timings);
 
-    let m = cfg.hypotheses.m;
     let poses = pfs
         .iter()
         .enumerate()

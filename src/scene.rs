@@ -44,13 +44,24 @@ pub struct GtActor {
     pub joints_m: [[f64; 3]; NUM_JOINTS],
 }
 
+/// Keypoint evidence, rendered into heat maps on demand (a chunk of frames at a time), so that a
+/// long clip of keypoints never holds all its maps in memory. `peaks[frame][camera][joint]`
+/// lists every detected peak of that joint type (every person's) as (x px, y px, score).
+#[derive(Clone, Debug)]
+pub struct Peaks {
+    pub sigma_px: f32,
+    pub peaks: Vec<Vec<Vec<Vec<[f32; 3]>>>>,
+}
+
 #[derive(Clone, Debug)]
 pub struct Scene {
     pub name: String,
     pub cameras: Vec<Camera>,
     pub fps: f32,
     /// Heat maps of every frame; their `first_frame` and `frames` define the scene's frames.
+    /// When `peaks` is set, this holds only the layouts and the maps are rendered from it.
     pub heatmaps: HeatMaps,
+    pub peaks: Option<Peaks>,
     /// `detections[camera][frame - first_frame]`: the 2D people found there.
     pub detections: Vec<Vec<Vec<Detection2D>>>,
     pub gt: Option<GroundTruth>,
@@ -62,6 +73,22 @@ impl Scene {
     }
     pub fn frames(&self) -> usize {
         self.heatmaps.frames
+    }
+
+    /// Heat maps of frames [start, start + n) (relative to the first frame).
+    pub fn heat_chunk(&self, start: usize, n: usize) -> HeatMaps {
+        let Some(p) = &self.peaks else { return self.heatmaps.slice_frames(start, n) };
+        let mut h = HeatMaps::zeros(self.first_frame() + start, n, self.heatmaps.joints, self.heatmaps.layouts.clone());
+        for f in 0..n {
+            for (c, per_cam) in p.peaks[start + f].iter().enumerate() {
+                for (j, list) in per_cam.iter().enumerate() {
+                    for k in list {
+                        h.splat(f, c, j, [k[0], k[1]], k[2], p.sigma_px);
+                    }
+                }
+            }
+        }
+        h
     }
 
     /// Check the parts against each other; `source` names where the scene came from, for the
@@ -109,6 +136,27 @@ impl Scene {
                 }
             }
         }
+        if let Some(p) = &self.peaks {
+            if p.peaks.len() != self.frames() {
+                return bad(format!("keypoints for {} frames, expected {}", p.peaks.len(), self.frames()));
+            }
+            for (f, per_frame) in p.peaks.iter().enumerate() {
+                if per_frame.len() != self.cameras.len() {
+                    return bad(format!("frame {}: keypoints for {} cameras, the calibration has {}", self.first_frame() + f, per_frame.len(), self.cameras.len()));
+                }
+                for (c, per_cam) in per_frame.iter().enumerate() {
+                    for (j, list) in per_cam.iter().enumerate() {
+                        if let Some(k) = list.iter().find(|k| !k.iter().all(|v| v.is_finite()) || !(0.0..=1.0).contains(&k[2])) {
+                            return bad(format!(
+                                "frame {}, camera {c} ({}), joint {j}: keypoint {k:?} is not finite or its score is outside [0, 1]",
+                                self.first_frame() + f,
+                                self.cameras[c].name
+                            ));
+                        }
+                    }
+                }
+            }
+        }
         if let Some((f, c, j, v)) = self.heatmaps.find_invalid() {
             return bad(format!(
                 "frame {f}, camera {c} ({}), joint {} ({}): heat-map value {v} is not a finite number in [0, 1]",
@@ -134,7 +182,12 @@ impl Scene {
             name: self.name.clone(),
             cameras: self.cameras.clone(),
             fps: self.fps,
-            heatmaps: self.heatmaps.slice_frames(s, n),
+            heatmaps: if self.peaks.is_some() {
+                HeatMaps::layout_only(first, n, self.heatmaps.joints, self.heatmaps.layouts.clone())
+            } else {
+                self.heatmaps.slice_frames(s, n)
+            },
+            peaks: self.peaks.as_ref().map(|p| Peaks { sigma_px: p.sigma_px, peaks: p.peaks[s..s + n].to_vec() }),
             detections: self.detections.iter().map(|d| d[s..s + n].to_vec()).collect(),
             gt,
         })

@@ -301,6 +301,7 @@ pub fn generate(cfg: &SynthConfig) -> Scene {
         cameras,
         fps: cfg.fps,
         heatmaps: maps,
+        peaks: None,
         detections,
         gt: Some(gt),
     }

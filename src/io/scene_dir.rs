@@ -42,6 +42,9 @@ struct CameraDetections {
 }
 
 pub fn write(dir: &Path, scene: &Scene) -> Result<()> {
+    if scene.peaks.is_some() {
+        return Err(Error::Config("writing a keypoint scene as a scene folder is not supported (it would render every heat map)".into()));
+    }
     let file = SceneFile {
         format: FORMAT.into(),
         name: scene.name.clone(),
@@ -140,7 +143,7 @@ pub fn read(dir: &Path) -> Result<Scene> {
     }
     let gt_path = dir.join("gt.json");
     let gt: Option<GroundTruth> = if gt_path.exists() { Some(super::read_json(&gt_path)?) } else { None };
-    let scene = Scene { name: file.name, cameras: file.cameras, fps: file.fps, heatmaps: heat, detections, gt };
+    let scene = Scene { name: file.name, cameras: file.cameras, fps: file.fps, heatmaps: heat, peaks: None, detections, gt };
     scene.validate(&dir.display().to_string())?;
     Ok(scene)
 }
