@@ -152,6 +152,74 @@ pub fn evaluate(gt: &GroundTruth, poses: &[PoseFrame], frames: Option<(usize, us
     }
 }
 
+/// The poses with `offset[j]` added to joint j (for the head/neck conventions).
+pub fn with_offsets(poses: &[PoseFrame], offset: &[[f64; 3]; NUM_JOINTS]) -> Vec<PoseFrame> {
+    poses
+        .iter()
+        .map(|p| {
+            let mut q = p.clone();
+            for (j, o) in offset.iter().enumerate() {
+                for k in 0..3 {
+                    q.joints[j][k] += o[k] as f32;
+                }
+            }
+            q
+        })
+        .collect()
+}
+
+/// The paper's convention: bottom and top head raised by `dz` metres (10 cm in the paper).
+pub fn head_shift(dz: f64) -> [[f64; 3]; NUM_JOINTS] {
+    let mut o = [[0.0; 3]; NUM_JOINTS];
+    o[crate::body::NECK] = [0.0, 0.0, dz];
+    o[crate::body::HEAD_TOP] = [0.0, 0.0, dz];
+    o
+}
+
+/// The mean offset (ground truth - estimate) of `joints`, over the actor-frames of `frames`
+/// matched as in `evaluate`: a head/neck convention learned from data.
+pub fn learn_offsets(gt: &GroundTruth, poses: &[PoseFrame], frames: (usize, usize), joints: &[usize]) -> [[f64; 3]; NUM_JOINTS] {
+    let mut sum = [[0.0f64; 3]; NUM_JOINTS];
+    let mut n = 0usize;
+    for gf in gt.frames.iter().filter(|f| f.frame >= frames.0 && f.frame <= frames.1) {
+        let cands: Vec<&PoseFrame> = poses.iter().filter(|p| p.frame == gf.frame).collect();
+        for a in &gf.actors {
+            let g = a.joints_m.map(DVec3::from);
+            let best = cands.iter().min_by(|x, y| {
+                let e = |p: &PoseFrame| (0..NUM_JOINTS).map(|j| (DVec3::new(p.joints[j][0] as f64, p.joints[j][1] as f64, p.joints[j][2] as f64) - g[j]).length()).sum::<f64>();
+                e(x).total_cmp(&e(y))
+            });
+            let Some(p) = best else { continue };
+            n += 1;
+            for &j in joints {
+                for k in 0..3 {
+                    sum[j][k] += g[j][k] - p.joints[j][k] as f64;
+                }
+            }
+        }
+    }
+    let mut o = [[0.0; 3]; NUM_JOINTS];
+    if n > 0 {
+        for &j in joints {
+            o[j] = sum[j].map(|v| v / n as f64);
+        }
+    }
+    o
+}
+
+/// The paper's Table I layout, for one PCP variant.
+pub fn table(e: &Evaluation, strict: bool) -> String {
+    let mut s = format!("  {:<8}{:>8}{:>8}{:>10}{:>9}{:>8}{:>8}{:>8}\n", "", "Head", "Torso", "UpperArm", "Forearm", "Thigh", "Shin", "All");
+    for a in &e.actors {
+        let p = if strict { &a.strict } else { &a.mean_endpoint };
+        let g = p.groups();
+        s.push_str(&format!("  Actor{:<3}{:>8.2}{:>8.2}{:>10.2}{:>9.2}{:>8.2}{:>8.2}{:>8.2}   ({} frames)\n", a.id + 1, g[0], g[1], g[2], g[3], g[4], g[5], p.all, a.frames));
+    }
+    let (avg, w) = if strict { (e.strict_average, e.strict_weighted) } else { (e.mean_endpoint_average, e.mean_endpoint_weighted) };
+    s.push_str(&format!("  Average over actors {avg:.2}   (weighted by frames: {w:.2})\n"));
+    s
+}
+
 /// Group labels in Table I order.
 pub fn group_names() -> [&'static str; 6] {
     PartGroup::ALL.map(|g| g.name())

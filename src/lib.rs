@@ -3,12 +3,14 @@
 //! calibration + per-camera heat maps -> association -> M hypotheses per joint and frame ->
 //! CRF (data, temporal, collision) -> sum-product BP on the GPU or CPU -> 3D poses.
 
+pub mod assemble;
 pub mod associate;
 pub mod bench;
 pub mod body;
 pub mod bp;
 pub mod camera;
 pub mod crf;
+pub mod datasets;
 pub mod error;
 pub mod eval;
 pub mod fastmath;

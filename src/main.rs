@@ -23,6 +23,8 @@ enum Command {
     Info,
     /// Time the CPU and GPU engines per stage on one scene, or BP on a shared/bench instance.
     Bench(BenchArgs),
+    /// Reconstruct an evaluation dataset and score it (PCP, MPJPE) the way the paper does.
+    Eval(EvalArgs),
     /// Write a synthetic scene to a folder that `reconstruct --scene` reads.
     Synth {
         #[arg(long)]
@@ -146,6 +148,164 @@ struct ReconstructArgs {
     /// exists, else the CPU with a notice). WGPU_BACKEND and WGPU_ADAPTER_NAME pick the adapter.
     #[arg(long, value_enum, default_value_t = Backend::Auto)]
     backend: Backend,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum Dataset {
+    Shelf,
+}
+
+#[derive(Args)]
+struct EvalArgs {
+    dataset: Dataset,
+    /// The dataset folder (e.g. ../shared/datasets/shelf).
+    #[arg(long)]
+    data: PathBuf,
+    /// A calibration file to use instead of the dataset's own.
+    #[arg(long)]
+    calib: Option<PathBuf>,
+    /// Ground truth to score against (default: the dataset's).
+    #[arg(long)]
+    gt: Option<PathBuf>,
+    /// Score only frames A..B (inclusive); default: every frame the ground truth covers.
+    /// Reconstruction always runs over every frame of the detections.
+    #[arg(long, value_parser = parse_range)]
+    frames: Option<(usize, usize)>,
+    /// Also run the paper's Table II: data only, temporal + data, collision + data, all.
+    #[arg(long)]
+    ablation: bool,
+    /// Write the poses here.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    #[arg(long)]
+    json: bool,
+    #[arg(long, value_enum, default_value_t = Backend::Auto)]
+    backend: Backend,
+    #[command(flatten)]
+    method: MethodArgs,
+}
+
+/// Scores of one reconstruction under the head/neck conventions.
+struct Scored {
+    fixed: posefuse::eval::Evaluation,
+    learned: posefuse::eval::Evaluation,
+    raw: posefuse::eval::Evaluation,
+    learned_offsets: [[f64; 3]; 2],
+}
+
+fn score(gt: &posefuse::scene::GroundTruth, poses: &[posefuse::pipeline::PoseFrame], range: (usize, usize)) -> Scored {
+    use posefuse::eval::*;
+    let actors: &[usize] = &[0, 1, 2];
+    let fixed = evaluate(gt, &with_offsets(poses, &head_shift(0.10)), Some(range), Some(actors));
+    let raw = evaluate(gt, poses, Some(range), Some(actors));
+    // Learned head/neck offsets, two-fold: each half of the scored frames is adjusted with the
+    // offset learned on the other half, so no frame is scored with an offset fitted to it.
+    let mid = (range.0 + range.1) / 2;
+    let (a, b) = ((range.0, mid), (mid + 1, range.1));
+    let joints = [posefuse::body::NECK, posefuse::body::HEAD_TOP];
+    let (oa, ob) = (learn_offsets(gt, poses, b, &joints), learn_offsets(gt, poses, a, &joints));
+    let adjusted: Vec<_> = poses
+        .iter()
+        .map(|p| {
+            let o = if p.frame <= mid { &oa } else { &ob };
+            with_offsets(std::slice::from_ref(p), o).remove(0)
+        })
+        .collect();
+    let learned = evaluate(gt, &adjusted, Some(range), Some(actors));
+    let mean = |j: usize| std::array::from_fn(|k| (oa[j][k] + ob[j][k]) / 2.0);
+    Scored { fixed, learned, raw, learned_offsets: [mean(joints[0]), mean(joints[1])] }
+}
+
+fn eval_json(e: &posefuse::eval::Evaluation) -> serde_json::Value {
+    let per = |strict: bool| {
+        let actors: serde_json::Map<String, serde_json::Value> = e
+            .actors
+            .iter()
+            .map(|a| {
+                let p = if strict { &a.strict } else { &a.mean_endpoint };
+                (format!("{}", a.id + 1), serde_json::to_value(p).unwrap())
+            })
+            .collect();
+        let (avg, w) = if strict { (e.strict_average, e.strict_weighted) } else { (e.mean_endpoint_average, e.mean_endpoint_weighted) };
+        serde_json::json!({"average": avg, "weighted_average": w, "actors": actors})
+    };
+    serde_json::json!({"mean_endpoint": per(false), "strict": per(true), "mpjpe_m": e.mpjpe_m, "frames": e.frames})
+}
+
+fn eval_cmd(a: EvalArgs) -> Result<()> {
+    let scene = match a.dataset {
+        Dataset::Shelf => posefuse::datasets::shelf(&a.data, a.calib.as_deref(), a.gt.as_deref())?,
+    };
+    let gt = scene.gt.clone().ok_or_else(|| anyhow::anyhow!("{}: no ground truth found (use --gt FILE)", a.data.display()))?;
+    let (g0, g1) = (gt.frames.iter().map(|f| f.frame).min().unwrap_or(0), gt.frames.iter().map(|f| f.frame).max().unwrap_or(0));
+    let range = a.frames.unwrap_or((g0, g1));
+    let (s0, s1) = (scene.first_frame(), scene.first_frame() + scene.frames() - 1);
+    if range.0 > range.1 || range.0 < s0.max(g0) || range.1 > s1.min(g1) {
+        anyhow::bail!("--frames {}..{} is outside the data: detections cover {s0}..{s1}, the ground truth {g0}..{g1}", range.0, range.1);
+    }
+    let mut engine = engine(a.backend)?;
+    let cfg = a.method.config();
+    let rec = posefuse::reconstruct(&scene, &cfg, engine.as_mut())?;
+    if let Some(out) = &a.out {
+        posefuse::io::poses_json::write(out, &rec.poses, &cfg)?;
+    }
+    let s = score(&gt, &rec.poses, range);
+    let mut ablation = Vec::new();
+    if a.ablation {
+        for f in [Factors::Data, Factors::Temporal, Factors::Collision, Factors::All] {
+            let mut c = cfg.clone();
+            c.crf.factors = f;
+            let r = if f == cfg.crf.factors { rec.clone() } else { posefuse::reconstruct(&scene, &c, engine.as_mut())? };
+            ablation.push((f, score(&gt, &r.poses, range)));
+        }
+    }
+    if a.json {
+        let timings: serde_json::Map<String, serde_json::Value> = rec.timings.iter().map(|(n, s)| (n.to_string(), (*s).into())).collect();
+        let mut v = serde_json::json!({
+            "dataset": "shelf",
+            "frames_evaluated": [range.0, range.1],
+            "frames": s.fixed.frames,
+            "people": rec.people,
+            "backend": rec.backend,
+            "head_convention": "neck and top head raised 10 cm (the paper's)",
+            "pcp": eval_json(&s.fixed)["mean_endpoint"].clone(),
+            "mpjpe_m": s.fixed.mpjpe_m,
+            "learned_head_offset": {"offsets_m": {"bottom_head": s.learned_offsets[0], "top_head": s.learned_offsets[1]}, "scores": eval_json(&s.learned)},
+            "no_head_offset": eval_json(&s.raw),
+            "timings_s": timings,
+        });
+        v["pcp"] = serde_json::json!({"mean_endpoint": eval_json(&s.fixed)["mean_endpoint"], "strict": eval_json(&s.fixed)["strict"]});
+        if a.ablation {
+            v["ablation"] = ablation.iter().map(|(f, sc)| (format!("{f:?}").to_lowercase(), eval_json(&sc.fixed))).collect::<serde_json::Map<_, _>>().into();
+        }
+        println!("{v}");
+        return Ok(());
+    }
+    println!("posefuse eval shelf: frames {}..{} scored ({} frames; reconstruction over {s0}..{s1}), {} people found, backend {}", range.0, range.1, s.fixed.frames, rec.people, rec.backend);
+    println!("PCP, mean-endpoint (as mvpose and VoxelPose compute it); neck and top head raised 10 cm (the paper's convention):");
+    print!("{}", posefuse::eval::table(&s.fixed, false));
+    println!("PCP, strict (both endpoints within half the limb length); same convention:");
+    print!("{}", posefuse::eval::table(&s.fixed, true));
+    println!(
+        "With a head/neck offset learned two-fold on disjoint halves of the scored frames (bottom head {:+.3?} m, top head {:+.3?} m): mean-endpoint {:.2}, strict {:.2}",
+        s.learned_offsets[0], s.learned_offsets[1], s.learned.mean_endpoint_average, s.learned.strict_average
+    );
+    println!("With no head/neck offset: mean-endpoint {:.2}, strict {:.2}", s.raw.mean_endpoint_average, s.raw.strict_average);
+    println!("MPJPE {:.1} mm (10 cm convention)   paper (Shelf, Table I): 88.92 average", s.fixed.mpjpe_m * 1000.0);
+    let stages: Vec<String> = rec.timings.iter().map(|(n, t)| format!("{n} {t:.2}")).collect();
+    println!("seconds: {}", stages.join("   "));
+    if a.ablation {
+        println!("Table II (mean-endpoint PCP, all parts; 10 cm convention):");
+        println!("  {:<8}{:>9}{:>14}{:>14}{:>9}", "", "Data", "Temp + Data", "Col + Data", "All");
+        let ids: Vec<usize> = ablation[0].1.fixed.actors.iter().map(|x| x.id).collect();
+        for (i, id) in ids.iter().enumerate() {
+            let v: Vec<f64> = ablation.iter().map(|(_, sc)| sc.fixed.actors[i].mean_endpoint.all).collect();
+            println!("  Actor{:<3}{:>9.2}{:>14.2}{:>14.2}{:>9.2}", id + 1, v[0], v[1], v[2], v[3]);
+        }
+        let v: Vec<f64> = ablation.iter().map(|(_, sc)| sc.fixed.mean_endpoint_average).collect();
+        println!("  {:<8}{:>9.2}{:>14.2}{:>14.2}{:>9.2}", "Average", v[0], v[1], v[2], v[3]);
+    }
+    Ok(())
 }
 
 #[derive(Args)]
@@ -395,6 +555,7 @@ fn main() -> Result<()> {
         Command::Reconstruct(a) => reconstruct(a),
         Command::Info => info(),
         Command::Bench(a) => bench(a),
+        Command::Eval(a) => eval_cmd(a),
         Command::Synth { out, synth } => {
             let cfg = synth.config();
             cfg.check()?;

@@ -24,6 +24,10 @@ fn array(path: &Path, npz: &mut npyz::npz::NpzArchive<std::io::BufReader<std::fs
     if npy.shape() != shape {
         return Err(bad(format!("{name} has shape {:?}, expected {shape:?}", npy.shape())));
     }
+    // float32, or float64 (the f64 reference files) narrowed to f32.
+    if npy.dtype() == npyz::DType::Plain("<f8".parse().unwrap()) {
+        return Ok(npy.into_vec::<f64>().map_err(|e| bad(format!("{name}: {e}")))?.into_iter().map(|v| v as f32).collect());
+    }
     npy.into_vec::<f32>().map_err(|e| bad(format!("{name}: {e}")))
 }
 

@@ -1,8 +1,11 @@
 //! Readers and writers, one file per format.
 
 pub mod bench_instance;
+pub mod calibration;
 pub mod poses_json;
 pub mod scene_dir;
+pub mod voxelpose;
+pub mod body25_peaks;
 
 use crate::error::{Error, Result};
 use std::path::Path;

@@ -1,0 +1,83 @@
+//! The evaluation datasets in `shared/datasets`: Shelf (real OpenPose BODY_25 detections) and
+//! Campus (real rig and ground truth, simulated 2D evidence).
+
+use crate::assemble::{AssemblyConfig, BODY25_TO_14, assemble, to_detection, top_head};
+use crate::body::NUM_JOINTS;
+use crate::camera::Camera;
+use crate::error::{Error, Result};
+use crate::heatmap::{HeatMaps, MapLayout};
+use crate::io::{body25_peaks, voxelpose};
+use crate::scene::{GroundTruth, Peaks, Scene};
+use std::path::Path;
+
+/// Image pixels per heat-map cell, and the Gaussian radius of a rendered peak, for keypoint
+/// inputs of about 1000 px wide images.
+pub const KEYPOINT_MAP_SCALE: f32 = 4.0;
+pub const KEYPOINT_SIGMA_PX: f32 = 8.0;
+
+/// A scene from BODY_25 peaks and cameras: 2D people assembled from part affinities, heat maps
+/// rendered (on demand) from every peak of each joint type, and a top-of-head peak per person.
+pub fn body25_scene(name: &str, cameras: Vec<Camera>, peaks: &body25_peaks::Body25Peaks, source: &Path) -> Result<Scene> {
+    if peaks.views.len() != cameras.len() {
+        return Err(Error::input(source.display(), format!("detections for {} cameras, the calibration has {}", peaks.views.len(), cameras.len())));
+    }
+    let frames = peaks.views[0].len();
+    let cfg = AssemblyConfig::default();
+    let mut detections = vec![Vec::with_capacity(frames); cameras.len()];
+    let mut per_frame = Vec::with_capacity(frames);
+    for f in 0..frames {
+        let mut cams = Vec::with_capacity(cameras.len());
+        for (c, view) in peaks.views.iter().enumerate() {
+            let fr = &view[f];
+            let people = assemble(fr, &peaks.paf_pairs, &cfg);
+            let mut lists: Vec<Vec<[f32; 3]>> = BODY25_TO_14.iter().map(|&t| fr.joints[t].clone()).collect();
+            lists.push(people.iter().filter_map(|p| top_head(fr, p)).collect());
+            debug_assert_eq!(lists.len(), NUM_JOINTS);
+            detections[c].push(people.iter().map(|p| to_detection(fr, p)).collect());
+            cams.push(lists);
+        }
+        per_frame.push(cams);
+    }
+    let layouts = cameras.iter().map(|c| MapLayout::for_image(c.width, c.height, KEYPOINT_MAP_SCALE)).collect();
+    let scene = Scene {
+        name: name.to_string(),
+        cameras,
+        fps: 25.0,
+        heatmaps: HeatMaps::layout_only(peaks.first_frame, frames, NUM_JOINTS, layouts),
+        peaks: Some(Peaks { sigma_px: KEYPOINT_SIGMA_PX, peaks: per_frame }),
+        detections,
+        gt: None,
+    };
+    scene.validate(&source.display().to_string())?;
+    Ok(scene)
+}
+
+/// Shelf from `dir` (`calibration_shelf.json`, `shelf_detections_body25.json.gz`, and the
+/// ground truth `gt`, default `shelf_gt3d_dev.json`); `calib` replaces the calibration.
+pub fn shelf(dir: &Path, calib: Option<&Path>, gt: Option<&Path>) -> Result<Scene> {
+    let calib_path = calib.map(Path::to_path_buf).unwrap_or_else(|| dir.join("calibration_shelf.json"));
+    let cameras = crate::io::calibration::read(&calib_path, Some((1032, 776)))?;
+    let det_path = dir.join("shelf_detections_body25.json.gz");
+    let peaks = body25_peaks::read(&det_path)?;
+    let mut scene = body25_scene("Shelf", cameras, &peaks, &det_path)?;
+    let gt_path = gt.map(Path::to_path_buf).unwrap_or_else(|| dir.join("shelf_gt3d_dev.json"));
+    if gt_path.exists() || gt.is_some() {
+        let g: GroundTruth = crate::io::read_json(&gt_path)?;
+        check_gt(&g, &gt_path)?;
+        scene.gt = Some(g);
+    }
+    Ok(scene)
+}
+
+fn check_gt(g: &GroundTruth, path: &Path) -> Result<()> {
+    for f in &g.frames {
+        for a in &f.actors {
+            if a.joints_m.iter().flatten().any(|v| !v.is_finite()) {
+                return Err(Error::input(path.display(), format!("frame {}, actor {}: a joint is not finite", f.frame, a.id)));
+            }
+        }
+    }
+    Ok(())
+}
+
+pub use voxelpose::read as read_voxelpose;

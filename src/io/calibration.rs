@@ -1,0 +1,14 @@
+//! Calibration files, the format detected from the file: the VoxelPose JSON layout (Campus,
+//! Shelf; millimetres) for now.
+
+use crate::camera::Camera;
+use crate::error::{Error, Result};
+use std::path::Path;
+
+/// Read cameras from `path`; `image_size` is used where the format does not hold it.
+pub fn read(path: &Path, image_size: Option<(u32, u32)>) -> Result<Vec<Camera>> {
+    match path.extension().and_then(|e| e.to_str()) {
+        Some("json") => super::voxelpose::read(path, image_size),
+        _ => Err(Error::input(path.display(), "unknown calibration format (supported: VoxelPose .json)")),
+    }
+}
