@@ -81,3 +81,40 @@ fn check_gt(g: &GroundTruth, path: &Path) -> Result<()> {
 }
 
 pub use voxelpose::read as read_voxelpose;
+
+/// Campus's real rig and ground truth with simulated 2D evidence: no real Campus detections
+/// are available, so the synthetic detector model (`synth::simulate_detector`) is run on the
+/// ground-truth poses in Campus's cameras (360 x 288 px). Scores on it measure the method on a
+/// real rig and real motion, and are not comparable with published Campus numbers.
+pub fn campus_simulated(dir: &Path, calib: Option<&Path>, gt: Option<&Path>, seed: u64) -> Result<Scene> {
+    let calib_path = calib.map(Path::to_path_buf).unwrap_or_else(|| dir.join("calibration_campus.json"));
+    let cameras = crate::io::calibration::read(&calib_path, Some((360, 288)))?;
+    let gt_path = gt.map(Path::to_path_buf).unwrap_or_else(|| dir.join("campus_gt3d_eval.json"));
+    let g: GroundTruth = crate::io::read_json(&gt_path)?;
+    check_gt(&g, &gt_path)?;
+    let (first, last) = match (g.frames.iter().map(|f| f.frame).min(), g.frames.iter().map(|f| f.frame).max()) {
+        (Some(a), Some(b)) => (a, b),
+        _ => return Err(Error::input(gt_path.display(), "no frames")),
+    };
+    let n = last - first + 1;
+    let mut poses = vec![Vec::new(); n];
+    for f in &g.frames {
+        poses[f.frame - first] = f.actors.iter().map(|a| a.joints_m.map(glam::DVec3::from)).collect();
+    }
+    // Campus images are 360 px wide: noise and peak size scaled down from the 640 px default.
+    let cfg = crate::synth::SynthConfig { seed, noise_px: 2.0, peak_sigma_px: 4.0, map_scale: 2.0, ..Default::default() };
+    let keys: Vec<usize> = (first..=last).collect();
+    let (peaks, detections) = crate::synth::simulate_detector(&cameras, &poses, &keys, &cfg);
+    let layouts = cameras.iter().map(|c| MapLayout::for_image(c.width, c.height, cfg.map_scale)).collect();
+    let scene = Scene {
+        name: "Campus (real rig and ground truth, SIMULATED 2D evidence)".into(),
+        cameras,
+        fps: 25.0,
+        heatmaps: HeatMaps::layout_only(first, n, NUM_JOINTS, layouts),
+        peaks: Some(Peaks { sigma_px: cfg.peak_sigma_px, peaks }),
+        detections,
+        gt: Some(g),
+    };
+    scene.validate(&dir.display().to_string())?;
+    Ok(scene)
+}

@@ -220,6 +220,37 @@ pub fn table(e: &Evaluation, strict: bool) -> String {
     s
 }
 
+/// Scores of one reconstruction under the head/neck conventions, actors 1-3 (ids 0-2), on the
+/// frames `range` (inclusive); `fixed` raises neck and top head by `head_dz` metres.
+pub struct Scored {
+    pub fixed: Evaluation,
+    pub learned: Evaluation,
+    pub raw: Evaluation,
+    pub learned_offsets: [[f64; 3]; 2],
+}
+
+pub fn score(gt: &GroundTruth, poses: &[PoseFrame], range: (usize, usize), head_dz: f64) -> Scored {
+    let actors: &[usize] = &[0, 1, 2];
+    let fixed = evaluate(gt, &with_offsets(poses, &head_shift(head_dz)), Some(range), Some(actors));
+    let raw = evaluate(gt, poses, Some(range), Some(actors));
+    // Learned head/neck offsets, two-fold: each half of the scored frames is adjusted with the
+    // offset learned on the other half, so no frame is scored with an offset fitted to it.
+    let mid = (range.0 + range.1) / 2;
+    let (a, b) = ((range.0, mid), (mid + 1, range.1));
+    let joints = [crate::body::NECK, crate::body::HEAD_TOP];
+    let (oa, ob) = (learn_offsets(gt, poses, b, &joints), learn_offsets(gt, poses, a, &joints));
+    let adjusted: Vec<_> = poses
+        .iter()
+        .map(|p| {
+            let o = if p.frame <= mid { &oa } else { &ob };
+            with_offsets(std::slice::from_ref(p), o).remove(0)
+        })
+        .collect();
+    let learned = evaluate(gt, &adjusted, Some(range), Some(actors));
+    let mean = |j: usize| std::array::from_fn(|k| (oa[j][k] + ob[j][k]) / 2.0);
+    Scored { fixed, learned, raw, learned_offsets: [mean(joints[0]), mean(joints[1])] }
+}
+
 /// Group labels in Table I order.
 pub fn group_names() -> [&'static str; 6] {
     PartGroup::ALL.map(|g| g.name())

@@ -153,6 +153,7 @@ struct ReconstructArgs {
 #[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 enum Dataset {
     Shelf,
+    Campus,
 }
 
 #[derive(Args)]
@@ -171,6 +172,13 @@ struct EvalArgs {
     /// Reconstruction always runs over every frame of the detections.
     #[arg(long, value_parser = parse_range)]
     frames: Option<(usize, usize)>,
+    /// Campus only: simulate the 2D evidence with the synthetic detector model on Campus's
+    /// real rig and ground truth (required: no real Campus detections are available).
+    #[arg(long)]
+    simulate: bool,
+    /// Seed of the simulated evidence.
+    #[arg(long, default_value_t = 1)]
+    simulate_seed: u64,
     /// Also run the paper's Table II: data only, temporal + data, collision + data, all.
     #[arg(long)]
     ablation: bool,
@@ -183,37 +191,6 @@ struct EvalArgs {
     backend: Backend,
     #[command(flatten)]
     method: MethodArgs,
-}
-
-/// Scores of one reconstruction under the head/neck conventions.
-struct Scored {
-    fixed: posefuse::eval::Evaluation,
-    learned: posefuse::eval::Evaluation,
-    raw: posefuse::eval::Evaluation,
-    learned_offsets: [[f64; 3]; 2],
-}
-
-fn score(gt: &posefuse::scene::GroundTruth, poses: &[posefuse::pipeline::PoseFrame], range: (usize, usize)) -> Scored {
-    use posefuse::eval::*;
-    let actors: &[usize] = &[0, 1, 2];
-    let fixed = evaluate(gt, &with_offsets(poses, &head_shift(0.10)), Some(range), Some(actors));
-    let raw = evaluate(gt, poses, Some(range), Some(actors));
-    // Learned head/neck offsets, two-fold: each half of the scored frames is adjusted with the
-    // offset learned on the other half, so no frame is scored with an offset fitted to it.
-    let mid = (range.0 + range.1) / 2;
-    let (a, b) = ((range.0, mid), (mid + 1, range.1));
-    let joints = [posefuse::body::NECK, posefuse::body::HEAD_TOP];
-    let (oa, ob) = (learn_offsets(gt, poses, b, &joints), learn_offsets(gt, poses, a, &joints));
-    let adjusted: Vec<_> = poses
-        .iter()
-        .map(|p| {
-            let o = if p.frame <= mid { &oa } else { &ob };
-            with_offsets(std::slice::from_ref(p), o).remove(0)
-        })
-        .collect();
-    let learned = evaluate(gt, &adjusted, Some(range), Some(actors));
-    let mean = |j: usize| std::array::from_fn(|k| (oa[j][k] + ob[j][k]) / 2.0);
-    Scored { fixed, learned, raw, learned_offsets: [mean(joints[0]), mean(joints[1])] }
 }
 
 fn eval_json(e: &posefuse::eval::Evaluation) -> serde_json::Value {
@@ -235,7 +212,15 @@ fn eval_json(e: &posefuse::eval::Evaluation) -> serde_json::Value {
 fn eval_cmd(a: EvalArgs) -> Result<()> {
     let scene = match a.dataset {
         Dataset::Shelf => posefuse::datasets::shelf(&a.data, a.calib.as_deref(), a.gt.as_deref())?,
+        Dataset::Campus if !a.simulate => anyhow::bail!(
+            "no real 2D detections are available for Campus; --simulate runs its real rig and ground truth with simulated evidence"
+        ),
+        Dataset::Campus => posefuse::datasets::campus_simulated(&a.data, a.calib.as_deref(), a.gt.as_deref(), a.simulate_seed)?,
     };
+    let dataset = if a.dataset == Dataset::Shelf { "shelf" } else { "campus" };
+    let simulated = a.dataset == Dataset::Campus;
+    // Simulated evidence follows the ground truth's own joints: no head convention applies.
+    let head_dz = if simulated { 0.0 } else { 0.10 };
     let gt = scene.gt.clone().ok_or_else(|| anyhow::anyhow!("{}: no ground truth found (use --gt FILE)", a.data.display()))?;
     let (g0, g1) = (gt.frames.iter().map(|f| f.frame).min().unwrap_or(0), gt.frames.iter().map(|f| f.frame).max().unwrap_or(0));
     let range = a.frames.unwrap_or((g0, g1));
@@ -249,25 +234,26 @@ fn eval_cmd(a: EvalArgs) -> Result<()> {
     if let Some(out) = &a.out {
         posefuse::io::poses_json::write(out, &rec.poses, &cfg)?;
     }
-    let s = score(&gt, &rec.poses, range);
+    let s = posefuse::eval::score(&gt, &rec.poses, range, head_dz);
     let mut ablation = Vec::new();
     if a.ablation {
         for f in [Factors::Data, Factors::Temporal, Factors::Collision, Factors::All] {
             let mut c = cfg.clone();
             c.crf.factors = f;
             let r = if f == cfg.crf.factors { rec.clone() } else { posefuse::reconstruct(&scene, &c, engine.as_mut())? };
-            ablation.push((f, score(&gt, &r.poses, range)));
+            ablation.push((f, posefuse::eval::score(&gt, &r.poses, range, head_dz)));
         }
     }
     if a.json {
         let timings: serde_json::Map<String, serde_json::Value> = rec.timings.iter().map(|(n, s)| (n.to_string(), (*s).into())).collect();
         let mut v = serde_json::json!({
-            "dataset": "shelf",
+            "dataset": dataset,
+            "evidence": if simulated { "SIMULATED by the synthetic detector model: not comparable with published numbers" } else { "real OpenPose BODY_25 detections" },
             "frames_evaluated": [range.0, range.1],
             "frames": s.fixed.frames,
             "people": rec.people,
             "backend": rec.backend,
-            "head_convention": "neck and top head raised 10 cm (the paper's)",
+            "head_convention": if simulated { "none (simulated evidence)" } else { "neck and top head raised 10 cm (the paper's)" },
             "pcp": eval_json(&s.fixed)["mean_endpoint"].clone(),
             "mpjpe_m": s.fixed.mpjpe_m,
             "learned_head_offset": {"offsets_m": {"bottom_head": s.learned_offsets[0], "top_head": s.learned_offsets[1]}, "scores": eval_json(&s.learned)},
@@ -281,8 +267,12 @@ fn eval_cmd(a: EvalArgs) -> Result<()> {
         println!("{v}");
         return Ok(());
     }
-    println!("posefuse eval shelf: frames {}..{} scored ({} frames; reconstruction over {s0}..{s1}), {} people found, backend {}", range.0, range.1, s.fixed.frames, rec.people, rec.backend);
-    println!("PCP, mean-endpoint (as mvpose and VoxelPose compute it); neck and top head raised 10 cm (the paper's convention):");
+    if simulated {
+        println!("NOTE: the 2D evidence is SIMULATED (synthetic detector model on Campus's real cameras and ground truth); these numbers are not comparable with published Campus results.");
+    }
+    println!("posefuse eval {dataset}: frames {}..{} scored ({} frames; reconstruction over {s0}..{s1}), {} people found, backend {}", range.0, range.1, s.fixed.frames, rec.people, rec.backend);
+    let conv = if simulated { "no head offset (simulated evidence)" } else { "neck and top head raised 10 cm (the paper's convention)" };
+    println!("PCP, mean-endpoint (as mvpose and VoxelPose compute it); {conv}:");
     print!("{}", posefuse::eval::table(&s.fixed, false));
     println!("PCP, strict (both endpoints within half the limb length); same convention:");
     print!("{}", posefuse::eval::table(&s.fixed, true));
@@ -291,7 +281,7 @@ fn eval_cmd(a: EvalArgs) -> Result<()> {
         s.learned_offsets[0], s.learned_offsets[1], s.learned.mean_endpoint_average, s.learned.strict_average
     );
     println!("With no head/neck offset: mean-endpoint {:.2}, strict {:.2}", s.raw.mean_endpoint_average, s.raw.strict_average);
-    println!("MPJPE {:.1} mm (10 cm convention)   paper (Shelf, Table I): 88.92 average", s.fixed.mpjpe_m * 1000.0);
+    println!("MPJPE {:.1} mm   paper, Table I average: Shelf 88.92, Campus 85.15", s.fixed.mpjpe_m * 1000.0);
     let stages: Vec<String> = rec.timings.iter().map(|(n, t)| format!("{n} {t:.2}")).collect();
     println!("seconds: {}", stages.join("   "));
     if a.ablation {

@@ -7,7 +7,7 @@ use crate::body::*;
 use crate::camera::Camera;
 use crate::heatmap::{HeatMaps, MapLayout};
 use crate::rng::{self, Stream};
-use crate::scene::{Detection2D, GroundTruth, GtActor, GtFrame, Scene};
+use crate::scene::{Detection2D, GroundTruth, GtActor, GtFrame, Peaks, Scene};
 use glam::{DVec2, DVec3};
 use serde::{Deserialize, Serialize};
 
@@ -215,33 +215,29 @@ pub fn ring_cameras(n: usize, seed: u64, image: (u32, u32)) -> Vec<Camera> {
         .collect()
 }
 
-/// Generate a scene. Panics never; invalid sizes are clamped by `SynthConfig::check`.
-pub fn generate(cfg: &SynthConfig) -> Scene {
-    let seed = cfg.seed;
-    let walkers: Vec<Walker> = (0..cfg.people).map(|p| Walker::new(seed, p, cfg.people)).collect();
-    let cameras = ring_cameras(cfg.cameras, seed, cfg.image);
-    let layout = MapLayout::for_image(cfg.image.0, cfg.image.1, cfg.map_scale);
-    let mut maps = HeatMaps::zeros(0, cfg.frames, NUM_JOINTS, vec![layout; cfg.cameras]);
-    let mut detections = vec![vec![Vec::new(); cfg.frames]; cfg.cameras];
-    let mut gt = GroundTruth::default();
+/// Per-frame peaks `[frame][camera][joint]` and 2D people `[camera][frame]` of the detector model.
+pub type Simulated = (Vec<Vec<Vec<Vec<[f32; 3]>>>>, Vec<Vec<Vec<Detection2D>>>);
 
-    for f in 0..cfg.frames {
-        let t = f as f64 / cfg.fps as f64;
-        let poses: Vec<[DVec3; NUM_JOINTS]> = walkers.iter().map(|w| w.pose(t)).collect();
-        gt.frames.push(GtFrame {
-            frame: f,
-            actors: poses.iter().enumerate().map(|(id, p)| GtActor { id, joints_m: p.map(|v| v.to_array()) }).collect(),
-        });
+/// The detector model: what a 2D pose detector reports in each camera for people at `poses`
+/// (per frame, the people present), with the faults of `cfg`: localisation noise, missed and
+/// occluded joints (occlusion from the geometry), left/right ghosts and swaps, spurious peaks.
+/// `frame_keys` seed each frame (absolute frame numbers, so a subrange simulates the same).
+pub fn simulate_detector(cameras: &[Camera], poses: &[Vec<[DVec3; NUM_JOINTS]>], frame_keys: &[usize], cfg: &SynthConfig) -> Simulated {
+    let seed = cfg.seed;
+    let mut peaks = vec![vec![vec![Vec::new(); NUM_JOINTS]; cameras.len()]; poses.len()];
+    let mut detections = vec![vec![Vec::new(); poses.len()]; cameras.len()];
+    for (fi, (people, &fk)) in poses.iter().zip(frame_keys).enumerate() {
+        let f = fk as u64;
         for (c, cam) in cameras.iter().enumerate() {
             let eye = cam.centre();
-            for (p, pose) in poses.iter().enumerate() {
-                let key = |what: u64| [0x4445_54, what, f as u64, c as u64, p as u64];
-                let mut s = Stream::new(seed, &key(0));
+            let out = &mut peaks[fi][c];
+            for (p, pose) in people.iter().enumerate() {
+                let mut s = Stream::new(seed, &[0x4445_54, 0, f, c as u64, p as u64]);
                 let mut det = [[0.0f32; 3]; NUM_JOINTS];
                 let mut visible = 0;
                 for j in 0..NUM_JOINTS {
                     let Some(px) = cam.project(pose[j]).filter(|&q| cam.in_image(q)) else { continue };
-                    let occ = occluded(eye, &poses, p, j);
+                    let occ = occluded(eye, people, p, j);
                     let (noise, score) = if occ {
                         if s.uniform() < cfg.occluded_miss_rate {
                             continue;
@@ -263,48 +259,69 @@ pub fn generate(cfg: &SynthConfig) -> Scene {
                     continue; // the detector does not find a person this hidden
                 }
                 for (k, &(r, l)) in LR_PAIRS.iter().enumerate() {
-                    let u = rng::uniform(seed, &[0x4c52, f as u64, c as u64, p as u64, k as u64]);
+                    let u = rng::uniform(seed, &[0x4c52, f, c as u64, p as u64, k as u64]);
                     if u < cfg.lr_swap_rate {
                         det.swap(r, l);
                     } else if u < cfg.lr_swap_rate + cfg.lr_ghost_rate {
                         // A second, weaker peak on each side at the other side's position.
                         for (a, b) in [(r, l), (l, r)] {
                             if det[b][2] > 0.0 {
-                                let w = det[b][2] * s.range(0.5, 0.9) as f32;
-                                maps.splat(f, c, a, [det[b][0], det[b][1]], w, cfg.peak_sigma_px);
+                                out[a].push([det[b][0], det[b][1], det[b][2] * s.range(0.5, 0.9) as f32]);
                             }
                         }
                     }
                 }
                 for (j, d) in det.iter().enumerate() {
                     if d[2] > 0.0 {
-                        maps.splat(f, c, j, [d[0], d[1]], d[2], cfg.peak_sigma_px);
+                        out[j].push(*d);
                     }
                 }
-                detections[c][f].push(Detection2D { joints: det });
+                detections[c][fi].push(Detection2D { joints: det });
             }
-            for j in 0..NUM_JOINTS {
-                let mut s = Stream::new(seed, &[0x5350, f as u64, c as u64, j as u64]);
+            for (j, list) in out.iter_mut().enumerate() {
+                let mut s = Stream::new(seed, &[0x5350, f, c as u64, j as u64]);
                 // Poisson count by inversion on a few terms (the rate is small).
                 let u = s.uniform();
                 let p0 = (-cfg.spurious_rate).exp();
                 let count = if u < p0 { 0 } else if u < p0 * (1.0 + cfg.spurious_rate) { 1 } else { 2 };
                 for _ in 0..count {
-                    let at = [s.range(0.0, cfg.image.0 as f64) as f32, s.range(0.0, cfg.image.1 as f64) as f32];
-                    maps.splat(f, c, j, at, s.range(0.3, 0.7) as f32, cfg.peak_sigma_px);
+                    list.push([s.range(0.0, cam.width as f64) as f32, s.range(0.0, cam.height as f64) as f32, s.range(0.3, 0.7) as f32]);
                 }
             }
         }
     }
-    Scene {
+    (peaks, detections)
+}
+
+/// Generate a scene. Panics never; invalid sizes are rejected by `SynthConfig::check`.
+pub fn generate(cfg: &SynthConfig) -> Scene {
+    let seed = cfg.seed;
+    let walkers: Vec<Walker> = (0..cfg.people).map(|p| Walker::new(seed, p, cfg.people)).collect();
+    let cameras = ring_cameras(cfg.cameras, seed, cfg.image);
+    let poses: Vec<Vec<[DVec3; NUM_JOINTS]>> = (0..cfg.frames).map(|f| walkers.iter().map(|w| w.pose(f as f64 / cfg.fps as f64)).collect()).collect();
+    let gt = GroundTruth {
+        frames: poses
+            .iter()
+            .enumerate()
+            .map(|(f, ps)| GtFrame { frame: f, actors: ps.iter().enumerate().map(|(id, p)| GtActor { id, joints_m: p.map(|v| v.to_array()) }).collect() })
+            .collect(),
+    };
+    let keys: Vec<usize> = (0..cfg.frames).collect();
+    let (peaks, detections) = simulate_detector(&cameras, &poses, &keys, cfg);
+    let layout = MapLayout::for_image(cfg.image.0, cfg.image.1, cfg.map_scale);
+    let mut scene = Scene {
         name: format!("synthetic (seed {seed}, {} people, {} cameras, {} frames)", cfg.people, cfg.cameras, cfg.frames),
         cameras,
         fps: cfg.fps,
-        heatmaps: maps,
-        peaks: None,
+        heatmaps: HeatMaps::layout_only(0, cfg.frames, NUM_JOINTS, vec![layout; cfg.cameras]),
+        peaks: Some(Peaks { sigma_px: cfg.peak_sigma_px, peaks }),
         detections,
         gt: Some(gt),
-    }
+    };
+    // The built-in scene carries dense maps, as a heat-map detector gives them.
+    scene.heatmaps = scene.heat_chunk(0, cfg.frames);
+    scene.peaks = None;
+    scene
 }
 
 impl SynthConfig {
