@@ -69,7 +69,8 @@ impl Default for CrfParams {
             factors: Factors::All,
             schedule: Schedule::Parallel,
             iterations: 5,
-            temporal_sigma_m: 0.02,
+            // Chosen by measurement over the paper's 2 cm: docs/DESIGN.md.
+            temporal_sigma_m: 0.05,
             temporal_power: 2,
             collision_centre_m: 0.10,
             collision_sharpness_per_m: 100.0,

@@ -73,8 +73,8 @@ struct MethodArgs {
     /// Seed of the hypothesis sampling.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Temporal factor sigma, metres.
-    #[arg(long, default_value_t = 0.02)]
+    /// Temporal factor sigma, metres (the paper's 2 cm is a stronger prior; docs/DESIGN.md).
+    #[arg(long, default_value_t = 0.05)]
     temporal_sigma: f32,
     /// Temporal factor exponent p in exp(-r^p / (2 sigma^2)): 2 or 1.
     #[arg(long, default_value_t = 2)]
@@ -378,6 +378,8 @@ fn parse_range(s: &str) -> Result<(usize, usize), String> {
 
 fn load_scene(scene: &Option<PathBuf>, synth: &SynthArgs) -> Result<Scene> {
     Ok(match scene {
+        // A Shelf-style folder (BODY_25 peaks with a VoxelPose calibration), or a scene folder.
+        Some(dir) if dir.join("shelf_detections_body25.json.gz").exists() => posefuse::datasets::shelf(dir, None, None)?,
         Some(dir) => posefuse::io::scene_dir::read(dir)?,
         None => {
             let cfg = synth.config();

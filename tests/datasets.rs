@@ -25,7 +25,7 @@ fn run(scene: &posefuse::Scene, factors: Factors) -> Vec<posefuse::pipeline::Pos
     posefuse::reconstruct(scene, &cfg, &mut posefuse::bp::cpu::CpuEngine::new()).unwrap().poses
 }
 
-/// Shelf 300-449 with default options: mean-endpoint PCP averaged over actors, measured 96.60
+/// Shelf 300-449 with default options: mean-endpoint PCP averaged over actors, measured 96.67
 /// (paper: 88.92); guarded within a point. Table II's order: the temporal term earns its
 /// place, the collision term changes little.
 #[test]
@@ -35,9 +35,9 @@ fn shelf_scores_and_ablation_order() {
     let gt = scene.gt.clone().unwrap();
     let range = (300, 449);
     let all = score(&gt, &run(&scene, Factors::All), range, 0.10).fixed;
-    assert!((all.mean_endpoint_average - 96.60).abs() <= 1.0, "Shelf mean-endpoint PCP {}", all.mean_endpoint_average);
+    assert!((all.mean_endpoint_average - 96.67).abs() <= 1.0, "Shelf mean-endpoint PCP {}", all.mean_endpoint_average);
     assert!(all.mean_endpoint_average > 88.92);
-    assert!((all.strict_average - 95.38).abs() <= 1.0, "Shelf strict PCP {}", all.strict_average);
+    assert!((all.strict_average - 95.44).abs() <= 1.0, "Shelf strict PCP {}", all.strict_average);
     let data_only = score(&gt, &run(&scene, Factors::Data), range, 0.10).fixed.mean_endpoint_average;
     let collision = score(&gt, &run(&scene, Factors::Collision), range, 0.10).fixed.mean_endpoint_average;
     let temporal = score(&gt, &run(&scene, Factors::Temporal), range, 0.10).fixed.mean_endpoint_average;
@@ -46,7 +46,7 @@ fn shelf_scores_and_ablation_order() {
     assert!(all.mean_endpoint_average >= temporal - 0.01, "all {} vs temporal {temporal}", all.mean_endpoint_average);
 }
 
-/// Campus with simulated evidence (seed 1): measured 94.71 mean-endpoint; guarded within a point.
+/// Campus with simulated evidence (seed 1): measured 95.73 mean-endpoint; guarded within a point.
 #[test]
 fn campus_simulated_scores() {
     let Some(dir) = data("campus") else { return };
@@ -54,7 +54,7 @@ fn campus_simulated_scores() {
     assert!(scene.name.contains("SIMULATED"));
     let gt = scene.gt.clone().unwrap();
     let e = score(&gt, &run(&scene, Factors::All), (350, 750), 0.0).fixed;
-    assert!((e.mean_endpoint_average - 94.71).abs() <= 1.0, "Campus (simulated) mean-endpoint PCP {}", e.mean_endpoint_average);
+    assert!((e.mean_endpoint_average - 95.73).abs() <= 1.0, "Campus (simulated) mean-endpoint PCP {}", e.mean_endpoint_average);
     assert_eq!(e.actors.len(), 3);
 }
 

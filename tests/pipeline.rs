@@ -93,11 +93,12 @@ fn collision_term_separates_a_left_right_pair() {
     assert!((pc[L_ANKLE] - l).length() < 0.06, "collision term should move the left ankle back: {}", (pc[L_ANKLE] - l).length());
 }
 
-/// Loopy BP on this graph does not reach a fixed point in five iterations: overlapping ternary
-/// factors with a 2 cm sigma span hundreds of nats. Measured on this scene (max |change| of a
-/// belief probability, iterations 4 -> 5; chosen hypotheses that change): sweep 0.41, 12 of
-/// 560; parallel 0.39, 36 of 560 (both with damping 0.5). What is guarded here: the changes
-/// shrink, and fewer than 10% of the chosen hypotheses still move.
+/// Loopy BP on this graph does not reach a fixed point in five iterations with the defaults:
+/// consecutive ternary factors share two variables. Measured on this scene (max |change| of a
+/// belief probability, iterations 4 -> 5; chosen hypotheses that change), sigma 5 cm, damping
+/// 0.5: sweep 0.054, 6 of 560; parallel 0.060, 7 of 560 (docs/DESIGN.md has the table; only
+/// the sweep with a 10 cm undamped term gets below 1e-4). Guarded here: the changes shrink,
+/// and fewer than 10% of the chosen hypotheses still move.
 #[test]
 fn both_schedules_settle_in_five_iterations() {
     use posefuse::bp::engine::{Engine, Problem};
