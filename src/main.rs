@@ -144,8 +144,9 @@ struct ReconstructArgs {
     /// Worker threads of the CPU engine (default: all cores).
     #[arg(long)]
     threads: Option<usize>,
-    /// Which engine runs the data term and BP: gpu, cpu, or auto (the GPU when an adapter
-    /// exists, else the CPU with a notice). WGPU_BACKEND and WGPU_ADAPTER_NAME pick the adapter.
+    /// Which engine runs the data term and BP: gpu, cpu, or auto (the GPU on a hardware
+    /// adapter, else the CPU with a notice saying why). WGPU_BACKEND and WGPU_ADAPTER_NAME pick
+    /// the adapter.
     #[arg(long, value_enum, default_value_t = Backend::Auto)]
     backend: Backend,
 }
@@ -228,8 +229,9 @@ fn eval_cmd(a: EvalArgs) -> Result<()> {
     if range.0 > range.1 || range.0 < s0.max(g0) || range.1 > s1.min(g1) {
         anyhow::bail!("--frames {}..{} is outside the data: detections cover {s0}..{s1}, the ground truth {g0}..{g1}", range.0, range.1);
     }
-    let mut engine = engine(a.backend)?;
     let cfg = a.method.config();
+    cfg.check()?;
+    let mut engine = engine(a.backend)?;
     let rec = posefuse::reconstruct(&scene, &cfg, engine.as_mut())?;
     if let Some(out) = &a.out {
         posefuse::io::poses_json::write(out, &rec.poses, &cfg)?;
@@ -334,8 +336,14 @@ fn engine(backend: Backend) -> Result<Box<dyn posefuse::bp::Engine>> {
     Ok(match backend {
         Backend::Cpu => Box::new(posefuse::bp::cpu::CpuEngine::new()),
         Backend::Gpu => Box::new(posefuse::bp::gpu::GpuEngine::new()?),
+        // A software adapter (lavapipe, llvmpipe) is CPU code slower than the CPU engine, so
+        // auto takes the GPU engine only on a hardware adapter; --backend gpu forces it.
         Backend::Auto => match posefuse::bp::gpu::GpuEngine::new() {
-            Ok(e) => Box::new(e),
+            Ok(e) if !e.is_software() => Box::new(e),
+            Ok(e) => {
+                eprintln!("posefuse: using the CPU engine: the only GPU adapter is a software one ({}); --backend gpu uses it anyway", e.adapter_name());
+                Box::new(posefuse::bp::cpu::CpuEngine::new())
+            }
             Err(e) => {
                 eprintln!("posefuse: using the CPU engine: {e}");
                 Box::new(posefuse::bp::cpu::CpuEngine::new())
@@ -410,6 +418,7 @@ fn reconstruct(a: ReconstructArgs) -> Result<()> {
         scene = scene.select_frames(first, last)?;
     }
     let cfg = a.method.config();
+    cfg.check()?;
     let mut engine = engine(a.backend)?;
     let rec = posefuse::reconstruct(&scene, &cfg, engine.as_mut())?;
     posefuse::io::poses_json::write(&a.out, &rec.poses, &cfg)?;
@@ -543,7 +552,13 @@ fn bench(a: BenchArgs) -> Result<()> {
 }
 
 fn main() -> Result<()> {
-    match Cli::parse().command {
+    let cli = Cli::parse();
+    if std::env::var_os("NODEVICE_SELECT").is_none() {
+        // Mesa's device-select layer prints "XDG_RUNTIME_DIR is invalid" on headless machines;
+        // posefuse picks the adapter itself. SAFETY: no other thread exists yet.
+        unsafe { std::env::set_var("NODEVICE_SELECT", "1") };
+    }
+    match cli.command {
         Command::Reconstruct(a) => reconstruct(a),
         Command::Info => info(),
         Command::Bench(a) => bench(a),

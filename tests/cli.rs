@@ -74,6 +74,22 @@ fn gpu_without_an_adapter_fails_clearly_and_auto_falls_back() {
 }
 
 #[test]
+fn auto_prefers_the_cpu_engine_over_a_software_adapter() {
+    let out = tmp("auto").join("p.json");
+    let mut args = vec!["reconstruct", "--out", out.to_str().unwrap()];
+    args.extend_from_slice(&SMALL[..8]);
+    let o = posefuse(&args, &[]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    // Either a hardware GPU was used, or the CPU with a one-line reason.
+    assert!(stdout.contains("backend gpu") || (stdout.contains("backend cpu") && stderr.contains("using the CPU engine")), "{stdout}\n{stderr}");
+    if stdout.contains("backend gpu") {
+        assert!(!stdout.contains("llvmpipe"), "{stdout}");
+    }
+}
+
+#[test]
 fn bad_options_are_errors_not_panics() {
     for bad in [&["reconstruct", "--hypotheses", "20"][..], &["reconstruct", "--frames-range", "50..70", "--frames", "10"], &["reconstruct", "--scene", "/nonexistent/dir"]] {
         let o = posefuse(bad, &[]);

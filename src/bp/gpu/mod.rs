@@ -163,6 +163,11 @@ impl GpuEngine {
         &self.gpu.info.name
     }
 
+    /// A software rasteriser's adapter (lavapipe, llvmpipe, WARP): CPU code, for tests.
+    pub fn is_software(&self) -> bool {
+        self.gpu.info.device_type == format!("{:?}", wgpu::DeviceType::Cpu)
+    }
+
     fn bufs(&self) -> Result<&Buffers> {
         self.bufs.as_ref().ok_or_else(|| Error::Gpu("the GPU engine was used before prepare()".into()))
     }
