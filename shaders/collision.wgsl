@@ -7,14 +7,6 @@
 @group(0) @binding(3) var<storage, read> beliefs: array<f32>;
 @group(0) @binding(4) var<storage, read_write> messages: array<f32>;
 
-var<workgroup> px: array<f32, 256>;
-var<workgroup> py: array<f32, 256>;
-var<workgroup> pz: array<f32, 256>;
-var<workgroup> mu: array<f32, 256>;
-var<workgroup> raw: array<f32, 256>;
-var<workgroup> z: array<f32, 2>;
-var<workgroup> top: array<f32, 2>;
-
 // x(b) for target role r (0: right, 1: left), state a.
 fn term(r: u32, a: u32, b: u32, m: u32) -> f32 {
     var right: u32; var left: u32;
@@ -45,65 +37,29 @@ fn entry(r: u32, a: u32, m: u32) -> f32 {
     return mx + fast_ln(lanes(a0, a1, a2, a3, a4, a5, a6, a7));
 }
 
-fn lse(base: u32, m: u32) -> f32 {
-    var mx = -3.0e38;
-    for (var k = 0u; k < m; k++) { mx = max(mx, raw[base + k]); }
-    var s = 0.0;
-    for (var k = 0u; k < m; k++) { s += fast_exp(raw[base + k] - mx); }
-    return mx + fast_ln(s);
-}
-
 @compute @workgroup_size(64)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
     let f = params.start + wid.x;
     let m = params.m;
     let slot0 = params.slot_base + 2u * f;
+    // Relative to one hypothesis of the factor: small differences stay precise in f32.
+    let o = positions[factors[2u * f + 0u] * m];
     for (var i = lid; i < 2u * m; i += WG) {
-        let r = i / m;
-        let k = i % m;
-        let v = factors[2u * f + r];
-        // Relative to one hypothesis of the factor: small differences stay precise in f32.
-        let o = positions[factors[2u * f + 0u] * m];
-        let p = positions[v * m + k];
+        let v = factors[2u * f + i / m];
+        let p = positions[v * m + i % m];
         px[i] = p.x - o.x;
         py[i] = p.y - o.y;
         pz[i] = p.z - o.z;
-        mu[i] = beliefs[v * m + k] - messages[(slot0 + r) * m + k];
+        old[i] = messages[slot0 * m + i];
+        mu[i] = beliefs[v * m + i % m] - old[i];
     }
     workgroupBarrier();
-    // Shift each incoming message to a maximum of 0 (the output is normalised): small sums
-    // where f32 is precise.
-    if (lid < 2u) {
-        var t = -3.0e38;
-        for (var k = 0u; k < m; k++) { t = max(t, mu[lid * m + k]); }
-        top[lid] = t;
-    }
-    workgroupBarrier();
-    for (var i = lid; i < 2u * m; i += WG) {
-        mu[i] = mu[i] - top[i / m];
-    }
-    workgroupBarrier();
+    shift_incoming(lid, 2u, m);
     for (var i = lid; i < 2u * m; i += WG) {
         raw[i] = entry(i / m, i % m, m);
     }
-    workgroupBarrier();
-    if (lid < 2u) { z[lid] = lse(lid * m, m); }
-    workgroupBarrier();
-    let damping = params.damping;
-    if (damping == 0.0) {
-        for (var i = lid; i < 2u * m; i += WG) {
-            messages[(slot0 + i / m) * m + i % m] = raw[i] - z[i / m];
-        }
-        return;
-    }
+    finish_messages(lid, 2u, m, params.damping);
     for (var i = lid; i < 2u * m; i += WG) {
-        let old = messages[(slot0 + i / m) * m + i % m];
-        raw[i] = (1.0 - damping) * (raw[i] - z[i / m]) + damping * old;
-    }
-    workgroupBarrier();
-    if (lid < 2u) { z[lid] = lse(lid * m, m); }
-    workgroupBarrier();
-    for (var i = lid; i < 2u * m; i += WG) {
-        messages[(slot0 + i / m) * m + i % m] = raw[i] - z[i / m];
+        messages[slot0 * m + i] = raw[i];
     }
 }

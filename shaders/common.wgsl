@@ -56,3 +56,61 @@ fn softplus(x: f32) -> f32 {
 fn lanes(a0: f32, a1: f32, a2: f32, a3: f32, a4: f32, a5: f32, a6: f32, a7: f32) -> f32 {
     return ((a0 + a1) + (a2 + a3)) + ((a4 + a5) + (a6 + a7));
 }
+
+// The factor kernels (temporal.wgsl, collision.wgsl): one workgroup per factor, `roles`
+// variables of M states each, role r's state k at index r * M + k. Unused by the other stages.
+var<workgroup> px: array<f32, 384>;
+var<workgroup> py: array<f32, 384>;
+var<workgroup> pz: array<f32, 384>;
+// Variable-to-factor messages, the factor's old messages, and its new ones.
+var<workgroup> mu: array<f32, 384>;
+var<workgroup> old: array<f32, 384>;
+var<workgroup> raw: array<f32, 384>;
+var<workgroup> per_role: array<f32, 3>;
+
+// Shift each role's incoming message to a maximum of 0 (the output is normalised): small sums
+// where f32 is precise. Called by every invocation of the workgroup.
+fn shift_incoming(lid: u32, roles: u32, m: u32) {
+    if (lid < roles) {
+        var t = -3.0e38;
+        for (var k = 0u; k < m; k++) { t = max(t, mu[lid * m + k]); }
+        per_role[lid] = t;
+    }
+    workgroupBarrier();
+    for (var i = lid; i < roles * m; i += WG) {
+        mu[i] = mu[i] - per_role[i / m];
+    }
+    workgroupBarrier();
+}
+
+// Log-sum-exp of raw[base .. base + m], in index order.
+fn lse_raw(base: u32, m: u32) -> f32 {
+    var mx = -3.0e38;
+    for (var k = 0u; k < m; k++) { mx = max(mx, raw[base + k]); }
+    var s = 0.0;
+    for (var k = 0u; k < m; k++) { s += fast_exp(raw[base + k] - mx); }
+    return mx + fast_ln(s);
+}
+
+// raw := each role's message normalised, then with damping d: normalise((1 - d) new + d old).
+// Called by every invocation of the workgroup; ends with a barrier.
+fn finish_messages(lid: u32, roles: u32, m: u32, damping: f32) {
+    workgroupBarrier();
+    if (lid < roles) { per_role[lid] = lse_raw(lid * m, m); }
+    workgroupBarrier();
+    for (var i = lid; i < roles * m; i += WG) {
+        raw[i] = raw[i] - per_role[i / m];
+    }
+    if (damping != 0.0) {
+        for (var i = lid; i < roles * m; i += WG) {
+            raw[i] = (1.0 - damping) * raw[i] + damping * old[i];
+        }
+        workgroupBarrier();
+        if (lid < roles) { per_role[lid] = lse_raw(lid * m, m); }
+        workgroupBarrier();
+        for (var i = lid; i < roles * m; i += WG) {
+            raw[i] = raw[i] - per_role[i / m];
+        }
+    }
+    workgroupBarrier();
+}

@@ -9,14 +9,6 @@
 @group(0) @binding(3) var<storage, read> beliefs: array<f32>;
 @group(0) @binding(4) var<storage, read_write> messages: array<f32>;
 
-var<workgroup> px: array<f32, 384>;
-var<workgroup> py: array<f32, 384>;
-var<workgroup> pz: array<f32, 384>;
-var<workgroup> mu: array<f32, 384>;
-var<workgroup> raw: array<f32, 384>;
-var<workgroup> z: array<f32, 3>;
-var<workgroup> top: array<f32, 3>;
-
 fn log_factor(ex: f32, ey: f32, ez: f32) -> f32 {
     let r2 = ex * ex + ey * ey + ez * ez;
     if (params.power == 1u) { return -params.coef * sqrt(r2); }
@@ -80,69 +72,29 @@ fn entry(r: u32, a: u32, m: u32) -> f32 {
     return mx + fast_ln(lanes(a0, a1, a2, a3, a4, a5, a6, a7));
 }
 
-// Log-sum-exp of raw[base .. base + m], in index order.
-fn lse(base: u32, m: u32) -> f32 {
-    var mx = -3.0e38;
-    for (var k = 0u; k < m; k++) { mx = max(mx, raw[base + k]); }
-    var s = 0.0;
-    for (var k = 0u; k < m; k++) { s += fast_exp(raw[base + k] - mx); }
-    return mx + fast_ln(s);
-}
-
 @compute @workgroup_size(64)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
     let f = params.start + wid.x;
     let m = params.m;
     let slot0 = params.slot_base + 3u * f;
+    // Relative to one hypothesis of the factor: small differences stay precise in f32.
+    let o = positions[factors[3u * f + 1u] * m];
     for (var i = lid; i < 3u * m; i += WG) {
-        let r = i / m;
-        let k = i % m;
-        let v = factors[3u * f + r];
-        // Relative to one hypothesis of the factor: small differences stay precise in f32.
-        let o = positions[factors[3u * f + 1u] * m];
-        let p = positions[v * m + k];
+        let v = factors[3u * f + i / m];
+        let p = positions[v * m + i % m];
         px[i] = p.x - o.x;
         py[i] = p.y - o.y;
         pz[i] = p.z - o.z;
-        mu[i] = beliefs[v * m + k] - messages[(slot0 + r) * m + k];
+        old[i] = messages[slot0 * m + i];
+        mu[i] = beliefs[v * m + i % m] - old[i];
     }
     workgroupBarrier();
-    // Shift each incoming message to a maximum of 0 (the output is normalised): small sums
-    // where f32 is precise.
-    if (lid < 3u) {
-        var t = -3.0e38;
-        for (var k = 0u; k < m; k++) { t = max(t, mu[lid * m + k]); }
-        top[lid] = t;
-    }
-    workgroupBarrier();
-    for (var i = lid; i < 3u * m; i += WG) {
-        mu[i] = mu[i] - top[i / m];
-    }
-    workgroupBarrier();
+    shift_incoming(lid, 3u, m);
     for (var i = lid; i < 3u * m; i += WG) {
         raw[i] = entry(i / m, i % m, m);
     }
-    workgroupBarrier();
-    if (lid < 3u) { z[lid] = lse(lid * m, m); }
-    workgroupBarrier();
-    let damping = params.damping;
-    if (damping == 0.0) {
-        for (var i = lid; i < 3u * m; i += WG) {
-            let r = i / m;
-            messages[(slot0 + r) * m + i % m] = raw[i] - z[r];
-        }
-        return;
-    }
+    finish_messages(lid, 3u, m, params.damping);
     for (var i = lid; i < 3u * m; i += WG) {
-        let r = i / m;
-        let old = messages[(slot0 + r) * m + i % m];
-        raw[i] = (1.0 - damping) * (raw[i] - z[r]) + damping * old;
-    }
-    workgroupBarrier();
-    if (lid < 3u) { z[lid] = lse(lid * m, m); }
-    workgroupBarrier();
-    for (var i = lid; i < 3u * m; i += WG) {
-        let r = i / m;
-        messages[(slot0 + r) * m + i % m] = raw[i] - z[r];
+        messages[slot0 * m + i] = raw[i];
     }
 }

@@ -97,7 +97,7 @@ struct MethodArgs {
     /// Cross-view matching: maximum mean distance between joint rays, metres.
     #[arg(long, default_value_t = 0.10)]
     ray_distance: f64,
-    /// Frames of heat maps per upload to the engine (0: all at once).
+    /// Frames of heat maps per chunk (rendered, uploaded, then dropped); 0: the default, 64.
     #[arg(long, default_value_t = 0)]
     chunk_frames: usize,
 }

@@ -1,24 +1,13 @@
 //! BP on `shared/bench`'s instances with that folder's factor graph (flooding, no damping)
 //! agrees with the stored reference beliefs (PGMax, float32) to 1e-4.
 
-use posefuse::io::bench_instance;
-use std::path::{Path, PathBuf};
+mod common;
 
-fn bench_dir() -> Option<PathBuf> {
-    let d = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/bench");
-    if d.exists() {
-        return Some(d);
-    }
-    if std::env::var("POSEFUSE_REQUIRE_DATA").is_ok_and(|v| v == "1") {
-        panic!("POSEFUSE_REQUIRE_DATA=1 but {} is missing", d.display());
-    }
-    eprintln!("skipping: {} is missing", d.display());
-    None
-}
+use posefuse::io::bench_instance;
 
 #[test]
 fn flooding_beliefs_match_the_reference_engine() {
-    let Some(dir) = bench_dir() else { return };
+    let Some(dir) = common::shared("bench") else { return };
     for t in [10, 30] {
         let inst = bench_instance::read(&dir.join(format!("instance_T{t}.npz"))).unwrap();
         let reference = bench_instance::read_reference(&dir.join(format!("reference_beliefs_pgmax_T{t}.npz")), &inst).unwrap();
@@ -33,7 +22,7 @@ fn flooding_beliefs_match_the_reference_engine() {
 
 #[test]
 fn a_corrupt_instance_is_a_clear_error() {
-    let Some(dir) = bench_dir() else { return };
+    let Some(dir) = common::shared("bench") else { return };
     let bytes = std::fs::read(dir.join("instance_T10.npz")).unwrap();
     let p = std::env::temp_dir().join(format!("posefuse-trunc-{}.npz", std::process::id()));
     std::fs::write(&p, &bytes[..bytes.len() / 3]).unwrap();

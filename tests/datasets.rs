@@ -7,18 +7,6 @@ use posefuse::crf::Factors;
 use posefuse::eval::score;
 use std::path::{Path, PathBuf};
 
-fn data(name: &str) -> Option<PathBuf> {
-    let d = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/datasets").join(name);
-    if d.exists() {
-        return Some(d);
-    }
-    if std::env::var("POSEFUSE_REQUIRE_DATA").is_ok_and(|v| v == "1") {
-        panic!("POSEFUSE_REQUIRE_DATA=1 but {} is missing", d.display());
-    }
-    eprintln!("skipping: {} is missing", d.display());
-    None
-}
-
 fn run(scene: &posefuse::Scene, factors: Factors) -> Vec<posefuse::pipeline::PoseFrame> {
     let mut cfg = posefuse::Config::default();
     cfg.crf.factors = factors;
@@ -30,7 +18,7 @@ fn run(scene: &posefuse::Scene, factors: Factors) -> Vec<posefuse::pipeline::Pos
 /// place, the collision term changes little.
 #[test]
 fn shelf_scores_and_ablation_order() {
-    let Some(dir) = data("shelf") else { return };
+    let Some(dir) = common::shared("datasets/shelf") else { return };
     let scene = posefuse::datasets::shelf(&dir, None, None).unwrap();
     let gt = scene.gt.clone().unwrap();
     let range = (300, 449);
@@ -49,7 +37,7 @@ fn shelf_scores_and_ablation_order() {
 /// Campus with simulated evidence (seed 1): measured 95.73 mean-endpoint; guarded within a point.
 #[test]
 fn campus_simulated_scores() {
-    let Some(dir) = data("campus") else { return };
+    let Some(dir) = common::shared("datasets/campus") else { return };
     let scene = posefuse::datasets::campus_simulated(&dir, None, None, 1).unwrap();
     assert!(scene.name.contains("SIMULATED"));
     let gt = scene.gt.clone().unwrap();
@@ -67,7 +55,7 @@ fn tmp(name: &str) -> PathBuf {
 
 #[test]
 fn malformed_shelf_inputs_give_clear_errors() {
-    let Some(dir) = data("shelf") else { return };
+    let Some(dir) = common::shared("datasets/shelf") else { return };
     // Truncated detections: the copy keeps the calibration, cuts the detections in half.
     let t = tmp("trunc");
     for f in ["calibration_shelf.json", "shelf_gt3d_dev.json"] {
@@ -98,7 +86,7 @@ fn malformed_shelf_inputs_give_clear_errors() {
 #[test]
 fn frames_with_no_people_are_an_empty_result_not_a_panic() {
     use posefuse::io::body25_peaks::{Body25Peaks, PeakFrame};
-    let Some(dir) = data("shelf") else { return };
+    let Some(dir) = common::shared("datasets/shelf") else { return };
     let cameras = posefuse::io::calibration::read(&dir.join("calibration_shelf.json"), None).unwrap();
     let empty = PeakFrame { frame: 0, joints: vec![Vec::new(); 25], pafs: vec![Vec::new(); 26] };
     let paf_pairs = vec![[1, 8]; 26];

@@ -54,3 +54,17 @@ pub fn gpu_engine() -> Option<posefuse::bp::gpu::GpuEngine> {
         }
     }
 }
+
+/// A folder under `../shared`, or `None` (test skipped) when it is missing. With
+/// `POSEFUSE_REQUIRE_DATA=1` (as `.ci/run` sets) a missing folder fails the test instead.
+pub fn shared(rel: &str) -> Option<std::path::PathBuf> {
+    let d = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared").join(rel);
+    if d.exists() {
+        return Some(d);
+    }
+    if std::env::var("POSEFUSE_REQUIRE_DATA").is_ok_and(|v| v == "1") {
+        panic!("POSEFUSE_REQUIRE_DATA=1 but {} is missing", d.display());
+    }
+    eprintln!("skipping: {} is missing", d.display());
+    None
+}
