@@ -132,9 +132,16 @@ struct ReconstructArgs {
     synth: SynthArgs,
     #[command(flatten)]
     method: MethodArgs,
-    /// Where to write the poses.
-    #[arg(long, default_value = "posefuse-out/poses.json")]
-    out: PathBuf,
+    /// Where to write poses.json (default: in --out-dir).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Which files to write into --out-dir: any of json, csv (Anipose columns), trc (one
+    /// OpenSim file per person); formats in src/io/export.rs.
+    #[arg(long, default_value = "json")]
+    export: posefuse::io::export::Exports,
+    /// Folder of the exports.
+    #[arg(long, default_value = "posefuse-out")]
+    out_dir: PathBuf,
     /// Reconstruct only frames A..B (inclusive, absolute frame numbers).
     #[arg(long, value_parser = parse_range)]
     frames_range: Option<(usize, usize)>,
@@ -397,7 +404,7 @@ fn load_scene(scene: &Option<PathBuf>, synth: &SynthArgs) -> Result<Scene> {
     })
 }
 
-fn print_table(scene: &Scene, rec: &posefuse::Reconstruction, eval: Option<&Evaluation>, out: &std::path::Path) {
+fn print_table(scene: &Scene, rec: &posefuse::Reconstruction, eval: Option<&Evaluation>, written: &[PathBuf]) {
     println!("posefuse reconstruct: {}", scene.name);
     println!("  people {}   frames {}   cameras {}   backend {}", rec.people, scene.frames(), scene.cameras.len(), rec.backend);
     if let Some(e) = eval {
@@ -406,7 +413,8 @@ fn print_table(scene: &Scene, rec: &posefuse::Reconstruction, eval: Option<&Eval
     let total: f64 = rec.timings.iter().map(|t| t.1).sum();
     let stages: Vec<String> = rec.timings.iter().map(|(n, s)| format!("{n} {s:.3}")).collect();
     println!("  seconds: {}   total {total:.3}", stages.join("   "));
-    println!("  poses written to {}", out.display());
+    let names: Vec<String> = written.iter().map(|p| p.display().to_string()).collect();
+    println!("  written: {}", names.join(", "));
 }
 
 fn reconstruct(a: ReconstructArgs) -> Result<()> {
@@ -421,7 +429,7 @@ fn reconstruct(a: ReconstructArgs) -> Result<()> {
     cfg.check()?;
     let mut engine = engine(a.backend)?;
     let rec = posefuse::reconstruct(&scene, &cfg, engine.as_mut())?;
-    posefuse::io::poses_json::write(&a.out, &rec.poses, &cfg)?;
+    let written = posefuse::io::export::write_all(&a.out_dir, a.out.as_deref(), a.export, &rec.poses, &cfg, scene.fps)?;
     let eval = scene.gt.as_ref().map(|gt| evaluate(gt, &rec.poses, None, None));
     if a.json {
         let timings: serde_json::Map<String, serde_json::Value> = rec.timings.iter().map(|(n, s)| (n.to_string(), (*s).into())).collect();
@@ -434,11 +442,11 @@ fn reconstruct(a: ReconstructArgs) -> Result<()> {
             "pcp": eval.as_ref().map(|e| serde_json::json!({"mean_endpoint": e.mean_endpoint_average, "strict": e.strict_average})),
             "mpjpe_m": eval.as_ref().map(|e| e.mpjpe_m),
             "timings_s": timings,
-            "out": a.out,
+            "written": written,
         });
         println!("{summary}");
     } else {
-        print_table(&scene, &rec, eval.as_ref(), &a.out);
+        print_table(&scene, &rec, eval.as_ref(), &written);
     }
     Ok(())
 }

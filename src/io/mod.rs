@@ -2,6 +2,7 @@
 
 pub mod bench_instance;
 pub mod calibration;
+pub mod export;
 pub mod poses_json;
 pub mod scene_dir;
 pub mod voxelpose;

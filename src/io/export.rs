@@ -1,0 +1,135 @@
+//! Exports of a reconstruction for the tools users take it to next.
+//!
+//! - `poses.csv`, Anipose's column style: `<joint>_x, <joint>_y, <joint>_z, <joint>_score` for
+//!   the 14 joints, then `person`, `frame`. Metres, world frame. One row per person and frame
+//!   from the person's first to last frame; a frame in between where the person was not
+//!   reconstructed is a row of `NaN` (what pandas and Anipose's readers take as missing).
+//! - `person_<id>.trc`, OpenSim's marker format (PathFileType 4), one per person: 14 markers
+//!   named like the joints, metres, rotated from the world's z-up to OpenSim's y-up
+//!   (X = x, Y = z, Z = -y). Frames from the person's first to last; gaps are `NaN` markers,
+//!   which OpenSim treats as missing.
+
+use crate::body::{JOINT_NAMES, NUM_JOINTS};
+use crate::error::{Error, Result};
+use crate::pipeline::PoseFrame;
+use std::collections::BTreeMap;
+use std::fmt::Write;
+use std::path::Path;
+
+/// Which files `write_all` writes.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Exports {
+    pub json: bool,
+    pub csv: bool,
+    pub trc: bool,
+}
+
+impl std::str::FromStr for Exports {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Exports, String> {
+        let mut e = Exports::default();
+        for part in s.split(',').map(str::trim).filter(|p| !p.is_empty()) {
+            match part {
+                "json" => e.json = true,
+                "csv" => e.csv = true,
+                "trc" => e.trc = true,
+                other => return Err(format!("unknown export {other:?}: choose from json, csv, trc")),
+            }
+        }
+        if e == Exports::default() {
+            return Err("--export needs at least one of json, csv, trc".into());
+        }
+        Ok(e)
+    }
+}
+
+/// Per person: frame -> joints, in frame order.
+fn by_person(poses: &[PoseFrame]) -> BTreeMap<usize, BTreeMap<usize, [[f32; 4]; NUM_JOINTS]>> {
+    let mut m: BTreeMap<usize, BTreeMap<usize, [[f32; 4]; NUM_JOINTS]>> = BTreeMap::new();
+    for p in poses {
+        m.entry(p.person).or_default().insert(p.frame, p.joints);
+    }
+    m
+}
+
+pub fn csv(poses: &[PoseFrame]) -> String {
+    let mut s = String::new();
+    for name in JOINT_NAMES {
+        let _ = write!(s, "{name}_x,{name}_y,{name}_z,{name}_score,");
+    }
+    s.push_str("person,frame\n");
+    for (person, frames) in by_person(poses) {
+        let (first, last) = (*frames.keys().next().unwrap(), *frames.keys().last().unwrap());
+        for f in first..=last {
+            match frames.get(&f) {
+                Some(j) => {
+                    for v in j {
+                        let _ = write!(s, "{},{},{},{},", v[0], v[1], v[2], (v[3] as f64 * 1000.0).round() / 1000.0);
+                    }
+                }
+                None => s.push_str(&"NaN,".repeat(4 * NUM_JOINTS)),
+            }
+            let _ = writeln!(s, "{person},{f}");
+        }
+    }
+    s
+}
+
+/// The TRC file of one person; frames numbered from 1 at the person's first frame.
+pub fn trc(name: &str, frames: &BTreeMap<usize, [[f32; 4]; NUM_JOINTS]>, fps: f32) -> String {
+    let (first, last) = (*frames.keys().next().unwrap(), *frames.keys().last().unwrap());
+    let n = last - first + 1;
+    let mut s = String::new();
+    let _ = writeln!(s, "PathFileType\t4\t(X/Y/Z)\t{name}");
+    let _ = writeln!(s, "DataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\tOrigDataStartFrame\tOrigNumFrames");
+    let _ = writeln!(s, "{fps:.2}\t{fps:.2}\t{n}\t{NUM_JOINTS}\tm\t{fps:.2}\t{}\t{n}", first + 1);
+    s.push_str("Frame#\tTime");
+    for j in JOINT_NAMES {
+        let _ = write!(s, "\t{j}\t\t");
+    }
+    s.push_str("\n\t");
+    for k in 1..=NUM_JOINTS {
+        let _ = write!(s, "\tX{k}\tY{k}\tZ{k}");
+    }
+    s.push_str("\n\n");
+    for (i, f) in (first..=last).enumerate() {
+        let _ = write!(s, "{}\t{:.6}", i + 1, i as f64 / fps as f64);
+        match frames.get(&f) {
+            Some(j) => {
+                for v in j {
+                    let _ = write!(s, "\t{}\t{}\t{}", v[0], v[2], -v[1]);
+                }
+            }
+            None => s.push_str(&"\tNaN".repeat(3 * NUM_JOINTS)),
+        }
+        s.push('\n');
+    }
+    s
+}
+
+/// Write the chosen exports into `dir`; `json_path` replaces `dir/poses.json` when given.
+pub fn write_all(dir: &Path, json_path: Option<&Path>, which: Exports, poses: &[PoseFrame], cfg: &crate::Config, fps: f32) -> Result<Vec<std::path::PathBuf>> {
+    if !(fps > 0.0 && fps.is_finite()) {
+        return Err(Error::Config(format!("the frame rate must be positive for TRC export, got {fps}")));
+    }
+    let mut written = Vec::new();
+    if which.json {
+        let p = json_path.map(Path::to_path_buf).unwrap_or_else(|| dir.join("poses.json"));
+        super::poses_json::write(&p, poses, cfg)?;
+        written.push(p);
+    }
+    if which.csv {
+        let p = dir.join("poses.csv");
+        super::write_file(&p, csv(poses).as_bytes())?;
+        written.push(p);
+    }
+    if which.trc {
+        for (person, frames) in by_person(poses) {
+            let name = format!("person_{person}.trc");
+            let p = dir.join(&name);
+            super::write_file(&p, trc(&name, &frames, fps).as_bytes())?;
+            written.push(p);
+        }
+    }
+    Ok(written)
+}

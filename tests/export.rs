@@ -1,0 +1,54 @@
+//! CSV and TRC exports: columns, gaps and values as documented in src/io/export.rs.
+
+mod common;
+
+use common::*;
+use posefuse::crf::Factors;
+use posefuse::io::export::{Exports, write_all};
+
+#[test]
+fn csv_and_trc_hold_the_poses_with_gaps_as_nan() {
+    let scene = small_scene(8, 12);
+    let cfg = config(Factors::Data, 16);
+    let mut poses = run_cpu(&scene, &cfg).poses;
+    // A gap: person 0 not reconstructed at frame 4.
+    poses.retain(|p| !(p.person == 0 && p.frame == 4));
+    let dir = std::env::temp_dir().join(format!("posefuse-export-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let which: Exports = "json,csv,trc".parse().unwrap();
+    let written = write_all(&dir, None, which, &poses, &cfg, 25.0).unwrap();
+    let people: std::collections::BTreeSet<usize> = poses.iter().map(|p| p.person).collect();
+    assert_eq!(written.len(), 2 + people.len());
+
+    let csv = std::fs::read_to_string(dir.join("poses.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    assert_eq!(header.len(), 14 * 4 + 2);
+    assert_eq!((header[0], header[3], header[52], header[56], header[57]), ("r_ankle_x", "r_ankle_score", "top_head_x", "person", "frame"));
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    let gap = rows.iter().find(|r| r[56] == "0" && r[57] == "4").expect("a row for the gap");
+    assert!(gap[..56].iter().all(|v| *v == "NaN"));
+    let p = poses.iter().find(|p| p.person == 0 && p.frame == 5).unwrap();
+    let row = rows.iter().find(|r| r[56] == "0" && r[57] == "5").unwrap();
+    assert_eq!(row[0].parse::<f32>().unwrap(), p.joints[0][0]);
+
+    let trc = std::fs::read_to_string(dir.join("person_0.trc")).unwrap();
+    let lines: Vec<&str> = trc.lines().collect();
+    assert!(lines[0].starts_with("PathFileType\t4\t(X/Y/Z)\tperson_0.trc"));
+    let meta: Vec<&str> = lines[2].split('\t').collect();
+    let frames: Vec<usize> = poses.iter().filter(|p| p.person == 0).map(|p| p.frame).collect();
+    let span = frames.iter().max().unwrap() - frames.iter().min().unwrap() + 1;
+    assert_eq!((meta[0], meta[2], meta[3], meta[4]), ("25.00", &*span.to_string(), "14", "m"));
+    assert!(lines[3].starts_with("Frame#\tTime\tr_ankle"));
+    let data: Vec<Vec<&str>> = lines[6..].iter().map(|l| l.split('\t').collect()).collect();
+    assert_eq!(data.len(), span);
+    let first = *frames.iter().min().unwrap();
+    let r5 = &data[5 - first];
+    // Y-up: X = x, Y = z, Z = -y.
+    assert_eq!(r5[2].parse::<f32>().unwrap(), p.joints[0][0]);
+    assert_eq!(r5[3].parse::<f32>().unwrap(), p.joints[0][2]);
+    assert_eq!(r5[4].parse::<f32>().unwrap(), -p.joints[0][1]);
+    assert!(data[4 - first][2..].iter().all(|v| *v == "NaN"));
+    assert!("json,xml".parse::<Exports>().is_err());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
