@@ -118,3 +118,60 @@ pub fn campus_simulated(dir: &Path, calib: Option<&Path>, gt: Option<&Path>, see
     scene.validate(&dir.display().to_string())?;
     Ok(scene)
 }
+
+/// Image pixels per heat-map cell and peak radius for keypoint folders of HD video.
+pub const VIDEO_MAP_SCALE: f32 = 8.0;
+pub const VIDEO_SIGMA_PX: f32 = 12.0;
+
+/// A scene from an OpenPose JSON folder (any of its layouts) and a calibration: the 2D people
+/// are the file's people mapped to the 14-joint model, and each joint's heat map holds every
+/// person's keypoint of that joint.
+pub fn keypoint_scene(calib: &Path, detections: &Path, fps: f32, map_scale: f32, sigma_px: f32) -> Result<Scene> {
+    let cameras = crate::io::calibration::read(calib, None)?;
+    let kp = crate::io::openpose_json::read_folder(detections)?;
+    if kp.people.len() != cameras.len() {
+        return Err(Error::input(
+            detections.display(),
+            format!("{} camera folders, but {} has {} cameras", kp.people.len(), calib.display(), cameras.len()),
+        ));
+    }
+    let frames = kp.people[0].len();
+    let mut detections_out = vec![Vec::with_capacity(frames); cameras.len()];
+    let mut peaks = vec![vec![vec![Vec::new(); NUM_JOINTS]; cameras.len()]; frames];
+    for (c, per_cam) in kp.people.iter().enumerate() {
+        for (f, people) in per_cam.iter().enumerate() {
+            let mut dets = Vec::new();
+            for person in people {
+                let d = crate::io::openpose_json::to_detection(kp.layout, person, 0.3);
+                if d.joints.iter().filter(|j| j[2] > 0.0).count() < 4 {
+                    continue;
+                }
+                for (j, k) in d.joints.iter().enumerate() {
+                    if k[2] > 0.0 {
+                        peaks[f][c][j].push(*k);
+                    }
+                }
+                dets.push(d);
+            }
+            detections_out[c].push(dets);
+        }
+    }
+    if !(map_scale >= 1.0 && sigma_px > 0.0) {
+        return Err(Error::Config(format!("--map-scale must be >= 1 and --peak-sigma positive, got {map_scale} and {sigma_px}")));
+    }
+    let layouts = cameras.iter().map(|c| MapLayout::for_image(c.width, c.height, map_scale)).collect();
+    let scene = Scene {
+        name: format!("{} ({:?} keypoints, {} cameras)", detections.display(), kp.layout, cameras.len()),
+        cameras,
+        fps,
+        heatmaps: HeatMaps::layout_only(kp.first_frame, frames, NUM_JOINTS, layouts),
+        peaks: Some(Peaks { sigma_px, peaks }),
+        detections: detections_out,
+        gt: None,
+    };
+    scene.validate(&detections.display().to_string())?;
+    if !kp.missing.is_empty() {
+        eprintln!("posefuse: {} (camera, frame) files missing in {}, read as no person seen", kp.missing.len(), detections.display());
+    }
+    Ok(scene)
+}

@@ -18,6 +18,7 @@ pub mod gpu;
 pub mod heatmap;
 pub mod hypotheses;
 pub mod io;
+pub mod motion;
 pub mod pipeline;
 pub mod rng;
 pub mod scene;

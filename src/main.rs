@@ -73,9 +73,11 @@ struct MethodArgs {
     /// Seed of the hypothesis sampling.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Temporal factor sigma, metres (the paper's 2 cm is a stronger prior; docs/DESIGN.md).
-    #[arg(long, default_value_t = 0.05)]
-    temporal_sigma: f32,
+    /// Temporal factor sigma, metres. Default: 5 cm at 25 fps, scaled by (25 / fps)^2 (the
+    /// constant-velocity residual scales with the square of the frame interval); the paper's
+    /// 2 cm is a stronger prior (docs/DESIGN.md).
+    #[arg(long)]
+    temporal_sigma: Option<f32>,
     /// Temporal factor exponent p in exp(-r^p / (2 sigma^2)): 2 or 1.
     #[arg(long, default_value_t = 2)]
     temporal_power: u32,
@@ -103,12 +105,13 @@ struct MethodArgs {
 }
 
 impl MethodArgs {
-    fn config(&self) -> Config {
+    /// The options for a clip recorded at `fps` frames per second.
+    fn config(&self, fps: f32) -> Config {
         let mut c = Config::default();
         c.crf.factors = self.factors;
         c.crf.schedule = self.schedule;
         c.crf.iterations = self.iterations;
-        c.crf.temporal_sigma_m = self.temporal_sigma;
+        c.crf.temporal_sigma_m = self.temporal_sigma.unwrap_or(c.crf.temporal_sigma_m * (25.0 / fps).powi(2));
         c.crf.temporal_power = self.temporal_power;
         c.crf.collision_centre_m = self.collision_centre;
         c.crf.collision_sharpness_per_m = self.collision_sharpness;
@@ -126,8 +129,23 @@ impl MethodArgs {
 #[derive(Args)]
 struct ReconstructArgs {
     /// A scene folder (as `posefuse synth` writes); default: the built-in synthetic scene.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "detections")]
     scene: Option<PathBuf>,
+    /// A calibration (VoxelPose .json, Anipose/Pose2Sim .toml), with --detections.
+    #[arg(long, requires = "detections")]
+    calib: Option<PathBuf>,
+    /// An OpenPose JSON folder (one sub-folder per camera; BODY_25, COCO-18 or BlazePose 33).
+    #[arg(long, requires = "calib")]
+    detections: Option<PathBuf>,
+    /// Frame rate of the recording (for TRC export).
+    #[arg(long, default_value_t = 25.0)]
+    fps: f32,
+    /// Keypoint inputs: image pixels per heat-map cell.
+    #[arg(long, default_value_t = posefuse::datasets::VIDEO_MAP_SCALE)]
+    map_scale: f32,
+    /// Keypoint inputs: Gaussian radius of a rendered keypoint, image pixels.
+    #[arg(long, default_value_t = posefuse::datasets::VIDEO_SIGMA_PX)]
+    peak_sigma: f32,
     #[command(flatten)]
     synth: SynthArgs,
     #[command(flatten)]
@@ -236,7 +254,7 @@ fn eval_cmd(a: EvalArgs) -> Result<()> {
     if range.0 > range.1 || range.0 < s0.max(g0) || range.1 > s1.min(g1) {
         anyhow::bail!("--frames {}..{} is outside the data: detections cover {s0}..{s1}, the ground truth {g0}..{g1}", range.0, range.1);
     }
-    let cfg = a.method.config();
+    let cfg = a.method.config(scene.fps);
     cfg.check()?;
     let mut engine = engine(a.backend)?;
     let rec = posefuse::reconstruct(&scene, &cfg, engine.as_mut())?;
@@ -421,16 +439,21 @@ fn reconstruct(a: ReconstructArgs) -> Result<()> {
     if let Some(t) = a.threads {
         rayon::ThreadPoolBuilder::new().num_threads(t).build_global().context("setting the thread count")?;
     }
-    let mut scene = load_scene(&a.scene, &a.synth)?;
+    let mut scene = match (&a.calib, &a.detections) {
+        (Some(c), Some(d)) => posefuse::datasets::keypoint_scene(c, d, a.fps, a.map_scale, a.peak_sigma)?,
+        _ => load_scene(&a.scene, &a.synth)?,
+    };
     if let Some((first, last)) = a.frames_range {
         scene = scene.select_frames(first, last)?;
     }
-    let cfg = a.method.config();
+    let cfg = a.method.config(scene.fps);
     cfg.check()?;
     let mut engine = engine(a.backend)?;
     let rec = posefuse::reconstruct(&scene, &cfg, engine.as_mut())?;
     let written = posefuse::io::export::write_all(&a.out_dir, a.out.as_deref(), a.export, &rec.poses, &cfg, scene.fps)?;
     let eval = scene.gt.as_ref().map(|gt| evaluate(gt, &rec.poses, None, None));
+    // Without ground truth: the measures of src/motion.rs (bones, jitter, reprojection).
+    let motion = if eval.is_none() { Some((posefuse::motion::motion(&rec.poses), posefuse::motion::reprojection_error(&scene, &rec.poses, 0.3))) } else { None };
     if a.json {
         let timings: serde_json::Map<String, serde_json::Value> = rec.timings.iter().map(|(n, s)| (n.to_string(), (*s).into())).collect();
         let summary = serde_json::json!({
@@ -443,10 +466,21 @@ fn reconstruct(a: ReconstructArgs) -> Result<()> {
             "mpjpe_m": eval.as_ref().map(|e| e.mpjpe_m),
             "timings_s": timings,
             "written": written,
+            "motion": motion.as_ref().map(|(m, _)| serde_json::to_value(m).unwrap()),
+            "reprojection_px": motion.as_ref().map(|(_, r)| *r),
         });
         println!("{summary}");
     } else {
         print_table(&scene, &rec, eval.as_ref(), &written);
+        if let Some((people, reproj)) = &motion {
+            for m in people {
+                let bones: Vec<String> = m.bones.iter().map(|b| format!("{} {:.0}+-{:.0}", b.name, b.median_mm, b.std_mm)).collect();
+                let worst = m.bones.iter().map(|b| b.max_over_median).fold(0.0, f64::max);
+                println!("  person {} ({} frames): bones (median+-std mm) {}", m.person, m.frames, bones.join(", "));
+                println!("    jitter {:.2} mm (median |second difference|), longest bone {:.2}x its median", m.jitter_mm, worst);
+            }
+            println!("  reprojection error {reproj:.1} px (mean, limb joints, detections with score >= 0.3)");
+        }
     }
     Ok(())
 }
@@ -492,7 +526,7 @@ fn bench(a: BenchArgs) -> Result<()> {
         return Ok(());
     }
     let scene = load_scene(&a.scene, &a.synth)?;
-    let cfg = a.method.config();
+    let cfg = a.method.config(scene.fps);
     let mut report = serde_json::Map::new();
     let mut rows = Vec::new();
     let mut evals = 0.0;

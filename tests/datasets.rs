@@ -96,3 +96,30 @@ fn frames_with_no_people_are_an_empty_result_not_a_panic() {
     let err = posefuse::reconstruct(&scene, &posefuse::Config::default(), &mut posefuse::bp::cpu::CpuEngine::new()).err().unwrap();
     assert!(matches!(err, posefuse::Error::EmptyScene(_)), "{err}");
 }
+
+/// The Pose2Sim demo (real BlazePose keypoints, 4 cameras, 60 fps) with default options
+/// (temporal sigma scaled to 60 fps). Pose2Sim's unfiltered figures (issue 7): bone standard
+/// deviations thigh 22/31, shank 22/35, upper arm 51/116, forearm 204/73 mm (right/left),
+/// jitter 8.42 mm. Measured here: every bone below those, longest bone 1.33x its median,
+/// jitter 19.8 mm (above Pose2Sim's: the chosen hypotheses are discrete), guarded as measured.
+#[test]
+fn pose2sim_demo_bones_are_steadier_than_pose2sim_unfiltered() {
+    let Some(dir) = common::shared("datasets/pose2sim-demo") else { return };
+    let calib = dir.join("calibration/Calib_qualisys.toml");
+    let scene = posefuse::datasets::keypoint_scene(&calib, &dir.join("pose"), 60.0, posefuse::datasets::VIDEO_MAP_SCALE, posefuse::datasets::VIDEO_SIGMA_PX).unwrap();
+    assert_eq!((scene.cameras.len(), scene.frames()), (4, 100));
+    let mut cfg = posefuse::Config::default();
+    cfg.crf.temporal_sigma_m *= (25.0f32 / 60.0).powi(2);
+    let rec = posefuse::reconstruct(&scene, &cfg, &mut posefuse::bp::cpu::CpuEngine::new()).unwrap();
+    assert_eq!(rec.people, 1);
+    let m = &posefuse::motion::motion(&rec.poses)[0];
+    assert_eq!(m.frames, 100);
+    let pose2sim_std = [22.0, 31.0, 22.0, 35.0, 51.0, 116.0, 204.0, 73.0];
+    for (b, limit) in m.bones.iter().zip(pose2sim_std) {
+        assert!(b.std_mm < limit, "{}: std {} mm, Pose2Sim unfiltered {limit}", b.name, b.std_mm);
+        assert!(b.max_over_median < 1.5, "{}: a frame at {}x the median", b.name, b.max_over_median);
+    }
+    assert!(m.jitter_mm < 22.0, "jitter {} mm", m.jitter_mm);
+    let reproj = posefuse::motion::reprojection_error(&scene, &rec.poses, 0.3);
+    assert!(reproj < 36.0, "reprojection {reproj} px");
+}

@@ -1,5 +1,5 @@
-//! Calibration files, the format detected from the file: the VoxelPose JSON layout (Campus,
-//! Shelf; millimetres) for now.
+//! Calibration files, the format detected from the file name: the VoxelPose JSON layout
+//! (Campus, Shelf; millimetres) and Anipose / Pose2Sim `Calib.toml` (metres).
 
 use crate::camera::Camera;
 use crate::error::{Error, Result};
@@ -9,6 +9,7 @@ use std::path::Path;
 pub fn read(path: &Path, image_size: Option<(u32, u32)>) -> Result<Vec<Camera>> {
     match path.extension().and_then(|e| e.to_str()) {
         Some("json") => super::voxelpose::read(path, image_size),
-        _ => Err(Error::input(path.display(), "unknown calibration format (supported: VoxelPose .json)")),
+        Some("toml") => super::calib_toml::read(path),
+        _ => Err(Error::input(path.display(), "unknown calibration format (supported: VoxelPose .json, Anipose/Pose2Sim .toml)")),
     }
 }

@@ -1,8 +1,10 @@
 //! Readers and writers, one file per format.
 
 pub mod bench_instance;
+pub mod calib_toml;
 pub mod calibration;
 pub mod export;
+pub mod openpose_json;
 pub mod poses_json;
 pub mod scene_dir;
 pub mod voxelpose;

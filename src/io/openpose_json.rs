@@ -1,0 +1,175 @@
+//! OpenPose `--write_json` folders, as Pose2Sim and OpenPose write them: one sub-folder per
+//! camera whose name contains "json" (sorted by the last number in the name), one
+//! `*_keypoints.json` per frame (the frame is the last number in the file name), each
+//! `{"people": [{"pose_keypoints_2d": [x, y, c, ...]}]}`. The keypoint layout is recognised
+//! from the count: 25 (BODY_25), 18 (COCO-18) or 33 (BlazePose / MediaPipe).
+//!
+//! A frame missing from one camera is read as "no person seen there" (and counted in
+//! `missing`), so one dropped file does not stop a long clip; a file that is there but
+//! malformed is an error naming it.
+
+use crate::body::NUM_JOINTS;
+use crate::error::{Error, Result};
+use crate::scene::Detection2D;
+use serde::Deserialize;
+use std::path::{Path, PathBuf};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Layout {
+    Body25,
+    Coco18,
+    BlazePose33,
+}
+
+impl Layout {
+    pub fn from_count(n: usize) -> Option<Layout> {
+        match n {
+            25 => Some(Layout::Body25),
+            18 => Some(Layout::Coco18),
+            33 => Some(Layout::BlazePose33),
+            _ => None,
+        }
+    }
+
+    /// Source keypoint of joints 0..11 of the 14-joint model (ankles .. wrists).
+    fn limbs(self) -> [usize; 12] {
+        match self {
+            Layout::Body25 => [11, 10, 9, 12, 13, 14, 4, 3, 2, 5, 6, 7],
+            Layout::Coco18 => [10, 9, 8, 11, 12, 13, 4, 3, 2, 5, 6, 7],
+            Layout::BlazePose33 => [28, 26, 24, 23, 25, 27, 16, 14, 12, 11, 13, 15],
+        }
+    }
+
+    /// (neck source, or the shoulders whose midpoint stands for it; ears; eyes; nose).
+    fn head(self) -> (Option<usize>, [usize; 2], [usize; 2], [usize; 2], usize) {
+        match self {
+            Layout::Body25 => (Some(1), [2, 5], [17, 18], [15, 16], 0),
+            Layout::Coco18 => (Some(1), [2, 5], [16, 17], [14, 15], 0),
+            Layout::BlazePose33 => (None, [12, 11], [8, 7], [5, 2], 0),
+        }
+    }
+}
+
+/// The 14-joint detection of one person's keypoints: limbs mapped directly; bottom_head from
+/// the neck (BlazePose has none: the shoulders' midpoint); top_head evidence at the head
+/// centre (ears' midpoint, else the eyes', else the nose), as for Shelf (`assemble.rs`).
+/// Keypoints with confidence below `min_conf` count as not detected.
+pub fn to_detection(layout: Layout, kp: &[[f32; 3]], min_conf: f32) -> Detection2D {
+    let at = |i: usize| (kp[i][2] >= min_conf).then_some(kp[i]);
+    let mid = |a: usize, b: usize| match (at(a), at(b)) {
+        (Some(p), Some(q)) => Some([(p[0] + q[0]) / 2.0, (p[1] + q[1]) / 2.0, p[2].min(q[2])]),
+        _ => None,
+    };
+    let mut joints = [[0.0f32; 3]; NUM_JOINTS];
+    for (j, &s) in layout.limbs().iter().enumerate() {
+        if let Some(p) = at(s) {
+            joints[j] = p;
+        }
+    }
+    let (neck, shoulders, ears, eyes, nose) = layout.head();
+    if let Some(p) = neck.and_then(at).or_else(|| mid(shoulders[0], shoulders[1])) {
+        joints[crate::body::NECK] = p;
+    }
+    if let Some(p) = mid(ears[0], ears[1]).or_else(|| mid(eyes[0], eyes[1])).or_else(|| at(nose)) {
+        joints[crate::body::HEAD_TOP] = p;
+    }
+    Detection2D { joints }
+}
+
+#[derive(Deserialize)]
+struct FileJson {
+    people: Vec<PersonJson>,
+}
+
+#[derive(Deserialize)]
+struct PersonJson {
+    pose_keypoints_2d: Vec<f32>,
+}
+
+pub struct Keypoints {
+    pub camera_folders: Vec<PathBuf>,
+    pub layout: Layout,
+    pub first_frame: usize,
+    /// `people[camera][frame]`: each person's keypoints (x, y, confidence).
+    pub people: Vec<Vec<Vec<Vec<[f32; 3]>>>>,
+    /// (camera, frame) pairs with no file, read as no person.
+    pub missing: Vec<(usize, usize)>,
+}
+
+fn last_number(s: &str) -> Option<usize> {
+    let digits: Vec<(usize, char)> = s.char_indices().filter(|(_, c)| c.is_ascii_digit()).collect();
+    let &(end, _) = digits.last()?;
+    let mut start = end;
+    let b = s.as_bytes();
+    while start > 0 && b[start - 1].is_ascii_digit() {
+        start -= 1;
+    }
+    s[start..=end].parse().ok()
+}
+
+pub fn read_folder(dir: &Path) -> Result<Keypoints> {
+    let bad = |p: &Path, m: String| Error::input(p.display(), m);
+    let mut cams: Vec<(usize, PathBuf)> = Vec::new();
+    for e in std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?.flatten() {
+        let name = e.file_name().to_string_lossy().to_string();
+        if e.path().is_dir() && name.contains("json") {
+            cams.push((last_number(&name).unwrap_or(usize::MAX), e.path()));
+        }
+    }
+    cams.sort();
+    if cams.is_empty() {
+        return Err(bad(dir, "no camera folders (sub-folders whose name contains \"json\")".into()));
+    }
+    let mut layout = None;
+    let mut per_cam: Vec<std::collections::BTreeMap<usize, Vec<Vec<[f32; 3]>>>> = Vec::new();
+    for (_, cdir) in &cams {
+        let mut frames = std::collections::BTreeMap::new();
+        for e in std::fs::read_dir(cdir).map_err(|e| Error::io(cdir, e))?.flatten() {
+            let p = e.path();
+            let name = e.file_name().to_string_lossy().to_string();
+            if !name.ends_with(".json") {
+                continue;
+            }
+            let f = last_number(&name).ok_or_else(|| bad(&p, "no frame number in the file name".into()))?;
+            let text = std::fs::read_to_string(&p).map_err(|e| Error::io(&p, e))?;
+            let file: FileJson = serde_json::from_str(&text).map_err(|e| bad(&p, format!("invalid OpenPose JSON: {e}")))?;
+            let mut people = Vec::new();
+            for (k, person) in file.people.iter().enumerate() {
+                let v = &person.pose_keypoints_2d;
+                let l = Layout::from_count(v.len() / 3).filter(|_| v.len() % 3 == 0).ok_or_else(|| {
+                    bad(&p, format!("person {k}: {} numbers in pose_keypoints_2d; expected 3 x 25 (BODY_25), 18 (COCO-18) or 33 (BlazePose)", v.len()))
+                })?;
+                if *layout.get_or_insert(l) != l {
+                    return Err(bad(&p, format!("person {k}: keypoint layout {l:?}, but earlier files are {:?}", layout.unwrap())));
+                }
+                if v.iter().any(|x| !x.is_finite()) {
+                    return Err(bad(&p, format!("person {k}: a keypoint value is not finite")));
+                }
+                people.push(v.chunks_exact(3).map(|c| [c[0], c[1], c[2].clamp(0.0, 1.0)]).collect());
+            }
+            if frames.insert(f, people).is_some() {
+                return Err(bad(cdir, format!("two files for frame {f}")));
+            }
+        }
+        per_cam.push(frames);
+    }
+    let layout = layout.ok_or_else(|| bad(dir, "no person in any file: the keypoint layout cannot be recognised".into()))?;
+    let first = per_cam.iter().filter_map(|m| m.keys().next().copied()).min().unwrap_or(0);
+    let last = per_cam.iter().filter_map(|m| m.keys().last().copied()).max().unwrap_or(0);
+    let mut missing = Vec::new();
+    let people = per_cam
+        .into_iter()
+        .enumerate()
+        .map(|(c, mut m)| {
+            (first..=last)
+                .map(|f| {
+                    m.remove(&f).unwrap_or_else(|| {
+                        missing.push((c, f));
+                        Vec::new()
+                    })
+                })
+                .collect()
+        })
+        .collect();
+    Ok(Keypoints { camera_folders: cams.into_iter().map(|c| c.1).collect(), layout, first_frame: first, people, missing })
+}

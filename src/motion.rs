@@ -1,0 +1,107 @@
+//! Measures of a reconstruction that need no ground truth, as compared with Pose2Sim: bone
+//! lengths over frames (median and standard deviation), jitter (median |second difference| of
+//! joint positions between consecutive frames), gross outliers (bones longer than 1.5x their
+//! median), and the reprojection error against the 2D detections.
+
+use crate::body::*;
+use crate::pipeline::PoseFrame;
+use crate::scene::Scene;
+use glam::{DVec2, DVec3};
+use serde::Serialize;
+use std::collections::BTreeMap;
+
+pub const BONES_REPORTED: [(&str, usize, usize); 8] = [
+    ("thigh_r", R_HIP, R_KNEE),
+    ("thigh_l", L_HIP, L_KNEE),
+    ("shank_r", R_KNEE, R_ANKLE),
+    ("shank_l", L_KNEE, L_ANKLE),
+    ("upper_arm_r", R_SHOULDER, R_ELBOW),
+    ("upper_arm_l", L_SHOULDER, L_ELBOW),
+    ("forearm_r", R_ELBOW, R_WRIST),
+    ("forearm_l", L_ELBOW, L_WRIST),
+];
+
+#[derive(Clone, Debug, Serialize)]
+pub struct Bone {
+    pub name: &'static str,
+    pub median_mm: f64,
+    pub std_mm: f64,
+    pub max_over_median: f64,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct Motion {
+    pub person: usize,
+    pub frames: usize,
+    pub bones: Vec<Bone>,
+    /// Median over joints and interior frames of |p[t+1] - 2 p[t] + p[t-1]|, millimetres.
+    pub jitter_mm: f64,
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    if v.is_empty() { f64::NAN } else { v[v.len() / 2] }
+}
+
+fn point(j: [f32; 4]) -> DVec3 {
+    DVec3::new(j[0] as f64, j[1] as f64, j[2] as f64)
+}
+
+/// Bone and jitter measures of each person (frames in order; jitter over consecutive frames).
+pub fn motion(poses: &[PoseFrame]) -> Vec<Motion> {
+    let mut by: BTreeMap<usize, BTreeMap<usize, &PoseFrame>> = BTreeMap::new();
+    for p in poses {
+        by.entry(p.person).or_default().insert(p.frame, p);
+    }
+    by.into_iter()
+        .map(|(person, frames)| {
+            let bones = BONES_REPORTED
+                .iter()
+                .map(|&(name, a, b)| {
+                    let mut len: Vec<f64> = frames.values().map(|p| (point(p.joints[a]) - point(p.joints[b])).length() * 1000.0).collect();
+                    let n = len.len() as f64;
+                    let mean = len.iter().sum::<f64>() / n;
+                    let std = (len.iter().map(|l| (l - mean).powi(2)).sum::<f64>() / n).sqrt();
+                    let max = len.iter().cloned().fold(0.0, f64::max);
+                    let med = median(&mut len);
+                    Bone { name, median_mm: med, std_mm: std, max_over_median: max / med }
+                })
+                .collect();
+            let mut second = Vec::new();
+            for (&f, p) in &frames {
+                if let (Some(a), Some(c)) = (frames.get(&(f.wrapping_sub(1))), frames.get(&(f + 1))) {
+                    for j in 0..NUM_JOINTS {
+                        second.push((point(c.joints[j]) - 2.0 * point(p.joints[j]) + point(a.joints[j])).length() * 1000.0);
+                    }
+                }
+            }
+            Motion { person, frames: frames.len(), bones, jitter_mm: median(&mut second) }
+        })
+        .collect()
+}
+
+/// Mean distance (px) between each reconstructed joint, projected, and the 2D detection of
+/// that joint in each view that saw the person, over joints 0..11 (the limbs, which map to a
+/// keypoint directly) detected with a score of at least `min_score`. Each 2D person is matched
+/// to the nearest reprojected pose.
+pub fn reprojection_error(scene: &Scene, poses: &[PoseFrame], min_score: f32) -> f64 {
+    let (mut sum, mut n) = (0.0, 0usize);
+    for (c, cam) in scene.cameras.iter().enumerate() {
+        for p in poses.iter() {
+            let f = p.frame - scene.first_frame();
+            let proj: Vec<Option<DVec2>> = (0..12).map(|j| cam.project(point(p.joints[j]))).collect();
+            let best = scene.detections[c][f].iter().map(|d| {
+                let errs: Vec<f64> = (0..12)
+                    .filter(|&j| d.joints[j][2] >= min_score)
+                    .filter_map(|j| proj[j].map(|q| (q - DVec2::new(d.joints[j][0] as f64, d.joints[j][1] as f64)).length()))
+                    .collect();
+                errs
+            });
+            if let Some(errs) = best.filter(|e| !e.is_empty()).min_by(|a, b| (a.iter().sum::<f64>() / a.len() as f64).total_cmp(&(b.iter().sum::<f64>() / b.len() as f64))) {
+                sum += errs.iter().sum::<f64>();
+                n += errs.len();
+            }
+        }
+    }
+    if n > 0 { sum / n as f64 } else { f64::NAN }
+}
