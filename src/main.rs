@@ -99,6 +99,10 @@ struct MethodArgs {
     /// Cross-view matching: maximum mean distance between joint rays, metres.
     #[arg(long, default_value_t = 0.10)]
     ray_distance: f64,
+    /// Frames per temporal window: longer clips run in windows overlapping by 1/8 of this
+    /// (4 to 64 frames), so memory follows the window; 0: the whole clip at once.
+    #[arg(long, default_value_t = posefuse::pipeline::DEFAULT_WINDOW)]
+    window: usize,
     /// Frames of heat maps per chunk (rendered, uploaded, then dropped); 0: the default, 64.
     #[arg(long, default_value_t = 0)]
     chunk_frames: usize,
@@ -122,6 +126,7 @@ impl MethodArgs {
         c.association.iou_min = self.iou;
         c.association.ray_distance_m = self.ray_distance;
         c.chunk_frames = self.chunk_frames;
+        c.window = self.window;
         c
     }
 }

@@ -12,22 +12,48 @@ use crate::scene::Scene;
 use serde::{Deserialize, Serialize};
 use std::time::Instant;
 
+/// Frames of a temporal window unless `Config::window` says otherwise (see `reconstruct`).
+pub const DEFAULT_WINDOW: usize = 512;
+
 /// Frames of heat maps per chunk unless `Config::chunk_frames` says otherwise.
 pub const DEFAULT_CHUNK_FRAMES: usize = 64;
 
 /// Every option that shapes a reconstruction. Plain fields with defaults.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Config {
     pub association: AssocConfig,
     pub hypotheses: HypConfig,
     pub crf: CrfParams,
-    /// Frames of heat maps per data-term upload (0: all at once).
+    /// Frames of heat maps per chunk (0: `DEFAULT_CHUNK_FRAMES`); no effect on the result.
     #[serde(skip)]
     pub chunk_frames: usize,
+    /// Frames per temporal window (0: the whole clip in one); see `reconstruct`.
+    pub window: usize,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Config {
+            association: AssocConfig::default(),
+            hypotheses: HypConfig::default(),
+            crf: CrfParams::default(),
+            chunk_frames: 0,
+            window: DEFAULT_WINDOW,
+        }
+    }
 }
 
 impl Config {
+    /// Frames two consecutive windows share: context for the frames near a border, and the
+    /// frames on which identities are carried from one window to the next.
+    pub fn overlap(&self) -> usize {
+        (self.window / 8).clamp(4, 64)
+    }
+
     pub fn check(&self) -> Result<()> {
+        if self.window != 0 && self.window < 16 {
+            return Err(Error::Config(format!("--window must be 0 (the whole clip) or at least 16 frames, got {}", self.window)));
+        }
         self.crf.check()?;
         let m = self.hypotheses.m;
         if m == 0 || m % 8 != 0 || m > crate::bp::cpu::MAX_M {
@@ -95,9 +121,113 @@ pub fn engine_inputs(scene: &Scene, pfs: &[PersonFrame]) -> Result<(Vec<MapInfo>
 }
 
 /// Reconstruct every person in the scene with `engine`.
+///
+/// A clip longer than `cfg.window` frames is cut into windows overlapping by `cfg.overlap()`
+/// frames; each window runs the whole method on its own, and keeps the frames nearer its
+/// centre than its neighbours' (the overlap gives the frames near a border temporal context
+/// from both sides). Identities are carried across windows by matching poses on the shared
+/// frames. A window covering the clip gives exactly the single-window result.
 pub fn reconstruct(scene: &Scene, cfg: &Config, engine: &mut dyn Engine) -> Result<Reconstruction> {
     cfg.check()?;
     scene.validate(&scene.name)?;
+    if cfg.window == 0 || scene.frames() <= cfg.window {
+        return reconstruct_window(scene, cfg, engine);
+    }
+    let (w, o) = (cfg.window, cfg.overlap());
+    let (first, n) = (scene.first_frame(), scene.frames());
+    let mut starts = vec![0];
+    while starts.last().unwrap() + w < n {
+        starts.push(starts.last().unwrap() + w - o);
+    }
+    let mut out = Reconstruction { poses: Vec::new(), people: 0, chosen: Vec::new(), timings: Vec::new(), backend: engine.backend() };
+    // Poses of the previous window on the frames it shares with the next, by global id.
+    let mut prev_tail: Vec<PoseFrame> = Vec::new();
+    for (k, &s0) in starts.iter().enumerate() {
+        let s1 = (s0 + w).min(n);
+        let sub = scene.select_frames(first + s0, first + s1 - 1)?;
+        let rec = match reconstruct_window(&sub, cfg, engine) {
+            Ok(r) => r,
+            Err(Error::EmptyScene(_)) => {
+                prev_tail.clear();
+                continue;
+            }
+            Err(e) => return Err(e),
+        };
+        for (i, (name, t)) in rec.timings.iter().enumerate() {
+            match out.timings.get_mut(i) {
+                Some(slot) => slot.1 += t,
+                None => out.timings.push((name, *t)),
+            }
+        }
+        // Window-local person -> global id, greedy by mean joint distance on shared frames.
+        let ids = carry_identities(&prev_tail, &rec.poses, &mut out.people);
+        let keep_from = if k == 0 { 0 } else { s0 + o / 2 };
+        let keep_to = if k + 1 == starts.len() { n } else { s0 + w - o + o / 2 };
+        for p in &rec.poses {
+            let rel = p.frame - first;
+            if rel >= keep_from && rel < keep_to {
+                out.poses.push(PoseFrame { person: ids[&p.person], ..p.clone() });
+            }
+        }
+        let next_start = first + s0 + w - o;
+        prev_tail = rec.poses.iter().filter(|p| p.frame >= next_start).map(|p| PoseFrame { person: ids[&p.person], ..p.clone() }).collect();
+        out.chosen.extend(rec.chosen);
+    }
+    if out.poses.is_empty() {
+        return Err(Error::EmptyScene(format!("{}: no person is seen by two or more cameras in any of its {} frames", scene.name, n)));
+    }
+    out.poses.sort_by_key(|p| (p.frame, p.person));
+    Ok(out)
+}
+
+/// Global ids for the people of a new window: each takes the id of the previous window's person
+/// whose poses on the shared frames are closest (mean joint distance under 0.5 m), one to one;
+/// the others get new ids.
+fn carry_identities(prev: &[PoseFrame], poses: &[PoseFrame], next_id: &mut usize) -> std::collections::BTreeMap<usize, usize> {
+    use std::collections::BTreeMap;
+    let mut prev_by: BTreeMap<(usize, usize), &PoseFrame> = BTreeMap::new();
+    for p in prev {
+        prev_by.insert((p.person, p.frame), p);
+    }
+    let prev_ids: std::collections::BTreeSet<usize> = prev.iter().map(|p| p.person).collect();
+    let local: std::collections::BTreeSet<usize> = poses.iter().map(|p| p.person).collect();
+    let mut cands = Vec::new();
+    for &l in &local {
+        for &g in &prev_ids {
+            let (mut sum, mut n) = (0.0f64, 0usize);
+            for p in poses.iter().filter(|p| p.person == l) {
+                if let Some(q) = prev_by.get(&(g, p.frame)) {
+                    for j in 0..NUM_JOINTS {
+                        let d: f64 = (0..3).map(|k| ((p.joints[j][k] - q.joints[j][k]) as f64).powi(2)).sum::<f64>().sqrt();
+                        sum += d;
+                        n += 1;
+                    }
+                }
+            }
+            if n > 0 && sum / (n as f64) < 0.5 {
+                cands.push((sum / n as f64, l, g));
+            }
+        }
+    }
+    cands.sort_by(|a, b| a.0.total_cmp(&b.0).then((a.1, a.2).cmp(&(b.1, b.2))));
+    let mut ids = BTreeMap::new();
+    let mut taken = std::collections::BTreeSet::new();
+    for (_, l, g) in cands {
+        if !ids.contains_key(&l) && !taken.contains(&g) {
+            ids.insert(l, g);
+            taken.insert(g);
+        }
+    }
+    for l in local {
+        ids.entry(l).or_insert_with(|| {
+            *next_id += 1;
+            *next_id - 1
+        });
+    }
+    ids
+}
+
+fn reconstruct_window(scene: &Scene, cfg: &Config, engine: &mut dyn Engine) -> Result<Reconstruction> {
     let mut timings = Vec::new();
     let mut clock = Instant::now();
     let mut lap = |name: &'static str, timings: &mut Vec<(&'static str, f64)>| {

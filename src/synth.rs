@@ -318,9 +318,12 @@ pub fn generate(cfg: &SynthConfig) -> Scene {
         detections,
         gt: Some(gt),
     };
-    // The built-in scene carries dense maps, as a heat-map detector gives them.
-    scene.heatmaps = scene.heat_chunk(0, cfg.frames);
-    scene.peaks = None;
+    // The built-in scene carries dense maps, as a heat-map detector gives them; a clip whose
+    // maps would pass 1 GiB keeps its peaks and renders them a chunk at a time.
+    if scene.heatmaps.frame_stride() * cfg.frames * 4 <= 1 << 30 {
+        scene.heatmaps = scene.heat_chunk(0, cfg.frames);
+        scene.peaks = None;
+    }
     scene
 }
 

@@ -154,3 +154,24 @@ fn sweep_and_parallel_both_reconstruct_well() {
         assert!(e.mean_endpoint_average >= 95.0, "{schedule:?}: {}", e.mean_endpoint_average);
     }
 }
+
+/// Windows: one covering the clip is exactly the single-window run; short windows (with their
+/// overlap) stay within a point of PCP of it on the synthetic scene and keep identities.
+#[test]
+fn windowed_reconstruction_matches_the_whole_clip() {
+    let scene = small_scene(60, 13);
+    let gt = scene.gt.as_ref().unwrap();
+    let mut cfg = config(Factors::All, 32);
+    cfg.window = 0;
+    let whole = run_cpu(&scene, &cfg);
+    cfg.window = 60;
+    let covering = run_cpu(&scene, &cfg);
+    assert_eq!(whole.poses, covering.poses);
+    cfg.window = 24;
+    let windowed = run_cpu(&scene, &cfg);
+    assert_eq!(windowed.poses.len(), whole.poses.len(), "every person-frame once");
+    let (a, b) = (evaluate(gt, &whole.poses, None, None), evaluate(gt, &windowed.poses, None, None));
+    assert!((a.mean_endpoint_average - b.mean_endpoint_average).abs() <= 1.0, "whole {} vs windowed {}", a.mean_endpoint_average, b.mean_endpoint_average);
+    assert!(windowed.people <= whole.people + 1, "identities carried across windows: {} vs {}", windowed.people, whole.people);
+    eprintln!("PCP whole {:.2}, windows of 24: {:.2}; people {} vs {}", a.mean_endpoint_average, b.mean_endpoint_average, whole.people, windowed.people);
+}
