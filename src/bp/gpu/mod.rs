@@ -119,7 +119,7 @@ fn storage(gpu: &Gpu, label: &str, bytes: &[u8], writable: bool) -> Result<wgpu:
     let limit = gpu.limits.max_storage_buffer_binding_size as u64;
     if bytes.len() as u64 > limit {
         return Err(Error::Gpu(format!(
-            "the {label} buffer needs {} MiB but {} binds at most {} MiB per buffer; reconstruct a shorter clip or use --backend cpu",
+            "the {label} buffer needs {} MiB but {} binds at most {} MiB per buffer; use a shorter --window, fewer --hypotheses, or --backend cpu",
             bytes.len() >> 20,
             gpu.info.name,
             limit >> 20
