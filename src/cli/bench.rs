@@ -1,0 +1,141 @@
+//! `posefuse bench`: per-stage timings of both engines on one scene, or BP on a shared/bench
+//! instance; the measurements themselves are in the library (`posefuse::bench`).
+
+use crate::{Backend, MethodArgs, SynthArgs, engine, load_scene};
+use anyhow::Result;
+use clap::Args;
+use std::path::PathBuf;
+
+#[derive(Args)]
+pub struct BenchArgs {
+    /// A shared/bench instance (.npz): time BP alone on it, with that folder's factor graph.
+    #[arg(long)]
+    instance: Option<PathBuf>,
+    /// Reference beliefs (.npz with `marg`) to compare the instance's beliefs with.
+    #[arg(long, requires = "instance")]
+    reference: Option<PathBuf>,
+    /// Timed runs (after one warm-up); the median is reported.
+    #[arg(long, default_value_t = 3)]
+    repeat: usize,
+    /// Engines to time: auto (CPU, and the GPU when an adapter exists), cpu or gpu.
+    #[arg(long, value_enum, default_value_t = Backend::Auto)]
+    backend: Backend,
+    #[arg(long)]
+    json: bool,
+    /// A scene folder to time; default: the built-in synthetic scene.
+    #[arg(long)]
+    scene: Option<PathBuf>,
+    #[command(flatten)]
+    synth: SynthArgs,
+    #[command(flatten)]
+    method: MethodArgs,
+}
+
+
+/// Median of per-stage timings over several reconstructions.
+fn median_stages(runs: &[posefuse::Reconstruction]) -> Vec<(&'static str, f64)> {
+    let stages: Vec<&'static str> = runs[0].timings.iter().map(|t| t.0).collect();
+    stages
+        .iter()
+        .enumerate()
+        .map(|(i, name)| {
+            let mut v: Vec<f64> = runs.iter().map(|r| r.timings[i].1).collect();
+            v.sort_by(f64::total_cmp);
+            (*name, v[v.len() / 2])
+        })
+        .collect()
+}
+
+pub fn bench(a: BenchArgs) -> Result<()> {
+    let machine = posefuse::bench::machine();
+    if let Some(path) = &a.instance {
+        let inst = posefuse::io::bench_instance::read(path)?;
+        let reference = a.reference.as_ref().map(|r| posefuse::io::bench_instance::read_reference(r, &inst)).transpose()?;
+        let mut engine = match a.backend {
+            Backend::Gpu => engine(Backend::Gpu)?,
+            _ => engine(Backend::Cpu)?,
+        };
+        let run = posefuse::bench::run_instance(&inst, engine.as_mut(), a.repeat.max(1), reference.as_deref())?;
+        if a.json {
+            let mut v = serde_json::to_value(&run)?;
+            v["machine"] = machine.into();
+            v["backend"] = engine.backend().into();
+            println!("{v}");
+        } else {
+            println!("posefuse bench --instance {} ({} frames, {})", path.display(), inst.frames, engine.backend());
+            println!("  bp_s {:.3} (median of {}: {:?})   evaluations {:.3e}   {:.2e} evaluations/s", run.bp_s, run.runs_s.len(), run.runs_s.iter().map(|s| (s * 1000.0).round() / 1000.0).collect::<Vec<_>>(), run.evaluations, run.evaluations / run.bp_s);
+            println!("  mean_error_m {:.4}", run.mean_error_m);
+            if let (Some(d), Some(g)) = (run.max_abs_belief_diff, run.argmax_agreement) {
+                println!("  max_abs_belief_diff {d:.2e}   argmax_agreement {:.4}", g);
+            }
+            println!("  machine: {machine}");
+        }
+        return Ok(());
+    }
+    let scene = load_scene(&a.scene, &a.synth)?;
+    let cfg = a.method.config(scene.fps);
+    let mut report = serde_json::Map::new();
+    let mut rows = Vec::new();
+    let mut evals = 0.0;
+    for which in [Backend::Cpu, Backend::Gpu] {
+        if a.backend != Backend::Auto && a.backend != which {
+            continue;
+        }
+        let mut e = match posefuse::bp::gpu::GpuEngine::new() {
+            Ok(g) if which == Backend::Gpu => Box::new(g) as Box<dyn posefuse::bp::Engine>,
+            Err(err) if which == Backend::Gpu => {
+                if a.backend == Backend::Gpu {
+                    return Err(err.into());
+                }
+                eprintln!("posefuse bench: no GPU timing: {err}");
+                report.insert("gpu".into(), serde_json::json!({"bp_s": null, "reason": err.to_string()}));
+                continue;
+            }
+            _ => Box::new(posefuse::bp::cpu::CpuEngine::new()),
+        };
+        posefuse::reconstruct(&scene, &cfg, e.as_mut())?; // warm-up: pipeline compilation, caches
+        let runs: Vec<_> = (0..a.repeat.max(1)).map(|_| posefuse::reconstruct(&scene, &cfg, e.as_mut())).collect::<Result<_, _>>()?;
+        let stages = median_stages(&runs);
+        let pfs = posefuse::associate::associate(&scene, &cfg.association);
+        let graph = posefuse::crf::Graph::build(&pfs, scene.frames(), cfg.hypotheses.m, cfg.crf.factors);
+        evals = posefuse::bench::evaluations(&graph, &cfg.crf);
+        let total: f64 = stages.iter().map(|s| s.1).sum();
+        let bp = stages.iter().find(|s| s.0 == "bp").map_or(0.0, |s| s.1);
+        let key = if which == Backend::Cpu { "cpu" } else { "gpu" };
+        let st: serde_json::Map<String, serde_json::Value> = stages.iter().map(|(n, s)| (n.to_string(), (*s).into())).collect();
+        report.insert(key.into(), serde_json::json!({"backend": e.backend(), "bp_s": bp, "total_s": total, "stages_s": st, "frames_per_s": scene.frames() as f64 / total, "evaluations_per_s": evals / bp}));
+        rows.push((e.backend(), stages, total, bp));
+    }
+    let floor = posefuse::bench::measure_floor();
+    let ops = evals * posefuse::bench::OPS_PER_EVALUATION;
+    let cpu_bp = rows.first().map(|r| r.3);
+    report.insert("frames".into(), scene.frames().into());
+    report.insert("evaluations".into(), evals.into());
+    report.insert("ops".into(), ops.into());
+    report.insert("floor_ops_per_s".into(), floor.into());
+    report.insert("machine".into(), machine.clone().into());
+    if let Some(first) = rows.first() {
+        report.insert("frames_per_s".into(), (scene.frames() as f64 / first.2).into());
+    }
+    if let Some(bp) = cpu_bp {
+        report.insert("cpu_bp_over_floor".into(), (bp / (ops / floor)).into());
+    }
+    report.entry("gpu").or_insert(serde_json::json!({"bp_s": null}));
+    if a.json {
+        println!("{}", serde_json::Value::Object(report));
+        return Ok(());
+    }
+    println!("posefuse bench: {} ({} frames), {machine}", scene.name, scene.frames());
+    for (name, stages, total, bp) in &rows {
+        let s: Vec<String> = stages.iter().map(|(n, t)| format!("{n} {t:.3}")).collect();
+        println!("  {name}: {}   total {total:.3} s   {:.1} frames/s   BP {:.2e} evaluations/s", s.join("   "), scene.frames() as f64 / total, evals / bp);
+    }
+    if rows.len() == 2 {
+        println!("  CPU/GPU time ratio: BP {:.2}, total {:.2}", rows[0].3 / rows[1].3, rows[0].2 / rows[1].2);
+    }
+    println!("  BP work: {evals:.3e} evaluations x {} ops = {ops:.3e} ops; measured floor {floor:.3e} ops/s", posefuse::bench::OPS_PER_EVALUATION);
+    if let Some(bp) = cpu_bp {
+        println!("  CPU BP takes {:.2}x the floor's time ({:.3} s vs {:.3} s)", bp / (ops / floor), bp, ops / floor);
+    }
+    Ok(())
+}

@@ -1,0 +1,156 @@
+//! `posefuse eval`: reconstruct an evaluation dataset and score it the way the paper does.
+
+use crate::{Backend, MethodArgs, engine, parse_range};
+use anyhow::Result;
+use clap::Args;
+use posefuse::crf::Factors;
+use std::path::PathBuf;
+
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Dataset {
+    Shelf,
+    Campus,
+}
+
+#[derive(Args)]
+pub struct EvalArgs {
+    dataset: Dataset,
+    /// The dataset folder (e.g. ../shared/datasets/shelf).
+    #[arg(long)]
+    data: PathBuf,
+    /// A calibration file to use instead of the dataset's own.
+    #[arg(long)]
+    calib: Option<PathBuf>,
+    /// Ground truth to score against (default: the dataset's).
+    #[arg(long)]
+    gt: Option<PathBuf>,
+    /// Score only frames A..B (inclusive); default: every frame the ground truth covers.
+    /// Reconstruction always runs over every frame of the detections.
+    #[arg(long, value_parser = parse_range)]
+    frames: Option<(usize, usize)>,
+    /// Campus only: simulate the 2D evidence with the synthetic detector model on Campus's
+    /// real rig and ground truth (required: no real Campus detections are available).
+    #[arg(long)]
+    simulate: bool,
+    /// Seed of the simulated evidence.
+    #[arg(long, default_value_t = 1)]
+    simulate_seed: u64,
+    /// Also run the paper's Table II: data only, temporal + data, collision + data, all.
+    #[arg(long)]
+    ablation: bool,
+    /// Write the poses here.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    #[arg(long)]
+    json: bool,
+    #[arg(long, value_enum, default_value_t = Backend::Auto)]
+    backend: Backend,
+    #[command(flatten)]
+    method: MethodArgs,
+}
+
+fn eval_json(e: &posefuse::eval::Evaluation) -> serde_json::Value {
+    let per = |strict: bool| {
+        let actors: serde_json::Map<String, serde_json::Value> = e
+            .actors
+            .iter()
+            .map(|a| {
+                let p = if strict { &a.strict } else { &a.mean_endpoint };
+                (format!("{}", a.id + 1), serde_json::to_value(p).unwrap())
+            })
+            .collect();
+        let (avg, w) = if strict { (e.strict_average, e.strict_weighted) } else { (e.mean_endpoint_average, e.mean_endpoint_weighted) };
+        serde_json::json!({"average": avg, "weighted_average": w, "actors": actors})
+    };
+    serde_json::json!({"mean_endpoint": per(false), "strict": per(true), "mpjpe_m": e.mpjpe_m, "frames": e.frames})
+}
+
+pub fn eval_cmd(a: EvalArgs) -> Result<()> {
+    let scene = match a.dataset {
+        Dataset::Shelf => posefuse::datasets::shelf(&a.data, a.calib.as_deref(), a.gt.as_deref())?,
+        Dataset::Campus if !a.simulate => anyhow::bail!(
+            "no real 2D detections are available for Campus; --simulate runs its real rig and ground truth with simulated evidence"
+        ),
+        Dataset::Campus => posefuse::datasets::campus_simulated(&a.data, a.calib.as_deref(), a.gt.as_deref(), a.simulate_seed)?,
+    };
+    let dataset = if a.dataset == Dataset::Shelf { "shelf" } else { "campus" };
+    let simulated = a.dataset == Dataset::Campus;
+    // Simulated evidence follows the ground truth's own joints: no head convention applies.
+    let head_dz = if simulated { 0.0 } else { 0.10 };
+    let gt = scene.gt.clone().ok_or_else(|| anyhow::anyhow!("{}: no ground truth found (use --gt FILE)", a.data.display()))?;
+    let (g0, g1) = (gt.frames.iter().map(|f| f.frame).min().unwrap_or(0), gt.frames.iter().map(|f| f.frame).max().unwrap_or(0));
+    let range = a.frames.unwrap_or((g0, g1));
+    let (s0, s1) = (scene.first_frame(), scene.first_frame() + scene.frames() - 1);
+    if range.0 > range.1 || range.0 < s0.max(g0) || range.1 > s1.min(g1) {
+        anyhow::bail!("--frames {}..{} is outside the data: detections cover {s0}..{s1}, the ground truth {g0}..{g1}", range.0, range.1);
+    }
+    let cfg = a.method.config(scene.fps);
+    cfg.check()?;
+    let mut engine = engine(a.backend)?;
+    let rec = posefuse::reconstruct(&scene, &cfg, engine.as_mut())?;
+    if let Some(out) = &a.out {
+        posefuse::io::poses_json::write(out, &rec.poses, &cfg)?;
+    }
+    let s = posefuse::eval::score(&gt, &rec.poses, range, head_dz);
+    let mut ablation = Vec::new();
+    if a.ablation {
+        for f in [Factors::Data, Factors::Temporal, Factors::Collision, Factors::All] {
+            let mut c = cfg.clone();
+            c.crf.factors = f;
+            let r = if f == cfg.crf.factors { rec.clone() } else { posefuse::reconstruct(&scene, &c, engine.as_mut())? };
+            ablation.push((f, posefuse::eval::score(&gt, &r.poses, range, head_dz)));
+        }
+    }
+    if a.json {
+        let timings: serde_json::Map<String, serde_json::Value> = rec.timings.iter().map(|(n, s)| (n.to_string(), (*s).into())).collect();
+        let mut v = serde_json::json!({
+            "dataset": dataset,
+            "evidence": if simulated { "SIMULATED by the synthetic detector model: not comparable with published numbers" } else { "real OpenPose BODY_25 detections" },
+            "frames_evaluated": [range.0, range.1],
+            "frames": s.fixed.frames,
+            "people": rec.people,
+            "backend": rec.backend,
+            "head_convention": if simulated { "none (simulated evidence)" } else { "neck and top head raised 10 cm (the paper's)" },
+            "pcp": eval_json(&s.fixed)["mean_endpoint"].clone(),
+            "mpjpe_m": s.fixed.mpjpe_m,
+            "learned_head_offset": {"offsets_m": {"bottom_head": s.learned_offsets[0], "top_head": s.learned_offsets[1]}, "scores": eval_json(&s.learned)},
+            "no_head_offset": eval_json(&s.raw),
+            "timings_s": timings,
+        });
+        v["pcp"] = serde_json::json!({"mean_endpoint": eval_json(&s.fixed)["mean_endpoint"], "strict": eval_json(&s.fixed)["strict"]});
+        if a.ablation {
+            v["ablation"] = ablation.iter().map(|(f, sc)| (format!("{f:?}").to_lowercase(), eval_json(&sc.fixed))).collect::<serde_json::Map<_, _>>().into();
+        }
+        println!("{v}");
+        return Ok(());
+    }
+    if simulated {
+        println!("NOTE: the 2D evidence is SIMULATED (synthetic detector model on Campus's real cameras and ground truth); these numbers are not comparable with published Campus results.");
+    }
+    println!("posefuse eval {dataset}: frames {}..{} scored ({} frames; reconstruction over {s0}..{s1}), {} people found, backend {}", range.0, range.1, s.fixed.frames, rec.people, rec.backend);
+    let conv = if simulated { "no head offset (simulated evidence)" } else { "neck and top head raised 10 cm (the paper's convention)" };
+    println!("PCP, mean-endpoint (as mvpose and VoxelPose compute it); {conv}:");
+    print!("{}", posefuse::eval::table(&s.fixed, false));
+    println!("PCP, strict (both endpoints within half the limb length); same convention:");
+    print!("{}", posefuse::eval::table(&s.fixed, true));
+    println!(
+        "With a head/neck offset learned two-fold on disjoint halves of the scored frames (bottom head {:+.3?} m, top head {:+.3?} m): mean-endpoint {:.2}, strict {:.2}",
+        s.learned_offsets[0], s.learned_offsets[1], s.learned.mean_endpoint_average, s.learned.strict_average
+    );
+    println!("With no head/neck offset: mean-endpoint {:.2}, strict {:.2}", s.raw.mean_endpoint_average, s.raw.strict_average);
+    println!("MPJPE {:.1} mm   paper, Table I average: Shelf 88.92, Campus 85.15", s.fixed.mpjpe_m * 1000.0);
+    let stages: Vec<String> = rec.timings.iter().map(|(n, t)| format!("{n} {t:.2}")).collect();
+    println!("seconds: {}", stages.join("   "));
+    if a.ablation {
+        println!("Table II (mean-endpoint PCP, all parts; 10 cm convention):");
+        println!("  {:<8}{:>9}{:>14}{:>14}{:>9}", "", "Data", "Temp + Data", "Col + Data", "All");
+        let ids: Vec<usize> = ablation[0].1.fixed.actors.iter().map(|x| x.id).collect();
+        for (i, id) in ids.iter().enumerate() {
+            let v: Vec<f64> = ablation.iter().map(|(_, sc)| sc.fixed.actors[i].mean_endpoint.all).collect();
+            println!("  Actor{:<3}{:>9.2}{:>14.2}{:>14.2}{:>9.2}", id + 1, v[0], v[1], v[2], v[3]);
+        }
+        let v: Vec<f64> = ablation.iter().map(|(_, sc)| sc.fixed.mean_endpoint_average).collect();
+        println!("  {:<8}{:>9.2}{:>14.2}{:>14.2}{:>9.2}", "Average", v[0], v[1], v[2], v[3]);
+    }
+    Ok(())
+}
