@@ -6,7 +6,7 @@ use crate::body::NUM_JOINTS;
 use crate::camera::Camera;
 use crate::error::{Error, Result};
 use crate::heatmap::{HeatMaps, MapLayout};
-use crate::io::{body25_peaks, voxelpose};
+use crate::io::body25_peaks;
 use crate::scene::{GroundTruth, Peaks, Scene};
 use std::path::Path;
 
@@ -80,7 +80,6 @@ fn check_gt(g: &GroundTruth, path: &Path) -> Result<()> {
     Ok(())
 }
 
-pub use voxelpose::read as read_voxelpose;
 
 /// Campus's real rig and ground truth with simulated 2D evidence: no real Campus detections
 /// are available, so the synthetic detector model (`synth::simulate_detector`) is run on the

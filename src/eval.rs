@@ -54,6 +54,23 @@ pub struct Evaluation {
     pub frames: usize,
 }
 
+/// Estimated poses by frame, as f64 points.
+fn poses_by_frame(poses: &[PoseFrame]) -> BTreeMap<usize, Vec<[DVec3; NUM_JOINTS]>> {
+    let mut by_frame: BTreeMap<usize, Vec<[DVec3; NUM_JOINTS]>> = BTreeMap::new();
+    for p in poses {
+        by_frame.entry(p.frame).or_default().push(p.joints.map(|j| DVec3::new(j[0] as f64, j[1] as f64, j[2] as f64)));
+    }
+    by_frame
+}
+
+/// The candidate with the smallest MPJPE to `g`, with that MPJPE (first of equals).
+fn nearest<'a>(cands: Option<&'a Vec<[DVec3; NUM_JOINTS]>>, g: &[DVec3; NUM_JOINTS]) -> Option<(f64, &'a [DVec3; NUM_JOINTS])> {
+    cands?
+        .iter()
+        .map(|p| (p.iter().zip(g).map(|(a, b)| (*a - *b).length()).sum::<f64>() / NUM_JOINTS as f64, p))
+        .min_by(|a, b| a.0.total_cmp(&b.0))
+}
+
 fn endpoint(j: &[DVec3; NUM_JOINTS], e: Endpoint) -> DVec3 {
     match e {
         Endpoint::Joint(i) => j[i],
@@ -81,10 +98,7 @@ fn scores(correct: &[usize; 6], total: &[usize; 6]) -> PartScores {
 /// Score `poses` against `gt` on the frames `frames` selects (all GT frames when `None`),
 /// for the actors in `actor_ids` (every actor when `None`).
 pub fn evaluate(gt: &GroundTruth, poses: &[PoseFrame], frames: Option<(usize, usize)>, actor_ids: Option<&[usize]>) -> Evaluation {
-    let mut by_frame: BTreeMap<usize, Vec<[DVec3; NUM_JOINTS]>> = BTreeMap::new();
-    for p in poses {
-        by_frame.entry(p.frame).or_default().push(p.joints.map(|j| DVec3::new(j[0] as f64, j[1] as f64, j[2] as f64)));
-    }
+    let by_frame = poses_by_frame(poses);
     let mut counts: BTreeMap<usize, Counts> = BTreeMap::new();
     let mut n_frames = 0;
     for gf in &gt.frames {
@@ -99,12 +113,7 @@ pub fn evaluate(gt: &GroundTruth, poses: &[PoseFrame], frames: Option<(usize, us
             let g = actor.joints_m.map(DVec3::from);
             let c = counts.entry(actor.id).or_default();
             c.frames += 1;
-            let best = by_frame.get(&gf.frame).and_then(|cands| {
-                cands
-                    .iter()
-                    .map(|p| (p.iter().zip(&g).map(|(a, b)| (*a - *b).length()).sum::<f64>() / NUM_JOINTS as f64, p))
-                    .min_by(|a, b| a.0.total_cmp(&b.0))
-            });
+            let best = nearest(by_frame.get(&gf.frame), &g);
             for &(a, b, group) in &PCP_PARTS {
                 c.total[group as usize] += 1;
                 let Some((_, p)) = best else { continue };
@@ -181,19 +190,15 @@ pub fn head_shift(dz: f64) -> [[f64; 3]; NUM_JOINTS] {
 pub fn learn_offsets(gt: &GroundTruth, poses: &[PoseFrame], frames: (usize, usize), joints: &[usize]) -> [[f64; 3]; NUM_JOINTS] {
     let mut sum = [[0.0f64; 3]; NUM_JOINTS];
     let mut n = 0usize;
+    let by_frame = poses_by_frame(poses);
     for gf in gt.frames.iter().filter(|f| f.frame >= frames.0 && f.frame <= frames.1) {
-        let cands: Vec<&PoseFrame> = poses.iter().filter(|p| p.frame == gf.frame).collect();
         for a in &gf.actors {
             let g = a.joints_m.map(DVec3::from);
-            let best = cands.iter().min_by(|x, y| {
-                let e = |p: &PoseFrame| (0..NUM_JOINTS).map(|j| (DVec3::new(p.joints[j][0] as f64, p.joints[j][1] as f64, p.joints[j][2] as f64) - g[j]).length()).sum::<f64>();
-                e(x).total_cmp(&e(y))
-            });
-            let Some(p) = best else { continue };
+            let Some((_, p)) = nearest(by_frame.get(&gf.frame), &g) else { continue };
             n += 1;
             for &j in joints {
                 for k in 0..3 {
-                    sum[j][k] += g[j][k] - p.joints[j][k] as f64;
+                    sum[j][k] += g[j][k] - p[j][k];
                 }
             }
         }

@@ -251,7 +251,7 @@ fn reconstruct_window(scene: &Scene, cfg: &Config, engine: &mut dyn Engine) -> R
     let chunk = if cfg.chunk_frames == 0 { DEFAULT_CHUNK_FRAMES } else { cfg.chunk_frames };
     let m = cfg.hypotheses.m;
     let graph = Graph::build(&pfs, scene.frames(), m, cfg.crf.factors);
-    let chunks: Vec<(usize, usize)> = (0..scene.frames()).step_by(chunk).map(|f0| (f0, (f0 + chunk).min(scene.frames()))).collect();
+    let chunks = schedule::chunks(scene.frames(), chunk);
     let pf_range = |f0: usize, f1: usize| graph.frame_vars[f0] / NUM_JOINTS..graph.frame_vars[f1] / NUM_JOINTS;
     let mut positions = vec![[0.0f32; 4]; pfs.len() * NUM_JOINTS * m];
     let mut kept = None;
@@ -271,17 +271,7 @@ fn reconstruct_window(scene: &Scene, cfg: &Config, engine: &mut dyn Engine) -> R
     let cameras: Vec<_> = scene.cameras.iter().map(|c| c.gpu()).collect();
     let (maps, infos) = engine_inputs(scene, &pfs)?;
     engine.prepare(&Problem { graph: &graph, positions: &positions, cameras: &cameras, maps: &maps, pfs: &infos, params: &cfg.crf })?;
-    for &(f0, f1) in &chunks {
-        let vars = graph.frame_vars[f0]..graph.frame_vars[f1];
-        if vars.is_empty() {
-            continue;
-        }
-        let heat = match kept.take() {
-            Some(h) => h,
-            None => scene.heat_chunk(f0, f1 - f0),
-        };
-        engine.data_term(vars, f0, &heat.data, heat.frame_stride())?;
-    }
+    schedule::data_term(engine, &graph, &chunks, |f0, n| kept.take().unwrap_or_else(|| scene.heat_chunk(f0, n)))?;
     engine.finish()?;
     lap("data_term", &mut timings);
 

@@ -126,8 +126,8 @@ fn data_term_matches_its_cpu_twin() {
     let mut cpu = posefuse::bp::cpu::CpuEngine::new();
     cpu.prepare(&problem).unwrap();
     gpu.prepare(&problem).unwrap();
-    schedule::data_term(&mut cpu, &graph, &scene.heatmaps, 2).unwrap();
-    schedule::data_term(&mut gpu, &graph, &scene.heatmaps, 2).unwrap();
+    schedule::data_term(&mut cpu, &graph, &schedule::chunks(scene.frames(), 2), |f0, n| scene.heat_chunk(f0, n)).unwrap();
+    schedule::data_term(&mut gpu, &graph, &schedule::chunks(scene.frames(), 2), |f0, n| scene.heat_chunk(f0, n)).unwrap();
     let (a, b) = (cpu.read_unary().unwrap(), gpu.read_unary().unwrap());
     assert!(a.iter().all(|x| x.is_finite()));
     let d = max_diff(&a, &b);

@@ -115,7 +115,7 @@ fn both_schedules_settle_in_five_iterations() {
             let (maps, infos) = posefuse::pipeline::engine_inputs(&scene, &pfs).unwrap();
             let mut e = posefuse::bp::cpu::CpuEngine::new();
             e.prepare(&Problem { graph: &graph, positions: &pos, cameras: &cams, maps: &maps, pfs: &infos, params: &cfg.crf }).unwrap();
-            posefuse::bp::schedule::data_term(&mut e, &graph, &scene.heatmaps, 7).unwrap();
+            posefuse::bp::schedule::data_term(&mut e, &graph, &posefuse::bp::schedule::chunks(scene.frames(), 7), |f0, n| scene.heat_chunk(f0, n)).unwrap();
             posefuse::bp::schedule::belief_propagation(&mut e, &graph, &cfg.crf).unwrap();
             (e.read_beliefs().unwrap(), e.argmax().unwrap().0)
         };

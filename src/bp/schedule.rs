@@ -6,19 +6,22 @@ use crate::crf::{CrfParams, Graph, Schedule};
 use crate::error::Result;
 use crate::heatmap::HeatMaps;
 
-/// Data term of every variable, `chunk_frames` frames of heat maps at a time.
-pub fn data_term(engine: &mut dyn Engine, graph: &Graph, heat: &HeatMaps, chunk_frames: usize) -> Result<()> {
-    let frames = heat.frames;
-    let chunk = chunk_frames.max(1);
-    let stride = heat.frame_stride();
-    let mut f0 = 0;
-    while f0 < frames {
-        let f1 = (f0 + chunk).min(frames);
+/// The chunks [f0, f1) of `frames` frames, `chunk_frames` at a time.
+pub fn chunks(frames: usize, chunk_frames: usize) -> Vec<(usize, usize)> {
+    let c = chunk_frames.max(1);
+    (0..frames).step_by(c).map(|f0| (f0, (f0 + c).min(frames))).collect()
+}
+
+/// Data term of every variable, one chunk of frames at a time; `heat(f0, n)` gives the heat
+/// maps of frames [f0, f0 + n) (relative), so that only one chunk is held at once.
+pub fn data_term(engine: &mut dyn Engine, graph: &Graph, chunks: &[(usize, usize)], mut heat: impl FnMut(usize, usize) -> HeatMaps) -> Result<()> {
+    for &(f0, f1) in chunks {
         let vars = graph.frame_vars[f0]..graph.frame_vars[f1];
-        if !vars.is_empty() {
-            engine.data_term(vars, f0, &heat.data[f0 * stride..f1 * stride], stride)?;
+        if vars.is_empty() {
+            continue;
         }
-        f0 = f1;
+        let h = heat(f0, f1 - f0);
+        engine.data_term(vars, f0, &h.data, h.frame_stride())?;
     }
     Ok(())
 }

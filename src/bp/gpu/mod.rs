@@ -206,16 +206,18 @@ impl GpuEngine {
     fn bind_group(&self, stage: Stage, arena: &wgpu::Buffer, slot: u64, size: u64) -> Result<wgpu::BindGroup> {
         let b = self.bufs()?;
         let uniform = wgpu::BindingResource::Buffer(wgpu::BufferBinding { buffer: arena, offset: slot * PARAM_SLOT, size: wgpu::BufferSize::new(size) });
-        let (kernel, rest): (&Kernel, Vec<&wgpu::Buffer>) = match stage {
+        // Buffers in `@binding` order after the uniform.
+        let rest: Vec<&wgpu::Buffer> = match stage {
             Stage::DataTerm => {
                 let heat = b.heat.as_ref().ok_or_else(|| Error::Gpu("data term dispatched before its heat maps".into()))?;
-                (&self.kernels.data_term, vec![&b.cameras, &b.maps, &b.pfs, &b.positions, heat, &b.unary])
+                vec![&b.cameras, &b.maps, &b.pfs, &b.positions, heat, &b.unary]
             }
-            Stage::Temporal => (&self.kernels.temporal, vec![&b.temporal, &b.positions, &b.beliefs, &b.messages]),
-            Stage::Collision => (&self.kernels.collision, vec![&b.collision, &b.positions, &b.beliefs, &b.messages]),
-            Stage::Belief => (&self.kernels.belief, vec![&b.incoming, &b.unary, &b.messages, &b.beliefs]),
-            Stage::Argmax => (&self.kernels.argmax, vec![&b.positions, &b.beliefs, &b.chosen, &b.confidence]),
+            Stage::Temporal => vec![&b.temporal, &b.positions, &b.beliefs, &b.messages],
+            Stage::Collision => vec![&b.collision, &b.positions, &b.beliefs, &b.messages],
+            Stage::Belief => vec![&b.incoming, &b.unary, &b.messages, &b.beliefs],
+            Stage::Argmax => vec![&b.positions, &b.beliefs, &b.chosen, &b.confidence],
         };
+        let kernel = self.kernel(stage);
         let mut entries = vec![wgpu::BindGroupEntry { binding: 0, resource: uniform }];
         for (i, buf) in rest.iter().enumerate() {
             entries.push(wgpu::BindGroupEntry { binding: i as u32 + 1, resource: buf.as_entire_binding() });
