@@ -12,7 +12,7 @@ struct BpParams {
     slot_base: u32,
     radius2: f32,
     damping: f32,
-    _pad0: u32,
+    mean_radius2: f32,
     _pad1: u32,
     _pad2: u32,
 }
@@ -47,6 +47,14 @@ fn fast_ln(x: f32) -> f32 {
     let series = 2.0 * s * (1.0 + s2 * (bitcast<f32>(0x3eaaaaabu) + s2 * (bitcast<f32>(0x3e4ccccdu)
         + s2 * (bitcast<f32>(0x3e124925u) + s2 * bitcast<f32>(0x3de38e39u)))));
     return e * bitcast<f32>(0x3f317218u) + series;
+}
+
+// 1 / x for normal positive x (CPU twin and why: fastmath.rs recip).
+fn fast_recip(x: f32) -> f32 {
+    var r = bitcast<f32>(0x7ef311c7u - bitcast<u32>(x));
+    r = r * (2.0 - x * r);
+    r = r * (2.0 - x * r);
+    return r * (2.0 - x * r);
 }
 
 fn softplus(x: f32) -> f32 {

@@ -86,9 +86,30 @@ pub fn softplus(x: f32) -> f32 {
     x.max(0.0) + ln(1.0 + exp(-x.abs()))
 }
 
+/// 1 / x for normal positive x, relative error below 3e-7: a bit-level first guess and three
+/// Newton steps, + - * only. GPU compilers may lower `a / b` to `a * rcp(b)` with their own
+/// rounding (lavapipe does); this gives the same bits on both engines.
+#[inline(always)]
+pub fn recip(x: f32) -> f32 {
+    let mut r = f32::from_bits(0x7ef3_11c7u32.wrapping_sub(x.to_bits()));
+    r = r * (2.0 - x * r);
+    r = r * (2.0 - x * r);
+    r * (2.0 - x * r)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn recip_is_accurate_over_the_normal_range() {
+        let mut worst = 0.0f64;
+        for i in 0..200_000 {
+            let x = 1e-30f32 * 1.0007f32.powi(i / 2) * (1.0 + (i % 97) as f32 / 97.0);
+            worst = worst.max(((recip(x) as f64) * (x as f64) - 1.0).abs());
+        }
+        assert!(worst < 3e-7, "recip rel err {worst}");
+    }
 
     #[test]
     fn exp_and_ln_are_accurate() {

@@ -159,6 +159,9 @@ pub struct RegionPmf {
     cdf: Vec<f64>,
     /// The largest value in the region.
     pub peak: f32,
+    /// Where it is, image pixels, refined between cells by a parabola through the logarithms
+    /// of the peak cell and its neighbours (exact for a Gaussian peak).
+    pub mode: [f64; 2],
 }
 
 impl RegionPmf {
@@ -176,16 +179,34 @@ impl RegionPmf {
         let w = x1 - x0;
         let mut cdf = Vec::with_capacity((w * (y1 - y0)) as usize);
         let mut acc = 0.0f64;
-        let mut peak = 0.0f32;
+        let (mut peak, mut at) = (0.0f32, (x0, y0));
         for y in y0..y1 {
             for x in x0..x1 {
                 let v = map[(y * layout.width + x) as usize];
-                peak = peak.max(v);
+                if v > peak {
+                    (peak, at) = (v, (x, y));
+                }
                 acc += v as f64;
                 cdf.push(acc);
             }
         }
-        (acc > 0.0).then_some(RegionPmf { x0, y0, w, cdf, peak })
+        let value = |x: u32, y: u32| map[(y * layout.width + x) as usize] as f64;
+        // Offset in cells of the vertex of the parabola through (-1, l), (0, c), (1, r), logs.
+        let vertex = |l: f64, c: f64, r: f64| {
+            if l <= 0.0 || r <= 0.0 {
+                return 0.0;
+            }
+            let (l, c, r) = (l.ln(), c.ln(), r.ln());
+            let curv = l - 2.0 * c + r;
+            if curv < 0.0 { (0.5 * (l - r) / curv).clamp(-0.5, 0.5) } else { 0.0 }
+        };
+        let (ax, ay) = at;
+        let c = peak as f64;
+        let dx = if ax > x0 && ax + 1 < x1 { vertex(value(ax - 1, ay), c, value(ax + 1, ay)) } else { 0.0 };
+        let dy = if ay > y0 && ay + 1 < y1 { vertex(value(ax, ay - 1), c, value(ax, ay + 1)) } else { 0.0 };
+        let s = s as f64;
+        let mode = [(ax as f64 + 0.5 + dx) * s, (ay as f64 + 0.5 + dy) * s];
+        (acc > 0.0).then_some(RegionPmf { x0, y0, w, cdf, peak, mode })
     }
 
     /// Draw a cell with probability proportional to its value (u01 in [0, 1)), then a point

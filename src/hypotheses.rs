@@ -98,7 +98,7 @@ pub fn generate_into(scene: &Scene, heat: &HeatMaps, pfs: &[PersonFrame], cfg: &
             let mut s_idx = 0usize;
             for (si, sub) in subs.iter().enumerate() {
                 let n = base + usize::from(si < extra);
-                for _ in 0..n {
+                for k in 0..n {
                     let mut point = None;
                     for attempt in 0..4u64 {
                         let rays: Vec<Ray> = sub
@@ -110,6 +110,7 @@ pub fn generate_into(scene: &Scene, heat: &HeatMaps, pfs: &[PersonFrame], cfg: &
                                 let u = |w: u64| rng::uniform(cfg.seed, &key(w));
                                 let layout: MapLayout = heat.layouts[cam];
                                 let px = match pmf {
+                                    Some(p) if k == 0 && attempt == 0 => p.mode,
                                     Some(p) => p.sample(layout, u(0), u(1), u(2)),
                                     None => {
                                         let g = regions[*vi];

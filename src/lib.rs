@@ -19,6 +19,7 @@ pub mod heatmap;
 pub mod hypotheses;
 pub mod io;
 pub mod motion;
+pub mod overlay;
 pub mod pipeline;
 pub mod rng;
 pub mod scene;

@@ -10,7 +10,7 @@ use posefuse::{Config, Scene};
 mod cli;
 use cli::bench::BenchArgs;
 use cli::eval::EvalArgs;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 #[derive(Parser)]
 #[command(name = "posefuse", version, about = "Multi-view 3D human pose: 2D heat maps -> CRF -> belief propagation (GPU or CPU)")]
@@ -115,11 +115,11 @@ struct MethodArgs {
 impl MethodArgs {
     /// The options for a clip recorded at `fps` frames per second.
     fn config(&self, fps: f32) -> Config {
-        let mut c = Config::default();
+        let mut c = Config::for_frame_rate(fps);
         c.crf.factors = self.factors;
         c.crf.schedule = self.schedule;
         c.crf.iterations = self.iterations;
-        c.crf.temporal_sigma_m = self.temporal_sigma.unwrap_or(c.crf.temporal_sigma_m * (25.0 / fps).powi(2));
+        c.crf.temporal_sigma_m = self.temporal_sigma.unwrap_or(c.crf.temporal_sigma_m);
         c.crf.temporal_power = self.temporal_power;
         c.crf.collision_centre_m = self.collision_centre;
         c.crf.collision_sharpness_per_m = self.collision_sharpness;
@@ -146,9 +146,11 @@ struct ReconstructArgs {
     /// An OpenPose JSON folder (one sub-folder per camera; BODY_25, COCO-18 or BlazePose 33).
     #[arg(long, requires = "calib")]
     detections: Option<PathBuf>,
-    /// Frame rate of the recording (for TRC export).
-    #[arg(long, default_value_t = 25.0)]
-    fps: f32,
+    /// Frame rate of a keypoint recording, frames per second (the temporal prior and the TRC
+    /// timestamps follow it). Default: from a video_info.json or a Pose2Sim Config.toml in
+    /// the detections folder or its parent, else 25 (with a notice).
+    #[arg(long)]
+    fps: Option<f32>,
     /// Keypoint inputs: image pixels per heat-map cell.
     #[arg(long, default_value_t = posefuse::datasets::VIDEO_MAP_SCALE)]
     map_scale: f32,
@@ -169,6 +171,13 @@ struct ReconstructArgs {
     /// Folder of the exports.
     #[arg(long, default_value = "posefuse-out")]
     out_dir: PathBuf,
+    /// Write pictures of the skeletons projected onto every camera's heat maps into this
+    /// folder (frame_<n>.png, the cameras side by side, one colour per person).
+    #[arg(long)]
+    overlay: Option<PathBuf>,
+    /// With --overlay: one picture every N frames.
+    #[arg(long, default_value_t = 10)]
+    overlay_every: usize,
     /// Reconstruct only frames A..B (inclusive, absolute frame numbers).
     #[arg(long, value_parser = parse_range)]
     frames_range: Option<(usize, usize)>,
@@ -270,12 +279,30 @@ fn print_table(scene: &Scene, rec: &posefuse::Reconstruction, eval: Option<&Eval
     println!("  written: {}", names.join(", "));
 }
 
+/// The frame rate of a keypoint folder: `--fps`, else the recording's metadata, else 25.
+fn keypoint_fps(given: Option<f32>, detections: &Path) -> Result<f32> {
+    if let Some(fps) = given {
+        anyhow::ensure!(fps.is_finite() && fps > 0.0, "--fps must be a positive number of frames per second, got {fps}");
+        return Ok(fps);
+    }
+    Ok(match posefuse::io::frame_rate::detect(detections)? {
+        Some((fps, from)) => {
+            eprintln!("posefuse: {fps} fps, from {}", from.display());
+            fps
+        }
+        None => {
+            eprintln!("posefuse: no frame rate found next to {}; assuming 25 fps (pass --fps)", detections.display());
+            25.0
+        }
+    })
+}
+
 fn reconstruct(a: ReconstructArgs) -> Result<()> {
     if let Some(t) = a.threads {
         rayon::ThreadPoolBuilder::new().num_threads(t).build_global().context("setting the thread count")?;
     }
     let mut scene = match (&a.calib, &a.detections) {
-        (Some(c), Some(d)) => posefuse::datasets::keypoint_scene(c, d, a.fps, a.map_scale, a.peak_sigma)?,
+        (Some(c), Some(d)) => posefuse::datasets::keypoint_scene(c, d, keypoint_fps(a.fps, d)?, a.map_scale, a.peak_sigma)?,
         _ => load_scene(&a.scene, &a.synth)?,
     };
     if let Some((first, last)) = a.frames_range {
@@ -285,10 +312,15 @@ fn reconstruct(a: ReconstructArgs) -> Result<()> {
     cfg.check()?;
     let mut engine = engine(a.backend)?;
     let rec = posefuse::reconstruct(&scene, &cfg, engine.as_mut())?;
-    let written = posefuse::io::export::write_all(&a.out_dir, a.out.as_deref(), a.export, &rec.poses, &cfg, scene.fps)?;
+    let mut written = posefuse::io::export::write_all(&a.out_dir, a.out.as_deref(), a.export, &rec.poses, &cfg, scene.fps)?;
+    if let Some(dir) = &a.overlay {
+        let pictures = posefuse::overlay::write(dir, &scene, &rec.poses, a.overlay_every)?;
+        eprintln!("posefuse: {} overlay pictures in {}", pictures.len(), dir.display());
+        written.push(dir.clone());
+    }
     let eval = scene.gt.as_ref().map(|gt| evaluate(gt, &rec.poses, None, None));
     // Without ground truth: the measures of src/motion.rs (bones, jitter, reprojection).
-    let motion = if eval.is_none() { Some((posefuse::motion::motion(&rec.poses), posefuse::motion::reprojection_error(&scene, &rec.poses, 0.3))) } else { None };
+    let motion = if eval.is_none() { Some((posefuse::motion::motion(&rec.poses), posefuse::motion::reprojection(&scene, &rec.poses, 0.3, 0))) } else { None };
     if a.json {
         let timings: serde_json::Map<String, serde_json::Value> = rec.timings.iter().map(|(n, s)| (n.to_string(), (*s).into())).collect();
         let summary = serde_json::json!({
@@ -302,7 +334,7 @@ fn reconstruct(a: ReconstructArgs) -> Result<()> {
             "timings_s": timings,
             "written": written,
             "motion": motion.as_ref().map(|(m, _)| serde_json::to_value(m).unwrap()),
-            "reprojection_px": motion.as_ref().map(|(_, r)| *r),
+            "reprojection": motion.as_ref().map(|(_, r)| serde_json::to_value(r).unwrap()),
         });
         println!("{summary}");
     } else {
@@ -314,7 +346,13 @@ fn reconstruct(a: ReconstructArgs) -> Result<()> {
                 println!("  person {} ({} frames): bones (median+-std mm) {}", m.person, m.frames, bones.join(", "));
                 println!("    jitter {:.2} mm (median |second difference|), longest bone {:.2}x its median", m.jitter_mm, worst);
             }
-            println!("  reprojection error {reproj:.1} px (mean, limb joints, detections with score >= 0.3)");
+            let cams: Vec<String> = reproj.per_camera_median_px.iter().map(|e| format!("{e:.1}")).collect();
+            println!(
+                "  reprojection error (limb joints, detections with score >= 0.3): median {:.1} px (per camera {}), mean {:.1} px",
+                reproj.median_px,
+                cams.join(" / "),
+                reproj.mean_px
+            );
         }
     }
     Ok(())

@@ -80,28 +80,42 @@ pub fn motion(poses: &[PoseFrame]) -> Vec<Motion> {
         .collect()
 }
 
-/// Mean distance (px) between each reconstructed joint, projected, and the 2D detection of
-/// that joint in each view that saw the person, over joints 0..11 (the limbs, which map to a
-/// keypoint directly) detected with a score of at least `min_score`. Each 2D person is matched
-/// to the nearest reprojected pose.
-pub fn reprojection_error(scene: &Scene, poses: &[PoseFrame], min_score: f32) -> f64 {
-    let (mut sum, mut n) = (0.0, 0usize);
+/// Distances (px) between reconstructed joints, projected, and their 2D detections.
+#[derive(Clone, Debug, Serialize)]
+pub struct Reprojection {
+    pub mean_px: f64,
+    /// Robust to the detector's gross errors (a swapped or lost joint in one view), which a
+    /// reconstruction that ignores them still pays for in the mean.
+    pub median_px: f64,
+    pub per_camera_median_px: Vec<f64>,
+    /// Detections compared.
+    pub count: usize,
+}
+
+/// Each reconstructed joint 0..11 (the limbs, which map to a keypoint directly) of frame t,
+/// projected into every camera, against that joint's detection at frame t + `lag` with a score
+/// of at least `min_score`; each 2D person is matched to the nearest reprojected pose. A
+/// reconstruction that lags the motion fits its evidence better at lag -1 than at 0.
+pub fn reprojection(scene: &Scene, poses: &[PoseFrame], min_score: f32, lag: isize) -> Reprojection {
+    let mut per_cam: Vec<Vec<f64>> = vec![Vec::new(); scene.cameras.len()];
     for (c, cam) in scene.cameras.iter().enumerate() {
         for p in poses.iter() {
-            let f = p.frame - scene.first_frame();
+            let Some(f) = (p.frame - scene.first_frame()).checked_add_signed(lag).filter(|&f| f < scene.frames()) else { continue };
             let proj: Vec<Option<DVec2>> = (0..12).map(|j| cam.project(point(p.joints[j]))).collect();
-            let best = scene.detections[c][f].iter().map(|d| {
-                let errs: Vec<f64> = (0..12)
+            let errors = scene.detections[c][f].iter().map(|d| {
+                (0..12)
                     .filter(|&j| d.joints[j][2] >= min_score)
                     .filter_map(|j| proj[j].map(|q| (q - DVec2::new(d.joints[j][0] as f64, d.joints[j][1] as f64)).length()))
-                    .collect();
-                errs
+                    .collect::<Vec<f64>>()
             });
-            if let Some(errs) = best.filter(|e| !e.is_empty()).min_by(|a, b| (a.iter().sum::<f64>() / a.len() as f64).total_cmp(&(b.iter().sum::<f64>() / b.len() as f64))) {
-                sum += errs.iter().sum::<f64>();
-                n += errs.len();
+            let mean = |e: &Vec<f64>| e.iter().sum::<f64>() / e.len() as f64;
+            if let Some(e) = errors.filter(|e| !e.is_empty()).min_by(|a, b| mean(a).total_cmp(&mean(b))) {
+                per_cam[c].extend(e);
             }
         }
     }
-    if n > 0 { sum / n as f64 } else { f64::NAN }
+    let mut all: Vec<f64> = per_cam.concat();
+    let count = all.len();
+    let mean_px = if count > 0 { all.iter().sum::<f64>() / count as f64 } else { f64::NAN };
+    Reprojection { mean_px, median_px: median(&mut all), per_camera_median_px: per_cam.iter_mut().map(|e| median(e)).collect(), count }
 }

@@ -44,6 +44,14 @@ impl Default for Config {
 }
 
 impl Config {
+    /// The defaults for a clip recorded at `fps` frames per second: the temporal sigma (5 cm
+    /// of second difference at 25 fps) scales with the square of the frame interval.
+    pub fn for_frame_rate(fps: f32) -> Config {
+        let mut c = Config::default();
+        c.crf.temporal_sigma_m *= (25.0 / fps).powi(2);
+        c
+    }
+
     /// Frames two consecutive windows share: context for the frames near a border, and the
     /// frames on which identities are carried from one window to the next.
     pub fn overlap(&self) -> usize {
@@ -227,6 +235,12 @@ fn carry_identities(prev: &[PoseFrame], poses: &[PoseFrame], next_id: &mut usize
     ids
 }
 
+/// Positions are rounded to 0.1 mm: the estimate weighs beliefs, in which the engines may
+/// differ in the last bits; what a user reads (and the bytes of poses.json) should not.
+fn to_tenth_mm(x: f32) -> f32 {
+    ((x as f64 * 1e4).round() / 1e4) as f32
+}
+
 fn reconstruct_window(scene: &Scene, cfg: &Config, engine: &mut dyn Engine) -> Result<Reconstruction> {
     let mut timings = Vec::new();
     let mut clock = Instant::now();
@@ -279,7 +293,7 @@ fn reconstruct_window(scene: &Scene, cfg: &Config, engine: &mut dyn Engine) -> R
     engine.finish()?;
     lap("bp", &mut timings);
 
-    let (chosen, confidence) = engine.argmax()?;
+    let (chosen, estimate) = engine.argmax()?;
     lap("argmax", &mut timings);
 
     let poses = pfs
@@ -289,9 +303,8 @@ fn reconstruct_window(scene: &Scene, cfg: &Config, engine: &mut dyn Engine) -> R
             person: pf.person,
             frame: scene.first_frame() + pf.frame,
             joints: std::array::from_fn(|j| {
-                let v = i * NUM_JOINTS + j;
-                let p = positions[v * m + chosen[v] as usize];
-                [p[0], p[1], p[2], confidence[v]]
+                let [x, y, z, c] = estimate[i * NUM_JOINTS + j];
+                [to_tenth_mm(x), to_tenth_mm(y), to_tenth_mm(z), c]
             }),
         })
         .collect();

@@ -97,19 +97,22 @@ fn frames_with_no_people_are_an_empty_result_not_a_panic() {
     assert!(matches!(err, posefuse::Error::EmptyScene(_)), "{err}");
 }
 
-/// The Pose2Sim demo (real BlazePose keypoints, 4 cameras, 60 fps) with default options
-/// (temporal sigma scaled to 60 fps). Pose2Sim's unfiltered figures (issue 7): bone standard
-/// deviations thigh 22/31, shank 22/35, upper arm 51/116, forearm 204/73 mm (right/left),
-/// jitter 8.42 mm. Measured here: every bone below those, longest bone 1.33x its median,
-/// jitter 19.8 mm (above Pose2Sim's: the chosen hypotheses are discrete), guarded as measured.
+/// The Pose2Sim demo (real BlazePose keypoints, 4 cameras, 60 fps) with default options, the
+/// frame rate read from the folder's video_info.json as the command line does. Pose2Sim's
+/// figures (issue 7), unfiltered / Butterworth-filtered: bone standard deviations thigh 22/31
+/// and 15/25, shank 22/35 and 15/13, upper arm 51/116 and 11/71, forearm 204/73 and 21/14 mm
+/// (right/left); jitter 8.42 / 1.96 mm. Measured here (BENCHMARKS.md): every bone below the
+/// unfiltered figures, thigh L and upper arm L below the filtered ones too; longest bone 1.17x its
+/// median; jitter 4.98 mm; reprojection median 11.1 px, smallest at lag 0 (nothing lags).
 #[test]
-fn pose2sim_demo_bones_are_steadier_than_pose2sim_unfiltered() {
+fn pose2sim_demo_is_steadier_than_pose2sim_unfiltered_and_does_not_lag() {
     let Some(dir) = common::shared("datasets/pose2sim-demo") else { return };
     let calib = dir.join("calibration/Calib_qualisys.toml");
-    let scene = posefuse::datasets::keypoint_scene(&calib, &dir.join("pose"), 60.0, posefuse::datasets::VIDEO_MAP_SCALE, posefuse::datasets::VIDEO_SIGMA_PX).unwrap();
+    let (fps, _) = posefuse::io::frame_rate::detect(&dir.join("pose")).unwrap().expect("video_info.json");
+    assert_eq!(fps, 60.0);
+    let scene = posefuse::datasets::keypoint_scene(&calib, &dir.join("pose"), fps, posefuse::datasets::VIDEO_MAP_SCALE, posefuse::datasets::VIDEO_SIGMA_PX).unwrap();
     assert_eq!((scene.cameras.len(), scene.frames()), (4, 100));
-    let mut cfg = posefuse::Config::default();
-    cfg.crf.temporal_sigma_m *= (25.0f32 / 60.0).powi(2);
+    let cfg = posefuse::Config::for_frame_rate(fps);
     let rec = posefuse::reconstruct(&scene, &cfg, &mut posefuse::bp::cpu::CpuEngine::new()).unwrap();
     assert_eq!(rec.people, 1);
     let m = &posefuse::motion::motion(&rec.poses)[0];
@@ -117,9 +120,72 @@ fn pose2sim_demo_bones_are_steadier_than_pose2sim_unfiltered() {
     let pose2sim_std = [22.0, 31.0, 22.0, 35.0, 51.0, 116.0, 204.0, 73.0];
     for (b, limit) in m.bones.iter().zip(pose2sim_std) {
         assert!(b.std_mm < limit, "{}: std {} mm, Pose2Sim unfiltered {limit}", b.name, b.std_mm);
-        assert!(b.max_over_median < 1.5, "{}: a frame at {}x the median", b.name, b.max_over_median);
+        assert!(b.max_over_median < 1.25, "{}: a frame at {}x the median", b.name, b.max_over_median);
     }
-    assert!(m.jitter_mm < 22.0, "jitter {} mm", m.jitter_mm);
-    let reproj = posefuse::motion::reprojection_error(&scene, &rec.poses, 0.3);
-    assert!(reproj < 36.0, "reprojection {reproj} px");
+    assert!(m.jitter_mm < 6.0, "jitter {} mm (Pose2Sim unfiltered 8.42)", m.jitter_mm);
+    let at = |lag| posefuse::motion::reprojection(&scene, &rec.poses, 0.3, lag);
+    let (before, now, after) = (at(-1), at(0), at(1));
+    eprintln!("jitter {:.2} mm; reprojection median {:.2} / {:.2} / {:.2} px at lag -1 / 0 / +1", m.jitter_mm, before.median_px, now.median_px, after.median_px);
+    assert!(now.median_px < 12.0, "reprojection median {} px", now.median_px);
+    assert!(now.median_px < before.median_px && now.median_px < after.median_px, "lag: {} / {} / {} px at -1 / 0 / +1", before.median_px, now.median_px, after.median_px);
+}
+
+/// Qualisys's own `.qca.txt` and the `Calib.toml` Pose2Sim converted it to describe the same
+/// cameras: known points project to the same pixels (the .toml keeps 6 to 9 significant digits,
+/// hence 1e-3 px rather than 1e-6), and the reconstruction is the same.
+#[test]
+fn qualisys_qca_gives_the_same_cameras_and_poses_as_pose2sim_toml() {
+    let Some(dir) = common::shared("datasets/pose2sim-demo") else { return };
+    let (qca, toml) = (dir.join("calibration/Calib.qca.txt"), dir.join("calibration/Calib_qualisys.toml"));
+    let a = posefuse::io::calibration::read(&qca, None).unwrap();
+    let b = posefuse::io::calibration::read(&toml, None).unwrap();
+    assert_eq!(a.len(), 4);
+    let mut seen = 0;
+    for (ca, cb) in a.iter().zip(&b) {
+        assert_eq!((&ca.name, ca.width, ca.height), (&cb.name, cb.width, cb.height));
+        for i in 0..125 {
+            let p = glam::DVec3::new(-2.0 + (i % 5) as f64, -2.0 + (i / 5 % 5) as f64, 0.4 * (i / 25) as f64);
+            match (ca.project(p), cb.project(p)) {
+                (Some(u), Some(v)) => {
+                    assert!((u - v).length() < 1e-3, "{}: {p} -> {u} vs {v}", ca.name);
+                    seen += 1;
+                }
+                (u, v) => assert_eq!(u.is_some(), v.is_some(), "{}: {p}", ca.name),
+            }
+        }
+    }
+    assert!(seen > 200, "only {seen} points in view");
+    let fps = 60.0;
+    let scene = |c: &std::path::Path| posefuse::datasets::keypoint_scene(c, &dir.join("pose"), fps, posefuse::datasets::VIDEO_MAP_SCALE, posefuse::datasets::VIDEO_SIGMA_PX).unwrap();
+    let mut cfg = posefuse::Config::for_frame_rate(fps);
+    cfg.hypotheses.m = 32;
+    let run = |c: &std::path::Path| posefuse::reconstruct(&scene(c).select_frames(0, 29).unwrap(), &cfg, &mut posefuse::bp::cpu::CpuEngine::new()).unwrap();
+    let (pa, pb) = (run(&qca), run(&toml));
+    assert_eq!(pa.chosen, pb.chosen);
+    for (x, y) in pa.poses.iter().zip(&pb.poses) {
+        for j in 0..14 {
+            let d = (0..3).map(|k| (x.joints[j][k] - y.joints[j][k]).abs()).fold(0.0f32, f32::max);
+            assert!(d <= 2e-4, "frame {}, joint {j}: {d} m apart", x.frame);
+        }
+    }
+}
+
+#[test]
+fn malformed_qualisys_files_name_the_camera_and_attribute() {
+    let Some(dir) = common::shared("datasets/pose2sim-demo") else { return };
+    let text = std::fs::read_to_string(dir.join("calibration/Calib.qca.txt")).unwrap();
+    let t = std::env::temp_dir().join(format!("posefuse-qca-{}", std::process::id()));
+    std::fs::create_dir_all(&t).unwrap();
+    let f = t.join("bad.qca.txt");
+    let cases = [
+        (text[..text.len() / 2].to_string(), "invalid XML"),
+        (text.replacen("focalLengthU=\"107599.671875\"", "focalLengthU=\"NaN\"", 1), "camera cam01: focalLengthU=\"NaN\""),
+        (text.replacen("r11=\"0.5536380477336265\" ", "", 1), "camera cam01: <transform> has no r11"),
+        (text.replace("<camera ", "<kamera ").replace("</camera>", "</kamera>"), "no <camera> elements"),
+    ];
+    for (body, expect) in cases {
+        std::fs::write(&f, body).unwrap();
+        let err = posefuse::io::calibration::read(&f, None).unwrap_err().to_string();
+        assert!(err.contains("bad.qca.txt") && err.contains(expect), "{err}");
+    }
 }

@@ -52,3 +52,45 @@ fn csv_and_trc_hold_the_poses_with_gaps_as_nan() {
     assert!("json,xml".parse::<Exports>().is_err());
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// Overlays: one picture per chosen frame, every camera side by side, and each person's
+/// skeleton drawn where its joints project, on the bright heat of its 2D evidence.
+#[test]
+fn overlays_draw_each_skeleton_on_its_heat() {
+    let scene = small_scene(6, 4);
+    let cfg = config(Factors::All, 16);
+    let poses = run_cpu(&scene, &cfg).poses;
+    let dir = std::env::temp_dir().join(format!("posefuse-overlay-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let written = posefuse::overlay::write(&dir, &scene, &poses, 4).unwrap();
+    let names: Vec<String> = written.iter().map(|p| p.file_name().unwrap().to_string_lossy().into_owned()).collect();
+    assert_eq!(names, ["frame_000000.png", "frame_000004.png"]);
+    let frame0: Vec<&posefuse::pipeline::PoseFrame> = poses.iter().filter(|p| p.frame == 0).collect();
+    let img = posefuse::overlay::render(&scene, 0, &frame0);
+    let read = image::open(&written[0]).unwrap().to_rgb8();
+    assert_eq!(read, img, "the file holds the rendered picture");
+    // Every person's colour is present, and the skeleton lies on heat: the grey background
+    // next to coloured pixels is brighter than the picture's average.
+    let coloured = |p: &image::Rgb<u8>| p[0] != p[1] || p[1] != p[2];
+    let people: std::collections::BTreeSet<[u8; 3]> = img.pixels().filter(|p| coloured(p)).map(|p| p.0).collect();
+    assert!(people.len() >= frame0.len(), "{} colours for {} people", people.len(), frame0.len());
+    let (mut near, mut n_near, mut all, mut n_all) = (0.0f64, 0usize, 0.0f64, 0usize);
+    for (x, y, p) in img.enumerate_pixels() {
+        if coloured(p) {
+            continue;
+        }
+        all += p[0] as f64;
+        n_all += 1;
+        let touching = [(1i64, 0i64), (-1, 0), (0, 1), (0, -1)].iter().any(|&(dx, dy)| {
+            let (u, v) = (x as i64 + 2 * dx, y as i64 + 2 * dy);
+            u >= 0 && v >= 0 && (u as u32) < img.width() && (v as u32) < img.height() && coloured(img.get_pixel(u as u32, v as u32))
+        });
+        if touching {
+            near += p[0] as f64;
+            n_near += 1;
+        }
+    }
+    assert!(near / n_near as f64 > 2.0 * all / n_all as f64, "grey next to skeletons {} vs everywhere {}", near / n_near as f64, all / n_all as f64);
+    assert!(posefuse::overlay::write(&dir, &scene, &poses, 0).is_err());
+    std::fs::remove_dir_all(&dir).unwrap();
+}

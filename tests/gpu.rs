@@ -105,7 +105,7 @@ fn each_kernel_matches_its_cpu_twin_on_random_inputs() {
             let (ca, cc) = c.argmax().unwrap();
             let (ga, gc) = g.argmax().unwrap();
             assert_eq!(ca, ga, "argmax");
-            assert!(max_diff(&cc, &gc) <= 1e-5, "confidence");
+            assert!(max_diff(cc.as_flattened(), gc.as_flattened()) <= 1e-5, "estimate");
         }
     }
 }

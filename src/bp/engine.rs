@@ -33,8 +33,9 @@ pub trait Engine {
     /// New messages of temporal factors `factors`, from the current beliefs.
     fn temporal(&mut self, factors: Range<usize>) -> Result<()>;
     fn collision(&mut self, factors: Range<usize>) -> Result<()>;
-    /// The chosen hypothesis of every variable and its confidence.
-    fn argmax(&mut self) -> Result<(Vec<u32>, Vec<f32>)>;
+    /// The chosen hypothesis of every variable, and its estimate: (x, y, z, confidence), the
+    /// belief-weighted mean of the hypotheses near the chosen one and their belief mass.
+    fn argmax(&mut self) -> Result<(Vec<u32>, Vec<[f32; 4]>)>;
     fn read_beliefs(&mut self) -> Result<Vec<f32>>;
     fn read_unary(&mut self) -> Result<Vec<f32>>;
     fn read_messages(&mut self) -> Result<Vec<f32>>;

@@ -59,9 +59,12 @@ pub struct BpParams {
     pub centre: f32,
     /// First message slot of this factor type.
     pub slot_base: u32,
-    /// Argmax: squared radius (m^2) of the confidence mass around the chosen point.
+    /// Argmax: squared radius (m^2) of the confidence mass around the chosen point (5 cm, the
+    /// design card's).
     pub radius2: f32,
     /// Messages: new = normalise((1 - damping) * computed + damping * old), in the log domain.
     pub damping: f32,
-    pub _pad: [u32; 3],
+    /// Argmax: squared radius (m^2) of the belief-weighted mean around the chosen point.
+    pub mean_radius2: f32,
+    pub _pad: [u32; 2],
 }

@@ -57,9 +57,8 @@ pub fn temporal_params(graph: &Graph, params: &crate::crf::CrfParams, factors: R
         coef: params.temporal_coef(),
         centre: 0.0,
         slot_base: 0,
-        radius2: 0.0,
         damping: params.effective_damping(),
-        _pad: [0; 3],
+        ..Default::default()
     }
 }
 
@@ -72,18 +71,28 @@ pub fn collision_params(graph: &Graph, params: &crate::crf::CrfParams, factors: 
         coef: params.collision_sharpness_per_m,
         centre: params.collision_centre_m,
         slot_base: 3 * graph.temporal.len() as u32,
-        radius2: 0.0,
         damping: params.effective_damping(),
-        _pad: [0; 3],
+        ..Default::default()
     }
 }
 
-pub fn var_params(graph: &Graph, vars: Range<usize>, radius_m: f32) -> BpParams {
-    BpParams { start: vars.start as u32, count: vars.len() as u32, m: graph.m as u32, radius2: radius_m * radius_m, ..Default::default() }
+pub fn var_params(graph: &Graph, vars: Range<usize>) -> BpParams {
+    BpParams {
+        start: vars.start as u32,
+        count: vars.len() as u32,
+        m: graph.m as u32,
+        radius2: CONFIDENCE_RADIUS_M * CONFIDENCE_RADIUS_M,
+        mean_radius2: MEAN_RADIUS_M * MEAN_RADIUS_M,
+        ..Default::default()
+    }
 }
 
-/// Radius of the confidence mass around the chosen point, metres.
+/// Radius of the confidence mass around the chosen hypothesis, metres (the design card's).
 pub const CONFIDENCE_RADIUS_M: f32 = 0.05;
+/// Radius of the belief-weighted mean around the chosen hypothesis, metres. 10 cm by
+/// measurement (docs/DESIGN.md): on the Pose2Sim demo 5 cm leaves a longer worst bone (1.27x
+/// vs 1.17x its median); half a forearm keeps a left/right ghost out.
+pub const MEAN_RADIUS_M: f32 = 0.10;
 
 #[derive(Default)]
 pub struct CpuEngine {
@@ -155,7 +164,7 @@ impl Engine for CpuEngine {
     }
 
     fn beliefs(&mut self, vars: Range<usize>) -> Result<()> {
-        belief(&var_params(&self.graph, vars, 0.0), &self.graph.incoming, &self.unary, &self.messages, &mut self.beliefs);
+        belief(&var_params(&self.graph, vars), &self.graph.incoming, &self.unary, &self.messages, &mut self.beliefs);
         Ok(())
     }
 
@@ -171,11 +180,11 @@ impl Engine for CpuEngine {
         Ok(())
     }
 
-    fn argmax(&mut self) -> Result<(Vec<u32>, Vec<f32>)> {
+    fn argmax(&mut self) -> Result<(Vec<u32>, Vec<[f32; 4]>)> {
         let n = self.graph.num_vars;
-        let (mut ch, mut conf) = (vec![0u32; n], vec![0.0f32; n]);
-        argmax(&var_params(&self.graph, 0..n, CONFIDENCE_RADIUS_M), &self.positions, &self.beliefs, &mut ch, &mut conf);
-        Ok((ch, conf))
+        let (mut ch, mut est) = (vec![0u32; n], vec![[0.0f32; 4]; n]);
+        argmax(&var_params(&self.graph, 0..n), &self.positions, &self.beliefs, &mut ch, &mut est);
+        Ok((ch, est))
     }
 
     fn read_beliefs(&mut self) -> Result<Vec<f32>> {

@@ -76,7 +76,7 @@ struct Buffers {
     collision: wgpu::Buffer,
     incoming: wgpu::Buffer,
     chosen: wgpu::Buffer,
-    confidence: wgpu::Buffer,
+    estimate: wgpu::Buffer,
     heat: Option<wgpu::Buffer>,
 }
 
@@ -215,7 +215,7 @@ impl GpuEngine {
             Stage::Temporal => vec![&b.temporal, &b.positions, &b.beliefs, &b.messages],
             Stage::Collision => vec![&b.collision, &b.positions, &b.beliefs, &b.messages],
             Stage::Belief => vec![&b.incoming, &b.unary, &b.messages, &b.beliefs],
-            Stage::Argmax => vec![&b.positions, &b.beliefs, &b.chosen, &b.confidence],
+            Stage::Argmax => vec![&b.positions, &b.beliefs, &b.chosen, &b.estimate],
         };
         let kernel = self.kernel(stage);
         let mut entries = vec![wgpu::BindGroupEntry { binding: 0, resource: uniform }];
@@ -289,7 +289,7 @@ impl Engine for GpuEngine {
         // Outputs start as NaN (argmax as u32::MAX): an element a kernel never wrote cannot pass.
         let nans: Vec<u8> = bytemuck::cast_slice(&vec![f32::NAN; n]).to_vec();
         let unset: Vec<u8> = bytemuck::cast_slice(&vec![u32::MAX; g.num_vars]).to_vec();
-        let nan_vars: Vec<u8> = bytemuck::cast_slice(&vec![f32::NAN; g.num_vars]).to_vec();
+        let nan_vars: Vec<u8> = bytemuck::cast_slice(&vec![f32::NAN; 4 * g.num_vars]).to_vec();
         let gpu = &self.gpu;
         let bufs = gpu.scoped("allocating GPU buffers", || -> Result<Buffers> {
             Ok(Buffers {
@@ -304,7 +304,7 @@ impl Engine for GpuEngine {
                 collision: storage(gpu, "collision-factor", bytemuck::cast_slice(&g.collision), false)?,
                 incoming: storage(gpu, "incoming-slot", bytemuck::cast_slice(&g.incoming), false)?,
                 chosen: storage(gpu, "argmax", &unset, true)?,
-                confidence: storage(gpu, "confidence", &nan_vars, true)?,
+                estimate: storage(gpu, "estimate", &nan_vars, true)?,
                 heat: None,
             })
         })??;
@@ -374,7 +374,7 @@ impl Engine for GpuEngine {
     }
 
     fn beliefs(&mut self, vars: Range<usize>) -> Result<()> {
-        let p = super::cpu::var_params(&self.graph, 0..0, 0.0);
+        let p = super::cpu::var_params(&self.graph, 0..0);
         self.record_per_var(Stage::Belief, vars, p);
         Ok(())
     }
@@ -391,13 +391,13 @@ impl Engine for GpuEngine {
         Ok(())
     }
 
-    fn argmax(&mut self) -> Result<(Vec<u32>, Vec<f32>)> {
+    fn argmax(&mut self) -> Result<(Vec<u32>, Vec<[f32; 4]>)> {
         let n = self.graph.num_vars;
-        let p = super::cpu::var_params(&self.graph, 0..0, super::cpu::CONFIDENCE_RADIUS_M);
+        let p = super::cpu::var_params(&self.graph, 0..0);
         self.record_per_var(Stage::Argmax, 0..n, p);
         let chosen: Vec<u32> = self.read_f32(|b| &b.chosen, n)?.into_iter().map(f32::to_bits).collect();
-        let conf = self.read_f32(|b| &b.confidence, n)?;
-        Ok((chosen, conf))
+        let estimate = self.read_f32(|b| &b.estimate, 4 * n)?.chunks_exact(4).map(|e| [e[0], e[1], e[2], e[3]]).collect();
+        Ok((chosen, estimate))
     }
 
     fn read_beliefs(&mut self) -> Result<Vec<f32>> {
