@@ -243,6 +243,18 @@ mod tests {
     }
 
     #[test]
+    fn the_mode_finds_a_gaussian_peak_between_cells() {
+        let l = MapLayout::for_image(64, 64, 4.0);
+        for (i, p) in [[21.3, 30.9], [10.0, 10.0], [33.7, 18.2]].into_iter().enumerate() {
+            let mut h = HeatMaps::zeros(0, 1, 1, vec![l]);
+            h.splat(0, 0, 0, p, 0.8, 5.0);
+            let pmf = RegionPmf::new(h.map(0, 0, 0), l, [0.0, 0.0, 64.0, 64.0]).unwrap();
+            let err = ((pmf.mode[0] - p[0] as f64).powi(2) + (pmf.mode[1] - p[1] as f64).powi(2)).sqrt();
+            assert!(err < 0.05, "peak {i} at {p:?}: mode {:?}", pmf.mode);
+        }
+    }
+
+    #[test]
     fn pmf_samples_follow_the_map_inside_the_region() {
         let l = MapLayout::for_image(64, 64, 4.0);
         let mut h = HeatMaps::zeros(0, 1, 1, vec![l]);

@@ -25,7 +25,7 @@ fn shelf_scores_and_ablation_order() {
     let all = score(&gt, &run(&scene, Factors::All), range, 0.10).fixed;
     assert!((all.mean_endpoint_average - 96.67).abs() <= 1.0, "Shelf mean-endpoint PCP {}", all.mean_endpoint_average);
     assert!(all.mean_endpoint_average > 88.92);
-    assert!((all.strict_average - 95.44).abs() <= 1.0, "Shelf strict PCP {}", all.strict_average);
+    assert!((all.strict_average - 95.15).abs() <= 1.0, "Shelf strict PCP {}", all.strict_average);
     let data_only = score(&gt, &run(&scene, Factors::Data), range, 0.10).fixed.mean_endpoint_average;
     let collision = score(&gt, &run(&scene, Factors::Collision), range, 0.10).fixed.mean_endpoint_average;
     let temporal = score(&gt, &run(&scene, Factors::Temporal), range, 0.10).fixed.mean_endpoint_average;
@@ -34,7 +34,7 @@ fn shelf_scores_and_ablation_order() {
     assert!(all.mean_endpoint_average >= temporal - 0.01, "all {} vs temporal {temporal}", all.mean_endpoint_average);
 }
 
-/// Campus with simulated evidence (seed 1): measured 95.73 mean-endpoint; guarded within a point.
+/// Campus with simulated evidence (seed 1): measured 95.91 mean-endpoint; guarded within a point.
 #[test]
 fn campus_simulated_scores() {
     let Some(dir) = common::shared("datasets/campus") else { return };
@@ -42,7 +42,7 @@ fn campus_simulated_scores() {
     assert!(scene.name.contains("SIMULATED"));
     let gt = scene.gt.clone().unwrap();
     let e = score(&gt, &run(&scene, Factors::All), (350, 750), 0.0).fixed;
-    assert!((e.mean_endpoint_average - 95.73).abs() <= 1.0, "Campus (simulated) mean-endpoint PCP {}", e.mean_endpoint_average);
+    assert!((e.mean_endpoint_average - 95.91).abs() <= 1.0, "Campus (simulated) mean-endpoint PCP {}", e.mean_endpoint_average);
     assert_eq!(e.actors.len(), 3);
 }
 
