@@ -31,6 +31,25 @@ pub fn rodrigues(r: [f64; 3]) -> DMat3 {
     DMat3::from_axis_angle(v / theta, theta)
 }
 
+/// The Rodrigues vector of a rotation matrix (rows).
+pub fn rodrigues_of(rows: [[f64; 3]; 3]) -> [f64; 3] {
+    let m = DMat3::from_cols(DVec3::from(rows[0]), DVec3::from(rows[1]), DVec3::from(rows[2])).transpose();
+    let (axis, angle) = glam::DQuat::from_mat3(&m).normalize().to_axis_angle();
+    (axis * angle).into()
+}
+
+/// Cameras as a `Calib.toml` (the layout `read` accepts, as Anipose and Pose2Sim write it).
+pub fn to_string(cameras: &[Camera]) -> String {
+    let mut s = String::new();
+    for (i, c) in cameras.iter().enumerate() {
+        let list = |v: &[f64]| v.iter().map(|x| format!("{x:?}")).collect::<Vec<_>>().join(", ");
+        s += &format!("[cam_{}]\nname = {:?}\nsize = [ {:?}, {:?}]\n", i + 1, c.name, c.width as f64, c.height as f64);
+        s += &format!("matrix = [ [ {}], [ {}], [ {}]]\n", list(&[c.fx, 0.0, c.cx]), list(&[0.0, c.fy, c.cy]), list(&[0.0, 0.0, 1.0]));
+        s += &format!("distortions = [ {}]\nrotation = [ {}]\ntranslation = [ {}]\nfisheye = false\n\n", list(&c.dist), list(&rodrigues_of(c.rotation)), list(&c.translation));
+    }
+    s
+}
+
 pub fn read(path: &Path) -> Result<Vec<Camera>> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
     let table: toml::Table = text.parse().map_err(|e| Error::input(path.display(), format!("invalid TOML: {e}")))?;

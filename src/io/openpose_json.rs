@@ -1,8 +1,13 @@
-//! OpenPose `--write_json` folders, as Pose2Sim and OpenPose write them: one sub-folder per
-//! camera whose name contains "json" (sorted by the last number in the name), one
-//! `*_keypoints.json` per frame (the frame is the last number in the file name), each
-//! `{"people": [{"pose_keypoints_2d": [x, y, c, ...]}]}`. The keypoint layout is recognised
-//! from the count: 25 (BODY_25), 18 (COCO-18) or 33 (BlazePose / MediaPipe).
+//! 2D keypoint folders: one sub-folder per camera whose name contains "json" (sorted by the
+//! last number in the name), one JSON file per frame (the frame is the last number in the file
+//! name), as OpenPose `--write_json` and Pose2Sim lay them out. Each file is either
+//! - OpenPose's `{"people": [{"pose_keypoints_2d": [x, y, c, ...]}]}`, or
+//! - MMPose / RTMPose's per-image predictions, a list of instances
+//!   `[{"keypoints": [[x, y], ...], "keypoint_scores": [s, ...]}, ...]` (also accepted:
+//!   `keypoints` as a flat `[x, y, s, ...]`, as COCO result files and HRNet write it).
+//!
+//! The keypoint layout is recognised from the count: 25 (BODY_25), 18 (COCO-18), 17 (COCO-17,
+//! MMPose / RTMPose / HRNet) or 33 (BlazePose / MediaPipe).
 //!
 //! A frame missing from one camera is read as "no person seen there" (and counted in
 //! `missing`), so one dropped file does not stop a long clip; a file that is there but
@@ -18,6 +23,7 @@ use std::path::{Path, PathBuf};
 pub enum Layout {
     Body25,
     Coco18,
+    Coco17,
     BlazePose33,
 }
 
@@ -26,6 +32,7 @@ impl Layout {
         match n {
             25 => Some(Layout::Body25),
             18 => Some(Layout::Coco18),
+            17 => Some(Layout::Coco17),
             33 => Some(Layout::BlazePose33),
             _ => None,
         }
@@ -36,6 +43,7 @@ impl Layout {
         match self {
             Layout::Body25 => [11, 10, 9, 12, 13, 14, 4, 3, 2, 5, 6, 7],
             Layout::Coco18 => [10, 9, 8, 11, 12, 13, 4, 3, 2, 5, 6, 7],
+            Layout::Coco17 => [16, 14, 12, 11, 13, 15, 10, 8, 6, 5, 7, 9],
             Layout::BlazePose33 => [28, 26, 24, 23, 25, 27, 16, 14, 12, 11, 13, 15],
         }
     }
@@ -45,13 +53,14 @@ impl Layout {
         match self {
             Layout::Body25 => (Some(1), [2, 5], [17, 18], [15, 16], 0),
             Layout::Coco18 => (Some(1), [2, 5], [16, 17], [14, 15], 0),
+            Layout::Coco17 => (None, [6, 5], [4, 3], [2, 1], 0),
             Layout::BlazePose33 => (None, [12, 11], [8, 7], [5, 2], 0),
         }
     }
 }
 
 /// The 14-joint detection of one person's keypoints: limbs mapped directly; bottom_head from
-/// the neck (BlazePose has none: the shoulders' midpoint); top_head evidence at the head
+/// the neck (BlazePose and COCO-17 have none: the shoulders' midpoint); top_head evidence at the head
 /// centre (ears' midpoint, else the eyes', else the nose), as for Shelf (`assemble.rs`).
 /// Keypoints with confidence below `min_conf` count as not detected.
 pub fn to_detection(layout: Layout, kp: &[[f32; 3]], min_conf: f32) -> Detection2D {
@@ -84,6 +93,42 @@ struct FileJson {
 #[derive(Deserialize)]
 struct PersonJson {
     pose_keypoints_2d: Vec<f32>,
+}
+
+/// One MMPose instance: `keypoints` [[x, y]] with `keypoint_scores`, or flat [x, y, s, ...].
+#[derive(Deserialize)]
+struct InstanceJson {
+    keypoints: serde_json::Value,
+    keypoint_scores: Option<Vec<f32>>,
+}
+
+/// Each person's keypoints as a flat [x, y, score, ...], from either file layout.
+fn parse_frame(text: &str) -> std::result::Result<Vec<Vec<f32>>, String> {
+    let value: serde_json::Value = serde_json::from_str(text).map_err(|e| format!("invalid JSON: {e}"))?;
+    if value.is_array() {
+        let instances: Vec<InstanceJson> = serde_json::from_value(value).map_err(|e| format!("invalid MMPose predictions: {e}"))?;
+        return instances
+            .into_iter()
+            .enumerate()
+            .map(|(k, inst)| match (inst.keypoints, inst.keypoint_scores) {
+                (serde_json::Value::Array(points), Some(scores)) if points.first().is_some_and(|p| p.is_array()) => {
+                    if points.len() != scores.len() {
+                        return Err(format!("instance {k}: {} keypoints but {} keypoint_scores", points.len(), scores.len()));
+                    }
+                    let mut flat = Vec::with_capacity(3 * points.len());
+                    for (i, (p, s)) in points.iter().zip(scores).enumerate() {
+                        let xy: [f32; 2] = serde_json::from_value(p.clone()).map_err(|_| format!("instance {k}, keypoint {i}: not [x, y]"))?;
+                        flat.extend([xy[0], xy[1], s]);
+                    }
+                    Ok(flat)
+                }
+                (flat, None) => serde_json::from_value(flat).map_err(|_| format!("instance {k}: keypoints is neither [[x, y], ...] with keypoint_scores nor [x, y, s, ...]")),
+                _ => Err(format!("instance {k}: keypoints must be [[x, y], ...] when keypoint_scores is given")),
+            })
+            .collect();
+    }
+    let file: FileJson = serde_json::from_value(value).map_err(|e| format!("invalid OpenPose JSON: {e}"))?;
+    Ok(file.people.into_iter().map(|p| p.pose_keypoints_2d).collect())
 }
 
 pub struct Keypoints {
@@ -132,12 +177,11 @@ pub fn read_folder(dir: &Path) -> Result<Keypoints> {
             }
             let f = last_number(&name).ok_or_else(|| bad(&p, "no frame number in the file name".into()))?;
             let text = std::fs::read_to_string(&p).map_err(|e| Error::io(&p, e))?;
-            let file: FileJson = serde_json::from_str(&text).map_err(|e| bad(&p, format!("invalid OpenPose JSON: {e}")))?;
+            let found = parse_frame(&text).map_err(|m| bad(&p, m))?;
             let mut people = Vec::new();
-            for (k, person) in file.people.iter().enumerate() {
-                let v = &person.pose_keypoints_2d;
+            for (k, v) in found.iter().enumerate() {
                 let l = Layout::from_count(v.len() / 3).filter(|_| v.len() % 3 == 0).ok_or_else(|| {
-                    bad(&p, format!("person {k}: {} numbers in pose_keypoints_2d; expected 3 x 25 (BODY_25), 18 (COCO-18) or 33 (BlazePose)", v.len()))
+                    bad(&p, format!("person {k}: {} keypoint numbers; expected 3 x 25 (BODY_25), 18 (COCO-18), 17 (COCO-17) or 33 (BlazePose)", v.len()))
                 })?;
                 if *layout.get_or_insert(l) != l {
                     return Err(bad(&p, format!("person {k}: keypoint layout {l:?}, but earlier files are {:?}", layout.unwrap())));
