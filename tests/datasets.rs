@@ -189,3 +189,40 @@ fn malformed_qualisys_files_name_the_camera_and_attribute() {
         assert!(err.contains("bad.qca.txt") && err.contains(expect), "{err}");
     }
 }
+
+/// Shelf's and Campus's cameras written as Calib.toml and as EasyMocap yml read back to the
+/// same projections of points in the image as their own VoxelPose files, so `--calib` in any
+/// format gives the same reconstruction (`eval shelf --calib` uses the same reader). The yml
+/// keeps R as a matrix: 1e-6 px. Calib.toml keeps a Rodrigues vector, a true rotation, and the
+/// datasets' R is orthonormal to only ~1e-4 (rounded in the files): 1e-2 px there (the synthetic
+/// round trip in tests/keypoint_formats.rs, with exact rotations, holds to 1e-6 px).
+#[test]
+fn dataset_calibrations_survive_every_calibration_format() {
+    for (set, file) in [("datasets/shelf", "calibration_shelf.json"), ("datasets/campus", "calibration_campus.json")] {
+        let Some(dir) = common::shared(set) else { continue };
+        let cams = posefuse::io::calibration::read(&dir.join(file), None).unwrap();
+        let t = std::env::temp_dir().join(format!("posefuse-calib-{}-{}", std::process::id(), cams.len()));
+        std::fs::create_dir_all(&t).unwrap();
+        std::fs::write(t.join("Calib.toml"), posefuse::io::calib_toml::to_string(&cams)).unwrap();
+        let (intri, extri) = posefuse::io::opencv_yml::to_strings(&cams);
+        std::fs::write(t.join("intri.yml"), intri).unwrap();
+        std::fs::write(t.join("extri.yml"), extri).unwrap();
+        for (other, tol) in [("Calib.toml", 1e-2), ("intri.yml", 1e-6)] {
+            let back = posefuse::io::calibration::read(&t.join(other), None).unwrap();
+            assert_eq!(back.len(), cams.len());
+            let mut seen = 0;
+            for (a, b) in cams.iter().zip(&back) {
+                assert_eq!((a.width, a.height, a.dist), (b.width, b.height, b.dist), "{set} {other}");
+                for i in 0..100 {
+                    let p = glam::DVec3::new(-4.0 + 0.8 * (i % 10) as f64, -4.0 + 0.8 * (i / 10) as f64, 1.0);
+                    let inside = |u: glam::DVec2| u.x >= 0.0 && u.y >= 0.0 && u.x < a.width as f64 && u.y < a.height as f64;
+                    if let (Some(u), Some(v)) = (a.project(p).filter(|u| inside(*u)), b.project(p)) {
+                        assert!((u - v).length() < tol, "{set} {other} {}: {p}: {u} vs {v}", a.name);
+                        seen += 1;
+                    }
+                }
+            }
+            assert!(seen > 50, "{set}: {seen} points in view");
+        }
+    }
+}

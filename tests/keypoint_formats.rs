@@ -1,7 +1,7 @@
 //! Round trips through the formats users bring: a synthetic scene's cameras written as a
 //! Calib.toml and its 2D detections written as OpenPose JSON (BODY_25, COCO-18, BlazePose 33)
 //! and MMPose predictions (COCO-17, nested and flat keypoints) read back to the same
-//! projections and the same reconstruction whatever the format.
+//! projections and the same reconstruction whatever the format; EasyMocap's intri/extri.yml.
 
 mod common;
 
@@ -90,30 +90,83 @@ fn write_detections(dir: &Path, scene: &posefuse::Scene, f: &Format) {
     }
 }
 
-#[test]
-fn calib_toml_reproduces_the_projections_distortion_included() {
-    let mut scene = small_scene(2, 5);
-    // Real lenses: distortion on every camera, all five coefficients.
-    for (i, c) in scene.cameras.iter_mut().enumerate() {
-        c.dist = [-0.21 + 0.01 * i as f64, 0.08, 0.0012, -0.0007, -0.015];
-    }
-    let dir = tmp("calib-toml");
-    std::fs::write(dir.join("Calib.toml"), calib_toml::to_string(&scene.cameras)).unwrap();
-    let back = calibration::read(&dir.join("Calib.toml"), None).unwrap();
+/// Every point of a grid that some camera sees projects to the same pixel (to `tol`) with the
+/// cameras read back; returns how many projections were compared.
+fn same_projections(a: &[posefuse::camera::Camera], b: &[posefuse::camera::Camera], tol: f64) -> usize {
+    assert_eq!(a.len(), b.len());
     let mut seen = 0;
-    for (a, b) in scene.cameras.iter().zip(&back) {
+    for (a, b) in a.iter().zip(b) {
         assert_eq!((&a.name, a.width, a.height, a.dist), (&b.name, b.width, b.height, b.dist));
         for i in 0..216 {
             let p = glam::DVec3::new(-2.5 + (i % 6) as f64, -2.5 + (i / 6 % 6) as f64, 0.35 * (i / 36) as f64);
             match (a.project(p), b.project(p)) {
                 (Some(u), Some(v)) => {
-                    assert!((u - v).length() < 1e-6, "{}: {p} -> {u} vs {v}", a.name);
+                    assert!((u - v).length() < tol, "{}: {p} -> {u} vs {v}", a.name);
                     seen += 1;
                 }
                 (u, v) => assert_eq!(u.is_some(), v.is_some()),
             }
         }
     }
+    seen
+}
+
+fn distorted_cameras() -> Vec<posefuse::camera::Camera> {
+    let mut scene = small_scene(2, 5);
+    // Real lenses: distortion on every camera, all five coefficients.
+    for (i, c) in scene.cameras.iter_mut().enumerate() {
+        c.dist = [-0.21 + 0.01 * i as f64, 0.08, 0.0012, -0.0007, -0.015];
+    }
+    scene.cameras
+}
+
+#[test]
+fn easymocap_yml_reproduces_the_projections_and_reads_what_easymocap_writes() {
+    let cams = distorted_cameras();
+    let dir = tmp("easymocap");
+    let (intri, extri) = posefuse::io::opencv_yml::to_strings(&cams);
+    std::fs::write(dir.join("intri.yml"), &intri).unwrap();
+    std::fs::write(dir.join("extri.yml"), &extri).unwrap();
+    for f in ["intri.yml", "extri.yml"] {
+        let back = calibration::read(&dir.join(f), None).unwrap();
+        assert!(same_projections(&cams, &back, 1e-6) > 300);
+    }
+    // As older EasyMocap writes them: inline names, Rodrigues only, data over two lines, no
+    // image size (taken as twice the principal point).
+    let intri = "%YAML:1.0\n---\nnames: [ \"01\" ]\nK_01: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 1000., 0., 640.,\n       0., 1000., 360., 0., 0., 1. ]\ndist_01: !!opencv-matrix\n   rows: 5\n   cols: 1\n   dt: d\n   data: [ -0.1, 0.01, 0., 0., 0. ]\n";
+    let extri = "%YAML:1.0\n---\nnames:\n   - \"01\"\nR_01: !!opencv-matrix\n   rows: 3\n   cols: 1\n   dt: d\n   data: [ 0., 0., 0. ]\nT_01: !!opencv-matrix\n   rows: 3\n   cols: 1\n   dt: d\n   data: [ 0., 0., 5. ]\n";
+    std::fs::write(dir.join("intri.yml"), intri).unwrap();
+    std::fs::write(dir.join("extri.yml"), extri).unwrap();
+    let c = &calibration::read(&dir.join("intri.yml"), None).unwrap()[0];
+    assert_eq!((c.width, c.height, c.fx, c.cx, c.dist[0], c.translation[2]), (1280, 720, 1000.0, 640.0, -0.1, 5.0));
+    let p = c.project(glam::DVec3::ZERO).unwrap();
+    assert!((p.x - 640.0).abs() < 1e-9 && (p.y - 360.0).abs() < 1e-9);
+    // Corrupted variants name the file and what is wrong.
+    let cases = [
+        (intri.replace("names: [ \"01\" ]\n", ""), "intri.yml", "no `names` list"),
+        (intri.replace("1000., 0., 640.,", "1000., 0., .nan,"), "intri.yml", "K_01: data holds a value that is not a finite number"),
+        (intri.replace("rows: 3\n   cols: 3", "rows: 2\n   cols: 3"), "intri.yml", "K_01: 2 x 3 matrix with 9 values"),
+        (intri.replace("dist_01", "distortion_01"), "intri.yml", "camera 01: no dist_01"),
+        (intri.replace(" 0., 0., 1. ]", " 0., 0., 1."), "intri.yml", "K_01: data is not closed"),
+    ];
+    for (body, file, expect) in cases {
+        std::fs::write(dir.join("intri.yml"), body).unwrap();
+        let err = calibration::read(&dir.join("extri.yml"), None).unwrap_err().to_string();
+        assert!(err.contains(file) && err.contains(expect), "{err}");
+    }
+    std::fs::write(dir.join("intri.yml"), intri).unwrap();
+    std::fs::write(dir.join("extri.yml"), extri.replace("T_01", "X_01")).unwrap();
+    let err = calibration::read(&dir.join("extri.yml"), None).unwrap_err().to_string();
+    assert!(err.contains("extri.yml") && err.contains("camera 01: no T_01"), "{err}");
+}
+
+#[test]
+fn calib_toml_reproduces_the_projections_distortion_included() {
+    let cams = distorted_cameras();
+    let dir = tmp("calib-toml");
+    std::fs::write(dir.join("Calib.toml"), calib_toml::to_string(&cams)).unwrap();
+    let back = calibration::read(&dir.join("Calib.toml"), None).unwrap();
+    let seen = same_projections(&cams, &back, 1e-6);
     assert!(seen > 300, "{seen} points in view");
 }
 

@@ -5,6 +5,7 @@ pub mod calib_toml;
 pub mod calibration;
 pub mod export;
 pub mod frame_rate;
+pub mod opencv_yml;
 pub mod openpose_json;
 pub mod poses_json;
 pub mod qualisys;
