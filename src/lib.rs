@@ -26,5 +26,5 @@ pub mod scene;
 pub mod synth;
 
 pub use error::{Error, Result};
-pub use pipeline::{Config, Reconstruction, reconstruct};
+pub use pipeline::{Config, Progress, Reconstruction, reconstruct, reconstruct_with_progress};
 pub use scene::Scene;

@@ -10,7 +10,33 @@ use posefuse::{Config, Scene};
 mod cli;
 use cli::bench::BenchArgs;
 use cli::eval::EvalArgs;
+use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// `--quiet`: no progress bars and no notices (errors, and the library's warnings about the
+/// data, still print).
+static QUIET: AtomicBool = AtomicBool::new(false);
+
+/// A notice on stderr, unless `--quiet`.
+macro_rules! note {
+    ($($t:tt)*) => {
+        if !QUIET.load(Ordering::Relaxed) {
+            eprintln!($($t)*);
+        }
+    };
+}
+
+/// A progress bar on stderr for work longer than a moment; hidden with --quiet, with --json,
+/// and when stdout is not a terminal (a pipe, a log file, CI).
+fn progress_bar(json: bool) -> indicatif::ProgressBar {
+    if json || QUIET.load(Ordering::Relaxed) || !std::io::stdout().is_terminal() {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::new(1);
+    bar.set_style(indicatif::ProgressStyle::with_template("{spinner} {msg} [{bar:30}] {pos}/{len} steps, {elapsed} (eta {eta})").unwrap().progress_chars("=> "));
+    bar
+}
 
 #[derive(Parser)]
 #[command(name = "posefuse", version, about = "Multi-view 3D human pose: 2D heat maps -> CRF -> belief propagation (GPU or CPU)")]
@@ -184,6 +210,9 @@ struct ReconstructArgs {
     /// Print the summary as one JSON object on stdout instead of a table.
     #[arg(long)]
     json: bool,
+    /// No progress bar and no notices.
+    #[arg(long, short)]
+    quiet: bool,
     /// Worker threads of the CPU engine (default: all cores).
     #[arg(long)]
     threads: Option<usize>,
@@ -210,11 +239,11 @@ fn engine(backend: Backend) -> Result<Box<dyn posefuse::bp::Engine>> {
         Backend::Auto => match posefuse::bp::gpu::GpuEngine::new() {
             Ok(e) if !e.is_software() => Box::new(e),
             Ok(e) => {
-                eprintln!("posefuse: using the CPU engine: the only GPU adapter is a software one ({}); --backend gpu uses it anyway", e.adapter_name());
+                note!("posefuse: using the CPU engine: the only GPU adapter is a software one ({}); --backend gpu uses it anyway", e.adapter_name());
                 Box::new(posefuse::bp::cpu::CpuEngine::new())
             }
             Err(e) => {
-                eprintln!("posefuse: using the CPU engine: {e}");
+                note!("posefuse: using the CPU engine: {e}");
                 Box::new(posefuse::bp::cpu::CpuEngine::new())
             }
         },
@@ -287,17 +316,18 @@ fn keypoint_fps(given: Option<f32>, detections: &Path) -> Result<f32> {
     }
     Ok(match posefuse::io::frame_rate::detect(detections)? {
         Some((fps, from)) => {
-            eprintln!("posefuse: {fps} fps, from {}", from.display());
+            note!("posefuse: {fps} fps, from {}", from.display());
             fps
         }
         None => {
-            eprintln!("posefuse: no frame rate found next to {}; assuming 25 fps (pass --fps)", detections.display());
+            note!("posefuse: no frame rate found next to {}; assuming 25 fps (pass --fps)", detections.display());
             25.0
         }
     })
 }
 
 fn reconstruct(a: ReconstructArgs) -> Result<()> {
+    QUIET.store(a.quiet, Ordering::Relaxed);
     if let Some(t) = a.threads {
         rayon::ThreadPoolBuilder::new().num_threads(t).build_global().context("setting the thread count")?;
     }
@@ -311,11 +341,17 @@ fn reconstruct(a: ReconstructArgs) -> Result<()> {
     let cfg = a.method.config(scene.fps);
     cfg.check()?;
     let mut engine = engine(a.backend)?;
-    let rec = posefuse::reconstruct(&scene, &cfg, engine.as_mut())?;
+    let bar = progress_bar(a.json);
+    let rec = posefuse::reconstruct_with_progress(&scene, &cfg, engine.as_mut(), &mut |p| {
+        bar.set_length(p.total);
+        bar.set_position(p.done);
+        bar.set_message(format!("window {}/{}", p.window + 1, p.windows));
+    })?;
+    bar.finish_and_clear();
     let mut written = posefuse::io::export::write_all(&a.out_dir, a.out.as_deref(), a.export, &rec.poses, &cfg, scene.fps)?;
     if let Some(dir) = &a.overlay {
         let pictures = posefuse::overlay::write(dir, &scene, &rec.poses, a.overlay_every)?;
-        eprintln!("posefuse: {} overlay pictures in {}", pictures.len(), dir.display());
+        note!("posefuse: {} overlay pictures in {}", pictures.len(), dir.display());
         written.push(dir.clone());
     }
     let eval = scene.gt.as_ref().map(|gt| evaluate(gt, &rec.poses, None, None));

@@ -136,10 +136,27 @@ pub fn engine_inputs(scene: &Scene, pfs: &[PersonFrame]) -> Result<(Vec<MapInfo>
 /// from both sides). Identities are carried across windows by matching poses on the shared
 /// frames. A window covering the clip gives exactly the single-window result.
 pub fn reconstruct(scene: &Scene, cfg: &Config, engine: &mut dyn Engine) -> Result<Reconstruction> {
+    reconstruct_with_progress(scene, cfg, engine, &mut |_| {})
+}
+
+/// Where a reconstruction is: `done` of `total` steps, one step per window for its
+/// hypotheses and data term and one per BP iteration (on the GPU engine, when it is queued).
+#[derive(Clone, Copy, Debug)]
+pub struct Progress {
+    pub done: u64,
+    pub total: u64,
+    pub window: usize,
+    pub windows: usize,
+}
+
+/// `reconstruct`, reporting progress to `progress` as it goes.
+pub fn reconstruct_with_progress(scene: &Scene, cfg: &Config, engine: &mut dyn Engine, progress: &mut dyn FnMut(Progress)) -> Result<Reconstruction> {
     cfg.check()?;
     scene.validate(&scene.name)?;
+    let per_window = cfg.crf.iterations as u64 + 1;
     if cfg.window == 0 || scene.frames() <= cfg.window {
-        return reconstruct_window(scene, cfg, engine);
+        let mut report = |done: u64| progress(Progress { done, total: per_window, window: 0, windows: 1 });
+        return reconstruct_window(scene, cfg, engine, &mut report);
     }
     let (w, o) = (cfg.window, cfg.overlap());
     let (first, n) = (scene.first_frame(), scene.frames());
@@ -148,12 +165,14 @@ pub fn reconstruct(scene: &Scene, cfg: &Config, engine: &mut dyn Engine) -> Resu
         starts.push(starts.last().unwrap() + w - o);
     }
     let mut out = Reconstruction { poses: Vec::new(), people: 0, chosen: Vec::new(), timings: Vec::new(), backend: engine.backend() };
+    let windows = starts.len();
     // Poses of the previous window on the frames it shares with the next, by global id.
     let mut prev_tail: Vec<PoseFrame> = Vec::new();
     for (k, &s0) in starts.iter().enumerate() {
         let s1 = (s0 + w).min(n);
         let sub = scene.select_frames(first + s0, first + s1 - 1)?;
-        let rec = match reconstruct_window(&sub, cfg, engine) {
+        let mut report = |done: u64| progress(Progress { done: k as u64 * per_window + done, total: windows as u64 * per_window, window: k, windows });
+        let rec = match reconstruct_window(&sub, cfg, engine, &mut report) {
             Ok(r) => r,
             Err(Error::EmptyScene(_)) => {
                 prev_tail.clear();
@@ -241,7 +260,9 @@ fn to_tenth_mm(x: f32) -> f32 {
     ((x as f64 * 1e4).round() / 1e4) as f32
 }
 
-fn reconstruct_window(scene: &Scene, cfg: &Config, engine: &mut dyn Engine) -> Result<Reconstruction> {
+/// One window; `step_done(n)` after its n-th step (1: hypotheses and data term, then one per BP
+/// iteration).
+fn reconstruct_window(scene: &Scene, cfg: &Config, engine: &mut dyn Engine, step_done: &mut dyn FnMut(u64)) -> Result<Reconstruction> {
     let mut timings = Vec::new();
     let mut clock = Instant::now();
     let mut lap = |name: &'static str, timings: &mut Vec<(&'static str, f64)>| {
@@ -288,8 +309,9 @@ fn reconstruct_window(scene: &Scene, cfg: &Config, engine: &mut dyn Engine) -> R
     schedule::data_term(engine, &graph, &chunks, |f0, n| kept.take().unwrap_or_else(|| scene.heat_chunk(f0, n)))?;
     engine.finish()?;
     lap("data_term", &mut timings);
+    step_done(1);
 
-    schedule::belief_propagation(engine, &graph, &cfg.crf)?;
+    schedule::belief_propagation_with(engine, &graph, &cfg.crf, &mut |it| step_done(1 + it as u64))?;
     engine.finish()?;
     lap("bp", &mut timings);
 

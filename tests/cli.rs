@@ -98,3 +98,43 @@ fn bad_options_are_errors_not_panics() {
         assert!(err.starts_with("Error:") && !err.contains("panicked"), "{bad:?}: {err}");
     }
 }
+
+/// A keypoint folder with no frame rate beside it: a notice says 25 fps is assumed, and
+/// `--quiet` silences it (and the progress bar, which is also off when stdout is a pipe).
+#[test]
+fn quiet_silences_notices_and_progress() {
+    let dir = tmp("quiet");
+    let scene = posefuse::synth::generate(&posefuse::synth::SynthConfig { people: 1, cameras: 3, frames: 6, ..Default::default() });
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("Calib.toml"), posefuse::io::calib_toml::to_string(&scene.cameras)).unwrap();
+    for (c, frames) in scene.detections.iter().enumerate() {
+        let cdir = dir.join(format!("det/cam{c}_json"));
+        std::fs::create_dir_all(&cdir).unwrap();
+        for (f, dets) in frames.iter().enumerate() {
+            // COCO-17 through the OpenPose layout: ankles .. wrists, no head.
+            let src = [16, 14, 12, 11, 13, 15, 10, 8, 6, 5, 7, 9];
+            let people: Vec<serde_json::Value> = dets
+                .iter()
+                .map(|d| {
+                    let mut kp = vec![0.0f32; 51];
+                    for (j, &s) in src.iter().enumerate() {
+                        kp[3 * s..3 * s + 3].copy_from_slice(&d.joints[j]);
+                    }
+                    serde_json::json!({"pose_keypoints_2d": kp})
+                })
+                .collect();
+            std::fs::write(cdir.join(format!("f_{f}.json")), serde_json::json!({"people": people}).to_string()).unwrap();
+        }
+    }
+    let (calib, det, out) = (dir.join("Calib.toml"), dir.join("det"), dir.join("poses.json"));
+    let args = ["reconstruct", "--calib", calib.to_str().unwrap(), "--detections", det.to_str().unwrap(), "--out", out.to_str().unwrap(), "--hypotheses", "16", "--backend", "cpu"];
+    let loud = posefuse(&args, &[]);
+    assert!(loud.status.success(), "{}", String::from_utf8_lossy(&loud.stderr));
+    assert!(String::from_utf8_lossy(&loud.stderr).contains("assuming 25 fps"), "{}", String::from_utf8_lossy(&loud.stderr));
+    let mut q = args.to_vec();
+    q.push("--quiet");
+    let quiet = posefuse(&q, &[]);
+    assert!(quiet.status.success());
+    assert_eq!(String::from_utf8_lossy(&quiet.stderr), "");
+    assert_eq!(loud.stdout.len(), quiet.stdout.len());
+}

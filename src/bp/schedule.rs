@@ -28,11 +28,16 @@ pub fn data_term(engine: &mut dyn Engine, graph: &Graph, chunks: &[(usize, usize
 
 /// BP from the data term: messages reset, then `params.iterations` iterations.
 pub fn belief_propagation(engine: &mut dyn Engine, graph: &Graph, params: &CrfParams) -> Result<()> {
+    belief_propagation_with(engine, graph, params, &mut |_| {})
+}
+
+/// `belief_propagation`, calling `iteration_done(i)` after iteration i (1-based) is recorded.
+pub fn belief_propagation_with(engine: &mut dyn Engine, graph: &Graph, params: &CrfParams, iteration_done: &mut dyn FnMut(usize)) -> Result<()> {
     let all_vars = 0..graph.num_vars;
     engine.reset_messages()?;
     engine.beliefs(all_vars.clone())?;
     let (temporal, collision) = (!graph.temporal.is_empty(), !graph.collision.is_empty());
-    for _ in 0..params.iterations {
+    for it in 1..=params.iterations {
         if params.schedule == Schedule::Flooding {
             // Both groups from the same beliefs: each factor reads only its own old messages.
             if temporal {
@@ -42,6 +47,7 @@ pub fn belief_propagation(engine: &mut dyn Engine, graph: &Graph, params: &CrfPa
                 engine.collision(0..graph.collision.len())?;
             }
             engine.beliefs(all_vars.clone())?;
+            iteration_done(it);
             continue;
         }
         if temporal {
@@ -62,6 +68,7 @@ pub fn belief_propagation(engine: &mut dyn Engine, graph: &Graph, params: &CrfPa
             engine.collision(0..graph.collision.len())?;
             engine.beliefs(all_vars.clone())?;
         }
+        iteration_done(it);
     }
     Ok(())
 }
