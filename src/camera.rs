@@ -34,6 +34,32 @@ pub struct Ray {
 }
 
 impl Camera {
+    /// What is wrong with this camera as a calibration, if anything: values not finite, a
+    /// focal length or image size that is not positive, a rotation that is not one (rows
+    /// orthonormal to 1e-3, determinant +1), a principal point far outside the image.
+    pub fn problem(&self) -> Option<String> {
+        let values = [self.fx, self.fy, self.cx, self.cy].into_iter().chain(self.dist).chain(self.rotation.concat()).chain(self.translation);
+        if values.into_iter().any(|v| !v.is_finite()) {
+            return Some("a value is not finite".into());
+        }
+        if !(self.fx > 0.0 && self.fy > 0.0) {
+            return Some(format!("focal lengths must be positive, got fx {} fy {}", self.fx, self.fy));
+        }
+        if self.width == 0 || self.height == 0 {
+            return Some(format!("image size {} x {}", self.width, self.height));
+        }
+        let (w, h) = (self.width as f64, self.height as f64);
+        if self.cx < -w || self.cx > 2.0 * w || self.cy < -h || self.cy > 2.0 * h {
+            return Some(format!("principal point ({}, {}) far outside the {} x {} image", self.cx, self.cy, self.width, self.height));
+        }
+        let r = DMat3::from_cols_array_2d(&self.rotation).transpose();
+        let off = (r * r.transpose() - DMat3::IDENTITY).to_cols_array().iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        if off > 1e-3 || (r.determinant() - 1.0).abs() > 1e-3 {
+            return Some(format!("the rotation is not one (det {:.4}, rows orthonormal to {off:.1e})", r.determinant()));
+        }
+        None
+    }
+
     /// A distortion-free camera at `eye` looking at `target`, world z up.
     pub fn look_at(name: &str, eye: DVec3, target: DVec3, size: (u32, u32), focal: f64) -> Camera {
         let z = (target - eye).normalize();

@@ -9,6 +9,16 @@ use std::path::Path;
 
 /// Read cameras from `path`; `image_size` is used where the format does not hold it.
 pub fn read(path: &Path, image_size: Option<(u32, u32)>) -> Result<Vec<Camera>> {
+    let cameras = read_format(path, image_size)?;
+    for c in &cameras {
+        if let Some(problem) = c.problem() {
+            return Err(Error::input(path.display(), format!("camera {}: {problem}", c.name)));
+        }
+    }
+    Ok(cameras)
+}
+
+fn read_format(path: &Path, image_size: Option<(u32, u32)>) -> Result<Vec<Camera>> {
     let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
     if name.ends_with(".qca.txt") {
         return super::qualisys::read(path);
