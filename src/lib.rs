@@ -21,6 +21,7 @@ pub mod io;
 pub mod motion;
 pub mod overlay;
 pub mod pipeline;
+pub mod plot;
 pub mod rng;
 pub mod scene;
 pub mod synth;

@@ -94,3 +94,28 @@ fn overlays_draw_each_skeleton_on_its_heat() {
     assert!(posefuse::overlay::write(&dir, &scene, &poses, 0).is_err());
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// The PCP plot: each bar is as tall as its PCP (300 px = 100 %), in its actor's colour.
+#[test]
+fn pcp_plot_bars_are_as_tall_as_the_scores() {
+    let scene = small_scene(6, 21);
+    let cfg = config(Factors::Data, 16);
+    let poses = run_cpu(&scene, &cfg).poses;
+    let e = posefuse::eval::evaluate(scene.gt.as_ref().unwrap(), &poses, None, None);
+    let img = posefuse::plot::render(&e, "synthetic");
+    let (bar, gap, left, top, plot_h) = (32u32, 24u32, 70u32, 60u32, 300u32);
+    let group_w = e.actors.len() as u32 * bar + gap;
+    for (k, a) in e.actors.iter().enumerate() {
+        let s = &a.mean_endpoint;
+        for (p, v) in [s.head, s.torso, s.upper_arm, s.forearm, s.thigh, s.shin, s.all].into_iter().enumerate() {
+            let x = left + p as u32 * group_w + k as u32 * bar + bar / 2;
+            let colour = *img.get_pixel(x, top + plot_h - 1);
+            let height = (top..top + plot_h).filter(|&y| *img.get_pixel(x, y) == colour).count() as f64;
+            assert!((height - v * 3.0).abs() <= 1.5, "actor {k}, part {p}: bar {height} px for {v} %");
+        }
+    }
+    let dir = std::env::temp_dir().join(format!("posefuse-plot-{}", std::process::id()));
+    posefuse::plot::write(&dir.join("pcp.png"), &e, "synthetic").unwrap();
+    assert_eq!(image::open(dir.join("pcp.png")).unwrap().to_rgb8(), img);
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -41,6 +41,9 @@ pub struct EvalArgs {
     /// Write the poses here.
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Write a bar chart of mean-endpoint PCP per part and actor (PNG) to this file.
+    #[arg(long)]
+    plot: Option<PathBuf>,
     #[arg(long)]
     json: bool,
     /// No progress bar and no notices.
@@ -106,6 +109,11 @@ pub fn eval_cmd(a: EvalArgs) -> Result<()> {
         posefuse::io::poses_json::write(out, &rec.poses, &cfg)?;
     }
     let s = posefuse::eval::score(&gt, &rec.poses, range, head_dz);
+    if let Some(plot) = &a.plot {
+        let evidence = if simulated { " (simulated evidence)" } else { "" };
+        let title = format!("{dataset} {}-{}{evidence}: mean-endpoint PCP {:.2}", range.0, range.1, s.fixed.mean_endpoint_average);
+        posefuse::plot::write(plot, &s.fixed, &title)?;
+    }
     let mut ablation = Vec::new();
     if a.ablation {
         for f in [Factors::Data, Factors::Temporal, Factors::Collision, Factors::All] {
