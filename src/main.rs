@@ -348,7 +348,8 @@ fn reconstruct(a: ReconstructArgs) -> Result<()> {
         bar.set_message(format!("window {}/{}", p.window + 1, p.windows));
     })?;
     bar.finish_and_clear();
-    let mut written = posefuse::io::export::write_all(&a.out_dir, a.out.as_deref(), a.export, &rec.poses, &cfg, scene.fps)?;
+    let evidence = a.export.csv.then(|| posefuse::motion::joint_evidence(&scene, &rec.poses, 0.3));
+    let mut written = posefuse::io::export::write_all(&a.out_dir, a.out.as_deref(), a.export, &rec.poses, evidence.as_deref(), &cfg, scene.fps)?;
     if let Some(dir) = &a.overlay {
         let pictures = posefuse::overlay::write(dir, &scene, &rec.poses, a.overlay_every)?;
         note!("posefuse: {} overlay pictures in {}", pictures.len(), dir.display());

@@ -92,25 +92,61 @@ pub struct Reprojection {
     pub count: usize,
 }
 
+/// In camera `c`: the 2D person (of frame index `f`) nearest to `pose` projected, by mean
+/// distance over its limb joints (0..11) detected with a score of at least `min_score`, and
+/// the distance (px) of each of the 14 joints that it detected so.
+fn matched(scene: &Scene, c: usize, f: usize, pose: &PoseFrame, min_score: f32) -> Option<[Option<f64>; NUM_JOINTS]> {
+    let cam = &scene.cameras[c];
+    let proj: Vec<Option<DVec2>> = pose.joints.iter().map(|j| cam.project(point(*j))).collect();
+    let errors = |d: &crate::scene::Detection2D| -> [Option<f64>; NUM_JOINTS] {
+        std::array::from_fn(|j| {
+            let k = d.joints[j];
+            (k[2] >= min_score).then_some(()).and(proj[j]).map(|q| (q - DVec2::new(k[0] as f64, k[1] as f64)).length())
+        })
+    };
+    let limb_mean = |e: &[Option<f64>; NUM_JOINTS]| {
+        let v: Vec<f64> = e[..12].iter().flatten().copied().collect();
+        (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+    };
+    scene.detections[c][f].iter().map(errors).filter_map(|e| limb_mean(&e).map(|m| (m, e))).min_by(|a, b| a.0.total_cmp(&b.0)).map(|(_, e)| e)
+}
+
+/// Per pose and joint, the 2D evidence behind it: the mean reprojection error (px) over the
+/// views whose matched 2D person detected the joint with a score of at least `min_score`
+/// (NaN where none did), and how many such views there were. Anipose writes the same two
+/// columns (`_error`, `_ncams`).
+pub fn joint_evidence(scene: &Scene, poses: &[PoseFrame], min_score: f32) -> Vec<[(f32, u32); NUM_JOINTS]> {
+    poses
+        .iter()
+        .map(|p| {
+            let f = p.frame - scene.first_frame();
+            let mut sum = [(0.0f64, 0u32); NUM_JOINTS];
+            for c in 0..scene.cameras.len() {
+                if let Some(e) = matched(scene, c, f, p, min_score) {
+                    for (j, err) in e.iter().enumerate() {
+                        if let Some(err) = err {
+                            sum[j].0 += err;
+                            sum[j].1 += 1;
+                        }
+                    }
+                }
+            }
+            sum.map(|(s, n)| (if n > 0 { (s / n as f64) as f32 } else { f32::NAN }, n))
+        })
+        .collect()
+}
+
 /// Each reconstructed joint 0..11 (the limbs, which map to a keypoint directly) of frame t,
 /// projected into every camera, against that joint's detection at frame t + `lag` with a score
 /// of at least `min_score`; each 2D person is matched to the nearest reprojected pose. A
 /// reconstruction that lags the motion fits its evidence better at lag -1 than at 0.
 pub fn reprojection(scene: &Scene, poses: &[PoseFrame], min_score: f32, lag: isize) -> Reprojection {
     let mut per_cam: Vec<Vec<f64>> = vec![Vec::new(); scene.cameras.len()];
-    for (c, cam) in scene.cameras.iter().enumerate() {
+    for c in 0..scene.cameras.len() {
         for p in poses.iter() {
             let Some(f) = (p.frame - scene.first_frame()).checked_add_signed(lag).filter(|&f| f < scene.frames()) else { continue };
-            let proj: Vec<Option<DVec2>> = (0..12).map(|j| cam.project(point(p.joints[j]))).collect();
-            let errors = scene.detections[c][f].iter().map(|d| {
-                (0..12)
-                    .filter(|&j| d.joints[j][2] >= min_score)
-                    .filter_map(|j| proj[j].map(|q| (q - DVec2::new(d.joints[j][0] as f64, d.joints[j][1] as f64)).length()))
-                    .collect::<Vec<f64>>()
-            });
-            let mean = |e: &Vec<f64>| e.iter().sum::<f64>() / e.len() as f64;
-            if let Some(e) = errors.filter(|e| !e.is_empty()).min_by(|a, b| mean(a).total_cmp(&mean(b))) {
-                per_cam[c].extend(e);
+            if let Some(e) = matched(scene, c, f, p, min_score) {
+                per_cam[c].extend(e[..12].iter().flatten());
             }
         }
     }

@@ -16,21 +16,37 @@ fn csv_and_trc_hold_the_poses_with_gaps_as_nan() {
     let dir = std::env::temp_dir().join(format!("posefuse-export-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let which: Exports = "json,csv,trc".parse().unwrap();
-    let written = write_all(&dir, None, which, &poses, &cfg, 25.0).unwrap();
+    let evidence = posefuse::motion::joint_evidence(&scene, &poses, 0.3);
+    let written = write_all(&dir, None, which, &poses, Some(&evidence), &cfg, 25.0).unwrap();
     let people: std::collections::BTreeSet<usize> = poses.iter().map(|p| p.person).collect();
     assert_eq!(written.len(), 2 + people.len());
 
     let csv = std::fs::read_to_string(dir.join("poses.csv")).unwrap();
     let mut lines = csv.lines();
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    assert_eq!(header.len(), 14 * 4 + 2);
-    assert_eq!((header[0], header[3], header[52], header[56], header[57]), ("r_ankle_x", "r_ankle_score", "top_head_x", "person", "frame"));
+    assert_eq!(header.len(), 14 * 6 + 3);
+    assert_eq!(
+        (header[0], header[3], header[4], header[5], header[78], header[84], header[85], header[86]),
+        ("r_ankle_x", "r_ankle_error", "r_ankle_ncams", "r_ankle_score", "top_head_x", "person", "frame", "fnum")
+    );
     let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
-    let gap = rows.iter().find(|r| r[56] == "0" && r[57] == "4").expect("a row for the gap");
-    assert!(gap[..56].iter().all(|v| *v == "NaN"));
-    let p = poses.iter().find(|p| p.person == 0 && p.frame == 5).unwrap();
-    let row = rows.iter().find(|r| r[56] == "0" && r[57] == "5").unwrap();
+    let gap = rows.iter().find(|r| r[84] == "0" && r[85] == "4").expect("a row for the gap");
+    assert!(gap[..84].iter().all(|v| *v == "NaN"));
+    let i = poses.iter().position(|p| p.person == 0 && p.frame == 5).unwrap();
+    let p = &poses[i];
+    let row = rows.iter().find(|r| r[84] == "0" && r[85] == "5").unwrap();
     assert_eq!(row[0].parse::<f32>().unwrap(), p.joints[0][0]);
+    // The evidence columns: views that saw the joint, and its reprojection error there.
+    for j in 0..14 {
+        let (err, n) = evidence[i][j];
+        assert_eq!(row[6 * j + 4].parse::<u32>().unwrap(), n);
+        if n > 0 {
+            assert!((row[6 * j + 3].parse::<f32>().unwrap() - err).abs() < 0.006 && err < 200.0, "joint {j}: {} px", row[6 * j + 3]);
+        } else {
+            assert_eq!(row[6 * j + 3], "NaN");
+        }
+    }
+    assert!(evidence.iter().flatten().filter(|e| e.1 >= 2).count() * 2 > evidence.len() * 14, "most joints are seen twice or more");
 
     let trc = std::fs::read_to_string(dir.join("person_0.trc")).unwrap();
     let lines: Vec<&str> = trc.lines().collect();

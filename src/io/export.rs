@@ -1,9 +1,14 @@
 //! Exports of a reconstruction for the tools users take it to next.
 //!
-//! - `poses.csv`, Anipose's column style: `<joint>_x, <joint>_y, <joint>_z, <joint>_score` for
-//!   the 14 joints, then `person`, `frame`. Metres, world frame. One row per person and frame
-//!   from the person's first to last frame; a frame in between where the person was not
-//!   reconstructed is a row of `NaN` (what pandas and Anipose's readers take as missing).
+//! - `poses.csv`, Anipose's columns: `<joint>_x, <joint>_y, <joint>_z, <joint>_error,
+//!   <joint>_ncams, <joint>_score` for the 14 joints, then `person`, `frame` and `fnum` (Anipose's
+//!   name for the frame). Metres, world frame; `_error` is the joint's mean reprojection error
+//!   (px) over the `_ncams` views that detected it, `_score` its confidence. Anipose's own
+//!   tools find the body parts by their `_error` columns (`scripts/check_exports.py` reads the
+//!   file with them). One row per person and frame from the person's first to last frame; a
+//!   frame in between where the person was not reconstructed is a row of `NaN` (what pandas
+//!   and Anipose take as missing). Without the 2D evidence at hand, `_error` and `_ncams` are
+//!   `NaN`.
 //! - `person_<id>.trc`, OpenSim's marker format (PathFileType 4), one per person: 14 markers
 //!   named like the joints, metres, rotated from the world's z-up to OpenSim's y-up
 //!   (X = x, Y = z, Z = -y). Frames from the person's first to last; gaps are `NaN` markers,
@@ -52,24 +57,38 @@ fn by_person(poses: &[PoseFrame]) -> BTreeMap<usize, BTreeMap<usize, [[f32; 4]; 
     m
 }
 
-pub fn csv(poses: &[PoseFrame]) -> String {
+/// Per pose (in the order of `poses`) and joint: reprojection error (px) and views, as
+/// `motion::joint_evidence` gives them.
+pub type Evidence = [(f32, u32); NUM_JOINTS];
+
+pub fn csv(poses: &[PoseFrame], evidence: Option<&[Evidence]>) -> String {
     let mut s = String::new();
     for name in JOINT_NAMES {
-        let _ = write!(s, "{name}_x,{name}_y,{name}_z,{name}_score,");
+        let _ = write!(s, "{name}_x,{name}_y,{name}_z,{name}_error,{name}_ncams,{name}_score,");
     }
-    s.push_str("person,frame\n");
+    s.push_str("person,frame,fnum\n");
+    let mut at: BTreeMap<(usize, usize), usize> = BTreeMap::new();
+    for (i, p) in poses.iter().enumerate() {
+        at.insert((p.person, p.frame), i);
+    }
     for (person, frames) in by_person(poses) {
         let (first, last) = (*frames.keys().next().unwrap(), *frames.keys().last().unwrap());
         for f in first..=last {
             match frames.get(&f) {
                 Some(j) => {
-                    for v in j {
-                        let _ = write!(s, "{},{},{},{},", v[0], v[1], v[2], (v[3] as f64 * 1000.0).round() / 1000.0);
+                    let ev = evidence.map(|e| e[at[&(person, f)]]);
+                    for (k, v) in j.iter().enumerate() {
+                        let (err, n) = match ev {
+                            Some(e) if e[k].1 > 0 => (format!("{:.2}", e[k].0), e[k].1.to_string()),
+                            Some(_) => ("NaN".to_string(), "0".to_string()),
+                            None => ("NaN".to_string(), "NaN".to_string()),
+                        };
+                        let _ = write!(s, "{},{},{},{err},{n},{},", v[0], v[1], v[2], (v[3] as f64 * 1000.0).round() / 1000.0);
                     }
                 }
-                None => s.push_str(&"NaN,".repeat(4 * NUM_JOINTS)),
+                None => s.push_str(&"NaN,".repeat(6 * NUM_JOINTS)),
             }
-            let _ = writeln!(s, "{person},{f}");
+            let _ = writeln!(s, "{person},{f},{f}");
         }
     }
     s
@@ -108,7 +127,8 @@ pub fn trc(name: &str, frames: &BTreeMap<usize, [[f32; 4]; NUM_JOINTS]>, fps: f3
 }
 
 /// Write the chosen exports into `dir`; `json_path` replaces `dir/poses.json` when given.
-pub fn write_all(dir: &Path, json_path: Option<&Path>, which: Exports, poses: &[PoseFrame], cfg: &crate::Config, fps: f32) -> Result<Vec<std::path::PathBuf>> {
+/// `evidence`, when given, fills the CSV's `_error` and `_ncams` columns.
+pub fn write_all(dir: &Path, json_path: Option<&Path>, which: Exports, poses: &[PoseFrame], evidence: Option<&[Evidence]>, cfg: &crate::Config, fps: f32) -> Result<Vec<std::path::PathBuf>> {
     if !(fps > 0.0 && fps.is_finite()) {
         return Err(Error::Config(format!("the frame rate must be positive for TRC export, got {fps}")));
     }
@@ -120,7 +140,10 @@ pub fn write_all(dir: &Path, json_path: Option<&Path>, which: Exports, poses: &[
     }
     if which.csv {
         let p = dir.join("poses.csv");
-        super::write_file(&p, csv(poses).as_bytes())?;
+        if evidence.is_some_and(|e| e.len() != poses.len()) {
+            return Err(Error::Config(format!("{} evidence rows for {} poses", evidence.unwrap().len(), poses.len())));
+        }
+        super::write_file(&p, csv(poses, evidence).as_bytes())?;
         written.push(p);
     }
     if which.trc {
