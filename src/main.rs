@@ -204,6 +204,13 @@ struct ReconstructArgs {
     /// With --overlay: one picture every N frames.
     #[arg(long, default_value_t = 10)]
     overlay_every: usize,
+    /// With --overlay: draw on the video's own frames from this folder (one sub-folder per
+    /// camera, one numbered PNG/JPEG per frame) instead of the heat maps.
+    #[arg(long, requires = "overlay")]
+    overlay_images: Option<PathBuf>,
+    /// The number in the name of frame 0's image (ffmpeg's %06d starts at 1).
+    #[arg(long, default_value_t = 1)]
+    overlay_image_start: usize,
     /// Reconstruct only frames A..B (inclusive, absolute frame numbers).
     #[arg(long, value_parser = parse_range)]
     frames_range: Option<(usize, usize)>,
@@ -351,7 +358,8 @@ fn reconstruct(a: ReconstructArgs) -> Result<()> {
     let evidence = a.export.csv.then(|| posefuse::motion::joint_evidence(&scene, &rec.poses, 0.3));
     let mut written = posefuse::io::export::write_all(&a.out_dir, a.out.as_deref(), a.export, &rec.poses, evidence.as_deref(), &cfg, scene.fps)?;
     if let Some(dir) = &a.overlay {
-        let pictures = posefuse::overlay::write(dir, &scene, &rec.poses, a.overlay_every)?;
+        let images = a.overlay_images.as_deref().map(|d| posefuse::overlay::Frames::scan(d, scene.cameras.len(), a.overlay_image_start)).transpose()?;
+        let pictures = posefuse::overlay::write(dir, &scene, &rec.poses, a.overlay_every, images.as_ref())?;
         note!("posefuse: {} overlay pictures in {}", pictures.len(), dir.display());
         written.push(dir.clone());
     }

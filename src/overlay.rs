@@ -3,6 +3,12 @@
 //! strongest value per cell, grey) with the reconstructed skeletons projected onto them, one
 //! colour per person, left limbs drawn thinner than right ones. A skeleton that sits on the
 //! bright blobs in every view is right; one that floats beside them is not.
+//!
+//! With `--overlay-images DIR` the views show the user's own video frames instead (dimmed):
+//! one sub-folder per camera, sorted by the last number in their names as the detection
+//! folders are, one PNG or JPEG per frame with the frame number last in its name (as
+//! `ffmpeg -i cam01.mp4 cam01/%06d.png` writes them, numbered from 1: `--overlay-image-start`
+//! says which number is frame 0). A frame without its image falls back to the heat maps.
 
 use crate::body::{BONES, LR_PAIRS, NUM_JOINTS};
 use crate::error::{Error, Result};
@@ -13,6 +19,45 @@ use image::{Rgb, RgbImage};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+/// The user's video frames: per camera, frame number -> image file.
+pub struct Frames {
+    per_camera: Vec<BTreeMap<usize, PathBuf>>,
+}
+
+impl Frames {
+    /// Scans `dir` for one sub-folder per camera; `start` is the number of frame 0's file.
+    pub fn scan(dir: &Path, cameras: usize, start: usize) -> Result<Frames> {
+        let mut folders: Vec<(usize, PathBuf)> = Vec::new();
+        for e in std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?.flatten() {
+            if e.path().is_dir() {
+                let name = e.file_name().to_string_lossy().into_owned();
+                folders.push((crate::io::last_number(&name).unwrap_or(usize::MAX), e.path()));
+            }
+        }
+        folders.sort();
+        if folders.len() != cameras {
+            return Err(Error::input(dir.display(), format!("{} camera folders of images, but the calibration has {cameras} cameras", folders.len())));
+        }
+        let mut per_camera = Vec::new();
+        for (_, folder) in folders {
+            let mut frames = BTreeMap::new();
+            for e in std::fs::read_dir(&folder).map_err(|e| Error::io(&folder, e))?.flatten() {
+                let name = e.file_name().to_string_lossy().to_lowercase();
+                if [".png", ".jpg", ".jpeg"].iter().any(|x| name.ends_with(x)) {
+                    if let Some(n) = crate::io::last_number(&name).and_then(|n| n.checked_sub(start)) {
+                        frames.insert(n, e.path());
+                    }
+                }
+            }
+            if frames.is_empty() {
+                return Err(Error::input(folder.display(), "no numbered .png or .jpg frames"));
+            }
+            per_camera.push(frames);
+        }
+        Ok(Frames { per_camera })
+    }
+}
+
 /// Height of one camera's view in the picture, pixels.
 const VIEW_HEIGHT: u32 = 480;
 const PALETTE: [[u8; 3]; 8] =
@@ -20,7 +65,7 @@ const PALETTE: [[u8; 3]; 8] =
 
 /// Writes `frame_<n>.png` for every `every`-th frame of the scene that has a pose; returns the
 /// files written.
-pub fn write(dir: &Path, scene: &Scene, poses: &[PoseFrame], every: usize) -> Result<Vec<PathBuf>> {
+pub fn write(dir: &Path, scene: &Scene, poses: &[PoseFrame], every: usize, images: Option<&Frames>) -> Result<Vec<PathBuf>> {
     if every == 0 {
         return Err(Error::Config("--overlay-every must be at least 1".into()));
     }
@@ -31,7 +76,13 @@ pub fn write(dir: &Path, scene: &Scene, poses: &[PoseFrame], every: usize) -> Re
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     let mut written = Vec::new();
     for (&frame, people) in by_frame.iter().filter(|(f, _)| (**f - scene.first_frame()) % every == 0) {
-        let picture = render(scene, frame, people);
+        let backgrounds: Vec<Option<image::RgbImage>> = (0..scene.cameras.len())
+            .map(|c| {
+                let Some(path) = images.and_then(|f| f.per_camera[c].get(&(frame - scene.first_frame()))) else { return Ok(None) };
+                image::open(path).map(|i| Some(i.to_rgb8())).map_err(|e| Error::input(path.display(), format!("reading the frame image: {e}")))
+            })
+            .collect::<Result<_>>()?;
+        let picture = render(scene, frame, people, &backgrounds);
         let path = dir.join(format!("frame_{frame:06}.png"));
         let tmp = dir.join(format!("frame_{frame:06}.tmp-posefuse.png"));
         picture.save(&tmp).map_err(|e| Error::input(tmp.display(), format!("writing PNG: {e}")))?;
@@ -66,8 +117,10 @@ fn crop(scene: &Scene, c: usize, frame: usize, projected: &[(f64, f64)]) -> [f64
     [(b[0] - m).max(0.0), (b[1] - m).max(0.0), (b[2] + m).min(w), (b[3] + m).min(h)]
 }
 
-/// One frame: the views side by side, each cropped to the people in it.
-pub fn render(scene: &Scene, frame: usize, people: &[&PoseFrame]) -> RgbImage {
+/// One frame: the views side by side, each cropped to the people in it, on the camera's
+/// image in `backgrounds[c]` where there is one (image pixels = calibration pixels), else on
+/// its heat maps.
+pub fn render(scene: &Scene, frame: usize, people: &[&PoseFrame], backgrounds: &[Option<RgbImage>]) -> RgbImage {
     let heat = scene.heat_chunk(frame - scene.first_frame(), 1);
     // Per camera: each person's joints in image pixels (None: behind the camera).
     let projected: Vec<Vec<Vec<Option<(f64, f64)>>>> = scene
@@ -92,15 +145,23 @@ pub fn render(scene: &Scene, frame: usize, people: &[&PoseFrame]) -> RgbImage {
     let mut x0 = 0u32;
     for c in 0..scene.cameras.len() {
         let (l, b, w, zoom) = (heat.layouts[c], crops[c], widths[c], zooms[c]);
-        // Background: the strongest heat of any joint in each cell, brightened (square root).
+        // Background: the frame, dimmed so that the skeletons stand out; or the strongest heat
+        // of any joint in each cell, brightened (square root).
+        let frame_image = backgrounds.get(c).and_then(Option::as_ref);
         for y in 0..VIEW_HEIGHT {
             for x in 0..w {
                 let (ix, iy) = (b[0] + (x as f64 + 0.5) / zoom, b[1] + (y as f64 + 0.5) / zoom);
-                let (cx, cy) = ((ix / l.scale as f64) as usize, (iy / l.scale as f64) as usize);
-                let cell = cy.min(l.height as usize - 1) * l.width as usize + cx.min(l.width as usize - 1);
-                let v = (0..NUM_JOINTS).map(|j| heat.map(0, c, j)[cell]).fold(0.0f32, f32::max);
-                let g = (v.clamp(0.0, 1.0).sqrt() * 200.0) as u8;
-                img.put_pixel(x0 + x, y, Rgb([g, g, g]));
+                let pixel = match frame_image {
+                    Some(f) if (ix as u32) < f.width() && (iy as u32) < f.height() => f.get_pixel(ix as u32, iy as u32).0.map(|v| (v as f32 * 0.6) as u8),
+                    Some(_) => [0, 0, 0],
+                    None => {
+                        let (cx, cy) = ((ix / l.scale as f64) as usize, (iy / l.scale as f64) as usize);
+                        let cell = cy.min(l.height as usize - 1) * l.width as usize + cx.min(l.width as usize - 1);
+                        let v = (0..NUM_JOINTS).map(|j| heat.map(0, c, j)[cell]).fold(0.0f32, f32::max);
+                        [(v.clamp(0.0, 1.0).sqrt() * 200.0) as u8; 3]
+                    }
+                };
+                img.put_pixel(x0 + x, y, Rgb(pixel));
             }
         }
         for (p, joints) in people.iter().zip(&projected[c]) {

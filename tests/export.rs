@@ -78,11 +78,11 @@ fn overlays_draw_each_skeleton_on_its_heat() {
     let poses = run_cpu(&scene, &cfg).poses;
     let dir = std::env::temp_dir().join(format!("posefuse-overlay-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let written = posefuse::overlay::write(&dir, &scene, &poses, 4).unwrap();
+    let written = posefuse::overlay::write(&dir, &scene, &poses, 4, None).unwrap();
     let names: Vec<String> = written.iter().map(|p| p.file_name().unwrap().to_string_lossy().into_owned()).collect();
     assert_eq!(names, ["frame_000000.png", "frame_000004.png"]);
     let frame0: Vec<&posefuse::pipeline::PoseFrame> = poses.iter().filter(|p| p.frame == 0).collect();
-    let img = posefuse::overlay::render(&scene, 0, &frame0);
+    let img = posefuse::overlay::render(&scene, 0, &frame0, &[]);
     let read = image::open(&written[0]).unwrap().to_rgb8();
     assert_eq!(read, img, "the file holds the rendered picture");
     // Every person's colour is present, and the skeleton lies on heat: the grey background
@@ -107,7 +107,21 @@ fn overlays_draw_each_skeleton_on_its_heat() {
         }
     }
     assert!(near / n_near as f64 > 2.0 * all / n_all as f64, "grey next to skeletons {} vs everywhere {}", near / n_near as f64, all / n_all as f64);
-    assert!(posefuse::overlay::write(&dir, &scene, &poses, 0).is_err());
+    assert!(posefuse::overlay::write(&dir, &scene, &poses, 0, None).is_err());
+    // On the user's frames: a camera's own image shows through where no skeleton is drawn.
+    let frames = dir.join("frames");
+    for c in 0..scene.cameras.len() {
+        let cam = &scene.cameras[c];
+        let shade = image::Rgb([40 * (c as u8 + 1), 200, 100]);
+        std::fs::create_dir_all(frames.join(format!("cam{c}"))).unwrap();
+        image::RgbImage::from_pixel(cam.width, cam.height, shade).save(frames.join(format!("cam{c}/{:06}.png", 1))).unwrap();
+    }
+    let images = posefuse::overlay::Frames::scan(&frames, scene.cameras.len(), 1).unwrap();
+    let on_frames = posefuse::overlay::write(&dir.join("on-frames"), &scene, &poses, 4, Some(&images)).unwrap();
+    let pic = image::open(&on_frames[0]).unwrap().to_rgb8();
+    let dimmed = image::Rgb([24u8, 120, 60]);
+    assert!(pic.pixels().filter(|p| **p == dimmed).count() > 1000, "camera 0's frame, dimmed, is the background");
+    assert!(posefuse::overlay::Frames::scan(&frames, scene.cameras.len() + 1, 1).is_err());
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

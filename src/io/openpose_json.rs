@@ -17,6 +17,7 @@ use crate::body::NUM_JOINTS;
 use crate::error::{Error, Result};
 use crate::scene::Detection2D;
 use serde::Deserialize;
+use super::last_number;
 use std::path::{Path, PathBuf};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -141,16 +142,6 @@ pub struct Keypoints {
     pub missing: Vec<(usize, usize)>,
 }
 
-fn last_number(s: &str) -> Option<usize> {
-    let digits: Vec<(usize, char)> = s.char_indices().filter(|(_, c)| c.is_ascii_digit()).collect();
-    let &(end, _) = digits.last()?;
-    let mut start = end;
-    let b = s.as_bytes();
-    while start > 0 && b[start - 1].is_ascii_digit() {
-        start -= 1;
-    }
-    s[start..=end].parse().ok()
-}
 
 pub fn read_folder(dir: &Path) -> Result<Keypoints> {
     let bad = |p: &Path, m: String| Error::input(p.display(), m);
