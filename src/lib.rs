@@ -17,6 +17,7 @@ pub mod fastmath;
 pub mod gpu;
 pub mod heatmap;
 pub mod hypotheses;
+pub mod identities;
 pub mod io;
 pub mod motion;
 pub mod overlay;

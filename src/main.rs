@@ -129,6 +129,10 @@ struct MethodArgs {
     /// Cross-view matching: maximum mean distance between joint rays, metres.
     #[arg(long, default_value_t = 0.10)]
     ray_distance: f64,
+    /// Identities: an identity starting within this many frames of one that ended, near
+    /// where it ended, continues it (src/identities.rs); 0 keeps association's identities.
+    #[arg(long, default_value_t = posefuse::identities::MAX_GAP_FRAMES)]
+    stitch_gap: usize,
     /// Frames per temporal window: longer clips run in windows overlapping by 1/8 of this
     /// (4 to 64 frames), so memory follows the window; 0: the whole clip at once.
     #[arg(long, default_value_t = posefuse::pipeline::DEFAULT_WINDOW)]
@@ -155,6 +159,7 @@ impl MethodArgs {
         c.hypotheses.seed = self.seed;
         c.association.iou_min = self.iou;
         c.association.ray_distance_m = self.ray_distance;
+        c.association.stitch_gap_frames = self.stitch_gap;
         c.chunk_frames = self.chunk_frames;
         c.window = self.window;
         c

@@ -134,7 +134,8 @@ pub fn engine_inputs(scene: &Scene, pfs: &[PersonFrame]) -> Result<(Vec<MapInfo>
 /// frames; each window runs the whole method on its own, and keeps the frames nearer its
 /// centre than its neighbours' (the overlap gives the frames near a border temporal context
 /// from both sides). Identities are carried across windows by matching poses on the shared
-/// frames. A window covering the clip gives exactly the single-window result.
+/// frames. A window covering the clip gives exactly the single-window result. Identities
+/// that continue one another are then joined (`identities::stitch`).
 pub fn reconstruct(scene: &Scene, cfg: &Config, engine: &mut dyn Engine) -> Result<Reconstruction> {
     reconstruct_with_progress(scene, cfg, engine, &mut |_| {})
 }
@@ -154,10 +155,21 @@ pub fn reconstruct_with_progress(scene: &Scene, cfg: &Config, engine: &mut dyn E
     cfg.check()?;
     scene.validate(&scene.name)?;
     let per_window = cfg.crf.iterations as u64 + 1;
-    if cfg.window == 0 || scene.frames() <= cfg.window {
+    let mut rec = if cfg.window == 0 || scene.frames() <= cfg.window {
         let mut report = |done: u64| progress(Progress { done, total: per_window, window: 0, windows: 1 });
-        return reconstruct_window(scene, cfg, engine, &mut report);
+        reconstruct_window(scene, cfg, engine, &mut report)?
+    } else {
+        reconstruct_windows(scene, cfg, engine, progress)?
+    };
+    if cfg.association.stitch_gap_frames > 0 {
+        rec.people = crate::identities::stitch(&mut rec.poses, cfg.association.stitch_gap_frames);
     }
+    Ok(rec)
+}
+
+/// Overlapping windows (see `reconstruct`), identities carried across them.
+fn reconstruct_windows(scene: &Scene, cfg: &Config, engine: &mut dyn Engine, progress: &mut dyn FnMut(Progress)) -> Result<Reconstruction> {
+    let per_window = cfg.crf.iterations as u64 + 1;
     let (w, o) = (cfg.window, cfg.overlap());
     let (first, n) = (scene.first_frame(), scene.frames());
     let mut starts = vec![0];
@@ -187,7 +199,7 @@ pub fn reconstruct_with_progress(scene: &Scene, cfg: &Config, engine: &mut dyn E
             }
         }
         // Window-local person -> global id, greedy by mean joint distance on shared frames.
-        let ids = carry_identities(&prev_tail, &rec.poses, &mut out.people);
+        let ids = crate::identities::carry(&prev_tail, &rec.poses, &mut out.people);
         let keep_from = if k == 0 { 0 } else { s0 + o / 2 };
         let keep_to = if k + 1 == starts.len() { n } else { s0 + w - o + o / 2 };
         for p in &rec.poses {
@@ -205,53 +217,6 @@ pub fn reconstruct_with_progress(scene: &Scene, cfg: &Config, engine: &mut dyn E
     }
     out.poses.sort_by_key(|p| (p.frame, p.person));
     Ok(out)
-}
-
-/// Global ids for the people of a new window: each takes the id of the previous window's person
-/// whose poses on the shared frames are closest (mean joint distance under 0.5 m), one to one;
-/// the others get new ids.
-fn carry_identities(prev: &[PoseFrame], poses: &[PoseFrame], next_id: &mut usize) -> std::collections::BTreeMap<usize, usize> {
-    use std::collections::BTreeMap;
-    let mut prev_by: BTreeMap<(usize, usize), &PoseFrame> = BTreeMap::new();
-    for p in prev {
-        prev_by.insert((p.person, p.frame), p);
-    }
-    let prev_ids: std::collections::BTreeSet<usize> = prev.iter().map(|p| p.person).collect();
-    let local: std::collections::BTreeSet<usize> = poses.iter().map(|p| p.person).collect();
-    let mut cands = Vec::new();
-    for &l in &local {
-        for &g in &prev_ids {
-            let (mut sum, mut n) = (0.0f64, 0usize);
-            for p in poses.iter().filter(|p| p.person == l) {
-                if let Some(q) = prev_by.get(&(g, p.frame)) {
-                    for j in 0..NUM_JOINTS {
-                        let d: f64 = (0..3).map(|k| ((p.joints[j][k] - q.joints[j][k]) as f64).powi(2)).sum::<f64>().sqrt();
-                        sum += d;
-                        n += 1;
-                    }
-                }
-            }
-            if n > 0 && sum / (n as f64) < 0.5 {
-                cands.push((sum / n as f64, l, g));
-            }
-        }
-    }
-    cands.sort_by(|a, b| a.0.total_cmp(&b.0).then((a.1, a.2).cmp(&(b.1, b.2))));
-    let mut ids = BTreeMap::new();
-    let mut taken = std::collections::BTreeSet::new();
-    for (_, l, g) in cands {
-        if !ids.contains_key(&l) && !taken.contains(&g) {
-            ids.insert(l, g);
-            taken.insert(g);
-        }
-    }
-    for l in local {
-        ids.entry(l).or_insert_with(|| {
-            *next_id += 1;
-            *next_id - 1
-        });
-    }
-    ids
 }
 
 /// Positions are rounded to 0.1 mm: the estimate weighs beliefs, in which the engines may

@@ -160,6 +160,26 @@ fn easymocap_yml_reproduces_the_projections_and_reads_what_easymocap_writes() {
     assert!(err.contains("extri.yml") && err.contains("camera 01: no T_01"), "{err}");
 }
 
+/// Anipose writes its calibration in the board's unit, often millimetres: detected from how
+/// far the cameras stand and converted, so the same cameras give the same projections.
+#[test]
+fn calibrations_in_millimetres_are_recognised() {
+    let cams = distorted_cameras();
+    let mut mm = cams.clone();
+    for c in &mut mm {
+        c.translation = c.translation.map(|t| t * 1000.0);
+    }
+    let dir = tmp("calib-mm");
+    std::fs::write(dir.join("Calib.toml"), calib_toml::to_string(&mm)).unwrap();
+    let back = calibration::read(&dir.join("Calib.toml"), None).unwrap();
+    assert!(same_projections(&cams, &back, 1e-6) > 300);
+    let (intri, extri) = posefuse::io::opencv_yml::to_strings(&mm);
+    std::fs::write(dir.join("intri.yml"), intri).unwrap();
+    std::fs::write(dir.join("extri.yml"), extri).unwrap();
+    let back = calibration::read(&dir.join("intri.yml"), None).unwrap();
+    assert!(same_projections(&cams, &back, 1e-6) > 300);
+}
+
 #[test]
 fn calib_toml_reproduces_the_projections_distortion_included() {
     let cams = distorted_cameras();
