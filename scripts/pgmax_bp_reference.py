@@ -4,7 +4,8 @@ shared/bench/README.md, to time on the same machine as `posefuse bench --instanc
 README's PGMax figures come from another CPU, and a speed ratio means something only when
 both run in one place.
 
-Setup (PyPI): pip install --target /tmp/pgm pgmax==0.6.1   (pulls JAX for CPU)
+Setup (PyPI): pip install --target /tmp/pgm pgmax==0.6.1 jax==0.4.30 jaxlib==0.4.30 "numpy<2" "scipy<1.14"
+              (PGMax 0.6.1 calls jax.lib.xla_bridge, gone from JAX 0.5 on)
 Usage: PYTHONPATH=/tmp/pgm python3 scripts/pgmax_bp_reference.py ../shared/bench/instance_T10.npz \
            [--reference ../shared/bench/reference_beliefs_pgmax_T10.npz] [--repeat 3]
 Prints bp_s (median of the timed runs after a compiling warm-up; graph building not
