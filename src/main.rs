@@ -171,10 +171,12 @@ struct ReconstructArgs {
     /// A scene folder (as `posefuse synth` writes); default: the built-in synthetic scene.
     #[arg(long, conflicts_with = "detections")]
     scene: Option<PathBuf>,
-    /// A calibration (VoxelPose .json, Anipose/Pose2Sim .toml), with --detections.
+    /// A calibration (VoxelPose .json, Anipose/Pose2Sim .toml, Qualisys .qca.txt, EasyMocap
+    /// intri.yml / extri.yml), with --detections.
     #[arg(long, requires = "detections")]
     calib: Option<PathBuf>,
-    /// An OpenPose JSON folder (one sub-folder per camera; BODY_25, COCO-18 or BlazePose 33).
+    /// A keypoint folder: one sub-folder per camera, one file per frame (OpenPose JSON with
+    /// BODY_25, COCO-18, COCO-17 or BlazePose 33; MMPose / RTMPose COCO-17 predictions).
     #[arg(long, requires = "calib")]
     detections: Option<PathBuf>,
     /// Frame rate of a keypoint recording, frames per second (the temporal prior and the TRC

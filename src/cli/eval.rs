@@ -18,7 +18,8 @@ pub struct EvalArgs {
     /// The dataset folder (e.g. ../shared/datasets/shelf).
     #[arg(long)]
     data: PathBuf,
-    /// A calibration file to use instead of the dataset's own.
+    /// A calibration file to use instead of the dataset's own, in any supported format
+    /// (VoxelPose .json, Calib.toml, .qca.txt, intri.yml / extri.yml).
     #[arg(long)]
     calib: Option<PathBuf>,
     /// Ground truth to score against (default: the dataset's).
