@@ -4,10 +4,11 @@
 //! for a few people. Two repairs on the 3D poses, both one-to-one and greedy by distance:
 //! - `carry`: across temporal windows, on the frames two windows share;
 //! - `stitch`: an identity that starts within `max_gap` frames (default `MAX_GAP_FRAMES`,
-//!   `--stitch-gap`) of one that ended, where the
-//!   first pose lies within reach of the last (`REACH_M` plus `SPEED_M_PER_FRAME` per frame of
-//!   gap; where each ends and starts: the median centroid of its `END_FRAMES` end frames)
-//!   continues it. Identities that overlap in time are never merged.
+//!   `--stitch-gap`) of one that ended, and starts within reach of where that one ended
+//!   (`REACH_M` plus `SPEED_M_PER_FRAME` per frame between them; where an identity starts and
+//!   ends: the median centroid of its first and last `END_FRAMES` frames), continues it.
+//!   Identities that overlap in time are never merged. The allowances are per frame, sized for
+//!   25 fps; at higher rates they are looser, which only matters when people cross.
 
 use crate::body::NUM_JOINTS;
 use crate::pipeline::PoseFrame;
