@@ -45,6 +45,7 @@ pub fn body25_scene(name: &str, cameras: Vec<Camera>, peaks: &body25_peaks::Body
         fps: 25.0,
         heatmaps: HeatMaps::layout_only(peaks.first_frame, frames, NUM_JOINTS, layouts),
         peaks: Some(Peaks { sigma_px: KEYPOINT_SIGMA_PX, peaks: per_frame }),
+        heat_files: None,
         detections,
         gt: None,
     };
@@ -111,6 +112,7 @@ pub fn campus_simulated(dir: &Path, calib: Option<&Path>, gt: Option<&Path>, see
         fps: 25.0,
         heatmaps: HeatMaps::layout_only(first, n, NUM_JOINTS, layouts),
         peaks: Some(Peaks { sigma_px: cfg.peak_sigma_px, peaks }),
+        heat_files: None,
         detections,
         gt: Some(g),
     };
@@ -126,6 +128,12 @@ pub const VIDEO_SIGMA_PX: f32 = 12.0;
 /// are the file's people mapped to the 14-joint model, and each joint's heat map holds every
 /// person's keypoint of that joint.
 pub fn keypoint_scene(calib: &Path, detections: &Path, fps: f32, map_scale: f32, sigma_px: f32) -> Result<Scene> {
+    keypoint_scene_with_heatmaps(calib, detections, None, fps, map_scale, sigma_px)
+}
+
+/// `keypoint_scene`, with the data term on OpenPose's own heat-map PNGs from `heatmaps` (see
+/// `io/openpose_heatmaps.rs`) instead of Gaussians rendered at the keypoints.
+pub fn keypoint_scene_with_heatmaps(calib: &Path, detections: &Path, heatmaps: Option<&Path>, fps: f32, map_scale: f32, sigma_px: f32) -> Result<Scene> {
     let cameras = crate::io::calibration::read(calib, None)?;
     let kp = crate::io::openpose_json::read_folder(detections)?;
     if kp.people.len() != cameras.len() {
@@ -159,12 +167,18 @@ pub fn keypoint_scene(calib: &Path, detections: &Path, fps: f32, map_scale: f32,
         return Err(Error::Config(format!("--map-scale must be >= 1 and --peak-sigma positive, got {map_scale} and {sigma_px}")));
     }
     let layouts = cameras.iter().map(|c| MapLayout::for_image(c.width, c.height, map_scale)).collect();
+    let heat_files = match heatmaps {
+        Some(dir) => Some(crate::io::openpose_heatmaps::scan(dir, &cameras, kp.layout, kp.first_frame, frames)?),
+        None => None,
+    };
+    let layouts = heat_files.as_ref().map_or(layouts, |h| h.layouts.clone());
     let scene = Scene {
         name: format!("{} ({:?} keypoints, {} cameras)", detections.display(), kp.layout, cameras.len()),
         cameras,
         fps,
         heatmaps: HeatMaps::layout_only(kp.first_frame, frames, NUM_JOINTS, layouts),
-        peaks: Some(Peaks { sigma_px, peaks }),
+        peaks: heat_files.is_none().then_some(Peaks { sigma_px, peaks }),
+        heat_files,
         detections: detections_out,
         gt: None,
     };

@@ -63,10 +63,10 @@ fn region(scene: &Scene, f: usize, cam: usize, det: usize, margin: f32) -> [f32;
 }
 
 /// Hypotheses for every variable: `[V * M]` points (x, y, z, 0) in metres.
-pub fn generate(scene: &Scene, pfs: &[PersonFrame], cfg: &HypConfig) -> Vec<[f32; 4]> {
+pub fn generate(scene: &Scene, pfs: &[PersonFrame], cfg: &HypConfig) -> crate::Result<Vec<[f32; 4]>> {
     let mut out = vec![[0.0f32; 4]; pfs.len() * NUM_JOINTS * cfg.m];
-    generate_into(scene, &scene.heat_chunk(0, scene.frames()), pfs, cfg, &mut out);
-    out
+    generate_into(scene, &scene.heat_chunk(0, scene.frames())?, pfs, cfg, &mut out);
+    Ok(out)
 }
 
 /// Hypotheses of `pfs`, all of whose frames lie in the heat-map chunk `heat`, into `out`.

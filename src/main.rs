@@ -179,6 +179,10 @@ struct ReconstructArgs {
     /// BODY_25, COCO-18, COCO-17 or BlazePose 33; MMPose / RTMPose COCO-17 predictions).
     #[arg(long, requires = "calib")]
     detections: Option<PathBuf>,
+    /// With --detections: OpenPose's --write_heatmaps PNGs of the same run (one sub-folder per
+    /// camera), used as the data term's evidence instead of Gaussians at the keypoints.
+    #[arg(long, requires = "detections")]
+    heatmaps: Option<PathBuf>,
     /// Frame rate of a keypoint recording, frames per second (the temporal prior and the TRC
     /// timestamps follow it). Default: from a video_info.json or a Pose2Sim Config.toml in
     /// the detections folder or its parent, else 25 (with a notice).
@@ -346,7 +350,7 @@ fn reconstruct(a: ReconstructArgs) -> Result<()> {
         rayon::ThreadPoolBuilder::new().num_threads(t).build_global().context("setting the thread count")?;
     }
     let mut scene = match (&a.calib, &a.detections) {
-        (Some(c), Some(d)) => posefuse::datasets::keypoint_scene(c, d, keypoint_fps(a.fps, d)?, a.map_scale, a.peak_sigma)?,
+        (Some(c), Some(d)) => posefuse::datasets::keypoint_scene_with_heatmaps(c, d, a.heatmaps.as_deref(), keypoint_fps(a.fps, d)?, a.map_scale, a.peak_sigma)?,
         _ => load_scene(&a.scene, &a.synth)?,
     };
     if let Some((first, last)) = a.frames_range {

@@ -82,7 +82,7 @@ pub fn write(dir: &Path, scene: &Scene, poses: &[PoseFrame], every: usize, image
                 image::open(path).map(|i| Some(i.to_rgb8())).map_err(|e| Error::input(path.display(), format!("reading the frame image: {e}")))
             })
             .collect::<Result<_>>()?;
-        let picture = render(scene, frame, people, &backgrounds);
+        let picture = render(scene, frame, people, &backgrounds)?;
         let path = dir.join(format!("frame_{frame:06}.png"));
         let tmp = dir.join(format!("frame_{frame:06}.tmp-posefuse.png"));
         picture.save(&tmp).map_err(|e| Error::input(tmp.display(), format!("writing PNG: {e}")))?;
@@ -120,8 +120,8 @@ fn crop(scene: &Scene, c: usize, frame: usize, projected: &[(f64, f64)]) -> [f64
 /// One frame: the views side by side, each cropped to the people in it, on the camera's
 /// image in `backgrounds[c]` where there is one (image pixels = calibration pixels), else on
 /// its heat maps.
-pub fn render(scene: &Scene, frame: usize, people: &[&PoseFrame], backgrounds: &[Option<RgbImage>]) -> RgbImage {
-    let heat = scene.heat_chunk(frame - scene.first_frame(), 1);
+pub fn render(scene: &Scene, frame: usize, people: &[&PoseFrame], backgrounds: &[Option<RgbImage>]) -> Result<RgbImage> {
+    let heat = scene.heat_chunk(frame - scene.first_frame(), 1)?;
     // Per camera: each person's joints in image pixels (None: behind the camera).
     let projected: Vec<Vec<Vec<Option<(f64, f64)>>>> = scene
         .cameras
@@ -180,7 +180,7 @@ pub fn render(scene: &Scene, frame: usize, people: &[&PoseFrame], backgrounds: &
         }
         x0 += w + 4;
     }
-    img
+    Ok(img)
 }
 
 /// A line of half-width `r` pixels inside the view [x0, x0 + w).

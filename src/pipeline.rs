@@ -260,7 +260,7 @@ fn reconstruct_window(scene: &Scene, cfg: &Config, engine: &mut dyn Engine, step
         if r.is_empty() {
             continue;
         }
-        let heat = scene.heat_chunk(f0, f1 - f0);
+        let heat = scene.heat_chunk(f0, f1 - f0)?;
         hypotheses::generate_into(scene, &heat, &pfs[r.clone()], &cfg.hypotheses, &mut positions[r.start * NUM_JOINTS * m..r.end * NUM_JOINTS * m]);
         if chunks.len() == 1 {
             kept = Some(heat);
@@ -271,7 +271,7 @@ fn reconstruct_window(scene: &Scene, cfg: &Config, engine: &mut dyn Engine, step
     let cameras: Vec<_> = scene.cameras.iter().map(|c| c.gpu()).collect();
     let (maps, infos) = engine_inputs(scene, &pfs)?;
     engine.prepare(&Problem { graph: &graph, positions: &positions, cameras: &cameras, maps: &maps, pfs: &infos, params: &cfg.crf })?;
-    schedule::data_term(engine, &graph, &chunks, |f0, n| kept.take().unwrap_or_else(|| scene.heat_chunk(f0, n)))?;
+    schedule::data_term(engine, &graph, &chunks, |f0, n| kept.take().map_or_else(|| scene.heat_chunk(f0, n), Ok))?;
     engine.finish()?;
     lap("data_term", &mut timings);
     step_done(1);

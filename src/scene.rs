@@ -62,6 +62,9 @@ pub struct Scene {
     /// When `peaks` is set, this holds only the layouts and the maps are rendered from it.
     pub heatmaps: HeatMaps,
     pub peaks: Option<Peaks>,
+    /// OpenPose heat-map PNGs, decoded a chunk at a time; when set, `heatmaps` holds only
+    /// the layouts.
+    pub heat_files: Option<crate::io::openpose_heatmaps::HeatmapPngs>,
     /// `detections[camera][frame - first_frame]`: the 2D people found there.
     pub detections: Vec<Vec<Vec<Detection2D>>>,
     pub gt: Option<GroundTruth>,
@@ -76,8 +79,11 @@ impl Scene {
     }
 
     /// Heat maps of frames [start, start + n) (relative to the first frame).
-    pub fn heat_chunk(&self, start: usize, n: usize) -> HeatMaps {
-        let Some(p) = &self.peaks else { return self.heatmaps.slice_frames(start, n) };
+    pub fn heat_chunk(&self, start: usize, n: usize) -> Result<HeatMaps, Error> {
+        if let Some(files) = &self.heat_files {
+            return files.chunk(self.first_frame(), start, n);
+        }
+        let Some(p) = &self.peaks else { return Ok(self.heatmaps.slice_frames(start, n)) };
         let mut h = HeatMaps::zeros(self.first_frame() + start, n, self.heatmaps.joints, self.heatmaps.layouts.clone());
         for f in 0..n {
             for (c, per_cam) in p.peaks[start + f].iter().enumerate() {
@@ -88,7 +94,7 @@ impl Scene {
                 }
             }
         }
-        h
+        Ok(h)
     }
 
     /// Check the parts against each other; `source` names where the scene came from, for the
@@ -182,12 +188,13 @@ impl Scene {
             name: self.name.clone(),
             cameras: self.cameras.clone(),
             fps: self.fps,
-            heatmaps: if self.peaks.is_some() {
+            heatmaps: if self.peaks.is_some() || self.heat_files.is_some() {
                 HeatMaps::layout_only(first, n, self.heatmaps.joints, self.heatmaps.layouts.clone())
             } else {
                 self.heatmaps.slice_frames(s, n)
             },
             peaks: self.peaks.as_ref().map(|p| Peaks { sigma_px: p.sigma_px, peaks: p.peaks[s..s + n].to_vec() }),
+            heat_files: self.heat_files.as_ref().map(|h| h.frames(s, n)),
             detections: self.detections.iter().map(|d| d[s..s + n].to_vec()).collect(),
             gt,
         })

@@ -315,13 +315,14 @@ pub fn generate(cfg: &SynthConfig) -> Scene {
         fps: cfg.fps,
         heatmaps: HeatMaps::layout_only(0, cfg.frames, NUM_JOINTS, vec![layout; cfg.cameras]),
         peaks: Some(Peaks { sigma_px: cfg.peak_sigma_px, peaks }),
+        heat_files: None,
         detections,
         gt: Some(gt),
     };
     // The built-in scene carries dense maps, as a heat-map detector gives them; a clip whose
     // maps would pass 1 GiB keeps its peaks and renders them a chunk at a time.
     if scene.heatmaps.frame_stride() * cfg.frames * 4 <= 1 << 30 {
-        scene.heatmaps = scene.heat_chunk(0, cfg.frames);
+        scene.heatmaps = scene.heat_chunk(0, cfg.frames).expect("rendering keypoints cannot fail");
         scene.peaks = None;
     }
     scene

@@ -117,7 +117,7 @@ fn data_term_matches_its_cpu_twin() {
     let mut cfg = config(Factors::All, 24);
     cfg.hypotheses.seed = 4;
     let pfs = posefuse::associate::associate(&scene, &cfg.association);
-    let positions = posefuse::hypotheses::generate(&scene, &pfs, &cfg.hypotheses);
+    let positions = posefuse::hypotheses::generate(&scene, &pfs, &cfg.hypotheses).unwrap();
     let graph = Graph::build(&pfs, scene.frames(), 24, Factors::All);
     assert!(graph.num_vars * 24 % 64 != 0 || graph.num_vars % 64 != 0);
     let cams: Vec<_> = scene.cameras.iter().map(|c| c.gpu()).collect();

@@ -260,3 +260,74 @@ fn malformed_keypoint_files_name_the_file_and_the_person() {
     let err = posefuse::datasets::keypoint_scene(&calib, &dir, 25.0, 4.0, 6.0).err().unwrap().to_string();
     assert!(err.contains("4 camera folders") && err.contains("3 cameras"), "{err}");
 }
+
+/// OpenPose `--write_heatmaps` PNGs next to the `--write_json` folder of the same run: the
+/// synthetic scene's own heat maps written as BODY_25 part maps (plus background) side by
+/// side, 8-bit. Read back, every joint's map is the original quantised to 1/255, and the
+/// reconstruction on them is as good as on the in-memory scene.
+#[test]
+fn openpose_heatmap_pngs_feed_the_data_term() {
+    let scene = small_scene(6, 3);
+    let root = tmp("heatmap-pngs");
+    let calib = root.join("Calib.toml");
+    std::fs::write(&calib, calib_toml::to_string(&scene.cameras)).unwrap();
+    let det = root.join("json");
+    write_detections(&det, &scene, &FORMATS[0]);
+    let body25 = &FORMATS[0];
+    for c in 0..scene.cameras.len() {
+        let l = scene.heatmaps.layouts[c];
+        let dir = root.join(format!("heat/cam{:02}", c + 1));
+        std::fs::create_dir_all(&dir).unwrap();
+        for f in 0..scene.frames() {
+            let mut img = image::GrayImage::new(26 * l.width, l.height);
+            let mut part_of = vec![None; 26];
+            for (j, &p) in body25.limbs.iter().enumerate() {
+                part_of[p] = Some(j);
+            }
+            part_of[1] = Some(posefuse::body::NECK);
+            part_of[17] = Some(HEAD_TOP);
+            part_of[18] = Some(HEAD_TOP);
+            for (p, joint) in part_of.iter().enumerate() {
+                let Some(j) = joint else { continue };
+                let map = scene.heatmaps.map(f, c, *j);
+                for y in 0..l.height {
+                    for x in 0..l.width {
+                        let v = (map[(y * l.width + x) as usize].clamp(0.0, 1.0) * 255.0).round() as u8;
+                        img.put_pixel(p as u32 * l.width + x, y, image::Luma([v]));
+                    }
+                }
+            }
+            img.save(dir.join(format!("cam{:02}_{f:012}_pose_heatmaps.png", c + 1))).unwrap();
+        }
+    }
+    let s = posefuse::datasets::keypoint_scene_with_heatmaps(&calib, &det, Some(&root.join("heat")), 25.0, 4.0, 6.0).unwrap();
+    let heat = s.heat_chunk(0, s.frames()).unwrap();
+    for c in 0..scene.cameras.len() {
+        assert_eq!((heat.layouts[c].width, heat.layouts[c].height), (scene.heatmaps.layouts[c].width, scene.heatmaps.layouts[c].height));
+        for f in 0..scene.frames() {
+            for j in 0..14 {
+                let (a, b) = (heat.map(f, c, j), scene.heatmaps.map(f, c, j));
+                assert!(a.iter().zip(b).all(|(x, y)| (x - (y.clamp(0.0, 1.0) * 255.0).round() / 255.0).abs() < 1e-6), "camera {c}, frame {f}, joint {j}");
+            }
+        }
+    }
+    let cfg = config(Factors::All, 16);
+    let gt = scene.gt.as_ref().unwrap();
+    let from_png = posefuse::eval::evaluate(gt, &run_cpu(&s, &cfg).poses, None, None);
+    let in_memory = posefuse::eval::evaluate(gt, &run_cpu(&scene, &cfg).poses, None, None);
+    eprintln!("PCP {:.2} vs {:.2}, MPJPE {:.1} vs {:.1} mm", from_png.mean_endpoint_average, in_memory.mean_endpoint_average, from_png.mpjpe_m * 1e3, in_memory.mpjpe_m * 1e3);
+    assert!(from_png.mean_endpoint_average >= in_memory.mean_endpoint_average - 2.0);
+    assert!(from_png.mpjpe_m <= in_memory.mpjpe_m + 0.005);
+    // One PNG of another size, then a camera whose PNGs hold no whole number of maps of its
+    // aspect: refused when the folder is read, naming the file.
+    let read = || posefuse::datasets::keypoint_scene_with_heatmaps(&calib, &det, Some(&root.join("heat")), 25.0, 4.0, 6.0).err().expect("an error").to_string();
+    let frame = |f: usize| root.join(format!("heat/cam01/cam01_{f:012}_pose_heatmaps.png"));
+    image::GrayImage::new(101, 7).save(frame(2)).unwrap();
+    let err = read();
+    assert!(err.contains("cam01_000000000002_pose_heatmaps.png") && err.contains("101 x 7 px"), "{err}");
+    for f in 0..scene.frames() {
+        image::GrayImage::new(101, 7).save(frame(f)).unwrap();
+    }
+    let err = read();
+    assert!(err.contains("pose_heatmaps.png") && err.contains("maps side by side"), "{err}");
+}

@@ -109,7 +109,7 @@ fn both_schedules_settle_in_five_iterations() {
             cfg.crf.schedule = schedule;
             cfg.crf.iterations = iterations;
             let pfs = posefuse::associate::associate(&scene, &cfg.association);
-            let pos = posefuse::hypotheses::generate(&scene, &pfs, &cfg.hypotheses);
+            let pos = posefuse::hypotheses::generate(&scene, &pfs, &cfg.hypotheses).unwrap();
             let graph = posefuse::crf::Graph::build(&pfs, scene.frames(), 32, Factors::All);
             let cams: Vec<_> = scene.cameras.iter().map(|c| c.gpu()).collect();
             let (maps, infos) = posefuse::pipeline::engine_inputs(&scene, &pfs).unwrap();

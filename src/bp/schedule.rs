@@ -14,13 +14,13 @@ pub fn chunks(frames: usize, chunk_frames: usize) -> Vec<(usize, usize)> {
 
 /// Data term of every variable, one chunk of frames at a time; `heat(f0, n)` gives the heat
 /// maps of frames [f0, f0 + n) (relative), so that only one chunk is held at once.
-pub fn data_term(engine: &mut dyn Engine, graph: &Graph, chunks: &[(usize, usize)], mut heat: impl FnMut(usize, usize) -> HeatMaps) -> Result<()> {
+pub fn data_term(engine: &mut dyn Engine, graph: &Graph, chunks: &[(usize, usize)], mut heat: impl FnMut(usize, usize) -> Result<HeatMaps>) -> Result<()> {
     for &(f0, f1) in chunks {
         let vars = graph.frame_vars[f0]..graph.frame_vars[f1];
         if vars.is_empty() {
             continue;
         }
-        let h = heat(f0, f1 - f0);
+        let h = heat(f0, f1 - f0)?;
         engine.data_term(vars, f0, &h.data, h.frame_stride())?;
     }
     Ok(())

@@ -6,6 +6,7 @@ pub mod calibration;
 pub mod export;
 pub mod frame_rate;
 pub mod opencv_yml;
+pub mod openpose_heatmaps;
 pub mod openpose_json;
 pub mod poses_json;
 pub mod qualisys;

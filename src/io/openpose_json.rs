@@ -40,7 +40,7 @@ impl Layout {
     }
 
     /// Source keypoint of joints 0..11 of the 14-joint model (ankles .. wrists).
-    fn limbs(self) -> [usize; 12] {
+    pub fn limb_sources(self) -> [usize; 12] {
         match self {
             Layout::Body25 => [11, 10, 9, 12, 13, 14, 4, 3, 2, 5, 6, 7],
             Layout::Coco18 => [10, 9, 8, 11, 12, 13, 4, 3, 2, 5, 6, 7],
@@ -50,7 +50,7 @@ impl Layout {
     }
 
     /// (neck source, or the shoulders whose midpoint stands for it; ears; eyes; nose).
-    fn head(self) -> (Option<usize>, [usize; 2], [usize; 2], [usize; 2], usize) {
+    pub fn head_sources(self) -> (Option<usize>, [usize; 2], [usize; 2], [usize; 2], usize) {
         match self {
             Layout::Body25 => (Some(1), [2, 5], [17, 18], [15, 16], 0),
             Layout::Coco18 => (Some(1), [2, 5], [16, 17], [14, 15], 0),
@@ -71,12 +71,12 @@ pub fn to_detection(layout: Layout, kp: &[[f32; 3]], min_conf: f32) -> Detection
         _ => None,
     };
     let mut joints = [[0.0f32; 3]; NUM_JOINTS];
-    for (j, &s) in layout.limbs().iter().enumerate() {
+    for (j, &s) in layout.limb_sources().iter().enumerate() {
         if let Some(p) = at(s) {
             joints[j] = p;
         }
     }
-    let (neck, shoulders, ears, eyes, nose) = layout.head();
+    let (neck, shoulders, ears, eyes, nose) = layout.head_sources();
     if let Some(p) = neck.and_then(at).or_else(|| mid(shoulders[0], shoulders[1])) {
         joints[crate::body::NECK] = p;
     }

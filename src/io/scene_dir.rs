@@ -143,7 +143,7 @@ pub fn read(dir: &Path) -> Result<Scene> {
     }
     let gt_path = dir.join("gt.json");
     let gt: Option<GroundTruth> = if gt_path.exists() { Some(super::read_json(&gt_path)?) } else { None };
-    let scene = Scene { name: file.name, cameras: file.cameras, fps: file.fps, heatmaps: heat, peaks: None, detections, gt };
+    let scene = Scene { name: file.name, cameras: file.cameras, fps: file.fps, heatmaps: heat, peaks: None, heat_files: None, detections, gt };
     scene.validate(&dir.display().to_string())?;
     Ok(scene)
 }

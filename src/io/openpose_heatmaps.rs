@@ -1,0 +1,141 @@
+//! OpenPose `--write_heatmaps` PNGs as the dense evidence of the data term: the network's own
+//! part confidence maps instead of Gaussians rendered at the keypoints. Used together with the
+//! `--write_json` folder of the same run, which gives the 2D people (association needs their
+//! boxes); OpenPose writes both in one run (`--write_json DIR --write_heatmaps DIR`).
+//!
+//! Layout, as OpenPose's doc/advanced/heatmap_output.md describes it: one sub-folder per camera
+//! (sorted by the last number in their names, as the keypoint folders are), one
+//! `*_pose_heatmaps.png` per frame (frame = the last number in the name), each a grey image of
+//! all maps side by side: the body parts in the keypoint layout's order, then optionally the
+//! background and the PAFs. Only the body parts are read; the number of maps side by side is
+//! found from the image: the map whose width matches the camera's aspect ratio (the network
+//! keeps it, to its 16-pixel rounding). Values are 8-bit, 0..255 for confidence 0..1
+//! (`--heatmaps_scale 2`, OpenPose's default and the only PNG choice). Joints of the 14-joint
+//! model take their part's map; top_head the stronger of the two ears' maps (where the
+//! keypoint path uses the ears' midpoint), bottom_head the neck's.
+//!
+//! The maps are decoded a chunk of frames at a time (`Scene::heat_chunk`); only file names are
+//! held in memory.
+
+use super::openpose_json::Layout;
+use crate::body::NUM_JOINTS;
+use crate::camera::Camera;
+use crate::error::{Error, Result};
+use crate::heatmap::{HeatMaps, MapLayout};
+use std::path::{Path, PathBuf};
+
+#[derive(Clone, Debug)]
+pub struct HeatmapPngs {
+    /// `files[frame][camera]`, frames from the keypoint folder's first frame.
+    pub files: Vec<Vec<Option<PathBuf>>>,
+    /// Source part of each of the 14 joints; top_head is the max of two parts.
+    parts: [usize; NUM_JOINTS],
+    top_head: [usize; 2],
+    /// Per camera: maps side by side in its PNGs, and one map's size.
+    geometry: Vec<(u32, u32, u32)>,
+    pub layouts: Vec<MapLayout>,
+}
+
+/// Maps side by side that OpenPose writes for `parts` body parts: parts, + background, + PAFs.
+fn channel_counts(layout: Layout) -> Vec<u32> {
+    let (parts, pafs) = match layout {
+        Layout::Body25 => (25, 52),
+        Layout::Coco18 => (18, 38),
+        _ => return Vec::new(),
+    };
+    vec![parts, parts + 1, parts + pafs, parts + 1 + pafs]
+}
+
+pub fn scan(dir: &Path, cameras: &[Camera], layout: Layout, first_frame: usize, frames: usize) -> Result<HeatmapPngs> {
+    let counts = channel_counts(layout);
+    if counts.is_empty() {
+        return Err(Error::input(dir.display(), format!("OpenPose heat maps go with BODY_25 or COCO-18 keypoints, not {layout:?}")));
+    }
+    let mut folders: Vec<(usize, PathBuf)> = Vec::new();
+    for e in std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?.flatten() {
+        if e.path().is_dir() {
+            folders.push((super::last_number(&e.file_name().to_string_lossy()).unwrap_or(usize::MAX), e.path()));
+        }
+    }
+    folders.sort();
+    if folders.len() != cameras.len() {
+        return Err(Error::input(dir.display(), format!("{} camera folders of heat maps, but the calibration has {} cameras", folders.len(), cameras.len())));
+    }
+    let mut files = vec![vec![None; cameras.len()]; frames];
+    let mut geometry = Vec::new();
+    let mut layouts = Vec::new();
+    for (c, (_, folder)) in folders.iter().enumerate() {
+        for e in std::fs::read_dir(folder).map_err(|e| Error::io(folder, e))?.flatten() {
+            let name = e.file_name().to_string_lossy().into_owned();
+            if !name.ends_with(".png") {
+                continue;
+            }
+            let f = super::last_number(&name).ok_or_else(|| Error::input(e.path().display(), "no frame number in the file name"))?;
+            if let Some(slot) = f.checked_sub(first_frame).filter(|&i| i < frames) {
+                files[slot][c] = Some(e.path());
+            }
+        }
+        // Every PNG's header, so that a wrong one is found now, not minutes into a run.
+        let mut sizes = Vec::new();
+        for path in files.iter().filter_map(|per| per[c].as_ref()) {
+            let size = image::image_dimensions(path).map_err(|e| Error::input(path.display(), format!("not a readable PNG: {e}")))?;
+            sizes.push((path, size));
+        }
+        let Some(&(png, (w, h))) = sizes.first() else {
+            return Err(Error::input(folder.display(), "no heat-map PNG for the keypoint folder's frames"));
+        };
+        if let Some((other, (ow, oh))) = sizes.iter().find(|s| s.1 != (w, h)) {
+            return Err(Error::input(other.display(), format!("{ow} x {oh} px, but {} is {w} x {h}", png.display())));
+        }
+        let cam = &cameras[c];
+        let want = h as f64 * cam.width as f64 / cam.height as f64;
+        let pick = counts.iter().filter(|&&n| w % n == 0).min_by(|&&a, &&b| ((w / a) as f64 - want).abs().total_cmp(&((w / b) as f64 - want).abs()));
+        let n = *pick.filter(|&&n| ((w / n) as f64 - want).abs() <= 0.1 * want + 16.0).ok_or_else(|| {
+            Error::input(png.display(), format!("{w} x {h} px is not {counts:?} maps side by side of the camera's {} x {} aspect", cam.width, cam.height))
+        })?;
+        geometry.push((n, w / n, h));
+        layouts.push(MapLayout { width: w / n, height: h, scale: cam.height as f32 / h as f32 });
+    }
+    let (neck_or_shoulders, _, ears, _, _) = layout.head_sources();
+    let limbs = layout.limb_sources();
+    let mut parts = [0usize; NUM_JOINTS];
+    parts[..12].copy_from_slice(&limbs);
+    parts[crate::body::NECK] = neck_or_shoulders.expect("BODY_25 and COCO-18 have a neck");
+    Ok(HeatmapPngs { files, parts, top_head: ears, geometry, layouts })
+}
+
+impl HeatmapPngs {
+    /// The maps of frames [start, start + n) (relative), into a fresh `HeatMaps`; a missing PNG
+    /// leaves that camera's maps at 0 (no evidence).
+    pub fn chunk(&self, first_frame: usize, start: usize, n: usize) -> Result<HeatMaps> {
+        let mut h = HeatMaps::zeros(first_frame + start, n, NUM_JOINTS, self.layouts.clone());
+        for f in 0..n {
+            for (c, file) in self.files[start + f].iter().enumerate() {
+                let Some(path) = file else { continue };
+                let img = image::open(path).map_err(|e| Error::input(path.display(), format!("not a readable PNG: {e}")))?.to_luma8();
+                let (count, w, hh) = self.geometry[c];
+                if img.width() != count * w || img.height() != hh {
+                    return Err(Error::input(path.display(), format!("{} x {} px, but camera {c}'s first heat-map PNG is {} x {hh}", img.width(), img.height(), count * w)));
+                }
+                let value = |part: usize, x: u32, y: u32| img.get_pixel(part as u32 * w + x, y).0[0] as f32 / 255.0;
+                for j in 0..NUM_JOINTS {
+                    let map = h.map_mut(f, c, j);
+                    for y in 0..hh {
+                        for x in 0..w {
+                            map[(y * w + x) as usize] = if j == crate::body::HEAD_TOP {
+                                value(self.top_head[0], x, y).max(value(self.top_head[1], x, y))
+                            } else {
+                                value(self.parts[j], x, y)
+                            };
+                        }
+                    }
+                }
+            }
+        }
+        Ok(h)
+    }
+
+    pub fn frames(&self, start: usize, n: usize) -> HeatmapPngs {
+        HeatmapPngs { files: self.files[start..start + n].to_vec(), ..self.clone() }
+    }
+}
