@@ -181,6 +181,18 @@ fn calibrations_in_millimetres_are_recognised() {
 }
 
 #[test]
+fn voxelpose_json_reproduces_the_projections_distortion_included() {
+    let mut cams = distorted_cameras();
+    for (i, c) in cams.iter_mut().enumerate() {
+        c.name = format!("cam{i}"); // the layout names cameras by their ids
+    }
+    let dir = tmp("voxelpose");
+    std::fs::write(dir.join("calibration.json"), posefuse::io::voxelpose::to_string(&cams)).unwrap();
+    let back = calibration::read(&dir.join("calibration.json"), Some((cams[0].width, cams[0].height))).unwrap();
+    assert!(same_projections(&cams, &back, 1e-6) > 300);
+}
+
+#[test]
 fn calib_toml_reproduces_the_projections_distortion_included() {
     let cams = distorted_cameras();
     let dir = tmp("calib-toml");

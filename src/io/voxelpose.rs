@@ -85,3 +85,23 @@ pub fn read(path: &Path, image_size: Option<(u32, u32)>) -> Result<Vec<Camera>> 
     }
     Ok(out)
 }
+
+/// Cameras in the VoxelPose layout (ids 0.., centres in millimetres), for round trips; the
+/// image size is not part of it.
+pub fn to_string(cameras: &[Camera]) -> String {
+    let entries: serde_json::Map<String, serde_json::Value> = cameras
+        .iter()
+        .enumerate()
+        .map(|(i, c)| {
+            let centre = c.centre() * 1000.0;
+            let d = c.dist;
+            let v = serde_json::json!({
+                "R": c.rotation, "T": [[centre.x], [centre.y], [centre.z]],
+                "fx": c.fx, "fy": c.fy, "cx": c.cx, "cy": c.cy,
+                "k": [[d[0]], [d[1]], [d[4]]], "p": [[d[2]], [d[3]]],
+            });
+            (i.to_string(), v)
+        })
+        .collect();
+    serde_json::Value::Object(entries).to_string()
+}
