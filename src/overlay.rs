@@ -78,7 +78,9 @@ pub fn write(dir: &Path, scene: &Scene, poses: &[PoseFrame], every: usize, image
     for (&frame, people) in by_frame.iter().filter(|(f, _)| (**f - scene.first_frame()) % every == 0) {
         let backgrounds: Vec<Option<image::RgbImage>> = (0..scene.cameras.len())
             .map(|c| {
-                let Some(path) = images.and_then(|f| f.per_camera[c].get(&(frame - scene.first_frame()))) else { return Ok(None) };
+                // Images are numbered by absolute frame (the keypoint files' numbering), so a
+                // --frames-range run still finds its own.
+                let Some(path) = images.and_then(|f| f.per_camera[c].get(&frame)) else { return Ok(None) };
                 image::open(path).map(|i| Some(i.to_rgb8())).map_err(|e| Error::input(path.display(), format!("reading the frame image: {e}")))
             })
             .collect::<Result<_>>()?;
