@@ -27,19 +27,12 @@ pub struct Frames {
 impl Frames {
     /// Scans `dir` for one sub-folder per camera; `start` is the number of frame 0's file.
     pub fn scan(dir: &Path, cameras: usize, start: usize) -> Result<Frames> {
-        let mut folders: Vec<(usize, PathBuf)> = Vec::new();
-        for e in std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?.flatten() {
-            if e.path().is_dir() {
-                let name = e.file_name().to_string_lossy().into_owned();
-                folders.push((crate::io::last_number(&name).unwrap_or(usize::MAX), e.path()));
-            }
-        }
-        folders.sort();
+        let folders = crate::io::camera_folders(dir, |_| true)?;
         if folders.len() != cameras {
             return Err(Error::input(dir.display(), format!("{} camera folders of images, but the calibration has {cameras} cameras", folders.len())));
         }
         let mut per_camera = Vec::new();
-        for (_, folder) in folders {
+        for folder in folders {
             let mut frames = BTreeMap::new();
             for e in std::fs::read_dir(&folder).map_err(|e| Error::io(&folder, e))?.flatten() {
                 let name = e.file_name().to_string_lossy().to_lowercase();

@@ -33,6 +33,20 @@ pub(crate) fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
 }
 
 /// The last number in a name (`cam03_json` -> 3, `cam03_000000000041_keypoints.json` -> 41).
+/// The sub-folders of `dir` whose names pass `keep`, one per camera, in camera order: sorted by
+/// the last number in the name (`cam2` before `cam10`), as OpenPose and Pose2Sim lay them out.
+pub(crate) fn camera_folders(dir: &Path, keep: impl Fn(&str) -> bool) -> Result<Vec<std::path::PathBuf>> {
+    let mut folders = Vec::new();
+    for e in std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        if e.path().is_dir() && keep(&name) {
+            folders.push((last_number(&name).unwrap_or(usize::MAX), e.path()));
+        }
+    }
+    folders.sort();
+    Ok(folders.into_iter().map(|f| f.1).collect())
+}
+
 pub(crate) fn last_number(s: &str) -> Option<usize> {
     let digits: Vec<(usize, char)> = s.char_indices().filter(|(_, c)| c.is_ascii_digit()).collect();
     let &(end, _) = digits.last()?;

@@ -51,20 +51,14 @@ pub fn scan(dir: &Path, cameras: &[Camera], layout: Layout, first_frame: usize, 
     if counts.is_empty() {
         return Err(Error::input(dir.display(), format!("OpenPose heat maps go with BODY_25 or COCO-18 keypoints, not {layout:?}")));
     }
-    let mut folders: Vec<(usize, PathBuf)> = Vec::new();
-    for e in std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?.flatten() {
-        if e.path().is_dir() {
-            folders.push((super::last_number(&e.file_name().to_string_lossy()).unwrap_or(usize::MAX), e.path()));
-        }
-    }
-    folders.sort();
+    let folders = super::camera_folders(dir, |_| true)?;
     if folders.len() != cameras.len() {
         return Err(Error::input(dir.display(), format!("{} camera folders of heat maps, but the calibration has {} cameras", folders.len(), cameras.len())));
     }
     let mut files = vec![vec![None; cameras.len()]; frames];
     let mut geometry = Vec::new();
     let mut layouts = Vec::new();
-    for (c, (_, folder)) in folders.iter().enumerate() {
+    for (c, folder) in folders.iter().enumerate() {
         for e in std::fs::read_dir(folder).map_err(|e| Error::io(folder, e))?.flatten() {
             let name = e.file_name().to_string_lossy().into_owned();
             if !name.ends_with(".png") {

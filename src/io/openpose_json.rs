@@ -145,20 +145,13 @@ pub struct Keypoints {
 
 pub fn read_folder(dir: &Path) -> Result<Keypoints> {
     let bad = |p: &Path, m: String| Error::input(p.display(), m);
-    let mut cams: Vec<(usize, PathBuf)> = Vec::new();
-    for e in std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?.flatten() {
-        let name = e.file_name().to_string_lossy().to_string();
-        if e.path().is_dir() && name.contains("json") {
-            cams.push((last_number(&name).unwrap_or(usize::MAX), e.path()));
-        }
-    }
-    cams.sort();
+    let cams = super::camera_folders(dir, |name| name.contains("json"))?;
     if cams.is_empty() {
         return Err(bad(dir, "no camera folders (sub-folders whose name contains \"json\")".into()));
     }
     let mut layout = None;
     let mut per_cam: Vec<std::collections::BTreeMap<usize, Vec<Vec<[f32; 3]>>>> = Vec::new();
-    for (_, cdir) in &cams {
+    for cdir in &cams {
         let mut frames = std::collections::BTreeMap::new();
         for e in std::fs::read_dir(cdir).map_err(|e| Error::io(cdir, e))?.flatten() {
             let p = e.path();
@@ -206,5 +199,5 @@ pub fn read_folder(dir: &Path) -> Result<Keypoints> {
                 .collect()
         })
         .collect();
-    Ok(Keypoints { camera_folders: cams.into_iter().map(|c| c.1).collect(), layout, first_frame: first, people, missing })
+    Ok(Keypoints { camera_folders: cams, layout, first_frame: first, people, missing })
 }
