@@ -27,15 +27,24 @@ macro_rules! note {
     };
 }
 
-/// A progress bar on stderr for work longer than a moment; hidden with --quiet, with --json,
-/// and when stdout is not a terminal (a pipe, a log file, CI).
-fn progress_bar(json: bool) -> indicatif::ProgressBar {
-    if json || QUIET.load(Ordering::Relaxed) || !std::io::stdout().is_terminal() {
-        return indicatif::ProgressBar::hidden();
-    }
-    let bar = indicatif::ProgressBar::new(1);
-    bar.set_style(indicatif::ProgressStyle::with_template("{spinner} {msg} [{bar:30}] {pos}/{len} steps, {elapsed} (eta {eta})").unwrap().progress_chars("=> "));
-    bar
+/// `posefuse::reconstruct` with a progress bar on stderr, labelled `what` (may be empty);
+/// hidden with --quiet, with --json, and when stdout is not a terminal (a pipe, a log, CI).
+fn reconstruct_shown(scene: &Scene, cfg: &Config, engine: &mut dyn posefuse::bp::Engine, json: bool, what: &str) -> posefuse::Result<posefuse::Reconstruction> {
+    let bar = if json || QUIET.load(Ordering::Relaxed) || !std::io::stdout().is_terminal() {
+        indicatif::ProgressBar::hidden()
+    } else {
+        let bar = indicatif::ProgressBar::new(1);
+        bar.set_style(indicatif::ProgressStyle::with_template("{spinner} {msg} [{bar:30}] {pos}/{len} steps, {elapsed} (eta {eta})").unwrap().progress_chars("=> "));
+        bar
+    };
+    let label = if what.is_empty() { String::new() } else { format!("{what}, ") };
+    let rec = posefuse::reconstruct_with_progress(scene, cfg, engine, &mut |p| {
+        bar.set_length(p.total);
+        bar.set_position(p.done);
+        bar.set_message(format!("{label}window {}/{}", p.window + 1, p.windows));
+    });
+    bar.finish_and_clear();
+    rec
 }
 
 #[derive(Parser)]
@@ -359,13 +368,7 @@ fn reconstruct(a: ReconstructArgs) -> Result<()> {
     let cfg = a.method.config(scene.fps);
     cfg.check()?;
     let mut engine = engine(a.backend)?;
-    let bar = progress_bar(a.json);
-    let rec = posefuse::reconstruct_with_progress(&scene, &cfg, engine.as_mut(), &mut |p| {
-        bar.set_length(p.total);
-        bar.set_position(p.done);
-        bar.set_message(format!("window {}/{}", p.window + 1, p.windows));
-    })?;
-    bar.finish_and_clear();
+    let rec = reconstruct_shown(&scene, &cfg, engine.as_mut(), a.json, "")?;
     let evidence = a.export.csv.then(|| posefuse::motion::joint_evidence(&scene, &rec.poses, 0.3));
     let mut written = posefuse::io::export::write_all(&a.out_dir, a.out.as_deref(), a.export, &rec.poses, evidence.as_deref(), &cfg, scene.fps)?;
     if let Some(dir) = &a.overlay {

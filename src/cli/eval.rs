@@ -95,17 +95,7 @@ pub fn eval_cmd(a: EvalArgs) -> Result<()> {
     cfg.check()?;
     crate::QUIET.store(a.quiet, std::sync::atomic::Ordering::Relaxed);
     let mut engine = engine(a.backend)?;
-    let run = |cfg: &posefuse::Config, engine: &mut dyn posefuse::bp::Engine, what: &str| {
-        let bar = crate::progress_bar(a.json);
-        let r = posefuse::reconstruct_with_progress(&scene, cfg, engine, &mut |p| {
-            bar.set_length(p.total);
-            bar.set_position(p.done);
-            bar.set_message(format!("{what}, window {}/{}", p.window + 1, p.windows));
-        });
-        bar.finish_and_clear();
-        r
-    };
-    let rec = run(&cfg, engine.as_mut(), "factors all")?;
+    let rec = crate::reconstruct_shown(&scene, &cfg, engine.as_mut(), a.json, "factors all")?;
     if let Some(out) = &a.out {
         posefuse::io::poses_json::write(out, &rec.poses, &cfg)?;
     }
@@ -120,7 +110,7 @@ pub fn eval_cmd(a: EvalArgs) -> Result<()> {
         for f in [Factors::Data, Factors::Temporal, Factors::Collision, Factors::All] {
             let mut c = cfg.clone();
             c.crf.factors = f;
-            let r = if f == cfg.crf.factors { rec.clone() } else { run(&c, engine.as_mut(), &format!("factors {f:?}"))? };
+            let r = if f == cfg.crf.factors { rec.clone() } else { crate::reconstruct_shown(&scene, &c, engine.as_mut(), a.json, &format!("factors {f:?}"))? };
             ablation.push((f, posefuse::eval::score(&gt, &r.poses, range, head_dz)));
         }
     }
