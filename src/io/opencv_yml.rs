@@ -18,7 +18,8 @@ use std::path::Path;
 enum Node {
     Scalar(String),
     List(Vec<String>),
-    Matrix { rows: usize, cols: usize, data: Vec<f64> },
+    /// Values in row order (rows x cols checked on parsing).
+    Matrix(Vec<f64>),
 }
 
 fn unquote(s: &str) -> String {
@@ -77,7 +78,7 @@ fn parse(path: &Path) -> Result<BTreeMap<String, Node>> {
             if data.len() != rows * cols {
                 return Err(Error::input(path.display(), format!("{key}: {rows} x {cols} matrix with {} values", data.len())));
             }
-            Node::Matrix { rows, cols, data }
+            Node::Matrix(data)
         } else if rest.starts_with('[') {
             Node::List(rest.trim_start_matches('[').trim_end_matches(']').split(',').map(unquote).filter(|s| !s.is_empty()).collect())
         } else if rest.is_empty() {
@@ -108,8 +109,8 @@ pub fn read(path: &Path) -> Result<Vec<Camera>> {
     let matrix = |file: &BTreeMap<String, Node>, p: &Path, key: String, len: usize| -> Result<Option<Vec<f64>>> {
         match file.get(&key) {
             None => Ok(None),
-            Some(Node::Matrix { data, .. }) if data.len() == len => Ok(Some(data.clone())),
-            Some(Node::Matrix { data, .. }) if key.starts_with("dist_") && (4..=5).contains(&data.len()) => Ok(Some(data.clone())),
+            Some(Node::Matrix(data)) if data.len() == len => Ok(Some(data.clone())),
+            Some(Node::Matrix(data)) if key.starts_with("dist_") && (4..=5).contains(&data.len()) => Ok(Some(data.clone())),
             Some(_) => Err(Error::input(p.display(), format!("{key} is not a matrix of {len} values"))),
         }
     };
