@@ -202,12 +202,18 @@ fn calib_toml_reproduces_the_projections_distortion_included() {
     assert!(seen > 300, "{seen} points in view");
 }
 
+/// A fresh folder `name` holding the scene's cameras as `Calib.toml`; returns it and the file.
+fn with_calibration(name: &str, scene: &posefuse::Scene) -> (PathBuf, PathBuf) {
+    let root = tmp(name);
+    let calib = root.join("Calib.toml");
+    std::fs::write(&calib, calib_toml::to_string(&scene.cameras)).unwrap();
+    (root, calib)
+}
+
 #[test]
 fn every_keypoint_format_reads_back_to_the_same_reconstruction() {
     let scene = small_scene(6, 3);
-    let root = tmp("keypoint-formats");
-    let calib = root.join("Calib.toml");
-    std::fs::write(&calib, calib_toml::to_string(&scene.cameras)).unwrap();
+    let (root, calib) = with_calibration("keypoint-formats", &scene);
     let cfg = config(Factors::All, 16);
     let mut results = Vec::new();
     for f in &FORMATS {
@@ -242,9 +248,7 @@ fn every_keypoint_format_reads_back_to_the_same_reconstruction() {
 #[test]
 fn malformed_keypoint_files_name_the_file_and_the_person() {
     let scene = small_scene(3, 3);
-    let root = tmp("keypoint-bad");
-    let calib = root.join("Calib.toml");
-    std::fs::write(&calib, calib_toml::to_string(&scene.cameras)).unwrap();
+    let (root, calib) = with_calibration("keypoint-bad", &scene);
     let dir = root.join("det");
     write_detections(&dir, &scene, &FORMATS[3]);
     let file = dir.join("cam02_json/cam02_000000000001_keypoints.json");
@@ -280,9 +284,7 @@ fn malformed_keypoint_files_name_the_file_and_the_person() {
 #[test]
 fn openpose_heatmap_pngs_feed_the_data_term() {
     let scene = small_scene(6, 3);
-    let root = tmp("heatmap-pngs");
-    let calib = root.join("Calib.toml");
-    std::fs::write(&calib, calib_toml::to_string(&scene.cameras)).unwrap();
+    let (root, calib) = with_calibration("heatmap-pngs", &scene);
     let det = root.join("json");
     write_detections(&det, &scene, &FORMATS[0]);
     let body25 = &FORMATS[0];
