@@ -13,8 +13,8 @@ struct BpParams {
     radius2: f32,
     damping: f32,
     mean_radius2: f32,
-    _pad1: u32,
-    _pad2: u32,
+    parity: u32,
+    total: u32,
 }
 
 const EXP_MIN_ARG: f32 = -87.0;

@@ -108,6 +108,7 @@ pub fn instance_params() -> CrfParams {
         collision_sharpness_per_m: 100.0,
         data_floor: 1e-3,
         damping: 0.0,
+        ..CrfParams::default()
     }
 }
 

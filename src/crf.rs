@@ -33,9 +33,12 @@ impl Factors {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum Schedule {
-    /// The paper's: temporal factors forward in time, then backward, each update seen at once.
+    /// The paper's forward-then-backward pass over the whole clip, on pairs of frames: each
+    /// joint's temporal chain solved exactly, every iteration.
     Sweep,
-    /// All temporal factors at once from the same beliefs (one GPU dispatch), then collision.
+    /// The chains cut into blocks of `block_factors` factors, all solved at once (more
+    /// parallel work, shorter sequential loops on the GPU), the blocks of a chain exchanging
+    /// messages on their shared pair of frames once an iteration.
     Parallel,
     /// Every factor message from the previous iteration's messages, no damping (the graph of
     /// `shared/bench`'s reference figures).
@@ -59,8 +62,10 @@ pub struct CrfParams {
     /// The data term is floored at this, so that no state has probability 0.
     pub data_floor: f32,
     /// Message damping in the log domain, for the sweep and parallel schedules (flooding
-    /// runs undamped): without it, updating overlapping ternary factors together oscillates.
+    /// runs undamped). 0 by default: the chain blocks converge without it.
     pub damping: f32,
+    /// Temporal factors per block of the parallel schedule (`Graph::temporal_blocks`).
+    pub block_factors: usize,
 }
 
 impl Default for CrfParams {
@@ -75,7 +80,8 @@ impl Default for CrfParams {
             collision_centre_m: 0.10,
             collision_sharpness_per_m: 100.0,
             data_floor: 1e-3,
-            damping: 0.5,
+            damping: 0.0,
+            block_factors: 16,
         }
     }
 }
@@ -98,10 +104,22 @@ impl CrfParams {
         if !(0.0..1.0).contains(&self.damping) {
             return bad(format!("--damping must be in [0, 1), got {}", self.damping));
         }
+        if self.block_factors == 0 {
+            return bad("--block must be at least 1 temporal factor".into());
+        }
         if self.iterations > 1000 {
             return bad(format!("--iterations {} is more than 1000", self.iterations));
         }
         Ok(())
+    }
+
+    /// Temporal factors per block: a whole chain for the sweep schedule, `block_factors` for
+    /// the parallel one (flooding uses no blocks).
+    pub fn block_factors(&self) -> usize {
+        match self.schedule {
+            Schedule::Sweep => usize::MAX,
+            _ => self.block_factors,
+        }
     }
 
     pub fn effective_damping(&self) -> f32 {
@@ -137,12 +155,84 @@ pub struct Graph {
 
 pub const NO_SLOT: u32 = u32::MAX;
 
+/// The temporal chains (consecutive temporal factors of one person's joint) cut into blocks of
+/// consecutive factors, which the chain kernel (`shaders/chain.wgsl`) solves exactly by
+/// forward-backward on pairs of frames. A block of b factors has b + 2 variables in time
+/// order. Consecutive blocks of a chain share two variables (the pair their border factors
+/// have in common): the later block owns them (writes their messages), and the two exchange
+/// messages on the pair's M^2 states (separators), so a chain cut into blocks is still a tree.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Blocks {
+    /// [first entry in `vars`, number of variables, left neighbour, right neighbour] per block
+    /// (`NO_BLOCK` at a chain's ends).
+    pub blocks: Vec<[u32; 4]>,
+    /// [variable, message slot of its owner's message] of each block's variables, block after
+    /// block: a factor's role-0 slot for a block's first variable, each factor's role-1 slot for
+    /// its middle one, the last factor's role-2 slot for the last. The blocks' other slots stay
+    /// uniform (never written after the reset).
+    pub vars: Vec<[u32; 2]>,
+    /// The most variables in one block.
+    pub max_vars: usize,
+    /// Blocks [0, left_start) are of right or unpaired joints, the rest of left joints (the
+    /// second member of a collision factor): the schedule updates the two sides in turn.
+    pub left_start: usize,
+}
+
+pub const NO_BLOCK: u32 = u32::MAX;
+
 impl Graph {
     pub fn num_slots(&self) -> usize {
         3 * self.temporal.len() + 2 * self.collision.len()
     }
     pub fn collision_slot(&self, g: usize, role: usize) -> usize {
         3 * self.temporal.len() + 2 * g + role
+    }
+
+    /// The temporal chains cut into blocks of at most `max_factors` factors (at least 1).
+    pub fn temporal_blocks(&self, max_factors: usize) -> Blocks {
+        let t = &self.temporal;
+        // A factor's successor in its chain has its (middle, next) as (prev, middle).
+        let by_head: std::collections::HashMap<(u32, u32), usize> = t.iter().enumerate().map(|(f, v)| ((v[0], v[1]), f)).collect();
+        let has_pred: std::collections::HashSet<(u32, u32)> = t.iter().map(|v| (v[1], v[2])).collect();
+        let left: std::collections::HashSet<u32> = self.collision.iter().map(|g| g[1]).collect();
+        let mut chains: Vec<Vec<usize>> = Vec::new();
+        for (start, v) in t.iter().enumerate() {
+            if has_pred.contains(&(v[0], v[1])) {
+                continue;
+            }
+            let mut chain = vec![start];
+            while let Some(&next) = by_head.get(&(t[*chain.last().unwrap()][1], t[*chain.last().unwrap()][2])) {
+                chain.push(next);
+            }
+            chains.push(chain);
+        }
+        // Stable: right and unpaired joints first, in order of their first factor.
+        chains.sort_by_key(|c| left.contains(&t[c[0]][1]));
+        let mut out = Blocks::default();
+        for chain in &chains {
+            let runs: Vec<&[usize]> = chain.chunks(max_factors.max(1)).collect();
+            let first_block = out.blocks.len() as u32;
+            for (k, run) in runs.iter().enumerate() {
+                let first = out.vars.len() as u32;
+                out.vars.push([t[run[0]][0], 3 * run[0] as u32]);
+                out.vars.extend(run.iter().map(|&f| [t[f][1], 3 * f as u32 + 1]));
+                let last = run[run.len() - 1];
+                out.vars.push([t[last][2], 3 * last as u32 + 2]);
+                let n = out.vars.len();
+                if let Some(next) = runs.get(k + 1) {
+                    // The next block owns the shared pair: its first factor's role-0, role-1 slots.
+                    out.vars[n - 2][1] = 3 * next[0] as u32;
+                    out.vars[n - 1][1] = 3 * next[0] as u32 + 1;
+                }
+                let id = first_block + k as u32;
+                let left_n = if k == 0 { NO_BLOCK } else { id - 1 };
+                let right_n = if k + 1 == runs.len() { NO_BLOCK } else { id + 1 };
+                out.blocks.push([first, run.len() as u32 + 2, left_n, right_n]);
+                out.max_vars = out.max_vars.max(run.len() + 2);
+            }
+        }
+        out.left_start = chains.iter().take_while(|c| !left.contains(&t[c[0]][1])).map(|c| c.len().div_ceil(max_factors.max(1))).sum();
+        out
     }
 
     /// The graph of the 14-joint body model.

@@ -126,9 +126,14 @@ struct MethodArgs {
     /// Collision factor sharpness k, per metre.
     #[arg(long, default_value_t = 100.0)]
     collision_sharpness: f32,
-    /// Message damping (log domain) for sweep and parallel; flooding is undamped.
-    #[arg(long, default_value_t = 0.5)]
+    /// Message damping (log domain) for sweep and parallel; flooding is undamped. The chain
+    /// blocks converge without it (docs/DESIGN.md).
+    #[arg(long, default_value_t = 0.0)]
     damping: f32,
+    /// Temporal factors per block of the parallel schedule: each block is solved exactly, the
+    /// blocks of a chain exchange messages once an iteration.
+    #[arg(long, default_value_t = 16)]
+    block: usize,
     /// Floor of the data term.
     #[arg(long, default_value_t = 1e-3)]
     data_floor: f32,
@@ -164,6 +169,7 @@ impl MethodArgs {
         c.crf.collision_sharpness_per_m = self.collision_sharpness;
         c.crf.data_floor = self.data_floor;
         c.crf.damping = self.damping;
+        c.crf.block_factors = self.block;
         c.hypotheses.m = self.hypotheses;
         c.hypotheses.seed = self.seed;
         c.association.iou_min = self.iou;

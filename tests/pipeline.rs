@@ -93,38 +93,38 @@ fn collision_term_separates_a_left_right_pair() {
     assert!((pc[L_ANKLE] - l).length() < 0.06, "collision term should move the left ankle back: {}", (pc[L_ANKLE] - l).length());
 }
 
-/// Loopy BP on this graph does not reach a fixed point in five iterations with the defaults:
-/// consecutive ternary factors share two variables. Measured on this scene (max |change| of a
-/// belief probability, iterations 4 -> 5; chosen hypotheses that change), sigma 5 cm, damping
-/// 0.5: sweep 0.054, 6 of 560; parallel 0.060, 7 of 560 (docs/DESIGN.md has the table; only
-/// the sweep with a 10 cm undamped term gets below 1e-4). Guarded here: the changes shrink,
-/// and fewer than 10% of the chosen hypotheses still move.
+/// The criterion: beliefs change by < 1e-4 between iterations 4 and 5, for both
+/// schedules with the defaults (temporal chains solved exactly in blocks, the two sides of the
+/// body in turn), on two scenes. (Loopy BP on the ternary factors themselves moved beliefs by
+/// 0.054 there: docs/DESIGN.md.)
 #[test]
-fn both_schedules_settle_in_five_iterations() {
+fn both_schedules_converge_in_five_iterations() {
     use posefuse::bp::engine::{Engine, Problem};
-    let scene = small_scene(20, 5);
-    for schedule in [Schedule::Sweep, Schedule::Parallel] {
-        let run = |iterations: usize| {
-            let mut cfg = config(Factors::All, 32);
-            cfg.crf.schedule = schedule;
-            cfg.crf.iterations = iterations;
-            let pfs = posefuse::associate::associate(&scene, &cfg.association);
-            let pos = posefuse::hypotheses::generate(&scene, &pfs, &cfg.hypotheses).unwrap();
-            let graph = posefuse::crf::Graph::build(&pfs, scene.frames(), 32, Factors::All);
-            let cams: Vec<_> = scene.cameras.iter().map(|c| c.gpu()).collect();
-            let (maps, infos) = posefuse::pipeline::engine_inputs(&scene, &pfs).unwrap();
-            let mut e = posefuse::bp::cpu::CpuEngine::new();
-            e.prepare(&Problem { graph: &graph, positions: &pos, cameras: &cams, maps: &maps, pfs: &infos, params: &cfg.crf }).unwrap();
-            posefuse::bp::schedule::data_term(&mut e, &graph, &posefuse::bp::schedule::chunks(scene.frames(), 7), |f0, n| scene.heat_chunk(f0, n)).unwrap();
-            posefuse::bp::schedule::belief_propagation(&mut e, &graph, &cfg.crf).unwrap();
-            (e.read_beliefs().unwrap(), e.argmax().unwrap().0)
-        };
-        let change = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(a, b)| (a.exp() - b.exp()).abs()).fold(0.0f32, f32::max);
-        let (r1, r2, r4, r5) = (run(1), run(2), run(4), run(5));
-        assert!(change(&r4.0, &r5.0) < change(&r1.0, &r2.0), "{schedule:?}: beliefs do not settle");
-        let flips = r4.1.iter().zip(&r5.1).filter(|(a, b)| a != b).count();
-        eprintln!("{schedule:?}: belief change 4->5 {}, {flips} of {} argmax flips", change(&r4.0, &r5.0), r5.1.len());
-        assert!(flips * 10 < r5.1.len(), "{schedule:?}: {flips} of {} chosen hypotheses changed between iterations 4 and 5", r5.1.len());
+    for (frames, seed) in [(20, 5), (40, 8)] {
+        let scene = small_scene(frames, seed);
+        for schedule in [Schedule::Sweep, Schedule::Parallel] {
+            let run = |iterations: usize| {
+                let mut cfg = config(Factors::All, 32);
+                cfg.crf.schedule = schedule;
+                cfg.crf.iterations = iterations;
+                let pfs = posefuse::associate::associate(&scene, &cfg.association);
+                let pos = posefuse::hypotheses::generate(&scene, &pfs, &cfg.hypotheses).unwrap();
+                let graph = posefuse::crf::Graph::build(&pfs, scene.frames(), 32, Factors::All);
+                let cams: Vec<_> = scene.cameras.iter().map(|c| c.gpu()).collect();
+                let (maps, infos) = posefuse::pipeline::engine_inputs(&scene, &pfs).unwrap();
+                let mut e = posefuse::bp::cpu::CpuEngine::new();
+                e.prepare(&Problem { graph: &graph, positions: &pos, cameras: &cams, maps: &maps, pfs: &infos, params: &cfg.crf }).unwrap();
+                posefuse::bp::schedule::data_term(&mut e, &graph, &posefuse::bp::schedule::chunks(scene.frames(), 7), |f0, n| scene.heat_chunk(f0, n)).unwrap();
+                posefuse::bp::schedule::belief_propagation(&mut e, &graph, &cfg.crf).unwrap();
+                e.read_beliefs().unwrap()
+            };
+            let change = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(a, b)| (a.exp() - b.exp()).abs()).fold(0.0f32, f32::max);
+            let (r1, r2, r4, r5) = (run(1), run(2), run(4), run(5));
+            let (first, last) = (change(&r1, &r2), change(&r4, &r5));
+            eprintln!("{frames} frames, {schedule:?}: belief change 1->2 {first}, 4->5 {last}");
+            assert!(first > 1e-2, "{schedule:?}: BP should have work to do (1->2 change {first})");
+            assert!(last < 1e-4, "{frames} frames, {schedule:?}: beliefs still change by {last} between iterations 4 and 5");
+        }
     }
 }
 

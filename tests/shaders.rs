@@ -65,7 +65,7 @@ fn shared_structs_match_naga_layouts() {
         (&common, "BpParams", size_of::<BpParams>(), vec![
             offset_of!(BpParams, start), offset_of!(BpParams, count), offset_of!(BpParams, m), offset_of!(BpParams, power),
             offset_of!(BpParams, coef), offset_of!(BpParams, centre), offset_of!(BpParams, slot_base), offset_of!(BpParams, radius2),
-            offset_of!(BpParams, damping), offset_of!(BpParams, mean_radius2), offset_of!(BpParams, _pad), offset_of!(BpParams, _pad) + 4,
+            offset_of!(BpParams, damping), offset_of!(BpParams, mean_radius2), offset_of!(BpParams, parity), offset_of!(BpParams, total),
         ]),
         (&data, "DataParams", size_of::<DataParams>(), vec![
             offset_of!(DataParams, var_start), offset_of!(DataParams, var_count), offset_of!(DataParams, m), offset_of!(DataParams, joints),

@@ -37,6 +37,7 @@ pub fn belief_propagation_with(engine: &mut dyn Engine, graph: &Graph, params: &
     engine.reset_messages()?;
     engine.beliefs(all_vars.clone())?;
     let (temporal, collision) = (!graph.temporal.is_empty(), !graph.collision.is_empty());
+    let blocks = graph.temporal_blocks(params.block_factors());
     for it in 1..=params.iterations {
         if params.schedule == Schedule::Flooding {
             // Both groups from the same beliefs: each factor reads only its own old messages.
@@ -50,23 +51,21 @@ pub fn belief_propagation_with(engine: &mut dyn Engine, graph: &Graph, params: &
             iteration_done(it);
             continue;
         }
-        if temporal {
-            match params.schedule {
-                Schedule::Parallel => {
-                    engine.temporal(0..graph.temporal.len())?;
-                    engine.beliefs(all_vars.clone())?;
-                }
-                _ => {
-                    for (factors, vars) in graph.temporal_groups.iter().chain(graph.temporal_groups.iter().rev()) {
-                        engine.temporal(factors.clone())?;
-                        engine.beliefs(vars.clone())?;
-                    }
-                }
+        // Right (and unpaired) joints' chains, then the collision factors, then the left
+        // joints' chains, then collision again: each side's chains see the other side's latest
+        // collision messages. Measured: with both sides updated together the beliefs still move
+        // by 1.4e-4 between iterations 4 and 5, this way by 6e-7 (docs/DESIGN.md).
+        let parity = ((it - 1) % 2) as u32;
+        let sides = [0..blocks.left_start, blocks.left_start..blocks.blocks.len()];
+        for side in if temporal { &sides[..] } else { &sides[..1] } {
+            if temporal {
+                engine.chain(side.clone(), parity)?;
+                engine.beliefs(all_vars.clone())?;
             }
-        }
-        if collision {
-            engine.collision(0..graph.collision.len())?;
-            engine.beliefs(all_vars.clone())?;
+            if collision {
+                engine.collision(0..graph.collision.len())?;
+                engine.beliefs(all_vars.clone())?;
+            }
         }
         iteration_done(it);
     }

@@ -66,5 +66,8 @@ pub struct BpParams {
     pub damping: f32,
     /// Argmax: squared radius (m^2) of the belief-weighted mean around the chosen point.
     pub mean_radius2: f32,
-    pub _pad: [u32; 2],
+    /// Chain: which half of the separator buffer is read (the other is written).
+    pub parity: u32,
+    /// Chain: blocks in the graph (the separator buffer's stride between its halves).
+    pub total: u32,
 }

@@ -5,12 +5,14 @@
 
 mod argmax;
 mod belief;
+mod chain;
 mod collision;
 mod data_term;
 mod temporal;
 
 pub use argmax::argmax;
 pub use belief::belief;
+pub use chain::chain;
 pub use collision::collision;
 pub use data_term::data_term;
 pub use temporal::temporal;
@@ -62,6 +64,10 @@ pub fn temporal_params(graph: &Graph, params: &crate::crf::CrfParams, factors: R
     }
 }
 
+pub fn chain_params(graph: &Graph, params: &crate::crf::CrfParams, all: &crate::crf::Blocks, blocks: Range<usize>, parity: u32) -> BpParams {
+    BpParams { parity, total: all.blocks.len() as u32, ..temporal_params(graph, params, blocks) }
+}
+
 pub fn collision_params(graph: &Graph, params: &crate::crf::CrfParams, factors: Range<usize>) -> BpParams {
     BpParams {
         start: factors.start as u32,
@@ -97,6 +103,7 @@ pub const MEAN_RADIUS_M: f32 = 0.10;
 #[derive(Default)]
 pub struct CpuEngine {
     graph: Graph,
+    blocks: crate::crf::Blocks,
     params: crate::crf::CrfParams,
     positions: Vec<[f32; 4]>,
     cameras: Vec<GpuCamera>,
@@ -105,6 +112,7 @@ pub struct CpuEngine {
     unary: Vec<f32>,
     beliefs: Vec<f32>,
     messages: Vec<f32>,
+    separators: Vec<f32>,
 }
 
 impl CpuEngine {
@@ -121,6 +129,7 @@ impl Engine for CpuEngine {
 
     fn prepare(&mut self, p: &Problem) -> Result<()> {
         self.graph = p.graph.clone();
+        self.blocks = p.graph.temporal_blocks(p.params.block_factors());
         self.params = p.params.clone();
         self.positions = p.positions.to_vec();
         self.cameras = p.cameras.to_vec();
@@ -131,6 +140,7 @@ impl Engine for CpuEngine {
         self.unary = vec![f32::NAN; n];
         self.beliefs = vec![f32::NAN; n];
         self.messages = vec![0.0; p.graph.num_slots() * p.graph.m];
+        self.separators = vec![0.0; 4 * self.blocks.blocks.len() * p.graph.m * p.graph.m];
         Ok(())
     }
 
@@ -160,6 +170,7 @@ impl Engine for CpuEngine {
     fn reset_messages(&mut self) -> Result<()> {
         let v = -(self.graph.m as f32).ln();
         self.messages.iter_mut().for_each(|x| *x = v);
+        self.separators.iter_mut().for_each(|x| *x = 0.0);
         Ok(())
     }
 
@@ -177,6 +188,12 @@ impl Engine for CpuEngine {
     fn collision(&mut self, factors: Range<usize>) -> Result<()> {
         let p = collision_params(&self.graph, &self.params, factors);
         collision(&p, &self.graph.collision, &self.positions, &self.beliefs, &mut self.messages);
+        Ok(())
+    }
+
+    fn chain(&mut self, blocks: Range<usize>, parity: u32) -> Result<()> {
+        let p = chain_params(&self.graph, &self.params, &self.blocks, blocks, parity);
+        chain(&p, &self.blocks.blocks, &self.blocks.vars, &self.positions, &self.beliefs, &mut self.messages, &mut self.separators);
         Ok(())
     }
 

@@ -391,6 +391,10 @@ impl Engine for GpuEngine {
         Ok(())
     }
 
+    fn chain(&mut self, _blocks: Range<usize>, _parity: u32) -> Result<()> {
+        Err(Error::Gpu("chain: not yet".into()))
+    }
+
     fn argmax(&mut self) -> Result<(Vec<u32>, Vec<[f32; 4]>)> {
         let n = self.graph.num_vars;
         let p = super::cpu::var_params(&self.graph, 0..0);

@@ -1,0 +1,263 @@
+//! CPU twin of `shaders/chain.wgsl`: the messages of a block of consecutive temporal factors
+//! of one joint (`crf::Blocks`), solved exactly by forward-backward on pairs of frames.
+//!
+//! Two ternary factors in a row share two variables, so loopy BP on them does not settle (see
+//! docs/DESIGN.md). On the pair states (x[i-1], x[i]) the block is a chain: with
+//! phi[i] = belief - the block's last message (the variable's other evidence, shifted to a
+//! maximum of 0) and L[i] the log factor centred on variable i,
+//!   alpha[1](a, b)   = phi[0](a) + phi[1](b)
+//!   alpha[i+1](b, c) = phi[i+1](c) + lse_a (alpha[i](a, b) + L[i](a, b, c))
+//!   beta[n-1] = 0,   beta[i](a, b) = lse_c (L[i](a, b, c) + phi[i+1](c) + beta[i+1](b, c))
+//! and variable i's marginal is lse over the other member of pair i of alpha[i] + beta[i].
+//! The message to variable i is that marginal minus phi[i]. Each alpha and beta is shifted to
+//! a maximum of 0 after it is computed (a chain of hundreds of frames would otherwise drift to
+//! magnitudes where f32 loses the differences). Every log-sum-exp is over M terms: maximum
+//! first, exps summed in 8 lanes (lane = index mod 8), as each shader invocation does it.
+//! Storage: alpha[i] as [x_i][x_{i-1}], beta[i] as [x_{i-1}][x_i], so that each sum reads a
+//! contiguous row.
+
+use super::{MAX_M, lanes, write_message};
+use crate::bp::types::BpParams;
+use crate::crf::NO_BLOCK;
+use crate::fastmath::{exp, ln};
+use rayon::prelude::*;
+
+/// Log-sum-exp of `x` (a multiple of 8 long): maximum, then the exps in 8 lanes.
+#[inline(always)]
+fn lse8(x: &[f32]) -> f32 {
+    let mut m8 = [f32::NEG_INFINITY; 8];
+    for ch in x.chunks_exact(8) {
+        for k in 0..8 {
+            m8[k] = if ch[k] > m8[k] { ch[k] } else { m8[k] };
+        }
+    }
+    let mx = m8.iter().fold(f32::NEG_INFINITY, |a, &b| if b > a { b } else { a });
+    let mut acc = [0.0f32; 8];
+    for ch in x.chunks_exact(8) {
+        for k in 0..8 {
+            acc[k] += exp(ch[k] - mx);
+        }
+    }
+    mx + ln(lanes(acc))
+}
+
+fn shift_to_max_zero(x: &mut [f32]) {
+    let top = super::temporal::max_of(x);
+    for v in x {
+        *v -= top;
+    }
+}
+
+/// Hypotheses of a factor's three variables (prev, mid, next), structure of arrays, relative
+/// to the middle variable's first hypothesis (as in temporal.rs).
+struct Points {
+    x: [[f32; MAX_M]; 3],
+    y: [[f32; MAX_M]; 3],
+    z: [[f32; MAX_M]; 3],
+}
+
+fn load(positions: &[[f32; 4]], m: usize, vars: [usize; 3]) -> Points {
+    let mut p = Points { x: [[0.0; MAX_M]; 3], y: [[0.0; MAX_M]; 3], z: [[0.0; MAX_M]; 3] };
+    let o = positions[vars[1] * m];
+    for (r, &v) in vars.iter().enumerate() {
+        for k in 0..m {
+            let q = positions[v * m + k];
+            p.x[r][k] = q[0] - o[0];
+            p.y[r][k] = q[1] - o[1];
+            p.z[r][k] = q[2] - o[2];
+        }
+    }
+    p
+}
+
+/// log f for prev state a, mid state b, next state c: -coef * r^power, r = |mid - (prev + next) / 2|.
+#[inline(always)]
+fn log_factor<const P1: bool>(p: &Points, a: usize, b: usize, c: usize, coef: f32) -> f32 {
+    let ex = p.x[1][b] - (p.x[0][a] + p.x[2][c]) * 0.5;
+    let ey = p.y[1][b] - (p.y[0][a] + p.y[2][c]) * 0.5;
+    let ez = p.z[1][b] - (p.z[0][a] + p.z[2][c]) * 0.5;
+    let r2 = ex * ex + ey * ey + ez * ez;
+    if P1 { -coef * r2.sqrt() } else { -coef * r2 }
+}
+
+/// alpha[i+1] from alpha[i] through factor i: `out[c][b]` from `cur[b][a]`.
+#[inline(always)]
+fn forward<const P1: bool>(p: &Points, m: usize, coef: f32, cur: &[f32], phi_next: &[f32], out: &mut [f32]) {
+    let mut x = [0.0f32; MAX_M];
+    for c in 0..m {
+        for b in 0..m {
+            let row = &cur[b * m..b * m + m];
+            for a in 0..m {
+                x[a] = row[a] + log_factor::<P1>(p, a, b, c, coef);
+            }
+            out[c * m + b] = phi_next[c] + lse8(&x[..m]);
+        }
+    }
+    shift_to_max_zero(out);
+}
+
+/// beta[i] from beta[i+1] through factor i: `out[a][b]` from `next[b][c]`.
+#[inline(always)]
+fn backward<const P1: bool>(p: &Points, m: usize, coef: f32, next: &[f32], phi_next: &[f32], out: &mut [f32]) {
+    let mut x = [0.0f32; MAX_M];
+    for a in 0..m {
+        for b in 0..m {
+            let row = &next[b * m..b * m + m];
+            for c in 0..m {
+                x[c] = log_factor::<P1>(p, a, b, c, coef) + phi_next[c] + row[c];
+            }
+            out[a * m + b] = lse8(&x[..m]);
+        }
+    }
+    shift_to_max_zero(out);
+}
+
+/// Marginal of the later (`LATER`) or earlier member of a pair from its alpha ([later][earlier])
+/// and beta ([earlier][later]).
+fn marginal<const LATER: bool>(m: usize, alpha: &[f32], beta: &[f32], out: &mut [f32]) {
+    let mut x = [0.0f32; MAX_M];
+    for s in 0..m {
+        for o in 0..m {
+            x[o] = if LATER { alpha[s * m + o] + beta[o * m + s] } else { alpha[o * m + s] + beta[s * m + o] };
+        }
+        out[s] = lse8(&x[..m]);
+    }
+}
+
+/// What a block sends: messages to the variables it owns (`owned * M`), and the separator
+/// messages on its border pairs (M^2 each, empty without that neighbour).
+struct Sent {
+    messages: Vec<f32>,
+    to_right: Vec<f32>,
+    to_left: Vec<f32>,
+}
+
+/// One block, `seps_in` giving the separator messages its neighbours sent last time:
+/// `(from the left, from the right)`, None at a chain's end.
+#[inline(always)]
+fn block<const P1: bool>(params: &BpParams, vars: &[[u32; 2]], owned: usize, seps_in: (Option<&[f32]>, Option<&[f32]>), positions: &[[f32; 4]], beliefs: &[f32], messages: &[f32]) -> Sent {
+    let (m, n, coef) = (params.m as usize, vars.len(), params.coef);
+    let mm = m * m;
+    let mut phi = vec![0.0f32; n * m];
+    for (i, &[v, s]) in vars.iter().enumerate() {
+        let (v, s) = (v as usize, s as usize);
+        let row = &mut phi[i * m..(i + 1) * m];
+        for k in 0..m {
+            row[k] = beliefs[v * m + k] - messages[s * m + k];
+        }
+        shift_to_max_zero(row);
+    }
+    let pts = |i: usize| load(positions, m, [vars[i - 1][0] as usize, vars[i][0] as usize, vars[i + 1][0] as usize]);
+    // alpha[i] for i = 1 .. n-1 at (i - 1) * mm.
+    let mut alpha = vec![0.0f32; (n - 1) * mm];
+    for b in 0..m {
+        for a in 0..m {
+            let x = phi[a] + phi[m + b];
+            alpha[b * m + a] = match seps_in.0 {
+                Some(sep) => x + sep[b * m + a],
+                None => x,
+            };
+        }
+    }
+    shift_to_max_zero(&mut alpha[..mm]);
+    for i in 1..n - 1 {
+        let (done, rest) = alpha.split_at_mut(i * mm);
+        forward::<P1>(&pts(i), m, coef, &done[(i - 1) * mm..], &phi[(i + 1) * m..(i + 2) * m], &mut rest[..mm]);
+    }
+    let mut marg = vec![0.0f32; n * m];
+    let mut beta = match seps_in.1 {
+        Some(sep) => sep.to_vec(),
+        None => vec![0.0f32; mm],
+    };
+    let mut beta_prev = vec![0.0f32; mm];
+    if n - 1 < owned {
+        marginal::<true>(m, &alpha[(n - 2) * mm..], &beta, &mut marg[(n - 1) * m..]);
+    }
+    for i in (1..n - 1).rev() {
+        backward::<P1>(&pts(i), m, coef, &beta, &phi[(i + 1) * m..(i + 2) * m], &mut beta_prev);
+        std::mem::swap(&mut beta, &mut beta_prev);
+        if i < owned {
+            marginal::<true>(m, &alpha[(i - 1) * mm..i * mm], &beta, &mut marg[i * m..(i + 1) * m]);
+        }
+    }
+    marginal::<false>(m, &alpha[..mm], &beta, &mut marg[..m]);
+    let mut out = vec![0.0f32; owned * m];
+    for (i, &[_, s]) in vars[..owned].iter().enumerate() {
+        let s = s as usize;
+        let raw: Vec<f32> = (0..m).map(|k| marg[i * m + k] - phi[i * m + k]).collect();
+        let msg = &mut out[i * m..(i + 1) * m];
+        msg.copy_from_slice(&messages[s * m..(s + 1) * m]);
+        write_message(&raw, msg, params.damping);
+    }
+    // To the right: the last pair's alpha without the pair's own evidence (the right block
+    // adds its current phi); to the left: beta of the first pair, which holds none of it.
+    let mut to_right = Vec::new();
+    if owned < n {
+        to_right = alpha[(n - 2) * mm..].to_vec();
+        for b in 0..m {
+            for a in 0..m {
+                to_right[b * m + a] = (to_right[b * m + a] - phi[(n - 2) * m + a]) - phi[(n - 1) * m + b];
+            }
+        }
+        shift_to_max_zero(&mut to_right);
+    }
+    let to_left = if seps_in.0.is_some() { beta } else { Vec::new() };
+    Sent { messages: out, to_right, to_left }
+}
+
+type BlockFn = fn(&BpParams, &[[u32; 2]], usize, (Option<&[f32]>, Option<&[f32]>), &[[f32; 4]], &[f32], &[f32]) -> Sent;
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn block_avx2<const P1: bool>(params: &BpParams, vars: &[[u32; 2]], owned: usize, seps_in: (Option<&[f32]>, Option<&[f32]>), positions: &[[f32; 4]], beliefs: &[f32], messages: &[f32]) -> Sent {
+    block::<P1>(params, vars, owned, seps_in, positions, beliefs, messages)
+}
+
+fn block_fn(power: u32) -> BlockFn {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2 (checked above); the code is the same, only wider.
+        return if power == 1 { |p, v, o, s, x, b, m| unsafe { block_avx2::<true>(p, v, o, s, x, b, m) } } else { |p, v, o, s, x, b, m| unsafe { block_avx2::<false>(p, v, o, s, x, b, m) } };
+    }
+    if power == 1 { block::<true> } else { block::<false> }
+}
+
+/// Offset of a separator message in the separator buffer: [parity][block][0: to the right, 1:
+/// to the left], M^2 floats each.
+pub fn separator_offset(params: &BpParams, parity: u32, block: u32, dir: u32) -> usize {
+    (((parity * params.total + block) * 2 + dir) as usize) * (params.m * params.m) as usize
+}
+
+/// Bindings in `@binding` order: params, blocks, block variables, positions, beliefs, messages,
+/// separators (the shader's scratch binding is each task's own memory here). Separators are
+/// read from half `params.parity` and written to the other.
+pub fn chain(params: &BpParams, blocks: &[[u32; 4]], vars: &[[u32; 2]], positions: &[[f32; 4]], beliefs: &[f32], messages: &mut [f32], separators: &mut [f32]) {
+    let m = params.m as usize;
+    let mm = m * m;
+    let (start, count) = (params.start as usize, params.count as usize);
+    let (read, write) = (params.parity, 1 - params.parity);
+    let run = block_fn(params.power);
+    let seps: &[f32] = separators;
+    let sent: Vec<Sent> = (start..start + count)
+        .into_par_iter()
+        .map(|id| {
+            let [first, n, left, right] = blocks[id];
+            let vars = &vars[first as usize..(first + n) as usize];
+            let owned = if right == NO_BLOCK { n as usize } else { n as usize - 2 };
+            let sep = |from: u32, dir: u32| (from != NO_BLOCK).then(|| &seps[separator_offset(params, read, from, dir)..][..mm]);
+            run(params, vars, owned, (sep(left, 0), sep(right, 1)), positions, beliefs, messages)
+        })
+        .collect();
+    for (id, s) in (start..start + count).zip(sent) {
+        let [first, n, left, right] = blocks[id];
+        for (i, &[_, slot]) in vars[first as usize..(first + n) as usize].iter().take(s.messages.len() / m).enumerate() {
+            messages[slot as usize * m..][..m].copy_from_slice(&s.messages[i * m..(i + 1) * m]);
+        }
+        if right != NO_BLOCK {
+            separators[separator_offset(params, write, id as u32, 0)..][..mm].copy_from_slice(&s.to_right);
+        }
+        if left != NO_BLOCK {
+            separators[separator_offset(params, write, id as u32, 1)..][..mm].copy_from_slice(&s.to_left);
+        }
+    }
+}
