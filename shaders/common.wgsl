@@ -15,6 +15,10 @@ struct BpParams {
     mean_radius2: f32,
     parity: u32,
     total: u32,
+    scratch_stride: u32,
+    _pad1: u32,
+    _pad2: u32,
+    _pad3: u32,
 }
 
 const EXP_MIN_ARG: f32 = -87.0;

@@ -2,11 +2,14 @@
 //! operation count, the machine's measured arithmetic floor, and BP on `shared/bench`'s
 //! instances against their reference beliefs.
 //!
-//! Operation count. The work is dominated by the temporal messages: each temporal factor sends
-//! 3 messages of M x M^2 = M^3 evaluations of (log factor + two messages, exp, accumulate),
-//! once per iteration (twice with the sweep schedule, forward and backward). Collision factors
-//! send 2 messages of M^2. So, per BP run,
-//!   evaluations = iterations * (passes * 3 * M^3 * temporal factors + 2 * M^2 * collision factors).
+//! Operation count. The work is dominated by the temporal factors, M^3 evaluations of (log
+//! factor + two terms, exp, accumulate) per factor and pass. The sweep and parallel schedules
+//! solve the temporal chains in blocks (`bp/cpu/chain.rs`): a forward and a backward pass, 2
+//! M^3 per factor and iteration; collision factors (2 messages of M^2) run twice an iteration,
+//! once after each side of the body (once without temporal factors). The flooding schedule
+//! sends each temporal factor's 3 messages, 3 M^3, and runs collision once. So, per BP run,
+//!   evaluations = iterations * (passes * M^3 * temporal factors + collision runs * 2 * M^2 * collision factors)
+//! (the chains' marginals and separators add M^2 per variable: under 1/M of the total).
 
 use crate::associate::PersonFrame;
 use crate::bp::Engine;
@@ -25,8 +28,12 @@ pub const OPS_PER_EVALUATION: f64 = 38.0;
 
 pub fn evaluations(graph: &Graph, params: &CrfParams) -> f64 {
     let m = graph.m as f64;
-    let passes = if params.schedule == Schedule::Sweep { 2.0 } else { 1.0 };
-    params.iterations as f64 * (passes * 3.0 * m * m * m * graph.temporal.len() as f64 + 2.0 * m * m * graph.collision.len() as f64)
+    let (passes, collision_runs) = match params.schedule {
+        Schedule::Flooding => (3.0, 1.0),
+        _ if graph.temporal.is_empty() => (2.0, 1.0),
+        _ => (2.0, 2.0),
+    };
+    params.iterations as f64 * (passes * m * m * m * graph.temporal.len() as f64 + collision_runs * 2.0 * m * m * graph.collision.len() as f64)
 }
 
 /// The machine: CPU model and cores.

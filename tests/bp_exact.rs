@@ -89,3 +89,43 @@ fn one_collision_factor_gives_exact_marginals() {
         }
     }
 }
+
+/// A temporal chain of 6 frames (4 overlapping ternary factors: a loopy factor graph) is a tree
+/// on pairs of frames, so the chain blocks are exact: one block (sweep) after one iteration,
+/// blocks of 1 or 2 factors (parallel, separators between them) once the separators have
+/// crossed the chain.
+#[test]
+fn temporal_chain_blocks_give_exact_marginals() {
+    const T: usize = 6;
+    let pfs: Vec<posefuse::associate::PersonFrame> = (0..T).map(|frame| posefuse::associate::PersonFrame { person: 0, frame, views: Vec::new() }).collect();
+    let graph = Graph::build_with(&pfs, T, M, Factors::Temporal, 1, &[]);
+    assert_eq!(graph.temporal.len(), T - 2);
+    let (mut pos, unary) = random_problem(T, 21);
+    for (i, p) in pos.iter_mut().enumerate() {
+        p[0] += 0.03 * (i / M) as f32;
+    }
+    for power in [1, 2] {
+        let coef = CrfParams { temporal_power: power, ..Default::default() }.temporal_coef() as f64;
+        let marg = marginals(T, |s| {
+            let mut log_p: f64 = (0..T).map(|t| unary[t * M + s[t]] as f64).sum();
+            for t in 1..T - 1 {
+                let (p, mid, n) = (pos[(t - 1) * M + s[t - 1]], pos[t * M + s[t]], pos[(t + 1) * M + s[t + 1]]);
+                let r = dist(mid, [(p[0] + n[0]) / 2.0, (p[1] + n[1]) / 2.0, (p[2] + n[2]) / 2.0, 0.0]);
+                log_p -= coef * if power == 1 { r } else { r * r };
+            }
+            log_p.exp()
+        });
+        for (schedule, block_factors, iterations) in [(Schedule::Sweep, 16, 1), (Schedule::Parallel, 1, 5), (Schedule::Parallel, 2, 3)] {
+            let params = CrfParams { factors: Factors::Temporal, schedule, block_factors, iterations, temporal_power: power, ..Default::default() };
+            let mut e = engine_with(&graph, &pos, &unary, &params);
+            belief_propagation(&mut e, &graph, &params).unwrap();
+            let b = e.read_beliefs().unwrap();
+            for v in 0..T {
+                for k in 0..M {
+                    let got = (b[v * M + k] as f64).exp();
+                    assert!((got - marg[v][k]).abs() < 2e-5, "power {power}, {schedule:?} blocks of {block_factors}: var {v}, state {k}: {got} vs {}", marg[v][k]);
+                }
+            }
+        }
+    }
+}

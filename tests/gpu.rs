@@ -110,6 +110,61 @@ fn each_kernel_matches_its_cpu_twin_on_random_inputs() {
     }
 }
 
+/// The chain kernel on temporal chains cut into blocks (separators both ways, a one-factor
+/// block at a chain's end, a chain broken by a missing frame), both sides of the body in turn,
+/// with the collision kernel between, for two iterations (both separator halves).
+#[test]
+fn chain_kernel_matches_its_cpu_twin_across_block_borders() {
+    let Some(mut gpu) = gpu_engine() else { return };
+    let (m, frames, joints) = (16usize, 23usize, 3usize);
+    let pfs: Vec<posefuse::associate::PersonFrame> = (0..frames)
+        .flat_map(|t| (0..2).map(move |person| (t, person)))
+        .filter(|&(t, person)| !(person == 1 && t == 10))
+        .map(|(frame, person)| posefuse::associate::PersonFrame { person, frame, views: Vec::new() })
+        .collect();
+    let graph = Graph::build_with(&pfs, frames, m, Factors::All, joints, &[(1, 2)]);
+    let n = graph.num_vars;
+    let seed = 7u64;
+    // Hypotheses scattered around a walk, so that the temporal factor matters.
+    let positions: Vec<[f32; 4]> = (0..n * m)
+        .map(|i| {
+            let t = (i / m / joints) as f32 / 2.0;
+            std::array::from_fn(|k| if k < 3 { 0.02 * t * (k as f32 + 1.0) + 0.08 * uniform(seed, &[i as u64, k as u64]) as f32 } else { 0.0 })
+        })
+        .collect();
+    let unary: Vec<f32> = (0..n * m).map(|i| -6.0 * uniform(seed, &[i as u64, 9]) as f32).collect();
+    for (power, damping) in [(2u32, 0.0f32), (1, 0.5)] {
+        let params = CrfParams { temporal_power: power, damping, block_factors: 4, ..Default::default() };
+        let blocks = graph.temporal_blocks(params.block_factors());
+        assert!(blocks.blocks.iter().any(|b| b[1] == 3 && b[2] != posefuse::crf::NO_BLOCK), "a one-factor block after another");
+        assert!(blocks.left_start > 0 && blocks.left_start < blocks.blocks.len());
+        let problem = Problem { graph: &graph, positions: &positions, cameras: &[], maps: &[], pfs: &[], params: &params };
+        let mut cpu = posefuse::bp::cpu::CpuEngine::new();
+        for e in [&mut cpu as &mut dyn Engine, &mut gpu] {
+            e.prepare(&problem).unwrap();
+            e.set_unary(&unary).unwrap();
+            e.reset_messages().unwrap();
+            e.beliefs(0..n).unwrap();
+        }
+        let (c, g): (&mut dyn Engine, &mut dyn Engine) = (&mut cpu, &mut gpu);
+        for parity in [0u32, 1] {
+            for side in [0..blocks.left_start, blocks.left_start..blocks.blocks.len()] {
+                for e in [&mut *c, &mut *g] {
+                    e.chain(side.clone(), parity).unwrap();
+                    e.beliefs(0..n).unwrap();
+                    e.collision(0..graph.collision.len()).unwrap();
+                    e.beliefs(0..n).unwrap();
+                }
+                let (bc, bg) = (c.read_beliefs().unwrap(), g.read_beliefs().unwrap());
+                let (mc, mg) = (c.read_messages().unwrap(), g.read_messages().unwrap());
+                assert!(bc.iter().all(|x| x.is_finite()));
+                let (d, dm) = (max_prob_diff(&bc, &bg), max_prob_diff(&mc, &mg));
+                assert!(d <= 1e-5 && dm <= 1e-5, "chain (power {power}, parity {parity}): beliefs differ by {d}, messages by {dm}");
+            }
+        }
+    }
+}
+
 #[test]
 fn data_term_matches_its_cpu_twin() {
     let Some(mut gpu) = gpu_engine() else { return };

@@ -70,4 +70,7 @@ pub struct BpParams {
     pub parity: u32,
     /// Chain: blocks in the graph (the separator buffer's stride between its halves).
     pub total: u32,
+    /// Chain: floats of scratch per workgroup.
+    pub scratch_stride: u32,
+    pub _pad: [u32; 3],
 }

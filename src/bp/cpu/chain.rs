@@ -2,9 +2,10 @@
 //! of one joint (`crf::Blocks`), solved exactly by forward-backward on pairs of frames.
 //!
 //! Two ternary factors in a row share two variables, so loopy BP on them does not settle (see
-//! docs/DESIGN.md). On the pair states (x[i-1], x[i]) the block is a chain: with
-//! phi[i] = belief - the block's last message (the variable's other evidence, shifted to a
-//! maximum of 0) and L[i] the log factor centred on variable i,
+//! docs/DESIGN.md). On the pair states (x[i-1], x[i]) the block is a chain: with phi[i] the
+//! variable's other evidence (data term + collision messages, in slot order, shifted to a
+//! maximum of 0: read without the temporal slots, which other blocks of the same dispatch may
+//! be writing) and L[i] the log factor centred on variable i,
 //!   alpha[1](a, b)   = phi[0](a) + phi[1](b)
 //!   alpha[i+1](b, c) = phi[i+1](c) + lse_a (alpha[i](a, b) + L[i](a, b, c))
 //!   beta[n-1] = 0,   beta[i](a, b) = lse_c (L[i](a, b, c) + phi[i+1](c) + beta[i+1](b, c))
@@ -18,7 +19,7 @@
 
 use super::{MAX_M, lanes, write_message};
 use crate::bp::types::BpParams;
-use crate::crf::NO_BLOCK;
+use crate::crf::{NO_BLOCK, NO_SLOT};
 use crate::fastmath::{exp, ln};
 use rayon::prelude::*;
 
@@ -124,6 +125,15 @@ fn marginal<const LATER: bool>(m: usize, alpha: &[f32], beta: &[f32], out: &mut 
     }
 }
 
+/// What a block reads besides its hypotheses: the data term, each variable's incoming slots
+/// and the messages (only the collision slots, `params.slot_base` on, and its own old ones).
+#[derive(Clone, Copy)]
+struct Evidence<'a> {
+    unary: &'a [f32],
+    incoming: &'a [[u32; 4]],
+    messages: &'a [f32],
+}
+
 /// What a block sends: messages to the variables it owns (`owned * M`), and the separator
 /// messages on its border pairs (M^2 each, empty without that neighbour).
 struct Sent {
@@ -135,15 +145,22 @@ struct Sent {
 /// One block, `seps_in` giving the separator messages its neighbours sent last time:
 /// `(from the left, from the right)`, None at a chain's end.
 #[inline(always)]
-fn block<const P1: bool>(params: &BpParams, vars: &[[u32; 2]], owned: usize, seps_in: (Option<&[f32]>, Option<&[f32]>), positions: &[[f32; 4]], beliefs: &[f32], messages: &[f32]) -> Sent {
+fn block<const P1: bool>(params: &BpParams, vars: &[[u32; 2]], owned: usize, seps_in: (Option<&[f32]>, Option<&[f32]>), positions: &[[f32; 4]], evidence: Evidence) -> Sent {
     let (m, n, coef) = (params.m as usize, vars.len(), params.coef);
     let mm = m * m;
+    let messages = evidence.messages;
     let mut phi = vec![0.0f32; n * m];
-    for (i, &[v, s]) in vars.iter().enumerate() {
-        let (v, s) = (v as usize, s as usize);
+    for (i, &[v, _]) in vars.iter().enumerate() {
+        let v = v as usize;
         let row = &mut phi[i * m..(i + 1) * m];
         for k in 0..m {
-            row[k] = beliefs[v * m + k] - messages[s * m + k];
+            let mut x = evidence.unary[v * m + k];
+            for &s in &evidence.incoming[v] {
+                if s != NO_SLOT && s >= params.slot_base {
+                    x += messages[s as usize * m + k];
+                }
+            }
+            row[k] = x;
         }
         shift_to_max_zero(row);
     }
@@ -205,19 +222,19 @@ fn block<const P1: bool>(params: &BpParams, vars: &[[u32; 2]], owned: usize, sep
     Sent { messages: out, to_right, to_left }
 }
 
-type BlockFn = fn(&BpParams, &[[u32; 2]], usize, (Option<&[f32]>, Option<&[f32]>), &[[f32; 4]], &[f32], &[f32]) -> Sent;
+type BlockFn = fn(&BpParams, &[[u32; 2]], usize, (Option<&[f32]>, Option<&[f32]>), &[[f32; 4]], Evidence) -> Sent;
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn block_avx2<const P1: bool>(params: &BpParams, vars: &[[u32; 2]], owned: usize, seps_in: (Option<&[f32]>, Option<&[f32]>), positions: &[[f32; 4]], beliefs: &[f32], messages: &[f32]) -> Sent {
-    block::<P1>(params, vars, owned, seps_in, positions, beliefs, messages)
+fn block_avx2<const P1: bool>(params: &BpParams, vars: &[[u32; 2]], owned: usize, seps_in: (Option<&[f32]>, Option<&[f32]>), positions: &[[f32; 4]], evidence: Evidence) -> Sent {
+    block::<P1>(params, vars, owned, seps_in, positions, evidence)
 }
 
 fn block_fn(power: u32) -> BlockFn {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU supports AVX2 (checked above); the code is the same, only wider.
-        return if power == 1 { |p, v, o, s, x, b, m| unsafe { block_avx2::<true>(p, v, o, s, x, b, m) } } else { |p, v, o, s, x, b, m| unsafe { block_avx2::<false>(p, v, o, s, x, b, m) } };
+        return if power == 1 { |p, v, o, s, x, e| unsafe { block_avx2::<true>(p, v, o, s, x, e) } } else { |p, v, o, s, x, e| unsafe { block_avx2::<false>(p, v, o, s, x, e) } };
     }
     if power == 1 { block::<true> } else { block::<false> }
 }
@@ -228,16 +245,19 @@ pub fn separator_offset(params: &BpParams, parity: u32, block: u32, dir: u32) ->
     (((parity * params.total + block) * 2 + dir) as usize) * (params.m * params.m) as usize
 }
 
-/// Bindings in `@binding` order: params, blocks, block variables, positions, beliefs, messages,
-/// separators (the shader's scratch binding is each task's own memory here). Separators are
-/// read from half `params.parity` and written to the other.
-pub fn chain(params: &BpParams, blocks: &[[u32; 4]], vars: &[[u32; 2]], positions: &[[f32; 4]], beliefs: &[f32], messages: &mut [f32], separators: &mut [f32]) {
+/// Bindings in `@binding` order: params, the block table (`blocks` then `vars` in one buffer on
+/// the GPU), positions, unary, incoming, messages, separators (the shader's scratch binding is
+/// each task's own memory here). Separators are read from half `params.parity` and written to
+/// the other.
+#[allow(clippy::too_many_arguments)]
+pub fn chain(params: &BpParams, blocks: &[[u32; 4]], vars: &[[u32; 2]], positions: &[[f32; 4]], unary: &[f32], incoming: &[[u32; 4]], messages: &mut [f32], separators: &mut [f32]) {
     let m = params.m as usize;
     let mm = m * m;
     let (start, count) = (params.start as usize, params.count as usize);
     let (read, write) = (params.parity, 1 - params.parity);
     let run = block_fn(params.power);
     let seps: &[f32] = separators;
+    let evidence = Evidence { unary, incoming, messages };
     let sent: Vec<Sent> = (start..start + count)
         .into_par_iter()
         .map(|id| {
@@ -245,7 +265,7 @@ pub fn chain(params: &BpParams, blocks: &[[u32; 4]], vars: &[[u32; 2]], position
             let vars = &vars[first as usize..(first + n) as usize];
             let owned = if right == NO_BLOCK { n as usize } else { n as usize - 2 };
             let sep = |from: u32, dir: u32| (from != NO_BLOCK).then(|| &seps[separator_offset(params, read, from, dir)..][..mm]);
-            run(params, vars, owned, (sep(left, 0), sep(right, 1)), positions, beliefs, messages)
+            run(params, vars, owned, (sep(left, 0), sep(right, 1)), positions, evidence)
         })
         .collect();
     for (id, s) in (start..start + count).zip(sent) {

@@ -65,7 +65,8 @@ pub fn temporal_params(graph: &Graph, params: &crate::crf::CrfParams, factors: R
 }
 
 pub fn chain_params(graph: &Graph, params: &crate::crf::CrfParams, all: &crate::crf::Blocks, blocks: Range<usize>, parity: u32) -> BpParams {
-    BpParams { parity, total: all.blocks.len() as u32, ..temporal_params(graph, params, blocks) }
+    // slot_base: the first collision slot, where a block's evidence starts.
+    BpParams { parity, total: all.blocks.len() as u32, slot_base: 3 * graph.temporal.len() as u32, ..temporal_params(graph, params, blocks) }
 }
 
 pub fn collision_params(graph: &Graph, params: &crate::crf::CrfParams, factors: Range<usize>) -> BpParams {
@@ -193,7 +194,7 @@ impl Engine for CpuEngine {
 
     fn chain(&mut self, blocks: Range<usize>, parity: u32) -> Result<()> {
         let p = chain_params(&self.graph, &self.params, &self.blocks, blocks, parity);
-        chain(&p, &self.blocks.blocks, &self.blocks.vars, &self.positions, &self.beliefs, &mut self.messages, &mut self.separators);
+        chain(&p, &self.blocks.blocks, &self.blocks.vars, &self.positions, &self.unary, &self.graph.incoming, &mut self.messages, &mut self.separators);
         Ok(())
     }
 

@@ -5,6 +5,7 @@
 
 mod argmax;
 mod belief;
+mod chain;
 mod collision;
 mod data_term;
 mod temporal;
@@ -58,6 +59,7 @@ impl Kernel {
 struct Kernels {
     data_term: Kernel,
     temporal: Kernel,
+    chain: Kernel,
     collision: Kernel,
     belief: Kernel,
     argmax: Kernel,
@@ -73,6 +75,11 @@ struct Buffers {
     beliefs: wgpu::Buffer,
     messages: wgpu::Buffer,
     temporal: wgpu::Buffer,
+    /// `crf::Blocks`: the blocks, then their variables, as u32.
+    block_table: wgpu::Buffer,
+    separators: wgpu::Buffer,
+    /// Per-workgroup working memory of the chain kernel, `chain_per_dispatch` regions.
+    chain_scratch: wgpu::Buffer,
     collision: wgpu::Buffer,
     incoming: wgpu::Buffer,
     chosen: wgpu::Buffer,
@@ -84,6 +91,7 @@ struct Buffers {
 enum Stage {
     DataTerm,
     Temporal,
+    Chain,
     Collision,
     Belief,
     Argmax,
@@ -113,7 +121,14 @@ pub struct GpuEngine {
     n_cameras: u32,
     bufs: Option<Buffers>,
     pending: Vec<Dispatch>,
+    blocks: crate::crf::Blocks,
+    /// Floats of chain scratch per workgroup, and blocks per chain dispatch.
+    chain_stride: usize,
+    chain_per_dispatch: usize,
 }
+
+/// Chain scratch is allocated for at most this many bytes (fewer blocks per dispatch beyond).
+const CHAIN_SCRATCH_BYTES: u64 = 256 << 20;
 
 fn storage(gpu: &Gpu, label: &str, bytes: &[u8], writable: bool) -> Result<wgpu::Buffer> {
     let limit = gpu.limits.max_storage_buffer_binding_size as u64;
@@ -134,6 +149,16 @@ fn storage(gpu: &Gpu, label: &str, bytes: &[u8], writable: bool) -> Result<wgpu:
     Ok(gpu.device.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: Some(label), contents: &data, usage }))
 }
 
+/// A zero-filled storage buffer of `bytes` (at least 16), within the binding limit.
+fn zeroed(gpu: &Gpu, label: &str, bytes: u64) -> Result<wgpu::Buffer> {
+    let limit = gpu.limits.max_storage_buffer_binding_size as u64;
+    if bytes > limit {
+        return Err(Error::Gpu(format!("the {label} buffer needs {} MiB but {} binds at most {} MiB per buffer; use a shorter --window, fewer --hypotheses, or --backend cpu", bytes >> 20, gpu.info.name, limit >> 20)));
+    }
+    let usage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST;
+    Ok(gpu.device.create_buffer(&wgpu::BufferDescriptor { label: Some(label), size: bytes.max(16), usage, mapped_at_creation: false }))
+}
+
 impl GpuEngine {
     /// Open the adapter chosen from the environment and compile the kernels.
     pub fn new() -> Result<GpuEngine> {
@@ -145,11 +170,12 @@ impl GpuEngine {
         let kernels = Kernels {
             data_term: Kernel::new(&gpu, "data_term", data_term::SOURCE)?,
             temporal: Kernel::new(&gpu, "temporal", temporal::SOURCE)?,
+            chain: Kernel::new(&gpu, "chain", chain::SOURCE)?,
             collision: Kernel::new(&gpu, "collision", collision::SOURCE)?,
             belief: Kernel::new(&gpu, "belief", belief::SOURCE)?,
             argmax: Kernel::new(&gpu, "argmax", argmax::SOURCE)?,
         };
-        Ok(GpuEngine { gpu, kernels, limits, graph: Graph::default(), params: CrfParams::default(), n_cameras: 0, bufs: None, pending: Vec::new() })
+        Ok(GpuEngine { gpu, kernels, limits, graph: Graph::default(), params: CrfParams::default(), n_cameras: 0, bufs: None, pending: Vec::new(), blocks: Default::default(), chain_stride: 0, chain_per_dispatch: 0 })
     }
 
     /// Use smaller chunks than the adapter allows (for tests of the chunking itself).
@@ -213,6 +239,7 @@ impl GpuEngine {
                 vec![&b.cameras, &b.maps, &b.pfs, &b.positions, heat, &b.unary]
             }
             Stage::Temporal => vec![&b.temporal, &b.positions, &b.beliefs, &b.messages],
+            Stage::Chain => vec![&b.block_table, &b.positions, &b.unary, &b.incoming, &b.messages, &b.separators, &b.chain_scratch],
             Stage::Collision => vec![&b.collision, &b.positions, &b.beliefs, &b.messages],
             Stage::Belief => vec![&b.incoming, &b.unary, &b.messages, &b.beliefs],
             Stage::Argmax => vec![&b.positions, &b.beliefs, &b.chosen, &b.estimate],
@@ -229,6 +256,7 @@ impl GpuEngine {
         match stage {
             Stage::DataTerm => &self.kernels.data_term,
             Stage::Temporal => &self.kernels.temporal,
+            Stage::Chain => &self.kernels.chain,
             Stage::Collision => &self.kernels.collision,
             Stage::Belief => &self.kernels.belief,
             Stage::Argmax => &self.kernels.argmax,
@@ -290,6 +318,26 @@ impl Engine for GpuEngine {
         let nans: Vec<u8> = bytemuck::cast_slice(&vec![f32::NAN; n]).to_vec();
         let unset: Vec<u8> = bytemuck::cast_slice(&vec![u32::MAX; g.num_vars]).to_vec();
         let nan_vars: Vec<u8> = bytemuck::cast_slice(&vec![f32::NAN; 4 * g.num_vars]).to_vec();
+        self.blocks = g.temporal_blocks(p.params.block_factors());
+        let mm = g.m * g.m;
+        let blocks = &self.blocks;
+        let mut table: Vec<u32> = blocks.blocks.iter().flatten().copied().collect();
+        table.extend(blocks.vars.iter().flatten());
+        self.chain_stride = (blocks.max_vars + 1) * mm + blocks.max_vars * g.m;
+        let region_bytes = (self.chain_stride * 4) as u64;
+        let binding = self.gpu.limits.max_storage_buffer_binding_size as u64;
+        if !blocks.blocks.is_empty() && region_bytes > binding {
+            return Err(Error::Gpu(format!(
+                "a temporal block of {} frames needs {} MiB of GPU scratch but {} binds at most {} MiB per buffer; use --schedule parallel, a shorter --window, or fewer --hypotheses",
+                blocks.max_vars,
+                region_bytes >> 20,
+                self.gpu.info.name,
+                binding >> 20
+            )));
+        }
+        let fit = (CHAIN_SCRATCH_BYTES.min(binding) / region_bytes.max(1)).max(1) as usize;
+        self.chain_per_dispatch = fit.min(self.limits.max_workgroups as usize).min(blocks.blocks.len()).max(1);
+        let (scratch_bytes, sep_bytes) = (self.chain_per_dispatch as u64 * region_bytes, (4 * blocks.blocks.len() * mm * 4) as u64);
         let gpu = &self.gpu;
         let bufs = gpu.scoped("allocating GPU buffers", || -> Result<Buffers> {
             Ok(Buffers {
@@ -301,6 +349,9 @@ impl Engine for GpuEngine {
                 beliefs: storage(gpu, "belief", &nans, true)?,
                 messages: storage(gpu, "message", &vec![0u8; g.num_slots() * g.m * 4], true)?,
                 temporal: storage(gpu, "temporal-factor", bytemuck::cast_slice(&g.temporal), false)?,
+                block_table: storage(gpu, "temporal-block", bytemuck::cast_slice(&table), false)?,
+                separators: zeroed(gpu, "separator", sep_bytes)?,
+                chain_scratch: zeroed(gpu, "chain scratch", scratch_bytes)?,
                 collision: storage(gpu, "collision-factor", bytemuck::cast_slice(&g.collision), false)?,
                 incoming: storage(gpu, "incoming-slot", bytemuck::cast_slice(&g.incoming), false)?,
                 chosen: storage(gpu, "argmax", &unset, true)?,
@@ -370,6 +421,10 @@ impl Engine for GpuEngine {
             let data = vec![v; n];
             self.gpu.queue.write_buffer(&self.bufs()?.messages, 0, bytemuck::cast_slice(&data));
         }
+        let seps = 4 * self.blocks.blocks.len() * self.graph.m * self.graph.m;
+        if seps > 0 {
+            self.gpu.queue.write_buffer(&self.bufs()?.separators, 0, bytemuck::cast_slice(&vec![0.0f32; seps]));
+        }
         Ok(())
     }
 
@@ -391,8 +446,16 @@ impl Engine for GpuEngine {
         Ok(())
     }
 
-    fn chain(&mut self, _blocks: Range<usize>, _parity: u32) -> Result<()> {
-        Err(Error::Gpu("chain: not yet".into()))
+    fn chain(&mut self, blocks: Range<usize>, parity: u32) -> Result<()> {
+        let base = BpParams { scratch_stride: self.chain_stride as u32, ..super::cpu::chain_params(&self.graph, &self.params, &self.blocks, 0..0, parity) };
+        let mut s = blocks.start;
+        while s < blocks.end {
+            let n = self.chain_per_dispatch.min(blocks.end - s);
+            let p = BpParams { start: s as u32, count: n as u32, ..base };
+            self.record(Stage::Chain, bytemuck::bytes_of(&p), (n as u32, 1));
+            s += n;
+        }
+        Ok(())
     }
 
     fn argmax(&mut self) -> Result<(Vec<u32>, Vec<[f32; 4]>)> {

@@ -1,0 +1,287 @@
+// Messages of the temporal blocks, solved exactly by forward-backward on pairs of frames (CPU
+// twin, with the recursions written out: src/bp/cpu/chain.rs). One workgroup per block: the
+// block's evidence phi, then alpha forward and beta backward over its pairs in the
+// workgroup's scratch region, the M^2 entries of each pair shared among the invocations; each
+// owned variable's message is written as soon as its marginal is known, the separator
+// messages to the neighbouring blocks at the end. Every log-sum-exp is over M terms: maximum
+// first, exps in 8 lanes, as in the twin.
+
+@group(0) @binding(0) var<uniform> params: BpParams;
+// params.total blocks of [first var entry, vars, left block, right block], then [var, slot]
+// per block variable.
+@group(0) @binding(1) var<storage, read> table: array<u32>;
+@group(0) @binding(2) var<storage, read> positions: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read> unary: array<f32>;
+@group(0) @binding(4) var<storage, read> incoming: array<vec4<u32>>;
+@group(0) @binding(5) var<storage, read_write> messages: array<f32>;
+// [parity][block][0: to the right, 1: to the left] M^2 each.
+@group(0) @binding(6) var<storage, read_write> separators: array<f32>;
+// Per workgroup (params.scratch_stride floats): beta ping-pong (2 M^2), alpha[1 .. n-1], phi.
+@group(0) @binding(7) var<storage, read_write> scratch: array<f32>;
+
+const NONE: u32 = 0xffffffffu;
+
+var<workgroup> red: array<f32, 64>;
+var<workgroup> wg_n: u32;
+var<workgroup> wg_left: u32;
+var<workgroup> wg_right: u32;
+
+fn var_entry(first: u32, i: u32) -> u32 {
+    return 4u * params.total + 2u * (first + i);
+}
+
+fn sep_offset(parity: u32, block: u32, dir: u32) -> u32 {
+    return ((parity * params.total + block) * 2u + dir) * params.m * params.m;
+}
+
+// The workgroup's maximum of each invocation's `x`; called by every invocation.
+fn wg_max(lid: u32, x: f32) -> f32 {
+    red[lid] = x;
+    workgroupBarrier();
+    if (lid == 0u) {
+        var t = -3.0e38;
+        for (var k = 0u; k < WG; k++) { t = max(t, red[k]); }
+        per_role[0] = t;
+    }
+    workgroupBarrier();
+    let t = per_role[0];
+    workgroupBarrier();
+    return t;
+}
+
+// Hypotheses of variables i-1, i, i+1 into px, py, pz (roles 0, 1, 2), relative to variable
+// i's first hypothesis.
+fn load_factor(first: u32, i: u32, m: u32, lid: u32) {
+    workgroupBarrier();
+    let o = positions[table[var_entry(first, i)] * m];
+    for (var k = lid; k < 3u * m; k += WG) {
+        let v = table[var_entry(first, i - 1u + k / m)];
+        let p = positions[v * m + k % m];
+        px[k] = p.x - o.x;
+        py[k] = p.y - o.y;
+        pz[k] = p.z - o.z;
+    }
+    workgroupBarrier();
+}
+
+fn log_factor(a: u32, b: u32, c: u32, m: u32) -> f32 {
+    let ex = px[m + b] - (px[a] + px[2u * m + c]) * 0.5;
+    let ey = py[m + b] - (py[a] + py[2u * m + c]) * 0.5;
+    let ez = pz[m + b] - (pz[a] + pz[2u * m + c]) * 0.5;
+    let r2 = ex * ex + ey * ey + ez * ez;
+    if (params.power == 1u) { return -params.coef * sqrt(r2); }
+    return -params.coef * r2;
+}
+
+// alpha[i+1](b, c) before phi and the shift: lse_a alpha[i][b][a] + L(a, b, c).
+fn forward_term(cur: u32, a: u32, b: u32, c: u32, m: u32) -> f32 {
+    return scratch[cur + b * m + a] + log_factor(a, b, c, m);
+}
+
+fn forward_lse(cur: u32, b: u32, c: u32, m: u32) -> f32 {
+    var mx = -3.0e38;
+    for (var a = 0u; a < m; a++) { mx = max(mx, forward_term(cur, a, b, c, m)); }
+    var a0 = 0.0; var a1 = 0.0; var a2 = 0.0; var a3 = 0.0;
+    var a4 = 0.0; var a5 = 0.0; var a6 = 0.0; var a7 = 0.0;
+    for (var a = 0u; a < m; a += 8u) {
+        a0 += fast_exp(forward_term(cur, a, b, c, m) - mx);
+        a1 += fast_exp(forward_term(cur, a + 1u, b, c, m) - mx);
+        a2 += fast_exp(forward_term(cur, a + 2u, b, c, m) - mx);
+        a3 += fast_exp(forward_term(cur, a + 3u, b, c, m) - mx);
+        a4 += fast_exp(forward_term(cur, a + 4u, b, c, m) - mx);
+        a5 += fast_exp(forward_term(cur, a + 5u, b, c, m) - mx);
+        a6 += fast_exp(forward_term(cur, a + 6u, b, c, m) - mx);
+        a7 += fast_exp(forward_term(cur, a + 7u, b, c, m) - mx);
+    }
+    return mx + fast_ln(lanes(a0, a1, a2, a3, a4, a5, a6, a7));
+}
+
+// beta[i](a, b) before the shift: lse_c L(a, b, c) + phi[i+1](c) + beta[i+1][b][c].
+fn backward_term(nxt: u32, phn: u32, a: u32, b: u32, c: u32, m: u32) -> f32 {
+    return log_factor(a, b, c, m) + scratch[phn + c] + scratch[nxt + b * m + c];
+}
+
+fn backward_lse(nxt: u32, phn: u32, a: u32, b: u32, m: u32) -> f32 {
+    var mx = -3.0e38;
+    for (var c = 0u; c < m; c++) { mx = max(mx, backward_term(nxt, phn, a, b, c, m)); }
+    var a0 = 0.0; var a1 = 0.0; var a2 = 0.0; var a3 = 0.0;
+    var a4 = 0.0; var a5 = 0.0; var a6 = 0.0; var a7 = 0.0;
+    for (var c = 0u; c < m; c += 8u) {
+        a0 += fast_exp(backward_term(nxt, phn, a, b, c, m) - mx);
+        a1 += fast_exp(backward_term(nxt, phn, a, b, c + 1u, m) - mx);
+        a2 += fast_exp(backward_term(nxt, phn, a, b, c + 2u, m) - mx);
+        a3 += fast_exp(backward_term(nxt, phn, a, b, c + 3u, m) - mx);
+        a4 += fast_exp(backward_term(nxt, phn, a, b, c + 4u, m) - mx);
+        a5 += fast_exp(backward_term(nxt, phn, a, b, c + 5u, m) - mx);
+        a6 += fast_exp(backward_term(nxt, phn, a, b, c + 6u, m) - mx);
+        a7 += fast_exp(backward_term(nxt, phn, a, b, c + 7u, m) - mx);
+    }
+    return mx + fast_ln(lanes(a0, a1, a2, a3, a4, a5, a6, a7));
+}
+
+// A pair member's marginal term: the later member s with the earlier o, or the earlier s.
+fn marginal_term(al: u32, be: u32, s: u32, o: u32, later: bool, m: u32) -> f32 {
+    if (later) { return scratch[al + s * m + o] + scratch[be + o * m + s]; }
+    return scratch[al + o * m + s] + scratch[be + s * m + o];
+}
+
+fn marginal_lse(al: u32, be: u32, s: u32, later: bool, m: u32) -> f32 {
+    var mx = -3.0e38;
+    for (var o = 0u; o < m; o++) { mx = max(mx, marginal_term(al, be, s, o, later, m)); }
+    var a0 = 0.0; var a1 = 0.0; var a2 = 0.0; var a3 = 0.0;
+    var a4 = 0.0; var a5 = 0.0; var a6 = 0.0; var a7 = 0.0;
+    for (var o = 0u; o < m; o += 8u) {
+        a0 += fast_exp(marginal_term(al, be, s, o, later, m) - mx);
+        a1 += fast_exp(marginal_term(al, be, s, o + 1u, later, m) - mx);
+        a2 += fast_exp(marginal_term(al, be, s, o + 2u, later, m) - mx);
+        a3 += fast_exp(marginal_term(al, be, s, o + 3u, later, m) - mx);
+        a4 += fast_exp(marginal_term(al, be, s, o + 4u, later, m) - mx);
+        a5 += fast_exp(marginal_term(al, be, s, o + 5u, later, m) - mx);
+        a6 += fast_exp(marginal_term(al, be, s, o + 6u, later, m) - mx);
+        a7 += fast_exp(marginal_term(al, be, s, o + 7u, later, m) - mx);
+    }
+    return mx + fast_ln(lanes(a0, a1, a2, a3, a4, a5, a6, a7));
+}
+
+// Variable i's message from the marginal of pair (al, be): marginal - phi, normalised (with
+// damping), written to its slot. Called by every invocation.
+fn send_message(first: u32, i: u32, al: u32, be: u32, later: bool, phi0: u32, m: u32, lid: u32) {
+    let slot = table[var_entry(first, i) + 1u];
+    for (var s = lid; s < m; s += WG) {
+        raw[s] = marginal_lse(al, be, s, later, m) - scratch[phi0 + i * m + s];
+        old[s] = messages[slot * m + s];
+    }
+    finish_messages(lid, 1u, m, params.damping);
+    for (var s = lid; s < m; s += WG) {
+        messages[slot * m + s] = raw[s];
+    }
+    workgroupBarrier();
+}
+
+@compute @workgroup_size(64)
+fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let blk = params.start + wid.x;
+    if (lid == 0u) {
+        wg_n = table[4u * blk + 1u];
+        wg_left = table[4u * blk + 2u];
+        wg_right = table[4u * blk + 3u];
+    }
+    // Uniform copies: the loops below hold barriers.
+    let n = workgroupUniformLoad(&wg_n);
+    let left = workgroupUniformLoad(&wg_left);
+    let right = workgroupUniformLoad(&wg_right);
+    let first = table[4u * blk];
+    let m = params.m;
+    let mm = m * m;
+    let region = wid.x * params.scratch_stride;
+    let beta0 = region;
+    let alpha0 = region + 2u * mm;
+    let phi0 = region + (n + 1u) * mm;
+    var owned = n;
+    if (right != NONE) { owned = n - 2u; }
+    let read = params.parity;
+    let write = 1u - params.parity;
+
+    // phi: data term + collision messages, one variable per invocation.
+    for (var i = lid; i < n; i += WG) {
+        let v = table[var_entry(first, i)];
+        var top = -3.0e38;
+        for (var k = 0u; k < m; k++) {
+            var x = unary[v * m + k];
+            for (var j = 0u; j < 4u; j++) {
+                let s = incoming[v][j];
+                if (s != NONE && s >= params.slot_base) { x += messages[s * m + k]; }
+            }
+            scratch[phi0 + i * m + k] = x;
+            top = max(top, x);
+        }
+        for (var k = 0u; k < m; k++) {
+            scratch[phi0 + i * m + k] = scratch[phi0 + i * m + k] - top;
+        }
+    }
+    storageBarrier();
+    workgroupBarrier();
+
+    // alpha[1] = phi[0] + phi[1] (+ the left neighbour's separator), shifted.
+    var lm = -3.0e38;
+    for (var o = lid; o < mm; o += WG) {
+        let b = o / m;
+        let a = o % m;
+        var x = scratch[phi0 + a] + scratch[phi0 + m + b];
+        if (left != NONE) { x = x + separators[sep_offset(read, left, 0u) + o]; }
+        scratch[alpha0 + o] = x;
+        lm = max(lm, x);
+    }
+    var t = wg_max(lid, lm);
+    for (var o = lid; o < mm; o += WG) { scratch[alpha0 + o] = scratch[alpha0 + o] - t; }
+    storageBarrier();
+
+    for (var i = 1u; i + 1u < n; i++) {
+        load_factor(first, i, m, lid);
+        let cur = alpha0 + (i - 1u) * mm;
+        let nxt = cur + mm;
+        let phn = phi0 + (i + 1u) * m;
+        lm = -3.0e38;
+        for (var o = lid; o < mm; o += WG) {
+            let x = scratch[phn + o / m] + forward_lse(cur, o % m, o / m, m);
+            scratch[nxt + o] = x;
+            lm = max(lm, x);
+        }
+        t = wg_max(lid, lm);
+        for (var o = lid; o < mm; o += WG) { scratch[nxt + o] = scratch[nxt + o] - t; }
+        storageBarrier();
+    }
+
+    // beta[n-1]: the right neighbour's separator, or 0. beta[i] lives at beta0 + (i % 2) mm.
+    let last = beta0 + ((n - 1u) % 2u) * mm;
+    for (var o = lid; o < mm; o += WG) {
+        var x = 0.0;
+        if (right != NONE) { x = separators[sep_offset(read, right, 1u) + o]; }
+        scratch[last + o] = x;
+    }
+    storageBarrier();
+    workgroupBarrier();
+    if (n - 1u < owned) {
+        send_message(first, n - 1u, alpha0 + (n - 2u) * mm, last, true, phi0, m, lid);
+    }
+    for (var k = 1u; k + 1u < n; k++) {
+        let i = n - 1u - k;
+        load_factor(first, i, m, lid);
+        let nxt = beta0 + ((i + 1u) % 2u) * mm;
+        let out = beta0 + (i % 2u) * mm;
+        let phn = phi0 + (i + 1u) * m;
+        lm = -3.0e38;
+        for (var o = lid; o < mm; o += WG) {
+            let x = backward_lse(nxt, phn, o / m, o % m, m);
+            scratch[out + o] = x;
+            lm = max(lm, x);
+        }
+        t = wg_max(lid, lm);
+        for (var o = lid; o < mm; o += WG) { scratch[out + o] = scratch[out + o] - t; }
+        storageBarrier();
+        workgroupBarrier();
+        if (i < owned) {
+            send_message(first, i, alpha0 + (i - 1u) * mm, out, true, phi0, m, lid);
+        }
+    }
+    let beta1 = beta0 + mm;
+    send_message(first, 0u, alpha0, beta1, false, phi0, m, lid);
+
+    // To the right: alpha[n-1] without the shared pair's phi, shifted; to the left: beta[1].
+    if (right != NONE) {
+        let dst = sep_offset(write, blk, 0u);
+        let al = alpha0 + (n - 2u) * mm;
+        lm = -3.0e38;
+        for (var o = lid; o < mm; o += WG) {
+            let x = (scratch[al + o] - scratch[phi0 + (n - 2u) * m + o % m]) - scratch[phi0 + (n - 1u) * m + o / m];
+            separators[dst + o] = x;
+            lm = max(lm, x);
+        }
+        t = wg_max(lid, lm);
+        for (var o = lid; o < mm; o += WG) { separators[dst + o] = separators[dst + o] - t; }
+    }
+    if (left != NONE) {
+        let dst = sep_offset(write, blk, 1u);
+        for (var o = lid; o < mm; o += WG) { separators[dst + o] = scratch[beta1 + o]; }
+    }
+}
