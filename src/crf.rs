@@ -5,7 +5,6 @@ use crate::associate::PersonFrame;
 use crate::body::{LR_PAIRS, NUM_JOINTS};
 use crate::error::Error;
 use serde::{Deserialize, Serialize};
-use std::ops::Range;
 
 /// Which factors are on (the paper's Table II rows).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
@@ -142,9 +141,6 @@ pub struct Graph {
     pub num_vars: usize,
     /// Variables of each temporal factor (t-1, t, t+1), sorted by the frame of t.
     pub temporal: Vec<[u32; 3]>,
-    /// Temporal factors grouped by middle frame, with the variables they touch: the units of
-    /// the sweep schedule, in time order.
-    pub temporal_groups: Vec<(Range<usize>, Range<usize>)>,
     /// Variables of each collision factor (right, left).
     pub collision: Vec<[u32; 2]>,
     /// Incoming message slots per variable (`NO_SLOT` where unused).
@@ -253,26 +249,17 @@ impl Graph {
         }
         let index: std::collections::HashMap<(usize, usize), usize> = pfs.iter().enumerate().map(|(i, pf)| ((pf.person, pf.frame), i)).collect();
         let mut temporal = Vec::new();
-        let mut temporal_groups = Vec::new();
         if factors.temporal() {
             for (i, pf) in pfs.iter().enumerate() {
                 if pf.frame == 0 {
                     continue;
                 }
                 let (Some(&prev), Some(&next)) = (index.get(&(pf.person, pf.frame - 1)), index.get(&(pf.person, pf.frame + 1))) else { continue };
-                if temporal_groups.last().is_none_or(|(_, f): &(Range<usize>, usize)| *f != pf.frame) {
-                    temporal_groups.push((temporal.len()..temporal.len(), pf.frame));
-                }
                 for j in 0..j_n {
                     temporal.push([(prev * j_n + j) as u32, (i * j_n + j) as u32, (next * j_n + j) as u32]);
                 }
-                temporal_groups.last_mut().unwrap().0.end = temporal.len();
             }
         }
-        let temporal_groups = temporal_groups
-            .into_iter()
-            .map(|(r, f)| (r, frame_vars[f - 1]..frame_vars[f + 2]))
-            .collect();
         let mut collision = Vec::new();
         if factors.collision() {
             for i in 0..pfs.len() {
@@ -297,6 +284,6 @@ impl Graph {
                 add(v, base + 2 * g + role);
             }
         }
-        Graph { m, num_vars, temporal, temporal_groups, collision, incoming, frame_vars }
+        Graph { m, num_vars, temporal, collision, incoming, frame_vars }
     }
 }

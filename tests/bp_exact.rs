@@ -46,7 +46,7 @@ fn dist(a: [f32; 4], b: [f32; 4]) -> f64 {
 fn one_temporal_factor_gives_exact_marginals() {
     for power in [1, 2] {
         let (pos, unary) = random_problem(3, 11 + power as u64);
-        let graph = Graph { m: M, num_vars: 3, temporal: vec![[0, 1, 2]], temporal_groups: vec![(0..1, 0..3)], collision: vec![], incoming: vec![[0, NO_SLOT, NO_SLOT, NO_SLOT], [1, NO_SLOT, NO_SLOT, NO_SLOT], [2, NO_SLOT, NO_SLOT, NO_SLOT]], frame_vars: vec![] };
+        let graph = Graph { m: M, num_vars: 3, temporal: vec![[0, 1, 2]], collision: vec![], incoming: vec![[0, NO_SLOT, NO_SLOT, NO_SLOT], [1, NO_SLOT, NO_SLOT, NO_SLOT], [2, NO_SLOT, NO_SLOT, NO_SLOT]], frame_vars: vec![] };
         let params = CrfParams { factors: Factors::Temporal, schedule: Schedule::Flooding, iterations: 2, temporal_power: power, ..Default::default() };
         let mut e = engine_with(&graph, &pos, &unary, &params);
         belief_propagation(&mut e, &graph, &params).unwrap();
@@ -72,7 +72,7 @@ fn one_temporal_factor_gives_exact_marginals() {
 #[test]
 fn one_collision_factor_gives_exact_marginals() {
     let (pos, unary) = random_problem(2, 5);
-    let graph = Graph { m: M, num_vars: 2, temporal: vec![], temporal_groups: vec![], collision: vec![[0, 1]], incoming: vec![[0, NO_SLOT, NO_SLOT, NO_SLOT], [1, NO_SLOT, NO_SLOT, NO_SLOT]], frame_vars: vec![] };
+    let graph = Graph { m: M, num_vars: 2, temporal: vec![], collision: vec![[0, 1]], incoming: vec![[0, NO_SLOT, NO_SLOT, NO_SLOT], [1, NO_SLOT, NO_SLOT, NO_SLOT]], frame_vars: vec![] };
     let params = CrfParams { factors: Factors::Collision, schedule: Schedule::Sweep, iterations: 3, damping: 0.0, collision_centre_m: 0.04, ..Default::default() };
     let mut e = engine_with(&graph, &pos, &unary, &params);
     belief_propagation(&mut e, &graph, &params).unwrap();

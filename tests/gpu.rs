@@ -61,7 +61,7 @@ fn random_graph(n: usize, m: usize, seed: u64) -> Graph {
             collision.push(p);
         }
     }
-    Graph { m, num_vars: n, temporal_groups: vec![], temporal, collision, incoming, frame_vars: vec![0, n] }
+    Graph { m, num_vars: n, temporal, collision, incoming, frame_vars: vec![0, n] }
 }
 
 #[test]
