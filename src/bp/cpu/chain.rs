@@ -23,9 +23,10 @@ use crate::crf::{NO_BLOCK, NO_SLOT};
 use crate::fastmath::{exp, ln};
 use rayon::prelude::*;
 
-/// Log-sum-exp of `x` (a multiple of 8 long): maximum, then the exps in 8 lanes.
+/// Log-sum-exp of `x` (a multiple of 8 long, overwritten): maximum, then the exps in 8 lanes.
+/// The exps are taken in place first and summed after, so that both loops vectorise.
 #[inline(always)]
-fn lse8(x: &[f32]) -> f32 {
+fn lse8(x: &mut [f32]) -> f32 {
     let mut m8 = [f32::NEG_INFINITY; 8];
     for ch in x.chunks_exact(8) {
         for k in 0..8 {
@@ -33,10 +34,13 @@ fn lse8(x: &[f32]) -> f32 {
         }
     }
     let mx = m8.iter().fold(f32::NEG_INFINITY, |a, &b| if b > a { b } else { a });
+    for v in x.iter_mut() {
+        *v = exp(*v - mx);
+    }
     let mut acc = [0.0f32; 8];
     for ch in x.chunks_exact(8) {
         for k in 0..8 {
-            acc[k] += exp(ch[k] - mx);
+            acc[k] += ch[k];
         }
     }
     mx + ln(lanes(acc))
@@ -71,27 +75,38 @@ fn load(positions: &[[f32; 4]], m: usize, vars: [usize; 3]) -> Points {
     p
 }
 
-/// log f for prev state a, mid state b, next state c: -coef * r^power, r = |mid - (prev + next) / 2|.
+impl Points {
+    fn at(&self, role: usize, k: usize) -> [f32; 3] {
+        [self.x[role][k], self.y[role][k], self.z[role][k]]
+    }
+}
+
+/// log f for prev point q, mid point s, next point n: -coef * r^power,
+/// r = |s - (q + n) / 2|, with the shader's order of operations.
 #[inline(always)]
-fn log_factor<const P1: bool>(p: &Points, a: usize, b: usize, c: usize, coef: f32) -> f32 {
-    let ex = p.x[1][b] - (p.x[0][a] + p.x[2][c]) * 0.5;
-    let ey = p.y[1][b] - (p.y[0][a] + p.y[2][c]) * 0.5;
-    let ez = p.z[1][b] - (p.z[0][a] + p.z[2][c]) * 0.5;
+fn log_factor<const P1: bool>(q: [f32; 3], s: [f32; 3], n: [f32; 3], coef: f32) -> f32 {
+    let ex = s[0] - (q[0] + n[0]) * 0.5;
+    let ey = s[1] - (q[1] + n[1]) * 0.5;
+    let ez = s[2] - (q[2] + n[2]) * 0.5;
     let r2 = ex * ex + ey * ey + ez * ez;
     if P1 { -coef * r2.sqrt() } else { -coef * r2 }
 }
 
-/// alpha[i+1] from alpha[i] through factor i: `out[c][b]` from `cur[b][a]`.
+/// alpha[i+1] from alpha[i] through factor i: `out[c][b]` from `cur[b][a]`. The inner loops
+/// run over slices of length m, so that they vectorise without bounds checks.
 #[inline(always)]
 fn forward<const P1: bool>(p: &Points, m: usize, coef: f32, cur: &[f32], phi_next: &[f32], out: &mut [f32]) {
     let mut x = [0.0f32; MAX_M];
+    let (qx, qy, qz) = (&p.x[0][..m], &p.y[0][..m], &p.z[0][..m]);
     for c in 0..m {
+        let n = p.at(2, c);
         for b in 0..m {
+            let s = p.at(1, b);
             let row = &cur[b * m..b * m + m];
-            for a in 0..m {
-                x[a] = row[a] + log_factor::<P1>(p, a, b, c, coef);
+            for (a, xa) in x[..m].iter_mut().enumerate() {
+                *xa = row[a] + log_factor::<P1>([qx[a], qy[a], qz[a]], s, n, coef);
             }
-            out[c * m + b] = phi_next[c] + lse8(&x[..m]);
+            out[c * m + b] = phi_next[c] + lse8(&mut x[..m]);
         }
     }
     shift_to_max_zero(out);
@@ -101,13 +116,16 @@ fn forward<const P1: bool>(p: &Points, m: usize, coef: f32, cur: &[f32], phi_nex
 #[inline(always)]
 fn backward<const P1: bool>(p: &Points, m: usize, coef: f32, next: &[f32], phi_next: &[f32], out: &mut [f32]) {
     let mut x = [0.0f32; MAX_M];
+    let (nx, ny, nz, phi_next) = (&p.x[2][..m], &p.y[2][..m], &p.z[2][..m], &phi_next[..m]);
     for a in 0..m {
+        let q = p.at(0, a);
         for b in 0..m {
+            let s = p.at(1, b);
             let row = &next[b * m..b * m + m];
-            for c in 0..m {
-                x[c] = log_factor::<P1>(p, a, b, c, coef) + phi_next[c] + row[c];
+            for (c, xc) in x[..m].iter_mut().enumerate() {
+                *xc = log_factor::<P1>(q, s, [nx[c], ny[c], nz[c]], coef) + phi_next[c] + row[c];
             }
-            out[a * m + b] = lse8(&x[..m]);
+            out[a * m + b] = lse8(&mut x[..m]);
         }
     }
     shift_to_max_zero(out);
@@ -121,7 +139,7 @@ fn marginal<const LATER: bool>(m: usize, alpha: &[f32], beta: &[f32], out: &mut 
         for o in 0..m {
             x[o] = if LATER { alpha[s * m + o] + beta[o * m + s] } else { alpha[o * m + s] + beta[s * m + o] };
         }
-        out[s] = lse8(&x[..m]);
+        out[s] = lse8(&mut x[..m]);
     }
 }
 
