@@ -4,7 +4,8 @@
 // workgroup's scratch region, the M^2 entries of each pair shared among the invocations; each
 // owned variable's message is written as soon as its marginal is known, the separator
 // messages to the neighbouring blocks at the end. Every log-sum-exp is over M terms: maximum
-// first, exps in 8 lanes, as in the twin.
+// first, then the exps summed in term order (the twin runs 8 invocations in its vector lanes).
+// alpha[i] is stored [x_{i-1}][x_i], beta[i] [x_i][x_{i-1}].
 
 @group(0) @binding(0) var<uniform> params: BpParams;
 // params.total blocks of [first var entry, vars, left block, right block], then [var, slot]
@@ -73,74 +74,45 @@ fn log_factor(a: u32, b: u32, c: u32, m: u32) -> f32 {
     return -params.coef * r2;
 }
 
-// alpha[i+1](b, c) before phi and the shift: lse_a alpha[i][b][a] + L(a, b, c).
+// alpha[i+1](b, c) before phi and the shift: lse_a alpha[i][a][b] + L(a, b, c).
 fn forward_term(cur: u32, a: u32, b: u32, c: u32, m: u32) -> f32 {
-    return scratch[cur + b * m + a] + log_factor(a, b, c, m);
+    return scratch[cur + a * m + b] + log_factor(a, b, c, m);
 }
 
 fn forward_lse(cur: u32, b: u32, c: u32, m: u32) -> f32 {
     var mx = -3.0e38;
     for (var a = 0u; a < m; a++) { mx = max(mx, forward_term(cur, a, b, c, m)); }
-    var a0 = 0.0; var a1 = 0.0; var a2 = 0.0; var a3 = 0.0;
-    var a4 = 0.0; var a5 = 0.0; var a6 = 0.0; var a7 = 0.0;
-    for (var a = 0u; a < m; a += 8u) {
-        a0 += fast_exp(forward_term(cur, a, b, c, m) - mx);
-        a1 += fast_exp(forward_term(cur, a + 1u, b, c, m) - mx);
-        a2 += fast_exp(forward_term(cur, a + 2u, b, c, m) - mx);
-        a3 += fast_exp(forward_term(cur, a + 3u, b, c, m) - mx);
-        a4 += fast_exp(forward_term(cur, a + 4u, b, c, m) - mx);
-        a5 += fast_exp(forward_term(cur, a + 5u, b, c, m) - mx);
-        a6 += fast_exp(forward_term(cur, a + 6u, b, c, m) - mx);
-        a7 += fast_exp(forward_term(cur, a + 7u, b, c, m) - mx);
-    }
-    return mx + fast_ln(lanes(a0, a1, a2, a3, a4, a5, a6, a7));
+    var acc = 0.0;
+    for (var a = 0u; a < m; a++) { acc += fast_exp(forward_term(cur, a, b, c, m) - mx); }
+    return mx + fast_ln(acc);
 }
 
-// beta[i](a, b) before the shift: lse_c L(a, b, c) + phi[i+1](c) + beta[i+1][b][c].
+// beta[i](a, b) before the shift: lse_c L(a, b, c) + phi[i+1](c) + beta[i+1][c][b].
 fn backward_term(nxt: u32, phn: u32, a: u32, b: u32, c: u32, m: u32) -> f32 {
-    return log_factor(a, b, c, m) + scratch[phn + c] + scratch[nxt + b * m + c];
+    return log_factor(a, b, c, m) + scratch[phn + c] + scratch[nxt + c * m + b];
 }
 
 fn backward_lse(nxt: u32, phn: u32, a: u32, b: u32, m: u32) -> f32 {
     var mx = -3.0e38;
     for (var c = 0u; c < m; c++) { mx = max(mx, backward_term(nxt, phn, a, b, c, m)); }
-    var a0 = 0.0; var a1 = 0.0; var a2 = 0.0; var a3 = 0.0;
-    var a4 = 0.0; var a5 = 0.0; var a6 = 0.0; var a7 = 0.0;
-    for (var c = 0u; c < m; c += 8u) {
-        a0 += fast_exp(backward_term(nxt, phn, a, b, c, m) - mx);
-        a1 += fast_exp(backward_term(nxt, phn, a, b, c + 1u, m) - mx);
-        a2 += fast_exp(backward_term(nxt, phn, a, b, c + 2u, m) - mx);
-        a3 += fast_exp(backward_term(nxt, phn, a, b, c + 3u, m) - mx);
-        a4 += fast_exp(backward_term(nxt, phn, a, b, c + 4u, m) - mx);
-        a5 += fast_exp(backward_term(nxt, phn, a, b, c + 5u, m) - mx);
-        a6 += fast_exp(backward_term(nxt, phn, a, b, c + 6u, m) - mx);
-        a7 += fast_exp(backward_term(nxt, phn, a, b, c + 7u, m) - mx);
-    }
-    return mx + fast_ln(lanes(a0, a1, a2, a3, a4, a5, a6, a7));
+    var acc = 0.0;
+    for (var c = 0u; c < m; c++) { acc += fast_exp(backward_term(nxt, phn, a, b, c, m) - mx); }
+    return mx + fast_ln(acc);
 }
 
-// A pair member's marginal term: the later member s with the earlier o, or the earlier s.
+// A pair member's marginal term (alpha [earlier][later], beta [later][earlier]): the later
+// member s with the earlier o, or the earlier s with the later o.
 fn marginal_term(al: u32, be: u32, s: u32, o: u32, later: bool, m: u32) -> f32 {
-    if (later) { return scratch[al + s * m + o] + scratch[be + o * m + s]; }
-    return scratch[al + o * m + s] + scratch[be + s * m + o];
+    if (later) { return scratch[al + o * m + s] + scratch[be + s * m + o]; }
+    return scratch[al + s * m + o] + scratch[be + o * m + s];
 }
 
 fn marginal_lse(al: u32, be: u32, s: u32, later: bool, m: u32) -> f32 {
     var mx = -3.0e38;
     for (var o = 0u; o < m; o++) { mx = max(mx, marginal_term(al, be, s, o, later, m)); }
-    var a0 = 0.0; var a1 = 0.0; var a2 = 0.0; var a3 = 0.0;
-    var a4 = 0.0; var a5 = 0.0; var a6 = 0.0; var a7 = 0.0;
-    for (var o = 0u; o < m; o += 8u) {
-        a0 += fast_exp(marginal_term(al, be, s, o, later, m) - mx);
-        a1 += fast_exp(marginal_term(al, be, s, o + 1u, later, m) - mx);
-        a2 += fast_exp(marginal_term(al, be, s, o + 2u, later, m) - mx);
-        a3 += fast_exp(marginal_term(al, be, s, o + 3u, later, m) - mx);
-        a4 += fast_exp(marginal_term(al, be, s, o + 4u, later, m) - mx);
-        a5 += fast_exp(marginal_term(al, be, s, o + 5u, later, m) - mx);
-        a6 += fast_exp(marginal_term(al, be, s, o + 6u, later, m) - mx);
-        a7 += fast_exp(marginal_term(al, be, s, o + 7u, later, m) - mx);
-    }
-    return mx + fast_ln(lanes(a0, a1, a2, a3, a4, a5, a6, a7));
+    var acc = 0.0;
+    for (var o = 0u; o < m; o++) { acc += fast_exp(marginal_term(al, be, s, o, later, m) - mx); }
+    return mx + fast_ln(acc);
 }
 
 // Variable i's message from the marginal of pair (al, be): marginal - phi, normalised (with
@@ -205,8 +177,8 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     // alpha[1] = phi[0] + phi[1] (+ the left neighbour's separator), shifted.
     var lm = -3.0e38;
     for (var o = lid; o < mm; o += WG) {
-        let b = o / m;
-        let a = o % m;
+        let a = o / m;
+        let b = o % m;
         var x = scratch[phi0 + a] + scratch[phi0 + m + b];
         if (left != NONE) { x = x + separators[sep_offset(read, left, 0u) + o]; }
         scratch[alpha0 + o] = x;
@@ -223,7 +195,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
         let phn = phi0 + (i + 1u) * m;
         lm = -3.0e38;
         for (var o = lid; o < mm; o += WG) {
-            let x = scratch[phn + o / m] + forward_lse(cur, o % m, o / m, m);
+            let x = scratch[phn + o % m] + forward_lse(cur, o / m, o % m, m);
             scratch[nxt + o] = x;
             lm = max(lm, x);
         }
@@ -252,7 +224,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
         let phn = phi0 + (i + 1u) * m;
         lm = -3.0e38;
         for (var o = lid; o < mm; o += WG) {
-            let x = backward_lse(nxt, phn, o / m, o % m, m);
+            let x = backward_lse(nxt, phn, o % m, o / m, m);
             scratch[out + o] = x;
             lm = max(lm, x);
         }
@@ -273,7 +245,7 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
         let al = alpha0 + (n - 2u) * mm;
         lm = -3.0e38;
         for (var o = lid; o < mm; o += WG) {
-            let x = (scratch[al + o] - scratch[phi0 + (n - 2u) * m + o % m]) - scratch[phi0 + (n - 1u) * m + o / m];
+            let x = (scratch[al + o] - scratch[phi0 + (n - 2u) * m + o / m]) - scratch[phi0 + (n - 1u) * m + o % m];
             separators[dst + o] = x;
             lm = max(lm, x);
         }

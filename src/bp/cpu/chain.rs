@@ -6,44 +6,51 @@
 //! variable's other evidence (data term + collision messages, in slot order, shifted to a
 //! maximum of 0: read without the temporal slots, which other blocks of the same dispatch may
 //! be writing) and L[i] the log factor centred on variable i,
-//!   alpha[1](a, b)   = phi[0](a) + phi[1](b)
+//!   alpha[1](a, b)   = phi[0](a) + phi[1](b) + S_left(a, b)
 //!   alpha[i+1](b, c) = phi[i+1](c) + lse_a (alpha[i](a, b) + L[i](a, b, c))
-//!   beta[n-1] = 0,   beta[i](a, b) = lse_c (L[i](a, b, c) + phi[i+1](c) + beta[i+1](b, c))
+//!   beta[n-1] = S_right,   beta[i](a, b) = lse_c (L[i](a, b, c) + phi[i+1](c) + beta[i+1](b, c))
 //! and variable i's marginal is lse over the other member of pair i of alpha[i] + beta[i].
-//! The message to variable i is that marginal minus phi[i]. Each alpha and beta is shifted to
+//! The message to variable i is that marginal minus phi[i], for the variables the block owns
+//! (all but the last two where a block follows). S_left and S_right are the separator messages
+//! the neighbouring blocks of the chain sent in the previous iteration on the shared pairs (0
+//! at a chain's end or before any was sent); a block sends alpha[n-1] less its phi to the right
+//! and beta[1] to the left. Each alpha and beta is shifted to
 //! a maximum of 0 after it is computed (a chain of hundreds of frames would otherwise drift to
 //! magnitudes where f32 loses the differences). Every log-sum-exp is over M terms: maximum
-//! first, exps summed in 8 lanes (lane = index mod 8), as each shader invocation does it.
-//! Storage: alpha[i] as [x_i][x_{i-1}], beta[i] as [x_{i-1}][x_i], so that each sum reads a
-//! contiguous row.
+//! first, then the exps summed in term order, one output per shader invocation; the CPU runs 8
+//! outputs in its vector lanes. Storage: alpha[i] as [x_{i-1}][x_i], beta[i] as
+//! [x_i][x_{i-1}], so that the 8 outputs of a step read and write contiguous lanes.
 
-use super::{MAX_M, lanes, write_message};
+use super::{MAX_M, write_message};
 use crate::bp::types::BpParams;
 use crate::crf::{NO_BLOCK, NO_SLOT};
 use crate::fastmath::{exp, ln};
 use rayon::prelude::*;
 
-/// Log-sum-exp of `x` (a multiple of 8 long, overwritten): maximum, then the exps in 8 lanes.
-/// The exps are taken in place first and summed after, so that both loops vectorise.
+/// Log-sum-exps of 8 outputs at once: `x[k][l]` is term k of output l (overwritten). Each
+/// output's maximum first, then its exps summed in term order, as one shader invocation sums
+/// one output; the 8 outputs are the CPU's vector lanes. Exps are taken in place and summed
+/// after, so that both loops vectorise.
 #[inline(always)]
-fn lse8(x: &mut [f32]) -> f32 {
-    let mut m8 = [f32::NEG_INFINITY; 8];
-    for ch in x.chunks_exact(8) {
-        for k in 0..8 {
-            m8[k] = if ch[k] > m8[k] { ch[k] } else { m8[k] };
+fn lse_x8(x: &mut [[f32; 8]]) -> [f32; 8] {
+    let mut mx = [-3.0e38f32; 8];
+    for row in x.iter() {
+        for l in 0..8 {
+            mx[l] = if row[l] > mx[l] { row[l] } else { mx[l] };
         }
     }
-    let mx = m8.iter().fold(f32::NEG_INFINITY, |a, &b| if b > a { b } else { a });
-    for v in x.iter_mut() {
-        *v = exp(*v - mx);
+    for row in x.iter_mut() {
+        for l in 0..8 {
+            row[l] = exp(row[l] - mx[l]);
+        }
     }
     let mut acc = [0.0f32; 8];
-    for ch in x.chunks_exact(8) {
-        for k in 0..8 {
-            acc[k] += ch[k];
+    for row in x.iter() {
+        for l in 0..8 {
+            acc[l] += row[l];
         }
     }
-    mx + ln(lanes(acc))
+    std::array::from_fn(|l| mx[l] + ln(acc[l]))
 }
 
 fn shift_to_max_zero(x: &mut [f32]) {
@@ -92,54 +99,64 @@ fn log_factor<const P1: bool>(q: [f32; 3], s: [f32; 3], n: [f32; 3], coef: f32) 
     if P1 { -coef * r2.sqrt() } else { -coef * r2 }
 }
 
-/// alpha[i+1] from alpha[i] through factor i: `out[c][b]` from `cur[b][a]`. The inner loops
-/// run over slices of length m, so that they vectorise without bounds checks.
+/// alpha[i+1] from alpha[i] through factor i: `out[b][c]` from `cur[a][b]`, 8 values of c at
+/// a time.
 #[inline(always)]
 fn forward<const P1: bool>(p: &Points, m: usize, coef: f32, cur: &[f32], phi_next: &[f32], out: &mut [f32]) {
-    let mut x = [0.0f32; MAX_M];
-    let (qx, qy, qz) = (&p.x[0][..m], &p.y[0][..m], &p.z[0][..m]);
-    for c in 0..m {
-        let n = p.at(2, c);
-        for b in 0..m {
-            let s = p.at(1, b);
-            let row = &cur[b * m..b * m + m];
-            for (a, xa) in x[..m].iter_mut().enumerate() {
-                *xa = row[a] + log_factor::<P1>([qx[a], qy[a], qz[a]], s, n, coef);
+    let mut x = [[0.0f32; 8]; MAX_M];
+    for b in 0..m {
+        let s = p.at(1, b);
+        for c0 in (0..m).step_by(8) {
+            let (nx, ny, nz) = (&p.x[2][c0..c0 + 8], &p.y[2][c0..c0 + 8], &p.z[2][c0..c0 + 8]);
+            for (a, row) in x[..m].iter_mut().enumerate() {
+                let (q, alpha) = (p.at(0, a), cur[a * m + b]);
+                for l in 0..8 {
+                    row[l] = alpha + log_factor::<P1>(q, s, [nx[l], ny[l], nz[l]], coef);
+                }
             }
-            out[c * m + b] = phi_next[c] + lse8(&mut x[..m]);
+            let r = lse_x8(&mut x[..m]);
+            for l in 0..8 {
+                out[b * m + c0 + l] = phi_next[c0 + l] + r[l];
+            }
         }
     }
     shift_to_max_zero(out);
 }
 
-/// beta[i] from beta[i+1] through factor i: `out[a][b]` from `next[b][c]`.
+/// beta[i] from beta[i+1] through factor i: `out[b][a]` from `next[c][b]`, 8 values of a at a
+/// time.
 #[inline(always)]
 fn backward<const P1: bool>(p: &Points, m: usize, coef: f32, next: &[f32], phi_next: &[f32], out: &mut [f32]) {
-    let mut x = [0.0f32; MAX_M];
-    let (nx, ny, nz, phi_next) = (&p.x[2][..m], &p.y[2][..m], &p.z[2][..m], &phi_next[..m]);
-    for a in 0..m {
-        let q = p.at(0, a);
-        for b in 0..m {
-            let s = p.at(1, b);
-            let row = &next[b * m..b * m + m];
-            for (c, xc) in x[..m].iter_mut().enumerate() {
-                *xc = log_factor::<P1>(q, s, [nx[c], ny[c], nz[c]], coef) + phi_next[c] + row[c];
+    let mut x = [[0.0f32; 8]; MAX_M];
+    for b in 0..m {
+        let s = p.at(1, b);
+        for a0 in (0..m).step_by(8) {
+            let (qx, qy, qz) = (&p.x[0][a0..a0 + 8], &p.y[0][a0..a0 + 8], &p.z[0][a0..a0 + 8]);
+            for (c, row) in x[..m].iter_mut().enumerate() {
+                let (n, ph, beta) = (p.at(2, c), phi_next[c], next[c * m + b]);
+                for l in 0..8 {
+                    row[l] = log_factor::<P1>([qx[l], qy[l], qz[l]], s, n, coef) + ph + beta;
+                }
             }
-            out[a * m + b] = lse8(&mut x[..m]);
+            let r = lse_x8(&mut x[..m]);
+            out[b * m + a0..b * m + a0 + 8].copy_from_slice(&r);
         }
     }
     shift_to_max_zero(out);
 }
 
-/// Marginal of the later (`LATER`) or earlier member of a pair from its alpha ([later][earlier])
-/// and beta ([earlier][later]).
+/// Marginal of the later (`LATER`) or earlier member of a pair from its alpha ([earlier][later])
+/// and beta ([later][earlier]).
 fn marginal<const LATER: bool>(m: usize, alpha: &[f32], beta: &[f32], out: &mut [f32]) {
-    let mut x = [0.0f32; MAX_M];
-    for s in 0..m {
-        for o in 0..m {
-            x[o] = if LATER { alpha[s * m + o] + beta[o * m + s] } else { alpha[o * m + s] + beta[s * m + o] };
+    let mut x = [[0.0f32; 8]; MAX_M];
+    for s0 in (0..m).step_by(8) {
+        for (o, row) in x[..m].iter_mut().enumerate() {
+            for l in 0..8 {
+                let s = s0 + l;
+                row[l] = if LATER { alpha[o * m + s] + beta[s * m + o] } else { alpha[s * m + o] + beta[o * m + s] };
+            }
         }
-        out[s] = lse8(&mut x[..m]);
+        out[s0..s0 + 8].copy_from_slice(&lse_x8(&mut x[..m]));
     }
 }
 
@@ -185,11 +202,11 @@ fn block<const P1: bool>(params: &BpParams, vars: &[[u32; 2]], owned: usize, sep
     let pts = |i: usize| load(positions, m, [vars[i - 1][0] as usize, vars[i][0] as usize, vars[i + 1][0] as usize]);
     // alpha[i] for i = 1 .. n-1 at (i - 1) * mm.
     let mut alpha = vec![0.0f32; (n - 1) * mm];
-    for b in 0..m {
-        for a in 0..m {
+    for a in 0..m {
+        for b in 0..m {
             let x = phi[a] + phi[m + b];
-            alpha[b * m + a] = match seps_in.0 {
-                Some(sep) => x + sep[b * m + a],
+            alpha[a * m + b] = match seps_in.0 {
+                Some(sep) => x + sep[a * m + b],
                 None => x,
             };
         }
@@ -229,9 +246,9 @@ fn block<const P1: bool>(params: &BpParams, vars: &[[u32; 2]], owned: usize, sep
     let mut to_right = Vec::new();
     if owned < n {
         to_right = alpha[(n - 2) * mm..].to_vec();
-        for b in 0..m {
-            for a in 0..m {
-                to_right[b * m + a] = (to_right[b * m + a] - phi[(n - 2) * m + a]) - phi[(n - 1) * m + b];
+        for a in 0..m {
+            for b in 0..m {
+                to_right[a * m + b] = (to_right[a * m + b] - phi[(n - 2) * m + a]) - phi[(n - 1) * m + b];
             }
         }
         shift_to_max_zero(&mut to_right);
