@@ -1,13 +1,18 @@
 #!/usr/bin/env python3
-"""A vectorised NumPy implementation of the shared/bench factor graph (log domain, flooding,
-no damping, 5 iterations), to time on the same machine as `posefuse bench --instance` so that
-the two are compared in one run rather than across machines (the figures in
-shared/bench/README.md are from another CPU).
+"""A vectorised NumPy implementation of the shared/bench factor graph (flooding, no damping,
+5 iterations), to time on the same machine as `posefuse bench --instance` so that the two are
+compared in one run rather than across machines (the figures in shared/bench/README.md are
+from another CPU).
 
 Usage: python3 scripts/numpy_bp_reference.py ../shared/bench/instance_T10.npz [--dtype f32|f64]
-       [--reference ../shared/bench/reference_beliefs_pgmax_T10.npz] [--repeat 3]
+       [--domain log|exp] [--reference ../shared/bench/reference_beliefs_pgmax_T10.npz] [--repeat 3]
 Prints bp_s (median), and max |belief difference| against the reference when given.
-Needs numpy only. Memory: one (frames, joints, M, M, M) block per chunk of 8 frames.
+Needs numpy only. Memory: log domain, one (frames, joints, M, M, M) block per chunk of 8
+frames; exp domain, every factor's M^3 table at once (T = 300: 8.7 GB in f64).
+
+`--domain exp` is the README's other NumPy column as we read it: each temporal factor's table
+exp(log f) is built once (timed apart: `tables_s`), then each iteration contracts it with the
+exps of the incoming messages (max-shifted) by matrix products, in float64.
 """
 import argparse
 import time
@@ -62,24 +67,79 @@ def bp(pos, unary, pairs, iterations=5, dtype=np.float64, chunk=8):
     return np.exp(normalise(tot))
 
 
+def bp_exp(pos, unary, pairs, iterations=5, dtype=np.float64, chunk=8):
+    """The same updates in the exp domain; returns (beliefs, seconds spent building tables)."""
+    T, N, M, _ = pos.shape
+    t0 = time.perf_counter()
+    pos = pos.astype(dtype)
+    unary = unary.astype(dtype)
+    K = T - 2
+    F = np.empty((K, N, M, M, M), dtype)  # [k, N, a(prev), b(mid), c(next)]
+    for k0 in range(0, K, chunk):
+        k1 = min(k0 + chunk, K)
+        p, s, n = pos[k0:k1], pos[k0 + 1:k1 + 1], pos[k0 + 2:k1 + 2]
+        e = s[:, :, None, :, None, :] - (p[:, :, :, None, None, :] + n[:, :, None, None, :, :]) / 2
+        F[k0:k1] = np.exp(-1250.0 * np.sqrt(np.sum(e * e, axis=-1)))
+    Ff = F.reshape(K * N, M, M * M)
+    pairs = np.array(pairs)
+    d = np.linalg.norm(pos[:, pairs[:, 0], :, None, :] - pos[:, pairs[:, 1], None, :, :], axis=-1)
+    lcol = -np.logaddexp(0.0, 15.0 - 100.0 * d)
+    tables_s = time.perf_counter() - t0
+    mt = np.zeros((K, N, 3, M), dtype)
+    mc = np.zeros((T, len(pairs), 2, M), dtype)
+
+    def total():
+        tot = unary.copy()
+        for r in range(3):
+            tot[r:K + r] += mt[:, :, r]
+        np.add.at(tot, (slice(None), pairs[:, 0]), mc[:, :, 0])
+        np.add.at(tot, (slice(None), pairs[:, 1]), mc[:, :, 1])
+        return tot
+
+    def shifted_exp(q):
+        return np.exp(q - q.max(axis=-1, keepdims=True)).reshape(K * N, M)
+
+    tiny = np.finfo(dtype).tiny
+    for _ in range(iterations):
+        tot = total()
+        q0, q1, q2 = (shifted_exp(tot[r:K + r] - mt[:, :, r]) for r in range(3))
+        m0 = np.matmul(Ff, (q1[:, :, None] * q2[:, None, :]).reshape(K * N, M * M, 1))[..., 0]
+        g = np.matmul(Ff.reshape(K * N, M * M, M), q2[:, :, None])[..., 0].reshape(K * N, M, M)
+        m1 = np.einsum("kab,ka->kb", g, q0)
+        m2 = np.matmul((q0[:, :, None] * q1[:, None, :]).reshape(K * N, 1, M * M), Ff.reshape(K * N, M * M, M))[:, 0]
+        new_t = np.log(np.maximum(np.stack([m0, m1, m2], axis=1), tiny)).reshape(K, N, 3, M)
+        qa = tot[:, pairs[:, 0]] - mc[:, :, 0]
+        qb = tot[:, pairs[:, 1]] - mc[:, :, 1]
+        new_c = np.stack([lse(lcol + qb[:, :, None, :], -1), lse(lcol + qa[:, :, :, None], -2)], axis=2)
+        mt, mc = normalise(new_t), normalise(new_c)
+    return np.exp(normalise(total())), tables_s
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("instance")
     ap.add_argument("--reference")
     ap.add_argument("--dtype", default="f64", choices=["f32", "f64"])
+    ap.add_argument("--domain", default="log", choices=["log", "exp"])
     ap.add_argument("--repeat", type=int, default=3)
     a = ap.parse_args()
     inst = np.load(a.instance, allow_pickle=False)
     import json
     pairs = json.loads(str(inst["meta"]))["sym_pairs"]
     dtype = np.float32 if a.dtype == "f32" else np.float64
-    times = []
+    times, tables = [], []
     for _ in range(a.repeat + 1):
         t0 = time.perf_counter()
-        b = bp(inst["positions"], inst["unary"], pairs, dtype=dtype)
+        if a.domain == "exp":
+            b, tables_s = bp_exp(inst["positions"], inst["unary"], pairs, dtype=dtype)
+            tables.append(tables_s)
+        else:
+            b = bp(inst["positions"], inst["unary"], pairs, dtype=dtype)
         times.append(time.perf_counter() - t0)
     times = sorted(times[1:])
-    print(f"bp_s {times[len(times) // 2]:.3f} (median of {a.repeat} after a warm-up; numpy {np.__version__}, {a.dtype})")
+    tables = sorted(tables[1:])
+    extra = f", tables_s {tables[len(tables) // 2]:.3f} of it" if tables else ""
+    print(f"bp_s {times[len(times) // 2]:.3f} (median of {a.repeat} after a warm-up{extra}; numpy {np.__version__}, {a.domain} domain, {a.dtype})")
     if a.reference:
         ref = np.load(a.reference)["marg"]
         print(f"max_abs_belief_diff {np.max(np.abs(b - ref)):.2e}   argmax_agreement {np.mean(b.argmax(-1) == ref.argmax(-1)):.4f}")

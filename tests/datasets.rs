@@ -102,8 +102,9 @@ fn frames_with_no_people_are_an_empty_result_not_a_panic() {
 /// figures (issue 7), unfiltered / Butterworth-filtered: bone standard deviations thigh 22/31
 /// and 15/25, shank 22/35 and 15/13, upper arm 51/116 and 11/71, forearm 204/73 and 21/14 mm
 /// (right/left); jitter 8.42 / 1.96 mm. Measured here (BENCHMARKS.md): every bone below the
-/// unfiltered figures, thigh L and upper arm L below the filtered ones too; longest bone 1.17x its
-/// median; jitter 4.98 mm; reprojection median 11.1 px, smallest at lag 0 (nothing lags).
+/// unfiltered figures, thigh R and L, shank R and upper arm L below the filtered ones too;
+/// longest bone 1.19x its median; jitter 3.60 mm; reprojection median 12.5 / 10.8 / 12.8 px at
+/// lag -1 / 0 / +1 (nothing lags).
 #[test]
 fn pose2sim_demo_is_steadier_than_pose2sim_unfiltered_and_does_not_lag() {
     let Some(dir) = common::shared("datasets/pose2sim-demo") else { return };

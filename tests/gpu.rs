@@ -64,6 +64,18 @@ fn random_graph(n: usize, m: usize, seed: u64) -> Graph {
     Graph { m, num_vars: n, temporal, collision, incoming, frame_vars: vec![0, n] }
 }
 
+/// A CPU engine and `gpu`, both prepared for `problem` with the data term `unary` and their
+/// messages reset.
+fn prepare_both(problem: &Problem, unary: &[f32], gpu: &mut posefuse::bp::gpu::GpuEngine) -> posefuse::bp::cpu::CpuEngine {
+    let mut cpu = posefuse::bp::cpu::CpuEngine::new();
+    for e in [&mut cpu as &mut dyn Engine, gpu] {
+        e.prepare(problem).unwrap();
+        e.set_unary(unary).unwrap();
+        e.reset_messages().unwrap();
+    }
+    cpu
+}
+
 #[test]
 fn each_kernel_matches_its_cpu_twin_on_random_inputs() {
     let Some(mut gpu) = gpu_engine() else { return };
@@ -75,12 +87,7 @@ fn each_kernel_matches_its_cpu_twin_on_random_inputs() {
         for (power, damping) in [(2u32, 0.0f32), (1, 0.5)] {
             let params = CrfParams { temporal_power: power, damping, ..Default::default() };
             let problem = Problem { graph: &graph, positions: &positions, cameras: &[], maps: &[], pfs: &[], params: &params };
-            let mut cpu = posefuse::bp::cpu::CpuEngine::new();
-            for e in [&mut cpu as &mut dyn Engine, &mut gpu] {
-                e.prepare(&problem).unwrap();
-                e.set_unary(&unary).unwrap();
-                e.reset_messages().unwrap();
-            }
+            let mut cpu = prepare_both(&problem, &unary, &mut gpu);
             let compare = |what: &str, a: &mut dyn Engine, b: &mut dyn Engine| {
                 let d = max_prob_diff(&a.read_beliefs().unwrap(), &b.read_beliefs().unwrap());
                 let dm = max_prob_diff(&a.read_messages().unwrap(), &b.read_messages().unwrap());
@@ -139,13 +146,9 @@ fn chain_kernel_matches_its_cpu_twin_across_block_borders() {
         assert!(blocks.blocks.iter().any(|b| b[1] == 3 && b[2] != posefuse::crf::NO_BLOCK), "a one-factor block after another");
         assert!(blocks.left_start > 0 && blocks.left_start < blocks.blocks.len());
         let problem = Problem { graph: &graph, positions: &positions, cameras: &[], maps: &[], pfs: &[], params: &params };
-        let mut cpu = posefuse::bp::cpu::CpuEngine::new();
-        for e in [&mut cpu as &mut dyn Engine, &mut gpu] {
-            e.prepare(&problem).unwrap();
-            e.set_unary(&unary).unwrap();
-            e.reset_messages().unwrap();
-            e.beliefs(0..n).unwrap();
-        }
+        let mut cpu = prepare_both(&problem, &unary, &mut gpu);
+        cpu.beliefs(0..n).unwrap();
+        gpu.beliefs(0..n).unwrap();
         let (c, g): (&mut dyn Engine, &mut dyn Engine) = (&mut cpu, &mut gpu);
         for parity in [0u32, 1] {
             for side in [0..blocks.left_start, blocks.left_start..blocks.blocks.len()] {
