@@ -192,12 +192,20 @@ impl Graph {
         let has_pred: std::collections::HashSet<(u32, u32)> = t.iter().map(|v| (v[1], v[2])).collect();
         let left: std::collections::HashSet<u32> = self.collision.iter().map(|g| g[1]).collect();
         let mut chains: Vec<Vec<usize>> = Vec::new();
-        for (start, v) in t.iter().enumerate() {
-            if has_pred.contains(&(v[0], v[1])) {
+        let mut seen = vec![false; t.len()];
+        // Chains from their first factors; then, for a graph not built from frames (tests
+        // build such), any factor left over starts its own, and no factor is taken twice.
+        let starts: Vec<usize> = (0..t.len()).filter(|&f| !has_pred.contains(&(t[f][0], t[f][1]))).chain(0..t.len()).collect();
+        for start in starts {
+            if seen[start] {
                 continue;
             }
+            seen[start] = true;
             let mut chain = vec![start];
             while let Some(&next) = by_head.get(&(t[*chain.last().unwrap()][1], t[*chain.last().unwrap()][2])) {
+                if std::mem::replace(&mut seen[next], true) {
+                    break;
+                }
                 chain.push(next);
             }
             chains.push(chain);
@@ -285,5 +293,47 @@ impl Graph {
             }
         }
         Graph { m, num_vars, temporal, collision, incoming, frame_vars }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Blocks cover every temporal factor once; each variable of a chain gets exactly one owner
+    /// (one written slot), the slot of one of its own factors; neighbours point at each other
+    /// and share their border pair.
+    #[test]
+    fn temporal_blocks_partition_the_chains() {
+        // Two people, 23 frames, the second missing at frame 10: chains of 21, 8 and 10 factors.
+        let pfs: Vec<PersonFrame> =
+            (0..23).flat_map(|frame| (0..2).map(move |person| PersonFrame { person, frame, views: Vec::new() })).filter(|pf| !(pf.person == 1 && pf.frame == 10)).collect();
+        let graph = Graph::build_with(&pfs, 23, 8, Factors::All, 3, &[(1, 2)]);
+        for max in [1, 4, usize::MAX] {
+            let b = graph.temporal_blocks(max);
+            let factors: usize = b.blocks.iter().map(|k| k[1] as usize - 2).sum();
+            assert_eq!(factors, graph.temporal.len(), "every factor in one block");
+            let mut owner = vec![0; graph.num_vars];
+            for (id, &[first, n, left, right]) in b.blocks.iter().enumerate() {
+                assert!(n as usize <= max.saturating_add(2) && n >= 3);
+                let vars = &b.vars[first as usize..(first + n) as usize];
+                let owned = if right == NO_BLOCK { n as usize } else { n as usize - 2 };
+                for &[v, slot] in &vars[..owned] {
+                    owner[v as usize] += 1;
+                    assert!(graph.incoming[v as usize].contains(&slot), "slot {slot} is not one of variable {v}'s");
+                }
+                if right != NO_BLOCK {
+                    let r = b.blocks[right as usize];
+                    assert_eq!(r[2], id as u32);
+                    assert_eq!(b.vars[r[0] as usize][0], vars[n as usize - 2][0]);
+                    assert_eq!(b.vars[r[0] as usize + 1][0], vars[n as usize - 1][0]);
+                }
+            }
+            let in_chains: std::collections::HashSet<u32> = graph.temporal.iter().flatten().copied().collect();
+            for v in 0..graph.num_vars {
+                assert_eq!(owner[v], usize::from(in_chains.contains(&(v as u32))), "variable {v}, blocks of {max}");
+            }
+            assert!(b.left_start > 0 && b.left_start < b.blocks.len());
+        }
     }
 }
