@@ -175,3 +175,21 @@ fn windowed_reconstruction_matches_the_whole_clip() {
     assert!(windowed.people <= whole.people + 1, "identities carried across windows: {} vs {}", windowed.people, whole.people);
     eprintln!("PCP whole {:.2}, windows of 24: {:.2}; people {} vs {}", a.mean_endpoint_average, b.mean_endpoint_average, whole.people, windowed.people);
 }
+
+/// `posefuse bench`'s per-kernel timer changes no result, and what it counts is the schedule's
+/// shape: per iteration the two sides' chains, collision after each, beliefs after each call.
+#[test]
+fn stage_timer_changes_nothing_and_sees_the_schedule() {
+    let scene = small_scene(10, 3);
+    let cfg = config(Factors::All, 16);
+    let plain = run_cpu(&scene, &cfg);
+    let mut cpu = posefuse::bp::cpu::CpuEngine::new();
+    let mut timer = posefuse::bp::stage_timer::StageTimer::new(&mut cpu);
+    let timed = posefuse::reconstruct(&scene, &cfg, &mut timer).unwrap();
+    assert_eq!(plain.poses, timed.poses);
+    let calls = |stage: &str| timer.stages.iter().find(|s| s.0 == stage).map_or(0, |s| s.2);
+    let it = cfg.crf.iterations;
+    assert_eq!((calls("chain"), calls("collision"), calls("beliefs")), (2 * it, 2 * it, 1 + 4 * it));
+    assert_eq!((calls("temporal"), calls("argmax")), (0, 1));
+    assert!(timer.stages.iter().all(|s| s.1 >= 0.0 && s.1.is_finite()));
+}

@@ -96,6 +96,10 @@ pub fn bench(a: BenchArgs) -> Result<()> {
         posefuse::reconstruct(&scene, &cfg, e.as_mut())?; // warm-up: pipeline compilation, caches
         let runs: Vec<_> = (0..a.repeat.max(1)).map(|_| posefuse::reconstruct(&scene, &cfg, e.as_mut())).collect::<Result<_, _>>()?;
         let stages = median_stages(&runs);
+        // One more run, each engine call timed on its own (data term and BP kernels).
+        let mut timer = posefuse::bp::stage_timer::StageTimer::new(e.as_mut());
+        posefuse::reconstruct(&scene, &cfg, &mut timer)?;
+        let kernels: Vec<(&'static str, f64, usize)> = timer.stages.into_iter().filter(|s| !matches!(s.0, "prepare" | "reset")).collect();
         let pfs = posefuse::associate::associate(&scene, &cfg.association);
         let graph = posefuse::crf::Graph::build(&pfs, scene.frames(), cfg.hypotheses.m, cfg.crf.factors);
         evals = posefuse::bench::evaluations(&graph, &cfg.crf);
@@ -103,8 +107,9 @@ pub fn bench(a: BenchArgs) -> Result<()> {
         let bp = stages.iter().find(|s| s.0 == "bp").map_or(0.0, |s| s.1);
         let key = if which == Backend::Cpu { "cpu" } else { "gpu" };
         let st: serde_json::Map<String, serde_json::Value> = stages.iter().map(|(n, s)| (n.to_string(), (*s).into())).collect();
-        report.insert(key.into(), serde_json::json!({"backend": e.backend(), "bp_s": bp, "total_s": total, "stages_s": st, "frames_per_s": scene.frames() as f64 / total, "evaluations_per_s": evals / bp}));
-        rows.push((e.backend(), stages, total, bp));
+        let ks: serde_json::Map<String, serde_json::Value> = kernels.iter().map(|(n, s, calls)| (n.to_string(), serde_json::json!({"s": s, "calls": calls}))).collect();
+        report.insert(key.into(), serde_json::json!({"backend": e.backend(), "bp_s": bp, "total_s": total, "stages_s": st, "kernels": ks, "frames_per_s": scene.frames() as f64 / total, "evaluations_per_s": evals / bp}));
+        rows.push((e.backend(), stages, total, bp, kernels));
     }
     let floor = posefuse::bench::measure_floor();
     let ops = evals * posefuse::bench::OPS_PER_EVALUATION;
@@ -126,9 +131,11 @@ pub fn bench(a: BenchArgs) -> Result<()> {
         return Ok(());
     }
     println!("posefuse bench: {} ({} frames), {machine}", scene.name, scene.frames());
-    for (name, stages, total, bp) in &rows {
+    for (name, stages, total, bp, kernels) in &rows {
         let s: Vec<String> = stages.iter().map(|(n, t)| format!("{n} {t:.3}")).collect();
         println!("  {name}: {}   total {total:.3} s   {:.1} frames/s   BP {:.2e} evaluations/s", s.join("   "), scene.frames() as f64 / total, evals / bp);
+        let k: Vec<String> = kernels.iter().map(|(n, t, calls)| format!("{n} {t:.3} ({calls}x)")).collect();
+        println!("    per kernel, one run, each call waited for: {}", k.join("   "));
     }
     if rows.len() == 2 {
         println!("  CPU/GPU time ratio: BP {:.2}, total {:.2}", rows[0].3 / rows[1].3, rows[0].2 / rows[1].2);
