@@ -34,6 +34,14 @@ fn factor(params: &BpParams, vars: [u32; 2], positions: &[[f32; 4]], beliefs: &[
             mu[r][k] -= top;
         }
     }
+    // The log factor of every (right, left) pair, once for both messages (the shader computes
+    // it in each: the same operations, so the same values).
+    let mut lf = vec![0.0f32; m * m];
+    for a in 0..m {
+        for b in 0..m {
+            lf[a * m + b] = log_factor(pos[0][a], pos[1][b], params.coef, params.centre);
+        }
+    }
     let mut raw = [[0.0f32; MAX_M]; 2];
     let mut xs = [0.0f32; MAX_M];
     for r in 0..2 {
@@ -41,8 +49,8 @@ fn factor(params: &BpParams, vars: [u32; 2], positions: &[[f32; 4]], beliefs: &[
         for a in 0..m {
             let mut mx = f32::NEG_INFINITY;
             for b in 0..m {
-                let (right, left) = if r == 0 { (pos[0][a], pos[1][b]) } else { (pos[0][b], pos[1][a]) };
-                xs[b] = log_factor(right, left, params.coef, params.centre) + mu[o][b];
+                let f = if r == 0 { lf[a * m + b] } else { lf[b * m + a] };
+                xs[b] = f + mu[o][b];
                 mx = mx.max(xs[b]);
             }
             let mut acc = [0.0f32; 8];
