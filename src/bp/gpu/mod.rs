@@ -130,16 +130,22 @@ pub struct GpuEngine {
 /// Chain scratch is allocated for at most this many bytes (fewer blocks per dispatch beyond).
 const CHAIN_SCRATCH_BYTES: u64 = 256 << 20;
 
-fn storage(gpu: &Gpu, label: &str, bytes: &[u8], writable: bool) -> Result<wgpu::Buffer> {
+/// A clear error when a buffer of `bytes` would exceed the adapter's binding limit.
+fn check_binding(gpu: &Gpu, label: &str, bytes: u64) -> Result<()> {
     let limit = gpu.limits.max_storage_buffer_binding_size as u64;
-    if bytes.len() as u64 > limit {
+    if bytes > limit {
         return Err(Error::Gpu(format!(
             "the {label} buffer needs {} MiB but {} binds at most {} MiB per buffer; use a shorter --window, fewer --hypotheses, or --backend cpu",
-            bytes.len() >> 20,
+            bytes >> 20,
             gpu.info.name,
             limit >> 20
         )));
     }
+    Ok(())
+}
+
+fn storage(gpu: &Gpu, label: &str, bytes: &[u8], writable: bool) -> Result<wgpu::Buffer> {
+    check_binding(gpu, label, bytes.len() as u64)?;
     // Zero-sized bindings are invalid: keep at least one element.
     let data: Vec<u8> = if bytes.is_empty() { vec![0; 16] } else { bytes.to_vec() };
     let mut usage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST;
@@ -151,10 +157,7 @@ fn storage(gpu: &Gpu, label: &str, bytes: &[u8], writable: bool) -> Result<wgpu:
 
 /// A zero-filled storage buffer of `bytes` (at least 16), within the binding limit.
 fn zeroed(gpu: &Gpu, label: &str, bytes: u64) -> Result<wgpu::Buffer> {
-    let limit = gpu.limits.max_storage_buffer_binding_size as u64;
-    if bytes > limit {
-        return Err(Error::Gpu(format!("the {label} buffer needs {} MiB but {} binds at most {} MiB per buffer; use a shorter --window, fewer --hypotheses, or --backend cpu", bytes >> 20, gpu.info.name, limit >> 20)));
-    }
+    check_binding(gpu, label, bytes)?;
     let usage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST;
     Ok(gpu.device.create_buffer(&wgpu::BufferDescriptor { label: Some(label), size: bytes.max(16), usage, mapped_at_creation: false }))
 }
