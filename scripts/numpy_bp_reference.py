@@ -18,6 +18,7 @@ import argparse
 import time
 
 import numpy as np
+from bench_runs import median, print_reference_diff, timed_runs
 
 
 def lse(x, axis):
@@ -127,22 +128,16 @@ def main():
     import json
     pairs = json.loads(str(inst["meta"]))["sym_pairs"]
     dtype = np.float32 if a.dtype == "f32" else np.float64
-    times, tables = [], []
-    for _ in range(a.repeat + 1):
-        t0 = time.perf_counter()
-        if a.domain == "exp":
-            b, tables_s = bp_exp(inst["positions"], inst["unary"], pairs, dtype=dtype)
-            tables.append(tables_s)
-        else:
-            b = bp(inst["positions"], inst["unary"], pairs, dtype=dtype)
-        times.append(time.perf_counter() - t0)
-    times = sorted(times[1:])
-    tables = sorted(tables[1:])
-    extra = f", tables_s {tables[len(tables) // 2]:.3f} of it" if tables else ""
-    print(f"bp_s {times[len(times) // 2]:.3f} (median of {a.repeat} after a warm-up{extra}; numpy {np.__version__}, {a.domain} domain, {a.dtype})")
+    if a.domain == "exp":
+        results, times = timed_runs(lambda: bp_exp(inst["positions"], inst["unary"], pairs, dtype=dtype), a.repeat)
+        b = results[-1][0]
+        extra = f", tables_s {median([r[1] for r in results]):.3f} of it"
+    else:
+        results, times = timed_runs(lambda: bp(inst["positions"], inst["unary"], pairs, dtype=dtype), a.repeat)
+        b, extra = results[-1], ""
+    print(f"bp_s {median(times):.3f} (median of {a.repeat} after a warm-up{extra}; numpy {np.__version__}, {a.domain} domain, {a.dtype})")
     if a.reference:
-        ref = np.load(a.reference)["marg"]
-        print(f"max_abs_belief_diff {np.max(np.abs(b - ref)):.2e}   argmax_agreement {np.mean(b.argmax(-1) == ref.argmax(-1)):.4f}")
+        print_reference_diff(b, a.reference)
 
 
 if __name__ == "__main__":

@@ -14,9 +14,9 @@ and 16 GiB at T = 30 (the enumerated M^3 configurations of every ternary factor)
 """
 import argparse
 import json
-import time
 
 import numpy as np
+from bench_runs import median, print_reference_diff, timed_runs
 from pgmax import fgraph, fgroup, infer, vgroup
 
 
@@ -50,18 +50,15 @@ def main():
     fg.add_factors(fgroup.PairwiseFactorGroup(variables_for_factors=pair_vars, log_potential_matrix=np.array(pair_pots)))
 
     bp = infer.BP(fg.bp_state, temperature=1.0)  # temperature 1: sum-product
-    times = []
-    for _ in range(a.repeat + 1):
-        t0 = time.perf_counter()
-        arrays = bp.init(evidence_updates={variables: unary})
-        arrays = bp.run(arrays, num_iters=5, damping=0.0)
-        marg = np.asarray(infer.get_marginals(bp.get_beliefs(arrays))[variables])
-        times.append(time.perf_counter() - t0)
-    times = sorted(times[1:])
-    print(f"bp_s {times[len(times) // 2]:.3f} (median of {a.repeat} after a compiling warm-up; PGMax 0.6.1)")
+
+    def run():
+        arrays = bp.run(bp.init(evidence_updates={variables: unary}), num_iters=5, damping=0.0)
+        return np.asarray(infer.get_marginals(bp.get_beliefs(arrays))[variables])
+
+    results, times = timed_runs(run, a.repeat)
+    print(f"bp_s {median(times):.3f} (median of {a.repeat} after a compiling warm-up; PGMax 0.6.1)")
     if a.reference:
-        ref = np.load(a.reference)["marg"]
-        print(f"max_abs_belief_diff {np.max(np.abs(marg - ref)):.2e}   argmax_agreement {np.mean(marg.argmax(-1) == ref.argmax(-1)):.4f}")
+        print_reference_diff(results[-1], a.reference)
 
 
 if __name__ == "__main__":
