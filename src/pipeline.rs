@@ -58,6 +58,12 @@ impl Config {
         (self.window / 8).clamp(4, 64)
     }
 
+    /// Progress steps of one window (`reconstruct_window`): hypotheses and data term, then one
+    /// per BP iteration.
+    fn steps_per_window(&self) -> u64 {
+        self.crf.iterations as u64 + 1
+    }
+
     pub fn check(&self) -> Result<()> {
         if self.window != 0 && self.window < 16 {
             return Err(Error::Config(format!("--window must be 0 (the whole clip) or at least 16 frames, got {}", self.window)));
@@ -154,7 +160,7 @@ pub struct Progress {
 pub fn reconstruct_with_progress(scene: &Scene, cfg: &Config, engine: &mut dyn Engine, progress: &mut dyn FnMut(Progress)) -> Result<Reconstruction> {
     cfg.check()?;
     scene.validate(&scene.name)?;
-    let per_window = cfg.crf.iterations as u64 + 1;
+    let per_window = cfg.steps_per_window();
     let mut rec = if cfg.window == 0 || scene.frames() <= cfg.window {
         let mut report = |done: u64| progress(Progress { done, total: per_window, window: 0, windows: 1 });
         reconstruct_window(scene, cfg, engine, &mut report)?
@@ -169,7 +175,7 @@ pub fn reconstruct_with_progress(scene: &Scene, cfg: &Config, engine: &mut dyn E
 
 /// Overlapping windows (see `reconstruct`), identities carried across them.
 fn reconstruct_windows(scene: &Scene, cfg: &Config, engine: &mut dyn Engine, progress: &mut dyn FnMut(Progress)) -> Result<Reconstruction> {
-    let per_window = cfg.crf.iterations as u64 + 1;
+    let per_window = cfg.steps_per_window();
     let (w, o) = (cfg.window, cfg.overlap());
     let (first, n) = (scene.first_frame(), scene.frames());
     let mut starts = vec![0];
