@@ -176,6 +176,24 @@ pub struct Blocks {
 
 pub const NO_BLOCK: u32 = u32::MAX;
 
+/// Which joints' temporal blocks a chain update covers: the right and unpaired ones, or the
+/// left ones (the schedule updates the two in turn, collision between).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Side {
+    Right,
+    Left,
+}
+
+impl Blocks {
+    /// The blocks of `side`.
+    pub fn side(&self, side: Side) -> std::ops::Range<usize> {
+        match side {
+            Side::Right => 0..self.left_start,
+            Side::Left => self.left_start..self.blocks.len(),
+        }
+    }
+}
+
 impl Graph {
     pub fn num_slots(&self) -> usize {
         3 * self.temporal.len() + 2 * self.collision.len()
@@ -321,6 +339,9 @@ mod tests {
                 for &[v, slot] in &vars[..owned] {
                     owner[v as usize] += 1;
                     assert!(graph.incoming[v as usize].contains(&slot), "slot {slot} is not one of variable {v}'s");
+                }
+                if left != NO_BLOCK {
+                    assert_eq!(b.blocks[left as usize][3], id as u32);
                 }
                 if right != NO_BLOCK {
                     let r = b.blocks[right as usize];

@@ -151,9 +151,9 @@ fn chain_kernel_matches_its_cpu_twin_across_block_borders() {
         gpu.beliefs(0..n).unwrap();
         let (c, g): (&mut dyn Engine, &mut dyn Engine) = (&mut cpu, &mut gpu);
         for parity in [0u32, 1] {
-            for side in [0..blocks.left_start, blocks.left_start..blocks.blocks.len()] {
+            for side in [posefuse::crf::Side::Right, posefuse::crf::Side::Left] {
                 for e in [&mut *c, &mut *g] {
-                    e.chain(side.clone(), parity).unwrap();
+                    e.chain(side, parity).unwrap();
                     e.beliefs(0..n).unwrap();
                     e.collision(0..graph.collision.len()).unwrap();
                     e.beliefs(0..n).unwrap();

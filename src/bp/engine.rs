@@ -3,7 +3,7 @@
 
 use super::types::{MapInfo, PfInfo};
 use crate::camera::GpuCamera;
-use crate::crf::{CrfParams, Graph};
+use crate::crf::{CrfParams, Graph, Side};
 use crate::error::Result;
 use std::ops::Range;
 
@@ -33,9 +33,10 @@ pub trait Engine {
     /// New messages of temporal factors `factors`, from the current beliefs.
     fn temporal(&mut self, factors: Range<usize>) -> Result<()>;
     fn collision(&mut self, factors: Range<usize>) -> Result<()>;
-    /// New messages of the temporal blocks `blocks` (`crf::Blocks`), from the current beliefs,
-    /// reading separator messages from half `parity` of their buffer and writing the other.
-    fn chain(&mut self, blocks: Range<usize>, parity: u32) -> Result<()>;
+    /// New messages of the temporal blocks of `side` (`crf::Blocks`, made in `prepare`), from
+    /// the current evidence, reading separator messages from half `parity` of their buffer and
+    /// writing the other.
+    fn chain(&mut self, side: Side, parity: u32) -> Result<()>;
     /// The chosen hypothesis of every variable, and its estimate: (x, y, z, confidence), the
     /// belief-weighted mean of the hypotheses near the chosen one and their belief mass.
     fn argmax(&mut self) -> Result<(Vec<u32>, Vec<[f32; 4]>)>;

@@ -2,7 +2,7 @@
 //! term in chunks of frames, then run BP iterations in the order the schedule names.
 
 use super::engine::Engine;
-use crate::crf::{CrfParams, Graph, Schedule};
+use crate::crf::{CrfParams, Graph, Schedule, Side};
 use crate::error::Result;
 use crate::heatmap::HeatMaps;
 
@@ -37,7 +37,6 @@ pub fn belief_propagation_with(engine: &mut dyn Engine, graph: &Graph, params: &
     engine.reset_messages()?;
     engine.beliefs(all_vars.clone())?;
     let (temporal, collision) = (!graph.temporal.is_empty(), !graph.collision.is_empty());
-    let blocks = graph.temporal_blocks(params.block_factors());
     for it in 1..=params.iterations {
         if params.schedule == Schedule::Flooding {
             // Both groups from the same beliefs: each factor reads only its own old messages.
@@ -56,10 +55,10 @@ pub fn belief_propagation_with(engine: &mut dyn Engine, graph: &Graph, params: &
         // collision messages. Measured: with both sides updated together the beliefs still move
         // by 1.4e-4 between iterations 4 and 5, this way by 6e-7 (docs/DESIGN.md).
         let parity = ((it - 1) % 2) as u32;
-        let sides = [0..blocks.left_start, blocks.left_start..blocks.blocks.len()];
-        for side in if temporal { &sides[..] } else { &sides[..1] } {
+        let sides: &[Side] = if temporal { &[Side::Right, Side::Left] } else { &[Side::Right] };
+        for &side in sides {
             if temporal {
-                engine.chain(side.clone(), parity)?;
+                engine.chain(side, parity)?;
                 engine.beliefs(all_vars.clone())?;
             }
             if collision {

@@ -3,6 +3,7 @@
 //! submission per call: a little slower overall than an untimed run). For `posefuse bench`.
 
 use super::engine::{Engine, Problem};
+use crate::crf::Side;
 use crate::error::Result;
 use std::ops::Range;
 use std::time::Instant;
@@ -60,8 +61,8 @@ impl Engine for StageTimer<'_> {
     fn collision(&mut self, factors: Range<usize>) -> Result<()> {
         self.timed("collision", |e| e.collision(factors))
     }
-    fn chain(&mut self, blocks: Range<usize>, parity: u32) -> Result<()> {
-        self.timed("chain", |e| e.chain(blocks, parity))
+    fn chain(&mut self, side: Side, parity: u32) -> Result<()> {
+        self.timed("chain", |e| e.chain(side, parity))
     }
     fn argmax(&mut self) -> Result<(Vec<u32>, Vec<[f32; 4]>)> {
         self.timed("argmax", |e| e.argmax())

@@ -192,8 +192,8 @@ impl Engine for CpuEngine {
         Ok(())
     }
 
-    fn chain(&mut self, blocks: Range<usize>, parity: u32) -> Result<()> {
-        let p = chain_params(&self.graph, &self.params, &self.blocks, blocks, parity);
+    fn chain(&mut self, side: crate::crf::Side, parity: u32) -> Result<()> {
+        let p = chain_params(&self.graph, &self.params, &self.blocks, self.blocks.side(side), parity);
         chain(&p, &self.blocks.blocks, &self.blocks.vars, &self.positions, &self.unary, &self.graph.incoming, &mut self.messages, &mut self.separators);
         Ok(())
     }

@@ -449,7 +449,8 @@ impl Engine for GpuEngine {
         Ok(())
     }
 
-    fn chain(&mut self, blocks: Range<usize>, parity: u32) -> Result<()> {
+    fn chain(&mut self, side: crate::crf::Side, parity: u32) -> Result<()> {
+        let blocks = self.blocks.side(side);
         let base = BpParams { scratch_stride: self.chain_stride as u32, ..super::cpu::chain_params(&self.graph, &self.params, &self.blocks, 0..0, parity) };
         let mut s = blocks.start;
         while s < blocks.end {
