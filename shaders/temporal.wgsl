@@ -1,7 +1,13 @@
 // Messages of the ternary temporal factors (CPU twin: src/bp/cpu/temporal.rs). One workgroup
 // per factor: load the three variables' hypotheses and variable-to-factor messages, compute
-// the 3M outputs (log-sum-exp over the other two variables, maximum first, exps summed in 8
-// lanes), normalise each message (with damping when set), write in place.
+// the 3M outputs, normalise each message (with damping when set), write in place.
+//
+// Every message is a sum over mid of a shared inner sum (prev p, mid j, next n):
+//   rho(j, p) = ln sum_n f(p, j, n) e^mu_next[n],  sigma(j, n) = ln sum_p f(p, j, n) e^mu_prev[p];
+//   to prev p: ln sum_j e^(rho(j, p) + mu_mid[j]);  to mid j: ln sum_p e^(rho(j, p) + mu_prev[p]);
+//   to next n: ln sum_j e^(sigma(j, n) + mu_mid[j]).
+// The CPU computes each rho and sigma once per factor; here each output's invocation computes
+// the M it needs, with the same operations in the same order, so the bits agree.
 
 @group(0) @binding(0) var<uniform> params: BpParams;
 @group(0) @binding(1) var<storage, read> factors: array<u32>;
@@ -9,65 +15,65 @@
 @group(0) @binding(3) var<storage, read> beliefs: array<f32>;
 @group(0) @binding(4) var<storage, read_write> messages: array<f32>;
 
-fn log_factor(ex: f32, ey: f32, ez: f32) -> f32 {
+// log f(prev p, mid j, next n) for the residual e = mid - (prev + next) / 2.
+fn log_factor(p: u32, j: u32, n: u32, m: u32) -> f32 {
+    let jj = m + j;
+    let nn = 2u * m + n;
+    let ex = px[jj] - (px[p] + px[nn]) * 0.5;
+    let ey = py[jj] - (py[p] + py[nn]) * 0.5;
+    let ez = pz[jj] - (pz[p] + pz[nn]) * 0.5;
     let r2 = ex * ex + ey * ey + ez * ez;
     if (params.power == 1u) { return -params.coef * sqrt(r2); }
     return -params.coef * r2;
 }
 
-// x(b, c) for target role r, state a: log f + mu_b + mu_c with e = mid - (prev + next) / 2.
-// Roles 0 and 1: c runs over `next` (role 2); role 2: c runs over `mid` (role 1). The point
-// fixed by (a, b) is hoisted out of the c loop, as in the CPU twin.
-fn row_x(r: u32, a: u32, b: u32, c: u32, m: u32, s: vec3<f32>, q: vec3<f32>, h: vec3<f32>, mub: f32) -> f32 {
-    if (r == 2u) {
-        let k = m + c;
-        return log_factor(px[k] - h.x, py[k] - h.y, pz[k] - h.z) + mub + mu[k];
-    }
-    let k = 2u * m + c;
-    return log_factor(s.x - (q.x + px[k]) * 0.5, s.y - (q.y + py[k]) * 0.5, s.z - (q.z + pz[k]) * 0.5) + mub + mu[k];
+// One term of an inner sum: along next (rho) with p fixed, or along prev (sigma) with n fixed.
+fn inner_term(along_next: bool, j: u32, fixed: u32, k: u32, m: u32) -> f32 {
+    if (along_next) { return log_factor(fixed, j, k, m) + mu[2u * m + k]; }
+    return log_factor(k, j, fixed, m) + mu[k];
 }
 
-fn entry(r: u32, a: u32, m: u32) -> f32 {
+// rho(j, fixed) or sigma(j, fixed): the maximum first, then the exps summed in 8 lanes.
+fn inner_sum(along_next: bool, j: u32, fixed: u32, m: u32) -> f32 {
     var mx = -3.0e38;
+    for (var k = 0u; k < m; k++) { mx = max(mx, inner_term(along_next, j, fixed, k, m)); }
     var a0 = 0.0; var a1 = 0.0; var a2 = 0.0; var a3 = 0.0;
     var a4 = 0.0; var a5 = 0.0; var a6 = 0.0; var a7 = 0.0;
-    for (var phase = 0u; phase < 2u; phase++) {
-        for (var b = 0u; b < m; b++) {
-            // s = mid, q = prev for roles 0, 1; h = (prev + next) / 2 for role 2.
-            var s = vec3<f32>(0.0);
-            var q = vec3<f32>(0.0);
-            var h = vec3<f32>(0.0);
-            var mub: f32;
-            if (r == 0u) {
-                s = vec3<f32>(px[m + b], py[m + b], pz[m + b]);
-                q = vec3<f32>(px[a], py[a], pz[a]);
-                mub = mu[m + b];
-            } else if (r == 1u) {
-                s = vec3<f32>(px[m + a], py[m + a], pz[m + a]);
-                q = vec3<f32>(px[b], py[b], pz[b]);
-                mub = mu[b];
-            } else {
-                let n = 2u * m + a;
-                h = vec3<f32>((px[b] + px[n]) * 0.5, (py[b] + py[n]) * 0.5, (pz[b] + pz[n]) * 0.5);
-                mub = mu[b];
-            }
-            if (phase == 0u) {
-                for (var c = 0u; c < m; c++) {
-                    mx = max(mx, row_x(r, a, b, c, m, s, q, h, mub));
-                }
-            } else {
-                for (var c = 0u; c < m; c += 8u) {
-                    a0 += fast_exp(row_x(r, a, b, c, m, s, q, h, mub) - mx);
-                    a1 += fast_exp(row_x(r, a, b, c + 1u, m, s, q, h, mub) - mx);
-                    a2 += fast_exp(row_x(r, a, b, c + 2u, m, s, q, h, mub) - mx);
-                    a3 += fast_exp(row_x(r, a, b, c + 3u, m, s, q, h, mub) - mx);
-                    a4 += fast_exp(row_x(r, a, b, c + 4u, m, s, q, h, mub) - mx);
-                    a5 += fast_exp(row_x(r, a, b, c + 5u, m, s, q, h, mub) - mx);
-                    a6 += fast_exp(row_x(r, a, b, c + 6u, m, s, q, h, mub) - mx);
-                    a7 += fast_exp(row_x(r, a, b, c + 7u, m, s, q, h, mub) - mx);
-                }
-            }
-        }
+    for (var k = 0u; k < m; k += 8u) {
+        a0 += fast_exp(inner_term(along_next, j, fixed, k, m) - mx);
+        a1 += fast_exp(inner_term(along_next, j, fixed, k + 1u, m) - mx);
+        a2 += fast_exp(inner_term(along_next, j, fixed, k + 2u, m) - mx);
+        a3 += fast_exp(inner_term(along_next, j, fixed, k + 3u, m) - mx);
+        a4 += fast_exp(inner_term(along_next, j, fixed, k + 4u, m) - mx);
+        a5 += fast_exp(inner_term(along_next, j, fixed, k + 5u, m) - mx);
+        a6 += fast_exp(inner_term(along_next, j, fixed, k + 6u, m) - mx);
+        a7 += fast_exp(inner_term(along_next, j, fixed, k + 7u, m) - mx);
+    }
+    return mx + fast_ln(lanes(a0, a1, a2, a3, a4, a5, a6, a7));
+}
+
+// Output (role r, state a): ln sum_i e^(inner_i + mu[base + i]), i over mid (roles 0, 2) or
+// prev (role 1), in the CPU's order: the maximum, then 8 lanes.
+fn entry(r: u32, a: u32, m: u32) -> f32 {
+    var inner: array<f32, MAX_M>;
+    for (var i = 0u; i < m; i++) {
+        if (r == 0u) { inner[i] = inner_sum(true, i, a, m) + mu[m + i]; }
+        else if (r == 1u) { inner[i] = inner_sum(true, a, i, m) + mu[i]; }
+        else { inner[i] = inner_sum(false, i, a, m) + mu[m + i]; }
+    }
+    var mx = -3.0e38;
+    for (var i = 0u; i < m; i++) { mx = max(mx, inner[i]); }
+    var a0 = 0.0; var a1 = 0.0; var a2 = 0.0; var a3 = 0.0;
+    var a4 = 0.0; var a5 = 0.0; var a6 = 0.0; var a7 = 0.0;
+    for (var i = 0u; i < m; i += 8u) {
+        a0 += fast_exp(inner[i] - mx);
+        a1 += fast_exp(inner[i + 1u] - mx);
+        a2 += fast_exp(inner[i + 2u] - mx);
+        a3 += fast_exp(inner[i + 3u] - mx);
+        a4 += fast_exp(inner[i + 4u] - mx);
+        a5 += fast_exp(inner[i + 5u] - mx);
+        a6 += fast_exp(inner[i + 6u] - mx);
+        a7 += fast_exp(inner[i + 7u] - mx);
     }
     return mx + fast_ln(lanes(a0, a1, a2, a3, a4, a5, a6, a7));
 }

@@ -7,9 +7,12 @@
 //! solve the temporal chains in blocks (`bp/cpu/chain.rs`): a forward and a backward pass, 2
 //! M^3 per factor and iteration; collision factors (2 messages of M^2) run twice an iteration,
 //! once after each side of the body (once without temporal factors). The flooding schedule
-//! sends each temporal factor's 3 messages, 3 M^3, and runs collision once. So, per BP run,
-//!   evaluations = iterations * (passes * M^3 * temporal factors + collision runs * 2 * M^2 * collision factors)
-//! (the chains' marginals and separators add M^2 per variable: under 1/M of the total).
+//! computes each temporal factor's 3 messages from two shared inner sums (`bp/cpu/temporal.rs`):
+//! 2 M^3 evaluations too, but with one log factor per pair of them; it runs collision once.
+//! So, per BP run,
+//!   evaluations = iterations * (2 * M^3 * temporal factors + collision runs * 2 * M^2 * collision factors)
+//! (the chains' marginals and separators, and the flooding messages' sums over the inner sums,
+//! add M^2 per variable: under 1/M of the total).
 
 use crate::associate::PersonFrame;
 use crate::bp::Engine;
@@ -23,17 +26,17 @@ use serde::Serialize;
 use std::time::Instant;
 
 /// Arithmetic operations (add, sub, mul, compare/select, sqrt) in one evaluation as the kernels
-/// write it: residual 9, squared norm 5, log factor 1, two adds, shift 1, exp 19, accumulate 1.
-pub const OPS_PER_EVALUATION: f64 = 38.0;
+/// write it: residual 9, squared norm 5, log factor 1, two adds, shift 1, exp 19, accumulate 1
+/// (38); the flooding schedule's evaluations share a log factor by two and add one term each
+/// (15 / 2 + 1 + 1 + 19 + 1 = 29.5).
+pub fn ops_per_evaluation(schedule: Schedule) -> f64 {
+    if schedule == Schedule::Flooding { 29.5 } else { 38.0 }
+}
 
 pub fn evaluations(graph: &Graph, params: &CrfParams) -> f64 {
     let m = graph.m as f64;
-    let (passes, collision_runs) = match params.schedule {
-        Schedule::Flooding => (3.0, 1.0),
-        _ if graph.temporal.is_empty() => (2.0, 1.0),
-        _ => (2.0, 2.0),
-    };
-    params.iterations as f64 * (passes * m * m * m * graph.temporal.len() as f64 + collision_runs * 2.0 * m * m * graph.collision.len() as f64)
+    let collision_runs = if params.schedule == Schedule::Flooding || graph.temporal.is_empty() { 1.0 } else { 2.0 };
+    params.iterations as f64 * (2.0 * m * m * m * graph.temporal.len() as f64 + collision_runs * 2.0 * m * m * graph.collision.len() as f64)
 }
 
 /// The machine: CPU model and cores.

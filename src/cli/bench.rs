@@ -112,7 +112,7 @@ pub fn bench(a: BenchArgs) -> Result<()> {
         rows.push((e.backend(), stages, total, bp, kernels));
     }
     let floor = posefuse::bench::measure_floor();
-    let ops = evals * posefuse::bench::OPS_PER_EVALUATION;
+    let ops = evals * posefuse::bench::ops_per_evaluation(cfg.crf.schedule);
     let cpu_bp = rows.first().map(|r| r.3);
     report.insert("frames".into(), scene.frames().into());
     report.insert("evaluations".into(), evals.into());
@@ -140,7 +140,7 @@ pub fn bench(a: BenchArgs) -> Result<()> {
     if rows.len() == 2 {
         println!("  CPU/GPU time ratio: BP {:.2}, total {:.2}", rows[0].3 / rows[1].3, rows[0].2 / rows[1].2);
     }
-    println!("  BP work: {evals:.3e} evaluations x {} ops = {ops:.3e} ops; measured floor {floor:.3e} ops/s", posefuse::bench::OPS_PER_EVALUATION);
+    println!("  BP work: {evals:.3e} evaluations x {} ops = {ops:.3e} ops; measured floor {floor:.3e} ops/s", posefuse::bench::ops_per_evaluation(cfg.crf.schedule));
     if let Some(bp) = cpu_bp {
         println!("  CPU BP takes {:.2}x the floor's time ({:.3} s vs {:.3} s)", bp / (ops / floor), bp, ops / floor);
     }

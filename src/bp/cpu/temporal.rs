@@ -2,13 +2,14 @@
 //!
 //! One "workgroup" per factor: load the three variables' hypotheses and variable-to-factor
 //! messages (belief minus this factor's last message), compute the 3M outputs, normalise each
-//! message, write. Output (role r, state a) is log-sum-exp over the other two variables' states
-//! (b outer, c inner) of log f + mu_b + mu_c, with the maximum found first and the exps summed
-//! in 8 lanes (lane = c mod 8), exactly as each shader invocation does it.
+//! message, write. Each output is a log-sum-exp over mid (or prev) of an inner sum over the
+//! third variable (`Inner`), so log f is evaluated once per term and exp twice, not three
+//! times each. Every log-sum-exp takes the maximum first and sums the exps in 8 lanes
+//! (lane = index mod 8), exactly as each shader invocation does it.
 
 use super::{MAX_M, lanes, write_message};
 use crate::bp::types::BpParams;
-use crate::fastmath::{EXP_MIN_ARG, exp, ln};
+use crate::fastmath::{exp, ln};
 use rayon::prelude::*;
 
 /// Maximum in index order (the shaders' order; max is exact in any order anyway).
@@ -24,94 +25,59 @@ struct Loaded {
     mu: [[f32; MAX_M]; 3],
 }
 
-/// One row b of the (b, c) table for a fixed target state: x[c] = log f + mu_b + mu_c, where
-/// the residual is e = mid - (prev + next) / 2 and the c-indexed point `v` is `next` (with
-/// `mid` = s, `prev` = q) or, when `V_IS_MID`, `mid` (with (prev + next) / 2 = h given).
-/// A plain map over c, so that it vectorises; the arithmetic is the shader's.
+/// log f along one row: out[k] = log f for the residual e = mid - (prev + next) / 2, with `s`
+/// the mid point, `fixed` one of prev/next and `along` the other's points. prev + next is
+/// commutative in f32, so a triple gets the same bits along either.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn row<const V_IS_MID: bool, const P1: bool>(x: &mut [f32], v: [&[f32]; 3], muc: &[f32], s: [f32; 3], q: [f32; 3], h: [f32; 3], mub: f32, coef: f32) {
-    let n = x.len();
-    let (vx, vy, vz, muc) = (&v[0][..n], &v[1][..n], &v[2][..n], &muc[..n]);
+fn log_factor_row<const P1: bool>(out: &mut [f32], along: [&[f32]; 3], s: [f32; 3], fixed: [f32; 3], coef: f32) {
+    let n = out.len();
+    let (vx, vy, vz) = (&along[0][..n], &along[1][..n], &along[2][..n]);
     for c in 0..n {
-        let (ex, ey, ez) = if V_IS_MID {
-            (vx[c] - h[0], vy[c] - h[1], vz[c] - h[2])
-        } else {
-            (s[0] - (q[0] + vx[c]) * 0.5, s[1] - (q[1] + vy[c]) * 0.5, s[2] - (q[2] + vz[c]) * 0.5)
-        };
+        let (ex, ey, ez) = (s[0] - (fixed[0] + vx[c]) * 0.5, s[1] - (fixed[1] + vy[c]) * 0.5, s[2] - (fixed[2] + vz[c]) * 0.5);
         let r2 = ex * ex + ey * ey + ez * ez;
-        let lf = if P1 { -coef * r2.sqrt() } else { -coef * r2 };
-        x[c] = lf + mub + muc[c];
+        out[c] = if P1 { -coef * r2.sqrt() } else { -coef * r2 };
     }
 }
 
-/// Log-sum-exp of a table whose length is a multiple of 8: the maximum, then the exps summed
-/// in 8 lanes (lane = index mod 8) combined by `lanes`, as each shader invocation does it.
+/// Log-sum-exp of x[k] + mu[k] (x overwritten), length a multiple of 8: the maximum, then
+/// the exps summed in 8 lanes (lane = k mod 8) combined by `lanes`, as the shader does it.
+/// Returned as (maximum, sum): the result is maximum + ln(sum).
+/// Each pass is a plain loop over a slice: the shape that vectorises.
 #[inline(always)]
-pub(super) fn lse_lanes(x: &mut [f32]) -> f32 {
+fn lse_parts(x: &mut [f32], mu: &[f32]) -> (f32, f32) {
+    let mu = &mu[..x.len()];
+    for (v, u) in x.iter_mut().zip(mu) {
+        *v += u;
+    }
     let mut m8 = [f32::NEG_INFINITY; 8];
-    for ch in x.chunks_exact(8) {
+    for x8 in x.chunks_exact(8) {
         for k in 0..8 {
-            m8[k] = if ch[k] > m8[k] { ch[k] } else { m8[k] };
+            m8[k] = if x8[k] > m8[k] { x8[k] } else { m8[k] };
         }
     }
-    let mx = m8.iter().fold(f32::NEG_INFINITY, |a, &b| if b > a { b } else { a });
-    // A group of 8 whose exps are all exactly 0 (arguments below EXP_MIN_ARG) adds nothing:
-    // compacting it away changes no bit of the lane sums, and about a third of the groups are
-    // such on synthetic scenes (hypotheses far from the constant-velocity prediction).
-    let mut live = 0;
-    for ci in 0..x.len() / 8 {
-        let ch = &x[ci * 8..ci * 8 + 8];
-        let cmax = ch.iter().fold(f32::NEG_INFINITY, |a, &b| if b > a { b } else { a });
-        if cmax - mx >= EXP_MIN_ARG {
-            x.copy_within(ci * 8..ci * 8 + 8, live * 8);
-            live += 1;
-        }
-    }
-    let x = &mut x[..live * 8];
+    let mx = max_of(&m8);
     for v in x.iter_mut() {
         *v = exp(*v - mx);
     }
     let mut acc = [0.0f32; 8];
-    for ch in x.chunks_exact(8) {
+    for x8 in x.chunks_exact(8) {
         for k in 0..8 {
-            acc[k] += ch[k];
+            acc[k] += x8[k];
         }
     }
-    mx + ln(lanes(acc))
+    (mx, lanes(acc))
 }
 
-/// The unnormalised message entry for target `ROLE`, state `a`: b runs over the lower-index
-/// other role, c over the higher one. `tmp` holds M*M scratch.
+/// out[i] = max[i] + ln(sum[i]) as one vector loop (a log per row would run one lane wide).
 #[inline(always)]
-fn entry<const ROLE: usize, const P1: bool>(l: &Loaded, a: usize, m: usize, coef: f32, tmp: &mut [f32]) -> f32 {
-    let (ob, oc) = match ROLE {
-        0 => (1, 2),
-        1 => (0, 2),
-        _ => (0, 1),
-    };
-    let v = [&l.x[oc][..], &l.y[oc][..], &l.z[oc][..]];
-    let pt = |r: usize, k: usize| [l.x[r][k], l.y[r][k], l.z[r][k]];
-    for (b, xrow) in tmp[..m * m].chunks_exact_mut(m).enumerate() {
-        let mub = l.mu[ob][b];
-        match ROLE {
-            // e = M_b - (P_a + N_c) / 2
-            0 => row::<false, P1>(xrow, v, &l.mu[oc], pt(1, b), pt(0, a), [0.0; 3], mub, coef),
-            // e = M_a - (P_b + N_c) / 2
-            1 => row::<false, P1>(xrow, v, &l.mu[oc], pt(1, a), pt(0, b), [0.0; 3], mub, coef),
-            // e = M_c - (P_b + N_a) / 2
-            _ => {
-                let (p, n) = (pt(0, b), pt(2, a));
-                let h = [(p[0] + n[0]) * 0.5, (p[1] + n[1]) * 0.5, (p[2] + n[2]) * 0.5];
-                row::<true, P1>(xrow, v, &l.mu[oc], [0.0; 3], [0.0; 3], h, mub, coef)
-            }
-        }
+fn finish_lse(out: &mut [f32], max: &[f32], sum: &[f32]) {
+    for ((o, &mx), &s) in out.iter_mut().zip(max).zip(sum) {
+        *o = mx + ln(s);
     }
-    lse_lanes(&mut tmp[..m * m])
 }
 
 #[inline(always)]
-fn factor(params: &BpParams, vars: [u32; 3], positions: &[[f32; 4]], beliefs: &[f32], out: &mut [f32]) {
+fn factor(params: &BpParams, vars: [u32; 3], positions: &[[f32; 4]], beliefs: &[f32], out: &mut [f32], inner: &mut Inner) {
     let m = params.m as usize;
     let mut l = Loaded { x: [[0.0; MAX_M]; 3], y: [[0.0; MAX_M]; 3], z: [[0.0; MAX_M]; 3], mu: [[0.0; MAX_M]; 3] };
     // Coordinates relative to the middle variable's first hypothesis: the residual is a small
@@ -134,38 +100,102 @@ fn factor(params: &BpParams, vars: [u32; 3], positions: &[[f32; 4]], beliefs: &[
             l.mu[r][k] -= top;
         }
     }
-    let mut tmp = vec![0.0f32; m * m];
+    inner.fill(&l, m, params.power, params.coef);
     let mut raw = [[0.0f32; MAX_M]; 3];
-    let coef = params.coef;
+    let (mut mx, mut sum) = ([[0.0f32; MAX_M]; 3], [[0.0f32; MAX_M]; 3]);
+    let mut x = [0.0f32; MAX_M];
+    let x = &mut x[..m];
+    let (mu_prev, mu_mid) = (&l.mu[0][..m], &l.mu[1][..m]);
     for a in 0..m {
-        if params.power == 1 {
-            raw[0][a] = entry::<0, true>(&l, a, m, coef, &mut tmp);
-            raw[1][a] = entry::<1, true>(&l, a, m, coef, &mut tmp);
-            raw[2][a] = entry::<2, true>(&l, a, m, coef, &mut tmp);
-        } else {
-            raw[0][a] = entry::<0, false>(&l, a, m, coef, &mut tmp);
-            raw[1][a] = entry::<1, false>(&l, a, m, coef, &mut tmp);
-            raw[2][a] = entry::<2, false>(&l, a, m, coef, &mut tmp);
-        }
+        // Role 0 (prev = a): over mid j of rho[j][a] + mu_mid[j]; role 1 (mid = a): over prev p
+        // of rho[a][p] + mu_prev[p]; role 2 (next = a): over mid j of sigma[j][a] + mu_mid[j].
+        x.iter_mut().enumerate().for_each(|(j, v)| *v = inner.rho[j * m + a]);
+        (mx[0][a], sum[0][a]) = lse_parts(x, mu_mid);
+        x.copy_from_slice(&inner.rho[a * m..][..m]);
+        (mx[1][a], sum[1][a]) = lse_parts(x, mu_prev);
+        x.iter_mut().enumerate().for_each(|(j, v)| *v = inner.sigma[j * m + a]);
+        (mx[2][a], sum[2][a]) = lse_parts(x, mu_mid);
+    }
+    for r in 0..3 {
+        finish_lse(&mut raw[r][..m], &mx[r][..m], &sum[r][..m]);
     }
     for r in 0..3 {
         write_message(&raw[r][..m], &mut out[r * m..(r + 1) * m], params.damping);
     }
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn factor_avx2(params: &BpParams, vars: [u32; 3], positions: &[[f32; 4]], beliefs: &[f32], out: &mut [f32]) {
-    factor(params, vars, positions, beliefs, out)
+/// A factor's inner sums (prev p, mid j, next n), which its three messages share:
+/// rho[j][p] = ln sum_n f(p, j, n) e^mu_next[n] and sigma[j][n] = ln sum_p f(p, j, n) e^mu_prev[p].
+/// The messages to prev and mid are sums of rho over mid and prev, the message to next a sum
+/// of sigma over mid: per factor M^3 log f and 2 M^3 exps, instead of 3 M^3 of each.
+#[derive(Default)]
+struct Inner {
+    rho: Vec<f32>,
+    sigma: Vec<f32>,
+    /// log f(p, j, n) of one mid state j, [p][n].
+    slab: Vec<f32>,
 }
 
-fn factor_best(params: &BpParams, vars: [u32; 3], positions: &[[f32; 4]], beliefs: &[f32], out: &mut [f32]) {
+impl Inner {
+    #[inline(always)]
+    fn fill(&mut self, l: &Loaded, m: usize, power: u32, coef: f32) {
+        self.rho.resize(m * m, 0.0);
+        self.sigma.resize(m * m, 0.0);
+        self.slab.resize(m * m, 0.0);
+        let next = [&l.x[2][..m], &l.y[2][..m], &l.z[2][..m]];
+        let pt = |r: usize, k: usize| [l.x[r][k], l.y[r][k], l.z[r][k]];
+        let (mu_prev, mu_next) = (&l.mu[0][..m], &l.mu[2][..m]);
+        let mut x = [0.0f32; MAX_M];
+        let x = &mut x[..m];
+        let (mut mx, mut sum) = ([0.0f32; MAX_M], [0.0f32; MAX_M]);
+        for j in 0..m {
+            for (p, row) in self.slab.chunks_exact_mut(m).enumerate() {
+                if power == 1 {
+                    log_factor_row::<true>(row, next, pt(1, j), pt(0, p), coef);
+                } else {
+                    log_factor_row::<false>(row, next, pt(1, j), pt(0, p), coef);
+                }
+                x.copy_from_slice(row);
+                (mx[p], sum[p]) = lse_parts(x, mu_next);
+            }
+            finish_lse(&mut self.rho[j * m..][..m], &mx[..m], &sum[..m]);
+            // sigma[j][n]: the slab's columns, vectorised over n. Each column's lanes are
+            // p mod 8, its terms in p order: the order of `lse_parts` along p.
+            let col_max = &mut mx[..m];
+            col_max.fill(f32::NEG_INFINITY);
+            for (row, &mp) in self.slab.chunks_exact(m).zip(mu_prev) {
+                for (c, &v) in col_max.iter_mut().zip(row) {
+                    let t = v + mp;
+                    *c = if t > *c { t } else { *c };
+                }
+            }
+            let mut acc = [[0.0f32; MAX_M]; 8];
+            for (p, (row, &mp)) in self.slab.chunks_exact(m).zip(mu_prev).enumerate() {
+                for ((a, &v), &c) in acc[p % 8][..m].iter_mut().zip(row).zip(col_max.iter()) {
+                    *a += exp((v + mp) - c);
+                }
+            }
+            for (n, s) in sum[..m].iter_mut().enumerate() {
+                *s = lanes(std::array::from_fn(|k| acc[k][n]));
+            }
+            finish_lse(&mut self.sigma[j * m..][..m], col_max, &sum[..m]);
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn factor_avx2(params: &BpParams, vars: [u32; 3], positions: &[[f32; 4]], beliefs: &[f32], out: &mut [f32], inner: &mut Inner) {
+    factor(params, vars, positions, beliefs, out, inner)
+}
+
+fn factor_best(params: &BpParams, vars: [u32; 3], positions: &[[f32; 4]], beliefs: &[f32], out: &mut [f32], inner: &mut Inner) {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU supports AVX2 (checked above); the code is the same, only wider.
-        return unsafe { factor_avx2(params, vars, positions, beliefs, out) };
+        return unsafe { factor_avx2(params, vars, positions, beliefs, out, inner) };
     }
-    factor(params, vars, positions, beliefs, out)
+    factor(params, vars, positions, beliefs, out, inner)
 }
 
 /// Bindings in `@binding` order: params, factors, positions, beliefs, messages.
@@ -174,5 +204,6 @@ pub fn temporal(params: &BpParams, factors: &[[u32; 3]], positions: &[[f32; 4]],
     let (start, count) = (params.start as usize, params.count as usize);
     let base = params.slot_base as usize;
     let slots = &mut messages[(base + 3 * start) * m..(base + 3 * (start + count)) * m];
-    slots.par_chunks_mut(3 * m).enumerate().for_each(|(i, out)| factor_best(params, factors[start + i], positions, beliefs, out));
+    // The inner sums' buffers (3 M^2 floats) per rayon job, reused across its factors.
+    slots.par_chunks_mut(3 * m).enumerate().for_each_init(Inner::default, |t, (i, out)| factor_best(params, factors[start + i], positions, beliefs, out, t));
 }
