@@ -37,6 +37,19 @@ fn fast_exp(x: f32) -> f32 {
     return select(0.0, p * scale, x >= EXP_MIN_ARG);
 }
 
+// fast_exp with its multiply-adds fused (CPU twin: fastmath::exp_fused), for temporal.wgsl.
+fn fast_exp_fused(x: f32) -> f32 {
+    let xc = min(max(x, EXP_MIN_ARG), 88.0);
+    let n = floor(fma(xc, bitcast<f32>(0x3fb8aa3bu), 0.5));
+    let r = fma(-n, bitcast<f32>(0x35bfbe8eu), fma(-n, bitcast<f32>(0x3f317200u), xc));
+    let r2 = r * r;
+    let p = fma(r2, fma(r2, fma(bitcast<f32>(0x3c07f2deu), r, bitcast<f32>(0x3d2baf77u)),
+        fma(bitcast<f32>(0x3e2aad0cu), r, bitcast<f32>(0x3efffe8du))),
+        fma(bitcast<f32>(0x3f7ffffbu), r, bitcast<f32>(0x3f800001u)));
+    let scale = bitcast<f32>(u32(i32(n) + 127) << 23u);
+    return select(0.0, p * scale, x >= EXP_MIN_ARG);
+}
+
 fn fast_ln(x: f32) -> f32 {
     let xc = max(x, bitcast<f32>(0x00800000u));
     let bits = bitcast<u32>(xc);

@@ -19,10 +19,11 @@
 fn log_factor(p: u32, j: u32, n: u32, m: u32) -> f32 {
     let jj = m + j;
     let nn = 2u * m + n;
-    let ex = px[jj] - (px[p] + px[nn]) * 0.5;
-    let ey = py[jj] - (py[p] + py[nn]) * 0.5;
-    let ez = pz[jj] - (pz[p] + pz[nn]) * 0.5;
-    let r2 = ex * ex + ey * ey + ez * ez;
+    // Fused as in the CPU twin ((prev + next) * 0.5 is exact, so ex is s - (prev + next) * 0.5).
+    let ex = fma(-(px[p] + px[nn]), 0.5, px[jj]);
+    let ey = fma(-(py[p] + py[nn]), 0.5, py[jj]);
+    let ez = fma(-(pz[p] + pz[nn]), 0.5, pz[jj]);
+    let r2 = fma(ez, ez, fma(ey, ey, ex * ex));
     if (params.power == 1u) { return -params.coef * sqrt(r2); }
     return -params.coef * r2;
 }
@@ -40,14 +41,14 @@ fn inner_sum(along_next: bool, j: u32, fixed: u32, m: u32) -> f32 {
     var a0 = 0.0; var a1 = 0.0; var a2 = 0.0; var a3 = 0.0;
     var a4 = 0.0; var a5 = 0.0; var a6 = 0.0; var a7 = 0.0;
     for (var k = 0u; k < m; k += 8u) {
-        a0 += fast_exp(inner_term(along_next, j, fixed, k, m) - mx);
-        a1 += fast_exp(inner_term(along_next, j, fixed, k + 1u, m) - mx);
-        a2 += fast_exp(inner_term(along_next, j, fixed, k + 2u, m) - mx);
-        a3 += fast_exp(inner_term(along_next, j, fixed, k + 3u, m) - mx);
-        a4 += fast_exp(inner_term(along_next, j, fixed, k + 4u, m) - mx);
-        a5 += fast_exp(inner_term(along_next, j, fixed, k + 5u, m) - mx);
-        a6 += fast_exp(inner_term(along_next, j, fixed, k + 6u, m) - mx);
-        a7 += fast_exp(inner_term(along_next, j, fixed, k + 7u, m) - mx);
+        a0 += fast_exp_fused(inner_term(along_next, j, fixed, k, m) - mx);
+        a1 += fast_exp_fused(inner_term(along_next, j, fixed, k + 1u, m) - mx);
+        a2 += fast_exp_fused(inner_term(along_next, j, fixed, k + 2u, m) - mx);
+        a3 += fast_exp_fused(inner_term(along_next, j, fixed, k + 3u, m) - mx);
+        a4 += fast_exp_fused(inner_term(along_next, j, fixed, k + 4u, m) - mx);
+        a5 += fast_exp_fused(inner_term(along_next, j, fixed, k + 5u, m) - mx);
+        a6 += fast_exp_fused(inner_term(along_next, j, fixed, k + 6u, m) - mx);
+        a7 += fast_exp_fused(inner_term(along_next, j, fixed, k + 7u, m) - mx);
     }
     return mx + fast_ln(lanes(a0, a1, a2, a3, a4, a5, a6, a7));
 }
@@ -66,14 +67,14 @@ fn entry(r: u32, a: u32, m: u32) -> f32 {
     var a0 = 0.0; var a1 = 0.0; var a2 = 0.0; var a3 = 0.0;
     var a4 = 0.0; var a5 = 0.0; var a6 = 0.0; var a7 = 0.0;
     for (var i = 0u; i < m; i += 8u) {
-        a0 += fast_exp(inner[i] - mx);
-        a1 += fast_exp(inner[i + 1u] - mx);
-        a2 += fast_exp(inner[i + 2u] - mx);
-        a3 += fast_exp(inner[i + 3u] - mx);
-        a4 += fast_exp(inner[i + 4u] - mx);
-        a5 += fast_exp(inner[i + 5u] - mx);
-        a6 += fast_exp(inner[i + 6u] - mx);
-        a7 += fast_exp(inner[i + 7u] - mx);
+        a0 += fast_exp_fused(inner[i] - mx);
+        a1 += fast_exp_fused(inner[i + 1u] - mx);
+        a2 += fast_exp_fused(inner[i + 2u] - mx);
+        a3 += fast_exp_fused(inner[i + 3u] - mx);
+        a4 += fast_exp_fused(inner[i + 4u] - mx);
+        a5 += fast_exp_fused(inner[i + 5u] - mx);
+        a6 += fast_exp_fused(inner[i + 6u] - mx);
+        a7 += fast_exp_fused(inner[i + 7u] - mx);
     }
     return mx + fast_ln(lanes(a0, a1, a2, a3, a4, a5, a6, a7));
 }

@@ -43,6 +43,24 @@ pub fn exp(x: f32) -> f32 {
     if x >= EXP_MIN_ARG { p * scale } else { 0.0 }
 }
 
+/// `exp` with its multiply-adds fused (`mul_add`), operation for operation `fast_exp_fused` in
+/// `shaders/common.wgsl`: 8 fused operations in place of 16 (about a third of the flooding
+/// kernel's time). Fused multiply-adds round once, so the engines agree wherever both have
+/// them; call it only where the caller enables the `fma` target feature (without it `mul_add`
+/// becomes a library call, correct but slow).
+#[inline(always)]
+pub fn exp_fused(x: f32) -> f32 {
+    let xc = x.max(EXP_MIN_ARG).min(88.0);
+    let n = xc.mul_add(LOG2E, 0.5).floor();
+    let r = (-n).mul_add(LN2_LO, (-n).mul_add(LN2_HI, xc));
+    let r2 = r * r;
+    let p = r2.mul_add(r2.mul_add(E5.mul_add(r, E4), E3.mul_add(r, E2)), E1.mul_add(r, E0));
+    // SAFETY: as in `exp`.
+    let ni: i32 = unsafe { n.to_int_unchecked() };
+    let scale = f32::from_bits(((ni + 127) as u32) << 23);
+    if x >= EXP_MIN_ARG { p * scale } else { 0.0 }
+}
+
 /// Natural log for positive normal x; values at or below the smallest normal f32 give
 /// ln(f32::MIN_POSITIVE) (about -87.34), the same as the GPU.
 #[inline(always)]

@@ -9,7 +9,7 @@
 
 use super::{MAX_M, lanes, write_message};
 use crate::bp::types::BpParams;
-use crate::fastmath::{exp, ln};
+use crate::fastmath::{exp_fused as exp, ln};
 use rayon::prelude::*;
 
 /// Maximum in index order (the shaders' order; max is exact in any order anyway).
@@ -33,8 +33,9 @@ fn log_factor_row<const P1: bool>(out: &mut [f32], along: [&[f32]; 3], s: [f32; 
     let n = out.len();
     let (vx, vy, vz) = (&along[0][..n], &along[1][..n], &along[2][..n]);
     for c in 0..n {
-        let (ex, ey, ez) = (s[0] - (fixed[0] + vx[c]) * 0.5, s[1] - (fixed[1] + vy[c]) * 0.5, s[2] - (fixed[2] + vz[c]) * 0.5);
-        let r2 = ex * ex + ey * ey + ez * ez;
+        // (prev + next) * 0.5 is exact, so the fused form equals s - (prev + next) * 0.5.
+        let (ex, ey, ez) = ((-(fixed[0] + vx[c])).mul_add(0.5, s[0]), (-(fixed[1] + vy[c])).mul_add(0.5, s[1]), (-(fixed[2] + vz[c])).mul_add(0.5, s[2]));
+        let r2 = ez.mul_add(ez, ey.mul_add(ey, ex * ex));
         out[c] = if P1 { -coef * r2.sqrt() } else { -coef * r2 };
     }
 }
@@ -184,14 +185,14 @@ impl Inner {
 }
 
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,fma")]
 fn factor_avx2(params: &BpParams, vars: [u32; 3], positions: &[[f32; 4]], beliefs: &[f32], out: &mut [f32], inner: &mut Inner) {
     factor(params, vars, positions, beliefs, out, inner)
 }
 
 fn factor_best(params: &BpParams, vars: [u32; 3], positions: &[[f32; 4]], beliefs: &[f32], out: &mut [f32], inner: &mut Inner) {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
+    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
         // SAFETY: the CPU supports AVX2 (checked above); the code is the same, only wider.
         return unsafe { factor_avx2(params, vars, positions, beliefs, out, inner) };
     }
