@@ -66,10 +66,11 @@ fn load_factor(first: u32, i: u32, m: u32, lid: u32) {
 }
 
 fn log_factor(a: u32, b: u32, c: u32, m: u32) -> f32 {
-    let ex = px[m + b] - (px[a] + px[2u * m + c]) * 0.5;
-    let ey = py[m + b] - (py[a] + py[2u * m + c]) * 0.5;
-    let ez = pz[m + b] - (pz[a] + pz[2u * m + c]) * 0.5;
-    let r2 = ex * ex + ey * ey + ez * ez;
+    // Fused as in the CPU twin ((prev + next) * 0.5 is exact, so ex is s - (prev + next) * 0.5).
+    let ex = fma(-(px[a] + px[2u * m + c]), 0.5, px[m + b]);
+    let ey = fma(-(py[a] + py[2u * m + c]), 0.5, py[m + b]);
+    let ez = fma(-(pz[a] + pz[2u * m + c]), 0.5, pz[m + b]);
+    let r2 = fma(ez, ez, fma(ey, ey, ex * ex));
     if (params.power == 1u) { return -params.coef * sqrt(r2); }
     return -params.coef * r2;
 }
@@ -83,7 +84,7 @@ fn forward_lse(cur: u32, b: u32, c: u32, m: u32) -> f32 {
     var mx = -3.0e38;
     for (var a = 0u; a < m; a++) { mx = max(mx, forward_term(cur, a, b, c, m)); }
     var acc = 0.0;
-    for (var a = 0u; a < m; a++) { acc += fast_exp(forward_term(cur, a, b, c, m) - mx); }
+    for (var a = 0u; a < m; a++) { acc += fast_exp_fused(forward_term(cur, a, b, c, m) - mx); }
     return mx + fast_ln(acc);
 }
 
@@ -96,7 +97,7 @@ fn backward_lse(nxt: u32, phn: u32, a: u32, b: u32, m: u32) -> f32 {
     var mx = -3.0e38;
     for (var c = 0u; c < m; c++) { mx = max(mx, backward_term(nxt, phn, a, b, c, m)); }
     var acc = 0.0;
-    for (var c = 0u; c < m; c++) { acc += fast_exp(backward_term(nxt, phn, a, b, c, m) - mx); }
+    for (var c = 0u; c < m; c++) { acc += fast_exp_fused(backward_term(nxt, phn, a, b, c, m) - mx); }
     return mx + fast_ln(acc);
 }
 
@@ -111,7 +112,7 @@ fn marginal_lse(al: u32, be: u32, s: u32, later: bool, m: u32) -> f32 {
     var mx = -3.0e38;
     for (var o = 0u; o < m; o++) { mx = max(mx, marginal_term(al, be, s, o, later, m)); }
     var acc = 0.0;
-    for (var o = 0u; o < m; o++) { acc += fast_exp(marginal_term(al, be, s, o, later, m) - mx); }
+    for (var o = 0u; o < m; o++) { acc += fast_exp_fused(marginal_term(al, be, s, o, later, m) - mx); }
     return mx + fast_ln(acc);
 }
 

@@ -24,7 +24,7 @@
 use super::{MAX_M, write_message};
 use crate::bp::types::BpParams;
 use crate::crf::{NO_BLOCK, NO_SLOT};
-use crate::fastmath::{exp, ln};
+use crate::fastmath::{exp_fused as exp, ln};
 use rayon::prelude::*;
 
 /// Log-sum-exps of 8 outputs at once: `x[k][l]` is term k of output l (overwritten). Each
@@ -89,13 +89,14 @@ impl Points {
 }
 
 /// log f for prev point q, mid point s, next point n: -coef * r^power,
-/// r = |s - (q + n) / 2|, with the shader's order of operations.
+/// r = |s - (q + n) / 2|, with the shader's operations (fused where it fuses).
 #[inline(always)]
 fn log_factor<const P1: bool>(q: [f32; 3], s: [f32; 3], n: [f32; 3], coef: f32) -> f32 {
-    let ex = s[0] - (q[0] + n[0]) * 0.5;
-    let ey = s[1] - (q[1] + n[1]) * 0.5;
-    let ez = s[2] - (q[2] + n[2]) * 0.5;
-    let r2 = ex * ex + ey * ey + ez * ez;
+    // (q + n) * 0.5 is exact, so the fused form equals s - (q + n) * 0.5.
+    let ex = (-(q[0] + n[0])).mul_add(0.5, s[0]);
+    let ey = (-(q[1] + n[1])).mul_add(0.5, s[1]);
+    let ez = (-(q[2] + n[2])).mul_add(0.5, s[2]);
+    let r2 = ez.mul_add(ez, ey.mul_add(ey, ex * ex));
     if P1 { -coef * r2.sqrt() } else { -coef * r2 }
 }
 
@@ -260,14 +261,14 @@ fn block<const P1: bool>(params: &BpParams, vars: &[[u32; 2]], owned: usize, sep
 type BlockFn = fn(&BpParams, &[[u32; 2]], usize, (Option<&[f32]>, Option<&[f32]>), &[[f32; 4]], Evidence) -> Sent;
 
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,fma")]
 fn block_avx2<const P1: bool>(params: &BpParams, vars: &[[u32; 2]], owned: usize, seps_in: (Option<&[f32]>, Option<&[f32]>), positions: &[[f32; 4]], evidence: Evidence) -> Sent {
     block::<P1>(params, vars, owned, seps_in, positions, evidence)
 }
 
 fn block_fn(power: u32) -> BlockFn {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
+    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
         // SAFETY: the CPU supports AVX2 (checked above); the code is the same, only wider.
         return if power == 1 { |p, v, o, s, x, e| unsafe { block_avx2::<true>(p, v, o, s, x, e) } } else { |p, v, o, s, x, e| unsafe { block_avx2::<false>(p, v, o, s, x, e) } };
     }
