@@ -50,16 +50,17 @@ pub fn machine() -> String {
 }
 
 /// Measured peak of independent f32 multiply-adds on this machine, all threads, data in
-/// registers (ops/s, a multiply and an add counted as 2): the floor no kernel can beat.
+/// registers (ops/s, a multiply and an add counted as 2, fused or not): the floor no kernel
+/// can beat.
 pub fn measure_floor() -> f64 {
-    fn kernel(iters: usize, seed: f32) -> f32 {
+    fn kernel<const FUSED: bool>(iters: usize, seed: f32) -> f32 {
         // 8 independent chains of 8 lanes: enough parallelism to hide latency.
         let mut acc = [[seed; 8]; 8];
         let (a, b) = (std::hint::black_box(0.999_999f32), std::hint::black_box(1e-7f32));
         for _ in 0..iters {
             for row in acc.iter_mut() {
                 for v in row.iter_mut() {
-                    *v = *v * a + b;
+                    *v = if FUSED { v.mul_add(a, b) } else { *v * a + b };
                 }
             }
         }
@@ -68,23 +69,34 @@ pub fn measure_floor() -> f64 {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     fn kernel_avx2(iters: usize, seed: f32) -> f32 {
-        kernel(iters, seed)
+        kernel::<false>(iters, seed)
     }
-    let run = |iters: usize| -> f32 {
+    // The temporal and chain kernels fuse their multiply-adds where the CPU can: so does the
+    // floor (2 ops per fused one; the faster of the two forms counts).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn kernel_fma(iters: usize, seed: f32) -> f32 {
+        kernel::<true>(iters, seed)
+    }
+    let run = |iters: usize, fused: bool| -> f32 {
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: AVX2 is present (checked above).
+            // SAFETY: AVX2 (and FMA, where used) are present (checked here).
+            if fused && std::arch::is_x86_feature_detected!("fma") {
+                return unsafe { kernel_fma(iters, 1.0) };
+            }
             return unsafe { kernel_avx2(iters, 1.0) };
         }
-        kernel(iters, 1.0)
+        // Elsewhere (aarch64) mul_add is one instruction too.
+        if fused { kernel::<true>(iters, 1.0) } else { kernel::<false>(iters, 1.0) }
     };
     let iters = 2_000_000;
     let threads = rayon::current_num_threads();
     use rayon::prelude::*;
     let mut best = 0.0f64;
-    for _ in 0..3 {
+    for fused in [false, true, false, true] {
         let t = Instant::now();
-        let s: f32 = (0..threads).into_par_iter().map(|_| run(iters)).sum();
+        let s: f32 = (0..threads).into_par_iter().map(|_| run(iters, fused)).sum();
         std::hint::black_box(s);
         best = best.max((threads * iters * 64 * 2) as f64 / t.elapsed().as_secs_f64());
     }

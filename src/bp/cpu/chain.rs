@@ -89,7 +89,7 @@ impl Points {
 }
 
 /// log f for prev point q, mid point s, next point n: -coef * r^power,
-/// r = |s - (q + n) / 2|, with the shader's operations (fused where it fuses).
+/// r = |s - (q + n) / 2|, with the shader's operations, its fused multiply-adds included.
 #[inline(always)]
 fn log_factor<const P1: bool>(q: [f32; 3], s: [f32; 3], n: [f32; 3], coef: f32) -> f32 {
     // (q + n) * 0.5 is exact, so the fused form equals s - (q + n) * 0.5.
