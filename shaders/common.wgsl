@@ -37,7 +37,8 @@ fn fast_exp(x: f32) -> f32 {
     return select(0.0, p * scale, x >= EXP_MIN_ARG);
 }
 
-// fast_exp with its multiply-adds fused (CPU twin: fastmath::exp_fused), for temporal.wgsl.
+// fast_exp with its multiply-adds fused (CPU twin: fastmath::exp_fused), for the M^3 kernels
+// (temporal.wgsl, chain.wgsl).
 fn fast_exp_fused(x: f32) -> f32 {
     let xc = min(max(x, EXP_MIN_ARG), 88.0);
     let n = floor(fma(xc, bitcast<f32>(0x3fb8aa3bu), 0.5));

@@ -7,7 +7,8 @@
 //   to prev p: ln sum_j e^(rho(j, p) + mu_mid[j]);  to mid j: ln sum_p e^(rho(j, p) + mu_prev[p]);
 //   to next n: ln sum_j e^(sigma(j, n) + mu_mid[j]).
 // The CPU computes each rho and sigma once per factor; here each output's invocation computes
-// the M it needs, with the same operations in the same order, so the bits agree.
+// the M it needs, with the same operations in the same order (on lavapipe the messages agree
+// within a few ulp, the poses byte for byte: tests/gpu.rs).
 
 @group(0) @binding(0) var<uniform> params: BpParams;
 @group(0) @binding(1) var<storage, read> factors: array<u32>;

@@ -44,10 +44,10 @@ pub fn exp(x: f32) -> f32 {
 }
 
 /// `exp` with its multiply-adds fused (`mul_add`), operation for operation `fast_exp_fused` in
-/// `shaders/common.wgsl`: 8 fused operations in place of 16 (about a third of the flooding
-/// kernel's time). Fused multiply-adds round once, so the engines agree wherever both have
-/// them; call it only where the caller enables the `fma` target feature (without it `mul_add`
-/// becomes a library call, correct but slow).
+/// `shaders/common.wgsl`: 8 fused operations in place of 16 multiplies and adds, for the M^3
+/// kernels (temporal, chain), where exp is half the time. A fused multiply-add rounds once on
+/// every engine that has one; on x86 call it where the caller enables the `fma` target
+/// feature (without it `mul_add` becomes a library call: correct, much slower).
 #[inline(always)]
 pub fn exp_fused(x: f32) -> f32 {
     let xc = x.max(EXP_MIN_ARG).min(88.0);
@@ -134,16 +134,20 @@ mod tests {
         let mut worst = (0.0f64, 0.0f64);
         for i in 0..200_000 {
             let x = -87.0 + 175.0 * i as f32 / 200_000.0;
-            let rel = ((exp(x) as f64 - (x as f64).exp()) / (x as f64).exp()).abs();
-            worst.0 = worst.0.max(rel);
+            for e in [exp(x), exp_fused(x)] {
+                worst.0 = worst.0.max(((e as f64 - (x as f64).exp()) / (x as f64).exp()).abs());
+            }
             let y = 1e-37f32 * 1.0007f32.powi(i / 2) + i as f32;
             let err = (ln(y) as f64 - (y as f64).ln()).abs();
             worst.1 = worst.1.max(err / (y as f64).ln().abs().max(1.0));
         }
         assert!(worst.0 < 3e-7, "exp rel err {}", worst.0);
         assert!(worst.1 < 3e-7, "ln err {}", worst.1);
-        assert_eq!(exp(-87.5), 0.0);
-        assert_eq!(exp(f32::NEG_INFINITY), 0.0);
+        for f in [exp, exp_fused] {
+            assert_eq!(f(-87.5), 0.0);
+            assert_eq!(f(f32::NEG_INFINITY), 0.0);
+            assert_eq!(f(f32::NAN), 0.0);
+        }
         assert!((ln(0.0) - f32::MIN_POSITIVE.ln()).abs() < 1e-4);
     }
 

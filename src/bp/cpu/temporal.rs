@@ -193,7 +193,8 @@ fn factor_avx2(params: &BpParams, vars: [u32; 3], positions: &[[f32; 4]], belief
 fn factor_best(params: &BpParams, vars: [u32; 3], positions: &[[f32; 4]], beliefs: &[f32], out: &mut [f32], inner: &mut Inner) {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
-        // SAFETY: the CPU supports AVX2 (checked above); the code is the same, only wider.
+        // SAFETY: the CPU supports AVX2 and FMA (checked above); the code is the same, only
+        // wider (mul_add is fused either way).
         return unsafe { factor_avx2(params, vars, positions, beliefs, out, inner) };
     }
     factor(params, vars, positions, beliefs, out, inner)
