@@ -65,19 +65,9 @@ fn load_factor(first: u32, i: u32, m: u32, lid: u32) {
     workgroupBarrier();
 }
 
-fn log_factor(a: u32, b: u32, c: u32, m: u32) -> f32 {
-    // Fused as in the CPU twin ((prev + next) * 0.5 is exact, so ex is s - (prev + next) * 0.5).
-    let ex = fma(-(px[a] + px[2u * m + c]), 0.5, px[m + b]);
-    let ey = fma(-(py[a] + py[2u * m + c]), 0.5, py[m + b]);
-    let ez = fma(-(pz[a] + pz[2u * m + c]), 0.5, pz[m + b]);
-    let r2 = fma(ez, ez, fma(ey, ey, ex * ex));
-    if (params.power == 1u) { return -params.coef * sqrt(r2); }
-    return -params.coef * r2;
-}
-
 // alpha[i+1](b, c) before phi and the shift: lse_a alpha[i][a][b] + L(a, b, c).
 fn forward_term(cur: u32, a: u32, b: u32, c: u32, m: u32) -> f32 {
-    return scratch[cur + a * m + b] + log_factor(a, b, c, m);
+    return scratch[cur + a * m + b] + ternary_log_factor(a, b, c, m, params.power, params.coef);
 }
 
 fn forward_lse(cur: u32, b: u32, c: u32, m: u32) -> f32 {
@@ -90,7 +80,7 @@ fn forward_lse(cur: u32, b: u32, c: u32, m: u32) -> f32 {
 
 // beta[i](a, b) before the shift: lse_c L(a, b, c) + phi[i+1](c) + beta[i+1][c][b].
 fn backward_term(nxt: u32, phn: u32, a: u32, b: u32, c: u32, m: u32) -> f32 {
-    return log_factor(a, b, c, m) + scratch[phn + c] + scratch[nxt + c * m + b];
+    return ternary_log_factor(a, b, c, m, params.power, params.coef) + scratch[phn + c] + scratch[nxt + c * m + b];
 }
 
 fn backward_lse(nxt: u32, phn: u32, a: u32, b: u32, m: u32) -> f32 {

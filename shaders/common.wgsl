@@ -94,6 +94,21 @@ var<workgroup> old: array<f32, 384>;
 var<workgroup> raw: array<f32, 384>;
 var<workgroup> per_role: array<f32, 3>;
 
+// The temporal factor's log f for prev state p (role 0), mid j (role 1), next n (role 2) of the
+// loaded points: -coef * r^power, r = |mid - (prev + next) / 2|, with fused multiply-adds as its
+// CPU twin (bp/cpu/mod.rs: ternary_log_factor); (prev + next) * 0.5 is exact, so the fused
+// residual equals mid - (prev + next) * 0.5. For temporal.wgsl and chain.wgsl.
+fn ternary_log_factor(p: u32, j: u32, n: u32, m: u32, power: u32, coef: f32) -> f32 {
+    let jj = m + j;
+    let nn = 2u * m + n;
+    let ex = fma(-(px[p] + px[nn]), 0.5, px[jj]);
+    let ey = fma(-(py[p] + py[nn]), 0.5, py[jj]);
+    let ez = fma(-(pz[p] + pz[nn]), 0.5, pz[jj]);
+    let r2 = fma(ez, ez, fma(ey, ey, ex * ex));
+    if (power == 1u) { return -coef * sqrt(r2); }
+    return -coef * r2;
+}
+
 // Shift each role's incoming message to a maximum of 0 (the output is normalised): small sums
 // where f32 is precise. Called by every invocation of the workgroup.
 fn shift_incoming(lid: u32, roles: u32, m: u32) {

@@ -16,23 +16,10 @@
 @group(0) @binding(3) var<storage, read> beliefs: array<f32>;
 @group(0) @binding(4) var<storage, read_write> messages: array<f32>;
 
-// log f(prev p, mid j, next n) for the residual e = mid - (prev + next) / 2.
-fn log_factor(p: u32, j: u32, n: u32, m: u32) -> f32 {
-    let jj = m + j;
-    let nn = 2u * m + n;
-    // Fused as in the CPU twin ((prev + next) * 0.5 is exact, so ex is s - (prev + next) * 0.5).
-    let ex = fma(-(px[p] + px[nn]), 0.5, px[jj]);
-    let ey = fma(-(py[p] + py[nn]), 0.5, py[jj]);
-    let ez = fma(-(pz[p] + pz[nn]), 0.5, pz[jj]);
-    let r2 = fma(ez, ez, fma(ey, ey, ex * ex));
-    if (params.power == 1u) { return -params.coef * sqrt(r2); }
-    return -params.coef * r2;
-}
-
 // One term of an inner sum: along next (rho) with p fixed, or along prev (sigma) with n fixed.
 fn inner_term(along_next: bool, j: u32, fixed: u32, k: u32, m: u32) -> f32 {
-    if (along_next) { return log_factor(fixed, j, k, m) + mu[2u * m + k]; }
-    return log_factor(k, j, fixed, m) + mu[k];
+    if (along_next) { return ternary_log_factor(fixed, j, k, m, params.power, params.coef) + mu[2u * m + k]; }
+    return ternary_log_factor(k, j, fixed, m, params.power, params.coef) + mu[k];
 }
 
 // rho(j, fixed) or sigma(j, fixed): the maximum first, then the exps summed in 8 lanes.

@@ -21,7 +21,7 @@
 //! outputs in its vector lanes. Storage: alpha[i] as [x_{i-1}][x_i], beta[i] as
 //! [x_i][x_{i-1}], so that the 8 outputs of a step read and write contiguous lanes.
 
-use super::{MAX_M, write_message};
+use super::{MAX_M, ternary_log_factor, write_message};
 use crate::bp::types::BpParams;
 use crate::crf::{NO_BLOCK, NO_SLOT};
 use crate::fastmath::{exp_fused as exp, ln};
@@ -88,18 +88,6 @@ impl Points {
     }
 }
 
-/// log f for prev point q, mid point s, next point n: -coef * r^power,
-/// r = |s - (q + n) / 2|, with the shader's operations, its fused multiply-adds included.
-#[inline(always)]
-fn log_factor<const P1: bool>(q: [f32; 3], s: [f32; 3], n: [f32; 3], coef: f32) -> f32 {
-    // (q + n) * 0.5 is exact, so the fused form equals s - (q + n) * 0.5.
-    let ex = (-(q[0] + n[0])).mul_add(0.5, s[0]);
-    let ey = (-(q[1] + n[1])).mul_add(0.5, s[1]);
-    let ez = (-(q[2] + n[2])).mul_add(0.5, s[2]);
-    let r2 = ez.mul_add(ez, ey.mul_add(ey, ex * ex));
-    if P1 { -coef * r2.sqrt() } else { -coef * r2 }
-}
-
 /// alpha[i+1] from alpha[i] through factor i: `out[b][c]` from `cur[a][b]`, 8 values of c at
 /// a time.
 #[inline(always)]
@@ -112,7 +100,7 @@ fn forward<const P1: bool>(p: &Points, m: usize, coef: f32, cur: &[f32], phi_nex
             for (a, row) in x[..m].iter_mut().enumerate() {
                 let (q, alpha) = (p.at(0, a), cur[a * m + b]);
                 for l in 0..8 {
-                    row[l] = alpha + log_factor::<P1>(q, s, [nx[l], ny[l], nz[l]], coef);
+                    row[l] = alpha + ternary_log_factor::<P1>(q, s, [nx[l], ny[l], nz[l]], coef);
                 }
             }
             let r = lse_x8(&mut x[..m]);
@@ -136,7 +124,7 @@ fn backward<const P1: bool>(p: &Points, m: usize, coef: f32, next: &[f32], phi_n
             for (c, row) in x[..m].iter_mut().enumerate() {
                 let (n, ph, beta) = (p.at(2, c), phi_next[c], next[c * m + b]);
                 for l in 0..8 {
-                    row[l] = log_factor::<P1>([qx[l], qy[l], qz[l]], s, n, coef) + ph + beta;
+                    row[l] = ternary_log_factor::<P1>([qx[l], qy[l], qz[l]], s, n, coef) + ph + beta;
                 }
             }
             let r = lse_x8(&mut x[..m]);

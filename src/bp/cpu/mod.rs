@@ -43,6 +43,19 @@ pub(crate) fn write_message(raw: &[f32], out: &mut [f32], damping: f32) {
     crate::fastmath::normalise(out);
 }
 
+/// The temporal factor's log f for prev point q, mid point s, next point n: -coef * r^power,
+/// r = |s - (q + n) / 2|, with the operations of `ternary_log_factor` in `common.wgsl`, fused
+/// multiply-adds included (the chain and flooding kernels, whose callers enable FMA).
+#[inline(always)]
+pub(crate) fn ternary_log_factor<const P1: bool>(q: [f32; 3], s: [f32; 3], n: [f32; 3], coef: f32) -> f32 {
+    // (q + n) * 0.5 is exact, so the fused form equals s - (q + n) * 0.5.
+    let ex = (-(q[0] + n[0])).mul_add(0.5, s[0]);
+    let ey = (-(q[1] + n[1])).mul_add(0.5, s[1]);
+    let ez = (-(q[2] + n[2])).mul_add(0.5, s[2]);
+    let r2 = ez.mul_add(ez, ey.mul_add(ey, ex * ex));
+    if P1 { -coef * r2.sqrt() } else { -coef * r2 }
+}
+
 /// Sum of 8 lane accumulators in the fixed order the shaders use.
 #[inline(always)]
 pub fn lanes(a: [f32; 8]) -> f32 {

@@ -7,7 +7,7 @@
 //! times each. Every log-sum-exp takes the maximum first and sums the exps in 8 lanes
 //! (lane = index mod 8), exactly as each shader invocation does it.
 
-use super::{MAX_M, lanes, write_message};
+use super::{MAX_M, lanes, ternary_log_factor, write_message};
 use crate::bp::types::BpParams;
 use crate::fastmath::{exp_fused as exp, ln};
 use rayon::prelude::*;
@@ -25,18 +25,13 @@ struct Loaded {
     mu: [[f32; MAX_M]; 3],
 }
 
-/// log f along one row: out[k] = log f for the residual e = mid - (prev + next) / 2, with `s`
-/// the mid point, `fixed` one of prev/next and `along` the other's points. prev + next is
-/// commutative in f32, so a triple gets the same bits along either.
+/// log f along one row: out[n] = log f(prev q, mid s, next n) over the next states.
 #[inline(always)]
-fn log_factor_row<const P1: bool>(out: &mut [f32], along: [&[f32]; 3], s: [f32; 3], fixed: [f32; 3], coef: f32) {
-    let n = out.len();
-    let (vx, vy, vz) = (&along[0][..n], &along[1][..n], &along[2][..n]);
-    for c in 0..n {
-        // (prev + next) * 0.5 is exact, so the fused form equals s - (prev + next) * 0.5.
-        let (ex, ey, ez) = ((-(fixed[0] + vx[c])).mul_add(0.5, s[0]), (-(fixed[1] + vy[c])).mul_add(0.5, s[1]), (-(fixed[2] + vz[c])).mul_add(0.5, s[2]));
-        let r2 = ez.mul_add(ez, ey.mul_add(ey, ex * ex));
-        out[c] = if P1 { -coef * r2.sqrt() } else { -coef * r2 };
+fn log_factor_row<const P1: bool>(out: &mut [f32], next: [&[f32]; 3], s: [f32; 3], q: [f32; 3], coef: f32) {
+    let len = out.len();
+    let (nx, ny, nz) = (&next[0][..len], &next[1][..len], &next[2][..len]);
+    for c in 0..len {
+        out[c] = ternary_log_factor::<P1>(q, s, [nx[c], ny[c], nz[c]], coef);
     }
 }
 
