@@ -1,68 +1,158 @@
-// Messages of the ternary temporal factors (CPU twin: src/bp/cpu/temporal.rs). One workgroup
-// per factor: load the three variables' hypotheses and variable-to-factor messages, compute
-// the 3M outputs, normalise each message (with damping when set), write in place.
+// Messages of the ternary temporal factors (CPU twin: src/bp/cpu/temporal.rs, where the method
+// is explained). One workgroup per factor: load the three variables' hypotheses and
+// variable-to-factor messages, compute the 3M outputs, normalise each message (with damping
+// when set), write in place.
 //
 // Every message is a sum over mid of a shared inner sum (prev p, mid j, next n):
 //   rho(j, p) = ln sum_n f(p, j, n) e^mu_next[n],  sigma(j, n) = ln sum_p f(p, j, n) e^mu_prev[p];
 //   to prev p: ln sum_j e^(rho(j, p) + mu_mid[j]);  to mid j: ln sum_p e^(rho(j, p) + mu_prev[p]);
 //   to next n: ln sum_j e^(sigma(j, n) + mu_mid[j]).
-// The CPU computes each rho and sigma once per factor; here each output's invocation computes
-// the M it needs, with the same operations in the same order (on lavapipe the messages agree
-// within a few ulp, the poses byte for byte: tests/gpu.rs).
+// The inner sums are scaled exp-domain sums, each term's exp shared by a row (rho) and a column
+// (sigma); the untrusted ones that can matter are redone as log-sum-exps. They live in the
+// workgroup's scratch region, with the same operations in the same order as the CPU (on
+// lavapipe the messages agree within a few ulp, the poses byte for byte: tests/gpu.rs).
 
 @group(0) @binding(0) var<uniform> params: BpParams;
 @group(0) @binding(1) var<storage, read> factors: array<u32>;
 @group(0) @binding(2) var<storage, read> positions: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read> beliefs: array<f32>;
 @group(0) @binding(4) var<storage, read_write> messages: array<f32>;
+// Per workgroup (params.scratch_stride = 6 M^2 floats), each [j][p] or [j][n]: rho, its bound,
+// sigma, its bound, the rows' largest log f, the columns' weights.
+@group(0) @binding(5) var<storage, read_write> scratch: array<f32>;
 
-// One term of an inner sum: along next (rho) with p fixed, or along prev (sigma) with n fixed.
-fn inner_term(along_next: bool, j: u32, fixed: u32, k: u32, m: u32) -> f32 {
+// The CPU's constants (temporal.rs): e^-64, the untrusted sums' bound, the negligible gap, and
+// the bound of a trusted sum.
+const TRUSTED_SUM: f32 = 1.6038109e-28; // bits 0x114b4ea4, as the CPU's
+const UNTRUSTED_BOUND: f32 = -63.0;
+const NEGLIGIBLE_NATS: f32 = 34.0;
+const TRUSTED: f32 = -3.0e38;
+const SMALLEST_NORMAL: f32 = 1.17549435e-38;
+
+var<workgroup> e_next: array<f32, 128>;
+// Per mid state: the largest row_max + mu_prev (the columns' scale).
+var<workgroup> top: array<f32, 128>;
+// The largest trusted term of each output, [role][state]: to prev, to mid, to next.
+var<workgroup> trusted_top: array<f32, 384>;
+
+// log-sum-exp of the terms of an inner sum with its own maximum: rho(j, fixed) (along next) or
+// sigma(j, fixed) (along prev), the CPU's lse_parts.
+fn term(along_next: bool, j: u32, fixed: u32, k: u32, m: u32) -> f32 {
     if (along_next) { return ternary_log_factor(fixed, j, k, m, params.power, params.coef) + mu[2u * m + k]; }
     return ternary_log_factor(k, j, fixed, m, params.power, params.coef) + mu[k];
 }
 
-// rho(j, fixed) or sigma(j, fixed): the maximum first, then the exps summed in 8 lanes.
-fn inner_sum(along_next: bool, j: u32, fixed: u32, m: u32) -> f32 {
+fn exact_inner_sum(along_next: bool, j: u32, fixed: u32, m: u32) -> f32 {
     var mx = -3.0e38;
-    for (var k = 0u; k < m; k++) { mx = max(mx, inner_term(along_next, j, fixed, k, m)); }
+    for (var k = 0u; k < m; k++) { mx = max(mx, term(along_next, j, fixed, k, m)); }
     var a0 = 0.0; var a1 = 0.0; var a2 = 0.0; var a3 = 0.0;
     var a4 = 0.0; var a5 = 0.0; var a6 = 0.0; var a7 = 0.0;
     for (var k = 0u; k < m; k += 8u) {
-        a0 += fast_exp_fused(inner_term(along_next, j, fixed, k, m) - mx);
-        a1 += fast_exp_fused(inner_term(along_next, j, fixed, k + 1u, m) - mx);
-        a2 += fast_exp_fused(inner_term(along_next, j, fixed, k + 2u, m) - mx);
-        a3 += fast_exp_fused(inner_term(along_next, j, fixed, k + 3u, m) - mx);
-        a4 += fast_exp_fused(inner_term(along_next, j, fixed, k + 4u, m) - mx);
-        a5 += fast_exp_fused(inner_term(along_next, j, fixed, k + 5u, m) - mx);
-        a6 += fast_exp_fused(inner_term(along_next, j, fixed, k + 6u, m) - mx);
-        a7 += fast_exp_fused(inner_term(along_next, j, fixed, k + 7u, m) - mx);
+        a0 += fast_exp_fused(term(along_next, j, fixed, k, m) - mx);
+        a1 += fast_exp_fused(term(along_next, j, fixed, k + 1u, m) - mx);
+        a2 += fast_exp_fused(term(along_next, j, fixed, k + 2u, m) - mx);
+        a3 += fast_exp_fused(term(along_next, j, fixed, k + 3u, m) - mx);
+        a4 += fast_exp_fused(term(along_next, j, fixed, k + 4u, m) - mx);
+        a5 += fast_exp_fused(term(along_next, j, fixed, k + 5u, m) - mx);
+        a6 += fast_exp_fused(term(along_next, j, fixed, k + 6u, m) - mx);
+        a7 += fast_exp_fused(term(along_next, j, fixed, k + 7u, m) - mx);
     }
     return mx + fast_ln(lanes(a0, a1, a2, a3, a4, a5, a6, a7));
 }
 
+// e^(log f - c): one term of a scaled sum, c its row's largest log f.
+fn scaled_term(p: u32, j: u32, n: u32, c: f32, m: u32) -> f32 {
+    return fast_exp_fused(ternary_log_factor(p, j, n, m, params.power, params.coef) - c);
+}
+
+// acc + (column (j, n)'s term of row p) * (row p's weight).
+fn column_term(p: u32, j: u32, n: u32, m: u32, region: u32, acc: f32) -> f32 {
+    let r = region + 4u * m * m + j * m + p;
+    return fma(scaled_term(p, j, n, scratch[r], m), scratch[r + m * m], acc);
+}
+
+// The scaled row sum rho(j, p): lanes n mod 8, starting at the smallest normal f32.
+fn scaled_row(j: u32, p: u32, m: u32, region: u32) {
+    let mm = m * m;
+    var c = -3.0e38;
+    for (var n = 0u; n < m; n++) { c = max(c, ternary_log_factor(p, j, n, m, params.power, params.coef)); }
+    let t = SMALLEST_NORMAL;
+    var a0 = t; var a1 = t; var a2 = t; var a3 = t; var a4 = t; var a5 = t; var a6 = t; var a7 = t;
+    for (var n = 0u; n < m; n += 8u) {
+        a0 = fma(scaled_term(p, j, n, c, m), e_next[n], a0);
+        a1 = fma(scaled_term(p, j, n + 1u, c, m), e_next[n + 1u], a1);
+        a2 = fma(scaled_term(p, j, n + 2u, c, m), e_next[n + 2u], a2);
+        a3 = fma(scaled_term(p, j, n + 3u, c, m), e_next[n + 3u], a3);
+        a4 = fma(scaled_term(p, j, n + 4u, c, m), e_next[n + 4u], a4);
+        a5 = fma(scaled_term(p, j, n + 5u, c, m), e_next[n + 5u], a5);
+        a6 = fma(scaled_term(p, j, n + 6u, c, m), e_next[n + 6u], a6);
+        a7 = fma(scaled_term(p, j, n + 7u, c, m), e_next[n + 7u], a7);
+    }
+    let s = lanes(a0, a1, a2, a3, a4, a5, a6, a7);
+    let i = region + j * m + p;
+    scratch[i] = c + fast_ln(s);
+    scratch[i + mm] = select(c + UNTRUSTED_BOUND, TRUSTED, s >= TRUSTED_SUM);
+    scratch[i + 4u * mm] = c;
+}
+
+// The scaled column sum sigma(j, n): lanes p mod 8, the same exps as the rows'.
+fn scaled_column(j: u32, n: u32, m: u32, region: u32) {
+    let mm = m * m;
+    let t = SMALLEST_NORMAL;
+    var a0 = t; var a1 = t; var a2 = t; var a3 = t; var a4 = t; var a5 = t; var a6 = t; var a7 = t;
+    for (var p = 0u; p < m; p += 8u) {
+        a0 = column_term(p, j, n, m, region, a0);
+        a1 = column_term(p + 1u, j, n, m, region, a1);
+        a2 = column_term(p + 2u, j, n, m, region, a2);
+        a3 = column_term(p + 3u, j, n, m, region, a3);
+        a4 = column_term(p + 4u, j, n, m, region, a4);
+        a5 = column_term(p + 5u, j, n, m, region, a5);
+        a6 = column_term(p + 6u, j, n, m, region, a6);
+        a7 = column_term(p + 7u, j, n, m, region, a7);
+    }
+    let s = lanes(a0, a1, a2, a3, a4, a5, a6, a7);
+    let i = region + 2u * mm + j * m + n;
+    scratch[i] = top[j] + fast_ln(s);
+    scratch[i + mm] = select(top[j] + UNTRUSTED_BOUND, TRUSTED, s >= TRUSTED_SUM);
+}
+
+// Largest trusted term of output (role r, state a), over mid (roles 0, 2) or prev (role 1).
+fn largest_trusted(r: u32, a: u32, m: u32, region: u32) -> f32 {
+    let mm = m * m;
+    var mx = -3.0e38;
+    for (var k = 0u; k < m; k++) {
+        var i = region + k * m + a;
+        var u = mu[m + k];
+        if (r == 1u) { i = region + a * m + k; u = mu[k]; }
+        if (r == 2u) { i = i + 2u * mm; }
+        if (scratch[i + mm] == TRUSTED && scratch[i] + u > mx) { mx = scratch[i] + u; }
+    }
+    return mx;
+}
+
 // Output (role r, state a): ln sum_i e^(inner_i + mu[base + i]), i over mid (roles 0, 2) or
 // prev (role 1), in the CPU's order: the maximum, then 8 lanes.
-fn entry(r: u32, a: u32, m: u32) -> f32 {
+fn entry(r: u32, a: u32, m: u32, region: u32) -> f32 {
+    let mm = m * m;
     var inner: array<f32, MAX_M>;
-    for (var i = 0u; i < m; i++) {
-        if (r == 0u) { inner[i] = inner_sum(true, i, a, m) + mu[m + i]; }
-        else if (r == 1u) { inner[i] = inner_sum(true, a, i, m) + mu[i]; }
-        else { inner[i] = inner_sum(false, i, a, m) + mu[m + i]; }
+    for (var k = 0u; k < m; k++) {
+        if (r == 0u) { inner[k] = scratch[region + k * m + a] + mu[m + k]; }
+        else if (r == 1u) { inner[k] = scratch[region + a * m + k] + mu[k]; }
+        else { inner[k] = scratch[region + 2u * mm + k * m + a] + mu[m + k]; }
     }
     var mx = -3.0e38;
-    for (var i = 0u; i < m; i++) { mx = max(mx, inner[i]); }
+    for (var k = 0u; k < m; k++) { mx = max(mx, inner[k]); }
     var a0 = 0.0; var a1 = 0.0; var a2 = 0.0; var a3 = 0.0;
     var a4 = 0.0; var a5 = 0.0; var a6 = 0.0; var a7 = 0.0;
-    for (var i = 0u; i < m; i += 8u) {
-        a0 += fast_exp_fused(inner[i] - mx);
-        a1 += fast_exp_fused(inner[i + 1u] - mx);
-        a2 += fast_exp_fused(inner[i + 2u] - mx);
-        a3 += fast_exp_fused(inner[i + 3u] - mx);
-        a4 += fast_exp_fused(inner[i + 4u] - mx);
-        a5 += fast_exp_fused(inner[i + 5u] - mx);
-        a6 += fast_exp_fused(inner[i + 6u] - mx);
-        a7 += fast_exp_fused(inner[i + 7u] - mx);
+    for (var k = 0u; k < m; k += 8u) {
+        a0 += fast_exp_fused(inner[k] - mx);
+        a1 += fast_exp_fused(inner[k + 1u] - mx);
+        a2 += fast_exp_fused(inner[k + 2u] - mx);
+        a3 += fast_exp_fused(inner[k + 3u] - mx);
+        a4 += fast_exp_fused(inner[k + 4u] - mx);
+        a5 += fast_exp_fused(inner[k + 5u] - mx);
+        a6 += fast_exp_fused(inner[k + 6u] - mx);
+        a7 += fast_exp_fused(inner[k + 7u] - mx);
     }
     return mx + fast_ln(lanes(a0, a1, a2, a3, a4, a5, a6, a7));
 }
@@ -71,6 +161,8 @@ fn entry(r: u32, a: u32, m: u32) -> f32 {
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
     let f = params.start + wid.x;
     let m = params.m;
+    let mm = m * m;
+    let region = wid.x * params.scratch_stride;
     let slot0 = params.slot_base + 3u * f;
     // Relative to one hypothesis of the factor: small differences stay precise in f32.
     let o = positions[factors[3u * f + 1u] * m];
@@ -85,8 +177,41 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     }
     workgroupBarrier();
     shift_incoming(lid, 3u, m);
+    for (var n = lid; n < m; n += WG) { e_next[n] = fast_exp_fused(mu[2u * m + n]); }
+    workgroupBarrier();
+    for (var i = lid; i < mm; i += WG) { scaled_row(i / m, i % m, m, region); }
+    storageBarrier();
+    for (var j = lid; j < m; j += WG) {
+        var t = -3.0e38;
+        for (var p = 0u; p < m; p++) { t = max(t, scratch[region + 4u * mm + j * m + p] + mu[p]); }
+        top[j] = t;
+    }
+    workgroupBarrier();
+    for (var i = lid; i < mm; i += WG) {
+        let r = region + 4u * mm + i;
+        scratch[r + mm] = fast_exp_fused((scratch[r] + mu[i % m]) - top[i / m]);
+    }
+    storageBarrier();
+    for (var i = lid; i < mm; i += WG) { scaled_column(i / m, i % m, m, region); }
+    storageBarrier();
+    for (var i = lid; i < 3u * m; i += WG) { trusted_top[i] = largest_trusted(i / m, i % m, m, region); }
+    workgroupBarrier();
+    // Redo the untrusted sums that can matter (the CPU's Inner::refine).
+    for (var i = lid; i < mm; i += WG) {
+        let j = i / m;
+        let p = i % m;
+        let b = scratch[region + mm + i];
+        if (b + mu[p] > trusted_top[m + j] - NEGLIGIBLE_NATS || b + mu[m + j] > trusted_top[p] - NEGLIGIBLE_NATS) {
+            scratch[region + i] = exact_inner_sum(true, j, p, m);
+        }
+        let bs = scratch[region + 3u * mm + i];
+        if (bs + mu[m + j] > trusted_top[2u * m + p] - NEGLIGIBLE_NATS) {
+            scratch[region + 2u * mm + i] = exact_inner_sum(false, j, p, m);
+        }
+    }
+    storageBarrier();
     for (var i = lid; i < 3u * m; i += WG) {
-        raw[i] = entry(i / m, i % m, m);
+        raw[i] = entry(i / m, i % m, m, region);
     }
     finish_messages(lid, 3u, m, params.damping);
     for (var i = lid; i < 3u * m; i += WG) {

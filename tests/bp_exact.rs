@@ -69,6 +69,52 @@ fn one_temporal_factor_gives_exact_marginals() {
     }
 }
 
+/// The bench's sharp factor (-1250 per metre) over hypotheses spread across 40 cm spans
+/// hundreds of nats, so that most of the temporal kernel's scaled inner sums are untrusted: every
+/// log belief, down to the least likely state, must still be the exact one (f64, brute force).
+#[test]
+fn one_sharp_temporal_factor_is_exact_in_the_log_domain() {
+    const MS: usize = 32;
+    for power in [1, 2] {
+        let seed = 21 + power as u64;
+        let pos: Vec<[f32; 4]> = (0..3 * MS).map(|i| std::array::from_fn(|k| if k < 3 { 0.4 * uniform(seed, &[i as u64, k as u64]) as f32 } else { 0.0 })).collect();
+        let unary: Vec<f32> = (0..3 * MS).map(|i| -150.0 * uniform(seed, &[i as u64, 9]) as f32).collect();
+        let graph = Graph { m: MS, num_vars: 3, temporal: vec![[0, 1, 2]], collision: vec![], incoming: vec![[0, NO_SLOT, NO_SLOT, NO_SLOT], [1, NO_SLOT, NO_SLOT, NO_SLOT], [2, NO_SLOT, NO_SLOT, NO_SLOT]], frame_vars: vec![] };
+        let params = CrfParams { factors: Factors::Temporal, schedule: Schedule::Flooding, iterations: 1, temporal_power: power, temporal_sigma_m: 0.02, ..Default::default() };
+        let mut e = posefuse::bp::cpu::CpuEngine::new();
+        e.prepare(&Problem { graph: &graph, positions: &pos, cameras: &[], maps: &[], pfs: &[], params: &params }).unwrap();
+        e.set_unary(&unary).unwrap();
+        belief_propagation(&mut e, &graph, &params).unwrap();
+        let b = e.read_beliefs().unwrap();
+        let coef = params.temporal_coef() as f64;
+        // log sum over the other two variables, for each state of each variable.
+        let mut terms = vec![Vec::new(); 3 * MS];
+        for s in 0..MS * MS * MS {
+            let st = [s % MS, s / MS % MS, s / (MS * MS)];
+            let (p, mid, n) = (pos[st[0]], pos[MS + st[1]], pos[2 * MS + st[2]]);
+            let r = (0..3).map(|k| (mid[k] as f64 - (p[k] as f64 + n[k] as f64) / 2.0).powi(2)).sum::<f64>().sqrt();
+            let lf = -coef * if power == 1 { r } else { r * r };
+            let t = lf + (0..3).map(|v| unary[v * MS + st[v]] as f64).sum::<f64>();
+            for v in 0..3 {
+                terms[v * MS + st[v]].push(t);
+            }
+        }
+        let lse = |x: &[f64]| {
+            let mx = x.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+            mx + x.iter().map(|t| (t - mx).exp()).sum::<f64>().ln()
+        };
+        let exact: Vec<f64> = terms.iter().map(|t| lse(t)).collect();
+        for v in 0..3 {
+            let z = lse(&exact[v * MS..(v + 1) * MS]);
+            for k in 0..MS {
+                let want = exact[v * MS + k] - z;
+                let got = b[v * MS + k] as f64;
+                assert!((got - want).abs() <= 1e-4 + 1e-6 * want.abs(), "power {power}, var {v}, state {k}: log belief {got} vs {want}");
+            }
+        }
+    }
+}
+
 #[test]
 fn one_collision_factor_gives_exact_marginals() {
     let (pos, unary) = random_problem(2, 5);

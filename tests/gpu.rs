@@ -18,6 +18,12 @@ fn max_prob_diff(a: &[f32], b: &[f32]) -> f32 {
     a.iter().zip(b).map(|(x, y)| if x.is_nan() || y.is_nan() { f32::INFINITY } else { (x.exp() - y.exp()).abs() }).fold(0.0, f32::max)
 }
 
+/// Largest difference of logs relative to their size (1 + |x|): f32's precision is relative.
+fn max_log_diff(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len());
+    a.iter().zip(b).map(|(x, y)| if x.is_nan() || y.is_nan() { f32::INFINITY } else { (x - y).abs() / (1.0 + x.abs()) }).fold(0.0, f32::max)
+}
+
 fn max_diff(a: &[f32], b: &[f32]) -> f32 {
     assert_eq!(a.len(), b.len());
     a.iter().zip(b).map(|(x, y)| if x.is_nan() || y.is_nan() { f32::INFINITY } else { (x - y).abs() }).fold(0.0, f32::max)
@@ -84,14 +90,21 @@ fn each_kernel_matches_its_cpu_twin_on_random_inputs() {
         assert!(graph.temporal.len() % 64 != 0 && !graph.collision.is_empty());
         let positions: Vec<[f32; 4]> = (0..n * m).map(|i| std::array::from_fn(|k| if k < 3 { 0.3 * uniform(seed, &[i as u64, k as u64, 5]) as f32 } else { 0.0 })).collect();
         let unary: Vec<f32> = (0..n * m).map(|i| -6.0 * uniform(seed, &[i as u64, 9]) as f32).collect();
-        for (power, damping) in [(2u32, 0.0f32), (1, 0.5)] {
-            let params = CrfParams { temporal_power: power, damping, ..Default::default() };
+        // The last: shared/bench's sharp factor (-1250 per metre), which spans hundreds of nats
+        // here, and a data term spanning 150, so that many of the temporal kernel's scaled sums
+        // are untrusted and redone.
+        for (power, damping, sigma, spread) in [(2u32, 0.0f32, 0.05f32, 1.0f32), (1, 0.5, 0.05, 1.0), (1, 0.0, 0.02, 25.0)] {
+            let unary: Vec<f32> = unary.iter().map(|u| u * spread).collect();
+            let params = CrfParams { temporal_power: power, damping, temporal_sigma_m: sigma, ..Default::default() };
             let problem = Problem { graph: &graph, positions: &positions, cameras: &[], maps: &[], pfs: &[], params: &params };
             let mut cpu = prepare_both(&problem, &unary, &mut gpu);
+            // The sharp factor's terms are hundreds of nats before normalisation, where one f32
+            // ulp is 3e-5: its messages agree to that.
+            let tol = if spread > 1.0 { 5e-5 } else { 1e-5 };
             let compare = |what: &str, a: &mut dyn Engine, b: &mut dyn Engine| {
                 let d = max_prob_diff(&a.read_beliefs().unwrap(), &b.read_beliefs().unwrap());
                 let dm = max_prob_diff(&a.read_messages().unwrap(), &b.read_messages().unwrap());
-                assert!(d <= 1e-5 && dm <= 1e-5, "{what} (seed {seed}, M {m}, power {power}): beliefs differ by {d}, messages by {dm}");
+                assert!(d <= tol && dm <= tol, "{what} (seed {seed}, M {m}, power {power}, sigma {sigma}): beliefs differ by {d}, messages by {dm}");
             };
             let (c, g): (&mut dyn Engine, &mut dyn Engine) = (&mut cpu, &mut gpu);
             c.beliefs(0..n).unwrap();
@@ -101,6 +114,10 @@ fn each_kernel_matches_its_cpu_twin_on_random_inputs() {
                 c.temporal(0..graph.temporal.len()).unwrap();
                 g.temporal(0..graph.temporal.len()).unwrap();
                 compare(&format!("temporal, iteration {it}"), c, g);
+                // In the log domain too, down to the least likely state: the sharp factor's
+                // untrusted inner sums are redone the same way on both engines.
+                let dl = max_log_diff(&c.read_messages().unwrap(), &g.read_messages().unwrap());
+                assert!(dl <= 1e-3, "temporal, iteration {it} (seed {seed}, M {m}, power {power}, sigma {sigma}): log messages differ by {dl}");
                 c.collision(0..graph.collision.len()).unwrap();
                 g.collision(0..graph.collision.len()).unwrap();
                 compare(&format!("collision, iteration {it}"), c, g);
@@ -112,7 +129,8 @@ fn each_kernel_matches_its_cpu_twin_on_random_inputs() {
             let (ca, cc) = c.argmax().unwrap();
             let (ga, gc) = g.argmax().unwrap();
             assert_eq!(ca, ga, "argmax");
-            assert!(max_diff(cc.as_flattened(), gc.as_flattened()) <= 1e-5, "estimate");
+            let de = max_diff(cc.as_flattened(), gc.as_flattened());
+            assert!(de <= tol, "estimate (seed {seed}, M {m}, power {power}, sigma {sigma}) differs by {de}");
         }
     }
 }
@@ -214,13 +232,16 @@ fn gpu_and_cpu_choose_the_same_hypotheses_end_to_end() {
 fn small_chunks_give_the_same_result_as_one_chunk() {
     let Some(gpu) = gpu_engine() else { return };
     let scene = small_scene(9, 11);
-    let mut cfg = config(Factors::All, 16);
-    let whole = posefuse::reconstruct(&scene, &cfg, &mut gpu_engine().unwrap()).unwrap();
     // 3 workgroups per dispatch, two frames of heat maps per upload, 3-frame data-term chunks.
     let frame_bytes = (scene.heatmaps.frame_stride() * 4) as u64;
     let mut small = gpu.with_limits(3, 2 * frame_bytes);
-    cfg.chunk_frames = 3;
-    let chunked = posefuse::reconstruct(&scene, &cfg, &mut small).unwrap();
-    assert_eq!(whole.chosen, chunked.chosen);
-    assert_eq!(whole.poses, chunked.poses);
+    for schedule in [Schedule::Parallel, Schedule::Flooding] {
+        let mut cfg = config(Factors::All, 16);
+        cfg.crf.schedule = schedule;
+        let whole = posefuse::reconstruct(&scene, &cfg, &mut gpu_engine().unwrap()).unwrap();
+        cfg.chunk_frames = 3;
+        let chunked = posefuse::reconstruct(&scene, &cfg, &mut small).unwrap();
+        assert_eq!(whole.chosen, chunked.chosen, "{schedule:?}");
+        assert_eq!(whole.poses, chunked.poses, "{schedule:?}");
+    }
 }

@@ -125,10 +125,16 @@ pub struct GpuEngine {
     /// Floats of chain scratch per workgroup, and blocks per chain dispatch.
     chain_stride: usize,
     chain_per_dispatch: usize,
+    /// The temporal kernel's inner sums (6 M^2 floats per workgroup), made on its first use:
+    /// only the flooding schedule runs it.
+    temporal_scratch: Option<wgpu::Buffer>,
+    temporal_per_dispatch: usize,
 }
 
 /// Chain scratch is allocated for at most this many bytes (fewer blocks per dispatch beyond).
 const CHAIN_SCRATCH_BYTES: u64 = 256 << 20;
+/// The same for the temporal kernel's scratch (fewer factors per dispatch beyond).
+const TEMPORAL_SCRATCH_BYTES: u64 = 64 << 20;
 
 /// A clear error when a buffer of `bytes` would exceed the adapter's binding limit.
 fn check_binding(gpu: &Gpu, label: &str, bytes: u64) -> Result<()> {
@@ -178,7 +184,7 @@ impl GpuEngine {
             belief: Kernel::new(&gpu, "belief", belief::SOURCE)?,
             argmax: Kernel::new(&gpu, "argmax", argmax::SOURCE)?,
         };
-        Ok(GpuEngine { gpu, kernels, limits, graph: Graph::default(), params: CrfParams::default(), n_cameras: 0, bufs: None, pending: Vec::new(), blocks: Default::default(), chain_stride: 0, chain_per_dispatch: 0 })
+        Ok(GpuEngine { gpu, kernels, limits, graph: Graph::default(), params: CrfParams::default(), n_cameras: 0, bufs: None, pending: Vec::new(), blocks: Default::default(), chain_stride: 0, chain_per_dispatch: 0, temporal_scratch: None, temporal_per_dispatch: 0 })
     }
 
     /// Use smaller chunks than the adapter allows (for tests of the chunking itself).
@@ -241,7 +247,10 @@ impl GpuEngine {
                 let heat = b.heat.as_ref().ok_or_else(|| Error::Gpu("data term dispatched before its heat maps".into()))?;
                 vec![&b.cameras, &b.maps, &b.pfs, &b.positions, heat, &b.unary]
             }
-            Stage::Temporal => vec![&b.temporal, &b.positions, &b.beliefs, &b.messages],
+            Stage::Temporal => {
+                let scratch = self.temporal_scratch.as_ref().ok_or_else(|| Error::Gpu("temporal kernel dispatched before its scratch".into()))?;
+                vec![&b.temporal, &b.positions, &b.beliefs, &b.messages, scratch]
+            }
             Stage::Chain => vec![&b.block_table, &b.positions, &b.unary, &b.incoming, &b.messages, &b.separators, &b.chain_scratch],
             Stage::Collision => vec![&b.collision, &b.positions, &b.beliefs, &b.messages],
             Stage::Belief => vec![&b.incoming, &b.unary, &b.messages, &b.beliefs],
@@ -312,6 +321,7 @@ impl Engine for GpuEngine {
 
     fn prepare(&mut self, p: &Problem) -> Result<()> {
         self.pending.clear();
+        self.temporal_scratch = None;
         let g = p.graph;
         self.graph = g.clone();
         self.params = p.params.clone();
@@ -438,8 +448,23 @@ impl Engine for GpuEngine {
     }
 
     fn temporal(&mut self, factors: Range<usize>) -> Result<()> {
-        let p = super::cpu::temporal_params(&self.graph, &self.params, 0..0);
-        self.record_per_item(Stage::Temporal, factors, p);
+        let stride = 6 * self.graph.m * self.graph.m;
+        if self.temporal_scratch.is_none() {
+            let region_bytes = (stride * 4) as u64;
+            let fit = (TEMPORAL_SCRATCH_BYTES.min(self.gpu.limits.max_storage_buffer_binding_size as u64) / region_bytes).max(1) as usize;
+            self.temporal_per_dispatch = fit.min(self.limits.max_workgroups as usize).min(self.graph.temporal.len()).max(1);
+            let bytes = self.temporal_per_dispatch as u64 * region_bytes;
+            let gpu = &self.gpu;
+            self.temporal_scratch = Some(gpu.scoped("allocating GPU buffers", || zeroed(gpu, "temporal scratch", bytes))??);
+        }
+        let base = BpParams { scratch_stride: stride as u32, ..super::cpu::temporal_params(&self.graph, &self.params, 0..0) };
+        let mut s = factors.start;
+        while s < factors.end {
+            let n = self.temporal_per_dispatch.min(factors.end - s);
+            let p = BpParams { start: s as u32, count: n as u32, ..base };
+            self.record(Stage::Temporal, bytemuck::bytes_of(&p), (n as u32, 1));
+            s += n;
+        }
         Ok(())
     }
 
