@@ -8,7 +8,8 @@
 //! M^3 per factor and iteration; collision factors (2 messages of M^2) run twice an iteration,
 //! once after each side of the body (once without temporal factors). The flooding schedule
 //! computes each temporal factor's 3 messages from two shared inner sums (`bp/cpu/temporal.rs`):
-//! 2 M^3 evaluations too, but with one log factor per pair of them; it runs collision once.
+//! 2 M^3 evaluations too, but with one log factor and one exp per pair of them (plus the inner
+//! sums redone as log-sum-exps, 13-15% of them on `shared/bench`); it runs collision once.
 //! So, per BP run,
 //!   evaluations = iterations * (2 * M^3 * temporal factors + collision runs * 2 * M^2 * collision factors)
 //! (the chains' marginals and separators, and the flooding messages' sums over the inner sums,
@@ -27,10 +28,10 @@ use std::time::Instant;
 
 /// Arithmetic operations (add, sub, mul, compare/select, sqrt) in one evaluation as the kernels
 /// write it: residual 9, squared norm 5, log factor 1, two adds, shift 1, exp 19, accumulate 1
-/// (38); the flooding schedule's evaluations share a log factor by two and add one term each
-/// (15 / 2 + 1 + 1 + 19 + 1 = 29.5).
+/// (38); the flooding schedule's evaluations share by two a log factor, its row maximum, shift
+/// and exp, and each adds one fused multiply-add ((15 + 1 + 1 + 19) / 2 + 2 = 20).
 pub fn ops_per_evaluation(schedule: Schedule) -> f64 {
-    if schedule == Schedule::Flooding { 29.5 } else { 38.0 }
+    if schedule == Schedule::Flooding { 20.0 } else { 38.0 }
 }
 
 pub fn evaluations(graph: &Graph, params: &CrfParams) -> f64 {

@@ -3,9 +3,9 @@
 //! One "workgroup" per factor: load the three variables' hypotheses and variable-to-factor
 //! messages (belief minus this factor's last message), compute the 3M outputs, normalise each
 //! message, write. Each output is a log-sum-exp over mid (or prev) of an inner sum over the
-//! third variable (`Inner`), so log f is evaluated once per term and exp twice, not three
-//! times each. Every log-sum-exp takes the maximum first and sums the exps in 8 lanes
-//! (lane = index mod 8), exactly as each shader invocation does it.
+//! third variable (`Inner`), and the inner sums share each term's log f and exp, so both are
+//! evaluated once per term instead of three times. Every sum runs in 8 lanes (lane = index
+//! mod 8) in index order, exactly as each shader invocation does it.
 
 use super::{MAX_M, lanes, ternary_log_factor, write_message};
 use crate::bp::types::BpParams;
