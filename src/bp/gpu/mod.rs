@@ -216,7 +216,11 @@ impl GpuEngine {
     /// Record `stage` over `items`, one workgroup per item, in dispatches of at most
     /// `max_workgroups`.
     fn record_per_item(&mut self, stage: Stage, items: Range<usize>, base: BpParams) {
-        let step = self.limits.max_workgroups as usize;
+        self.record_in_dispatches(stage, items, base, self.limits.max_workgroups as usize);
+    }
+
+    /// `record_per_item` in dispatches of at most `step` items (a scratch buffer's regions).
+    fn record_in_dispatches(&mut self, stage: Stage, items: Range<usize>, base: BpParams, step: usize) {
         let mut s = items.start;
         while s < items.end {
             let n = step.min(items.end - s);
@@ -458,13 +462,7 @@ impl Engine for GpuEngine {
             self.temporal_scratch = Some(gpu.scoped("allocating GPU buffers", || zeroed(gpu, "temporal scratch", bytes))??);
         }
         let base = BpParams { scratch_stride: stride as u32, ..super::cpu::temporal_params(&self.graph, &self.params, 0..0) };
-        let mut s = factors.start;
-        while s < factors.end {
-            let n = self.temporal_per_dispatch.min(factors.end - s);
-            let p = BpParams { start: s as u32, count: n as u32, ..base };
-            self.record(Stage::Temporal, bytemuck::bytes_of(&p), (n as u32, 1));
-            s += n;
-        }
+        self.record_in_dispatches(Stage::Temporal, factors, base, self.temporal_per_dispatch);
         Ok(())
     }
 
@@ -477,13 +475,7 @@ impl Engine for GpuEngine {
     fn chain(&mut self, side: crate::crf::Side, parity: u32) -> Result<()> {
         let blocks = self.blocks.side(side);
         let base = BpParams { scratch_stride: self.chain_stride as u32, ..super::cpu::chain_params(&self.graph, &self.params, &self.blocks, 0..0, parity) };
-        let mut s = blocks.start;
-        while s < blocks.end {
-            let n = self.chain_per_dispatch.min(blocks.end - s);
-            let p = BpParams { start: s as u32, count: n as u32, ..base };
-            self.record(Stage::Chain, bytemuck::bytes_of(&p), (n as u32, 1));
-            s += n;
-        }
+        self.record_in_dispatches(Stage::Chain, blocks, base, self.chain_per_dispatch);
         Ok(())
     }
 
