@@ -35,13 +35,14 @@ var<workgroup> top: array<f32, 128>;
 // The largest trusted term of each output, [role][state]: to prev, to mid, to next.
 var<workgroup> trusted_top: array<f32, 384>;
 
-// log-sum-exp of the terms of an inner sum with its own maximum: rho(j, fixed) (along next) or
-// sigma(j, fixed) (along prev), the CPU's lse_parts.
+// One log-domain term of an inner sum: of rho(j, fixed) (along next) or sigma(j, fixed) (along
+// prev).
 fn term(along_next: bool, j: u32, fixed: u32, k: u32, m: u32) -> f32 {
     if (along_next) { return ternary_log_factor(fixed, j, k, m, params.power, params.coef) + mu[2u * m + k]; }
     return ternary_log_factor(k, j, fixed, m, params.power, params.coef) + mu[k];
 }
 
+// rho(j, fixed) or sigma(j, fixed) as a log-sum-exp with its own maximum (the CPU's lse_parts).
 fn exact_inner_sum(along_next: bool, j: u32, fixed: u32, m: u32) -> f32 {
     var mx = -3.0e38;
     for (var k = 0u; k < m; k++) { mx = max(mx, term(along_next, j, fixed, k, m)); }

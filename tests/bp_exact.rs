@@ -70,8 +70,10 @@ fn one_temporal_factor_gives_exact_marginals() {
 }
 
 /// The bench's sharp factor (-1250 per metre) over hypotheses spread across 40 cm spans
-/// hundreds of nats, so that most of the temporal kernel's scaled inner sums are untrusted: every
-/// log belief, down to the least likely state, must still be the exact one (f64, brute force).
+/// hundreds of nats, so that many of the temporal kernel's scaled inner sums are untrusted (a
+/// fifth of the rows, most columns) and some of those redone: every log belief, down to the
+/// least likely state, must still be the exact one (f64, brute force). Checked to fail when the
+/// kernel keeps the untrusted rows' or columns' scaled values.
 #[test]
 fn one_sharp_temporal_factor_is_exact_in_the_log_domain() {
     const MS: usize = 32;
