@@ -70,11 +70,30 @@ fn forward_term(cur: u32, a: u32, b: u32, c: u32, m: u32) -> f32 {
     return scratch[cur + a * m + b] + ternary_log_factor(a, b, c, m, params.power, params.coef);
 }
 
+// 8 terms per loop iteration, in term order (lavapipe's loop limit: chain_step).
 fn forward_lse(cur: u32, b: u32, c: u32, m: u32) -> f32 {
     var mx = -3.0e38;
-    for (var a = 0u; a < m; a++) { mx = max(mx, forward_term(cur, a, b, c, m)); }
+    for (var a = 0u; a < m; a += 8u) {
+        mx = max(mx, forward_term(cur, a, b, c, m));
+        mx = max(mx, forward_term(cur, a + 1u, b, c, m));
+        mx = max(mx, forward_term(cur, a + 2u, b, c, m));
+        mx = max(mx, forward_term(cur, a + 3u, b, c, m));
+        mx = max(mx, forward_term(cur, a + 4u, b, c, m));
+        mx = max(mx, forward_term(cur, a + 5u, b, c, m));
+        mx = max(mx, forward_term(cur, a + 6u, b, c, m));
+        mx = max(mx, forward_term(cur, a + 7u, b, c, m));
+    }
     var acc = 0.0;
-    for (var a = 0u; a < m; a++) { acc += fast_exp_fused(forward_term(cur, a, b, c, m) - mx); }
+    for (var a = 0u; a < m; a += 8u) {
+        acc += fast_exp_fused(forward_term(cur, a, b, c, m) - mx);
+        acc += fast_exp_fused(forward_term(cur, a + 1u, b, c, m) - mx);
+        acc += fast_exp_fused(forward_term(cur, a + 2u, b, c, m) - mx);
+        acc += fast_exp_fused(forward_term(cur, a + 3u, b, c, m) - mx);
+        acc += fast_exp_fused(forward_term(cur, a + 4u, b, c, m) - mx);
+        acc += fast_exp_fused(forward_term(cur, a + 5u, b, c, m) - mx);
+        acc += fast_exp_fused(forward_term(cur, a + 6u, b, c, m) - mx);
+        acc += fast_exp_fused(forward_term(cur, a + 7u, b, c, m) - mx);
+    }
     return mx + fast_ln(acc);
 }
 
@@ -85,9 +104,27 @@ fn backward_term(nxt: u32, phn: u32, a: u32, b: u32, c: u32, m: u32) -> f32 {
 
 fn backward_lse(nxt: u32, phn: u32, a: u32, b: u32, m: u32) -> f32 {
     var mx = -3.0e38;
-    for (var c = 0u; c < m; c++) { mx = max(mx, backward_term(nxt, phn, a, b, c, m)); }
+    for (var c = 0u; c < m; c += 8u) {
+        mx = max(mx, backward_term(nxt, phn, a, b, c, m));
+        mx = max(mx, backward_term(nxt, phn, a, b, c + 1u, m));
+        mx = max(mx, backward_term(nxt, phn, a, b, c + 2u, m));
+        mx = max(mx, backward_term(nxt, phn, a, b, c + 3u, m));
+        mx = max(mx, backward_term(nxt, phn, a, b, c + 4u, m));
+        mx = max(mx, backward_term(nxt, phn, a, b, c + 5u, m));
+        mx = max(mx, backward_term(nxt, phn, a, b, c + 6u, m));
+        mx = max(mx, backward_term(nxt, phn, a, b, c + 7u, m));
+    }
     var acc = 0.0;
-    for (var c = 0u; c < m; c++) { acc += fast_exp_fused(backward_term(nxt, phn, a, b, c, m) - mx); }
+    for (var c = 0u; c < m; c += 8u) {
+        acc += fast_exp_fused(backward_term(nxt, phn, a, b, c, m) - mx);
+        acc += fast_exp_fused(backward_term(nxt, phn, a, b, c + 1u, m) - mx);
+        acc += fast_exp_fused(backward_term(nxt, phn, a, b, c + 2u, m) - mx);
+        acc += fast_exp_fused(backward_term(nxt, phn, a, b, c + 3u, m) - mx);
+        acc += fast_exp_fused(backward_term(nxt, phn, a, b, c + 4u, m) - mx);
+        acc += fast_exp_fused(backward_term(nxt, phn, a, b, c + 5u, m) - mx);
+        acc += fast_exp_fused(backward_term(nxt, phn, a, b, c + 6u, m) - mx);
+        acc += fast_exp_fused(backward_term(nxt, phn, a, b, c + 7u, m) - mx);
+    }
     return mx + fast_ln(acc);
 }
 
@@ -100,9 +137,27 @@ fn marginal_term(al: u32, be: u32, s: u32, o: u32, later: bool, m: u32) -> f32 {
 
 fn marginal_lse(al: u32, be: u32, s: u32, later: bool, m: u32) -> f32 {
     var mx = -3.0e38;
-    for (var o = 0u; o < m; o++) { mx = max(mx, marginal_term(al, be, s, o, later, m)); }
+    for (var o = 0u; o < m; o += 8u) {
+        mx = max(mx, marginal_term(al, be, s, o, later, m));
+        mx = max(mx, marginal_term(al, be, s, o + 1u, later, m));
+        mx = max(mx, marginal_term(al, be, s, o + 2u, later, m));
+        mx = max(mx, marginal_term(al, be, s, o + 3u, later, m));
+        mx = max(mx, marginal_term(al, be, s, o + 4u, later, m));
+        mx = max(mx, marginal_term(al, be, s, o + 5u, later, m));
+        mx = max(mx, marginal_term(al, be, s, o + 6u, later, m));
+        mx = max(mx, marginal_term(al, be, s, o + 7u, later, m));
+    }
     var acc = 0.0;
-    for (var o = 0u; o < m; o++) { acc += fast_exp_fused(marginal_term(al, be, s, o, later, m) - mx); }
+    for (var o = 0u; o < m; o += 8u) {
+        acc += fast_exp_fused(marginal_term(al, be, s, o, later, m) - mx);
+        acc += fast_exp_fused(marginal_term(al, be, s, o + 1u, later, m) - mx);
+        acc += fast_exp_fused(marginal_term(al, be, s, o + 2u, later, m) - mx);
+        acc += fast_exp_fused(marginal_term(al, be, s, o + 3u, later, m) - mx);
+        acc += fast_exp_fused(marginal_term(al, be, s, o + 4u, later, m) - mx);
+        acc += fast_exp_fused(marginal_term(al, be, s, o + 5u, later, m) - mx);
+        acc += fast_exp_fused(marginal_term(al, be, s, o + 6u, later, m) - mx);
+        acc += fast_exp_fused(marginal_term(al, be, s, o + 7u, later, m) - mx);
+    }
     return mx + fast_ln(acc);
 }
 
@@ -121,22 +176,16 @@ fn send_message(first: u32, i: u32, al: u32, be: u32, later: bool, phi0: u32, m:
     workgroupBarrier();
 }
 
-@compute @workgroup_size(64)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
-    let blk = params.start + wid.x;
-    if (lid == 0u) {
-        wg_n = table[4u * blk + 1u];
-        wg_left = table[4u * blk + 2u];
-        wg_right = table[4u * blk + 3u];
-    }
-    // Uniform copies: the loops below hold barriers.
-    let n = workgroupUniformLoad(&wg_n);
-    let left = workgroupUniformLoad(&wg_left);
-    let right = workgroupUniformLoad(&wg_right);
-    let first = table[4u * blk];
+// One step of block `blk`'s forward-backward (steps 0 .. 2n - 2, the host's `chain_steps`): 0
+// phi and alpha[1]; i in 1 .. n - 2 alpha[i+1]; n - 1 beta[n-1] and variable n-1's message;
+// n - 1 + k (k in 1 .. n - 2) beta[i], i = n - 1 - k, and variable i's message; 2n - 2
+// variable 0's message and the separators. Every invocation of the workgroup calls it with the
+// same step, and the steps of one block run in order, in one dispatch or several: alpha, beta
+// and phi live in scratch. Steps are dispatched in bounded runs because lavapipe ends every
+// loop of a shader invocation after 65535 loop iterations in all (docs/DESIGN.md).
+fn chain_step(step: u32, blk: u32, n: u32, left: u32, right: u32, first: u32, region: u32, lid: u32) {
     let m = params.m;
     let mm = m * m;
-    let region = wid.x * params.scratch_stride;
     let beta0 = region;
     let alpha0 = region + 2u * mm;
     let phi0 = region + (n + 1u) * mm;
@@ -145,106 +194,124 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     let read = params.parity;
     let write = 1u - params.parity;
 
-    // phi: data term + collision messages, one variable per invocation.
-    for (var i = lid; i < n; i += WG) {
-        let v = table[var_entry(first, i)];
-        var top = -3.0e38;
-        for (var k = 0u; k < m; k++) {
-            var x = unary[v * m + k];
-            for (var j = 0u; j < 4u; j++) {
-                let s = incoming[v][j];
-                if (s != NONE && s >= params.slot_base) { x += messages[s * m + k]; }
+    if (step == 0u) {
+        // phi: data term + collision messages, one variable per invocation.
+        for (var i = lid; i < n; i += WG) {
+            let v = table[var_entry(first, i)];
+            var top = -3.0e38;
+            for (var k = 0u; k < m; k++) {
+                var x = unary[v * m + k];
+                for (var j = 0u; j < 4u; j++) {
+                    let s = incoming[v][j];
+                    if (s != NONE && s >= params.slot_base) { x += messages[s * m + k]; }
+                }
+                scratch[phi0 + i * m + k] = x;
+                top = max(top, x);
             }
-            scratch[phi0 + i * m + k] = x;
-            top = max(top, x);
+            for (var k = 0u; k < m; k++) {
+                scratch[phi0 + i * m + k] = scratch[phi0 + i * m + k] - top;
+            }
         }
-        for (var k = 0u; k < m; k++) {
-            scratch[phi0 + i * m + k] = scratch[phi0 + i * m + k] - top;
+        storageBarrier();
+        workgroupBarrier();
+        // alpha[1] = phi[0] + phi[1] (+ the left neighbour's separator), shifted.
+        var lm = -3.0e38;
+        for (var o = lid; o < mm; o += WG) {
+            let a = o / m;
+            let b = o % m;
+            var x = scratch[phi0 + a] + scratch[phi0 + m + b];
+            if (left != NONE) { x = x + separators[sep_offset(read, left, 0u) + o]; }
+            scratch[alpha0 + o] = x;
+            lm = max(lm, x);
         }
-    }
-    storageBarrier();
-    workgroupBarrier();
-
-    // alpha[1] = phi[0] + phi[1] (+ the left neighbour's separator), shifted.
-    var lm = -3.0e38;
-    for (var o = lid; o < mm; o += WG) {
-        let a = o / m;
-        let b = o % m;
-        var x = scratch[phi0 + a] + scratch[phi0 + m + b];
-        if (left != NONE) { x = x + separators[sep_offset(read, left, 0u) + o]; }
-        scratch[alpha0 + o] = x;
-        lm = max(lm, x);
-    }
-    var t = wg_max(lid, lm);
-    for (var o = lid; o < mm; o += WG) { scratch[alpha0 + o] = scratch[alpha0 + o] - t; }
-    storageBarrier();
-
-    for (var i = 1u; i + 1u < n; i++) {
+        let t = wg_max(lid, lm);
+        for (var o = lid; o < mm; o += WG) { scratch[alpha0 + o] = scratch[alpha0 + o] - t; }
+    } else if (step + 1u < n) {
+        let i = step;
         load_factor(first, i, m, lid);
         let cur = alpha0 + (i - 1u) * mm;
         let nxt = cur + mm;
         let phn = phi0 + (i + 1u) * m;
-        lm = -3.0e38;
+        var lm = -3.0e38;
         for (var o = lid; o < mm; o += WG) {
             let x = scratch[phn + o % m] + forward_lse(cur, o / m, o % m, m);
             scratch[nxt + o] = x;
             lm = max(lm, x);
         }
-        t = wg_max(lid, lm);
+        let t = wg_max(lid, lm);
         for (var o = lid; o < mm; o += WG) { scratch[nxt + o] = scratch[nxt + o] - t; }
+    } else if (step + 1u == n) {
+        // beta[n-1]: the right neighbour's separator, or 0. beta[i] lives at beta0 + (i % 2) mm.
+        let last = beta0 + ((n - 1u) % 2u) * mm;
+        for (var o = lid; o < mm; o += WG) {
+            var x = 0.0;
+            if (right != NONE) { x = separators[sep_offset(read, right, 1u) + o]; }
+            scratch[last + o] = x;
+        }
         storageBarrier();
-    }
-
-    // beta[n-1]: the right neighbour's separator, or 0. beta[i] lives at beta0 + (i % 2) mm.
-    let last = beta0 + ((n - 1u) % 2u) * mm;
-    for (var o = lid; o < mm; o += WG) {
-        var x = 0.0;
-        if (right != NONE) { x = separators[sep_offset(read, right, 1u) + o]; }
-        scratch[last + o] = x;
-    }
-    storageBarrier();
-    workgroupBarrier();
-    if (n - 1u < owned) {
-        send_message(first, n - 1u, alpha0 + (n - 2u) * mm, last, true, phi0, m, lid);
-    }
-    for (var k = 1u; k + 1u < n; k++) {
-        let i = n - 1u - k;
+        workgroupBarrier();
+        if (n - 1u < owned) {
+            send_message(first, n - 1u, alpha0 + (n - 2u) * mm, last, true, phi0, m, lid);
+        }
+    } else if (step + 2u < 2u * n) {
+        let i = 2u * n - 2u - step;
         load_factor(first, i, m, lid);
         let nxt = beta0 + ((i + 1u) % 2u) * mm;
         let out = beta0 + (i % 2u) * mm;
         let phn = phi0 + (i + 1u) * m;
-        lm = -3.0e38;
+        var lm = -3.0e38;
         for (var o = lid; o < mm; o += WG) {
             let x = backward_lse(nxt, phn, o % m, o / m, m);
             scratch[out + o] = x;
             lm = max(lm, x);
         }
-        t = wg_max(lid, lm);
+        let t = wg_max(lid, lm);
         for (var o = lid; o < mm; o += WG) { scratch[out + o] = scratch[out + o] - t; }
         storageBarrier();
         workgroupBarrier();
         if (i < owned) {
             send_message(first, i, alpha0 + (i - 1u) * mm, out, true, phi0, m, lid);
         }
-    }
-    let beta1 = beta0 + mm;
-    send_message(first, 0u, alpha0, beta1, false, phi0, m, lid);
-
-    // To the right: alpha[n-1] without the shared pair's phi, shifted; to the left: beta[1].
-    if (right != NONE) {
-        let dst = sep_offset(write, blk, 0u);
-        let al = alpha0 + (n - 2u) * mm;
-        lm = -3.0e38;
-        for (var o = lid; o < mm; o += WG) {
-            let x = (scratch[al + o] - scratch[phi0 + (n - 2u) * m + o / m]) - scratch[phi0 + (n - 1u) * m + o % m];
-            separators[dst + o] = x;
-            lm = max(lm, x);
+    } else if (step + 2u == 2u * n) {
+        let beta1 = beta0 + mm;
+        send_message(first, 0u, alpha0, beta1, false, phi0, m, lid);
+        // To the right: alpha[n-1] without the shared pair's phi, shifted; to the left: beta[1].
+        if (right != NONE) {
+            let dst = sep_offset(write, blk, 0u);
+            let al = alpha0 + (n - 2u) * mm;
+            var lm = -3.0e38;
+            for (var o = lid; o < mm; o += WG) {
+                let x = (scratch[al + o] - scratch[phi0 + (n - 2u) * m + o / m]) - scratch[phi0 + (n - 1u) * m + o % m];
+                separators[dst + o] = x;
+                lm = max(lm, x);
+            }
+            let t = wg_max(lid, lm);
+            for (var o = lid; o < mm; o += WG) { separators[dst + o] = separators[dst + o] - t; }
         }
-        t = wg_max(lid, lm);
-        for (var o = lid; o < mm; o += WG) { separators[dst + o] = separators[dst + o] - t; }
+        if (left != NONE) {
+            let dst = sep_offset(write, blk, 1u);
+            for (var o = lid; o < mm; o += WG) { separators[dst + o] = scratch[beta1 + o]; }
+        }
     }
-    if (left != NONE) {
-        let dst = sep_offset(write, blk, 1u);
-        for (var o = lid; o < mm; o += WG) { separators[dst + o] = scratch[beta1 + o]; }
+    storageBarrier();
+    workgroupBarrier();
+}
+
+@compute @workgroup_size(64)
+fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let blk = params.start + wid.x;
+    if (lid == 0u) {
+        wg_n = table[4u * blk + 1u];
+        wg_left = table[4u * blk + 2u];
+        wg_right = table[4u * blk + 3u];
+    }
+    // Uniform copies: the steps hold barriers.
+    let n = workgroupUniformLoad(&wg_n);
+    let left = workgroupUniformLoad(&wg_left);
+    let right = workgroupUniformLoad(&wg_right);
+    let first = table[4u * blk];
+    let region = wid.x * params.scratch_stride;
+    for (var step = params.step_begin; step < params.step_end; step++) {
+        chain_step(step, blk, n, left, right, first, region, lid);
     }
 }

@@ -16,9 +16,9 @@ struct BpParams {
     parity: u32,
     total: u32,
     scratch_stride: u32,
-    _pad1: u32,
-    _pad2: u32,
-    _pad3: u32,
+    step_begin: u32,
+    step_end: u32,
+    _pad: u32,
 }
 
 const EXP_MIN_ARG: f32 = -87.0;

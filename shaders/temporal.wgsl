@@ -10,7 +10,9 @@
 // The inner sums are scaled exp-domain sums, each term's exp shared by a row (rho) and a column
 // (sigma); the untrusted ones that can matter are redone as log-sum-exps. They live in the
 // workgroup's scratch region, with the same operations in the same order as the CPU (on
-// lavapipe the messages agree within a few ulp, the poses byte for byte: tests/gpu.rs).
+// lavapipe the messages agree within a few ulp: tests/gpu.rs). The maxima over M take 8 terms
+// per loop iteration: lavapipe ends an invocation's loops after 65535 iterations in all, and so
+// at M = 128 an invocation loops at most about 34,000 times (docs/DESIGN.md).
 
 @group(0) @binding(0) var<uniform> params: BpParams;
 @group(0) @binding(1) var<storage, read> factors: array<u32>;
@@ -45,7 +47,10 @@ fn term(along_next: bool, j: u32, fixed: u32, k: u32, m: u32) -> f32 {
 // rho(j, fixed) or sigma(j, fixed) as a log-sum-exp with its own maximum (the CPU's lse_parts).
 fn exact_inner_sum(along_next: bool, j: u32, fixed: u32, m: u32) -> f32 {
     var mx = -3.0e38;
-    for (var k = 0u; k < m; k++) { mx = max(mx, term(along_next, j, fixed, k, m)); }
+    for (var k = 0u; k < m; k += 8u) {
+        mx = max(mx, max(max(term(along_next, j, fixed, k, m), term(along_next, j, fixed, k + 1u, m)), max(term(along_next, j, fixed, k + 2u, m), term(along_next, j, fixed, k + 3u, m))));
+        mx = max(mx, max(max(term(along_next, j, fixed, k + 4u, m), term(along_next, j, fixed, k + 5u, m)), max(term(along_next, j, fixed, k + 6u, m), term(along_next, j, fixed, k + 7u, m))));
+    }
     var a0 = 0.0; var a1 = 0.0; var a2 = 0.0; var a3 = 0.0;
     var a4 = 0.0; var a5 = 0.0; var a6 = 0.0; var a7 = 0.0;
     for (var k = 0u; k < m; k += 8u) {
@@ -59,6 +64,10 @@ fn exact_inner_sum(along_next: bool, j: u32, fixed: u32, m: u32) -> f32 {
         a7 += fast_exp_fused(term(along_next, j, fixed, k + 7u, m) - mx);
     }
     return mx + fast_ln(lanes(a0, a1, a2, a3, a4, a5, a6, a7));
+}
+
+fn log_f(p: u32, j: u32, n: u32) -> f32 {
+    return ternary_log_factor(p, j, n, params.m, params.power, params.coef);
 }
 
 // e^(log f - c): one term of a scaled sum, c its row's largest log f.
@@ -76,7 +85,10 @@ fn column_term(p: u32, j: u32, n: u32, m: u32, region: u32, acc: f32) -> f32 {
 fn scaled_row(j: u32, p: u32, m: u32, region: u32) {
     let mm = m * m;
     var c = -3.0e38;
-    for (var n = 0u; n < m; n++) { c = max(c, ternary_log_factor(p, j, n, m, params.power, params.coef)); }
+    for (var n = 0u; n < m; n += 8u) {
+        c = max(c, max(max(log_f(p, j, n), log_f(p, j, n + 1u)), max(log_f(p, j, n + 2u), log_f(p, j, n + 3u))));
+        c = max(c, max(max(log_f(p, j, n + 4u), log_f(p, j, n + 5u)), max(log_f(p, j, n + 6u), log_f(p, j, n + 7u))));
+    }
     let t = SMALLEST_NORMAL;
     var a0 = t; var a1 = t; var a2 = t; var a3 = t; var a4 = t; var a5 = t; var a6 = t; var a7 = t;
     for (var n = 0u; n < m; n += 8u) {

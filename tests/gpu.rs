@@ -85,7 +85,9 @@ fn prepare_both(problem: &Problem, unary: &[f32], gpu: &mut posefuse::bp::gpu::G
 #[test]
 fn each_kernel_matches_its_cpu_twin_on_random_inputs() {
     let Some(mut gpu) = gpu_engine() else { return };
-    for (seed, m, n) in [(1u64, 16usize, 67usize), (2, 24, 45)] {
+    // M = 128, the largest: lavapipe stops an invocation's loops after 65535 iterations in
+    // all, which the temporal kernel's sums must stay under.
+    for (seed, m, n) in [(1u64, 16usize, 67usize), (2, 24, 45), (3, 128, 21)] {
         let graph = random_graph(n, m, seed);
         assert!(graph.temporal.len() % 64 != 0 && !graph.collision.is_empty());
         let positions: Vec<[f32; 4]> = (0..n * m).map(|i| std::array::from_fn(|k| if k < 3 { 0.3 * uniform(seed, &[i as u64, k as u64, 5]) as f32 } else { 0.0 })).collect();
@@ -137,11 +139,19 @@ fn each_kernel_matches_its_cpu_twin_on_random_inputs() {
 
 /// The chain kernel on temporal chains cut into blocks (separators both ways, a one-factor
 /// block at a chain's end, a chain broken by a missing frame), both sides of the body in turn,
-/// with the collision kernel between, for two iterations (both separator halves).
+/// with the collision kernel between, for two iterations (both separator halves). Then at the
+/// largest M in the default 16-factor blocks, whose steps take more loop iterations than
+/// lavapipe allows one dispatch.
 #[test]
 fn chain_kernel_matches_its_cpu_twin_across_block_borders() {
     let Some(mut gpu) = gpu_engine() else { return };
-    let (m, frames, joints) = (16usize, 23usize, 3usize);
+    for (m, block_factors, cases) in [(16usize, 4usize, &[(2u32, 0.0f32), (1, 0.5)][..]), (128, 16, &[(2, 0.0)][..])] {
+        chain_kernel_case(&mut gpu, m, block_factors, cases);
+    }
+}
+
+fn chain_kernel_case(gpu: &mut posefuse::bp::gpu::GpuEngine, m: usize, block_factors: usize, cases: &[(u32, f32)]) {
+    let (frames, joints) = (23usize, 3usize);
     let pfs: Vec<posefuse::associate::PersonFrame> = (0..frames)
         .flat_map(|t| (0..2).map(move |person| (t, person)))
         .filter(|&(t, person)| !(person == 1 && t == 10))
@@ -158,16 +168,20 @@ fn chain_kernel_matches_its_cpu_twin_across_block_borders() {
         })
         .collect();
     let unary: Vec<f32> = (0..n * m).map(|i| -6.0 * uniform(seed, &[i as u64, 9]) as f32).collect();
-    for (power, damping) in [(2u32, 0.0f32), (1, 0.5)] {
-        let params = CrfParams { temporal_power: power, damping, block_factors: 4, ..Default::default() };
+    for &(power, damping) in cases {
+        let params = CrfParams { temporal_power: power, damping, block_factors, ..Default::default() };
         let blocks = graph.temporal_blocks(params.block_factors());
-        assert!(blocks.blocks.iter().any(|b| b[1] == 3 && b[2] != posefuse::crf::NO_BLOCK), "a one-factor block after another");
         assert!(blocks.left_start > 0 && blocks.left_start < blocks.blocks.len());
+        if block_factors == 4 {
+            assert!(blocks.blocks.iter().any(|b| b[1] == 3 && b[2] != posefuse::crf::NO_BLOCK), "a one-factor block after another");
+        } else {
+            assert!(blocks.max_vars == block_factors + 2 && posefuse::bp::gpu::chain_steps_per_dispatch(m, blocks.max_vars) < 2 * blocks.max_vars - 1);
+        }
         let problem = Problem { graph: &graph, positions: &positions, cameras: &[], maps: &[], pfs: &[], params: &params };
-        let mut cpu = prepare_both(&problem, &unary, &mut gpu);
+        let mut cpu = prepare_both(&problem, &unary, gpu);
         cpu.beliefs(0..n).unwrap();
         gpu.beliefs(0..n).unwrap();
-        let (c, g): (&mut dyn Engine, &mut dyn Engine) = (&mut cpu, &mut gpu);
+        let (c, g): (&mut dyn Engine, &mut dyn Engine) = (&mut cpu, gpu);
         for parity in [0u32, 1] {
             for side in [posefuse::crf::Side::Right, posefuse::crf::Side::Left] {
                 for e in [&mut *c, &mut *g] {
@@ -180,7 +194,7 @@ fn chain_kernel_matches_its_cpu_twin_across_block_borders() {
                 let (mc, mg) = (c.read_messages().unwrap(), g.read_messages().unwrap());
                 assert!(bc.iter().all(|x| x.is_finite()));
                 let (d, dm) = (max_prob_diff(&bc, &bg), max_prob_diff(&mc, &mg));
-                assert!(d <= 1e-5 && dm <= 1e-5, "chain (power {power}, parity {parity}): beliefs differ by {d}, messages by {dm}");
+                assert!(d <= 1e-5 && dm <= 1e-5, "chain (M {m}, power {power}, parity {parity}): beliefs differ by {d}, messages by {dm}");
             }
         }
     }

@@ -66,7 +66,7 @@ fn shared_structs_match_naga_layouts() {
             offset_of!(BpParams, start), offset_of!(BpParams, count), offset_of!(BpParams, m), offset_of!(BpParams, power),
             offset_of!(BpParams, coef), offset_of!(BpParams, centre), offset_of!(BpParams, slot_base), offset_of!(BpParams, radius2),
             offset_of!(BpParams, damping), offset_of!(BpParams, mean_radius2), offset_of!(BpParams, parity), offset_of!(BpParams, total),
-            offset_of!(BpParams, scratch_stride), offset_of!(BpParams, _pad), offset_of!(BpParams, _pad) + 4, offset_of!(BpParams, _pad) + 8,
+            offset_of!(BpParams, scratch_stride), offset_of!(BpParams, step_begin), offset_of!(BpParams, step_end), offset_of!(BpParams, _pad),
         ]),
         (&data, "DataParams", size_of::<DataParams>(), vec![
             offset_of!(DataParams, var_start), offset_of!(DataParams, var_count), offset_of!(DataParams, m), offset_of!(DataParams, joints),

@@ -72,5 +72,9 @@ pub struct BpParams {
     pub total: u32,
     /// Chain: floats of scratch per workgroup.
     pub scratch_stride: u32,
-    pub _pad: [u32; 3],
+    /// Chain: the steps of each block's forward-backward this dispatch runs, first and end
+    /// (`gpu::chain_steps`).
+    pub step_begin: u32,
+    pub step_end: u32,
+    pub _pad: u32,
 }

@@ -136,6 +136,21 @@ const CHAIN_SCRATCH_BYTES: u64 = 256 << 20;
 /// The same for the temporal kernel's scratch (fewer factors per dispatch beyond).
 const TEMPORAL_SCRATCH_BYTES: u64 = 64 << 20;
 
+/// Loop iterations lavapipe allows one shader invocation, all its loops together (Mesa's
+/// LP_MAX_TGSI_LOOP_ITERATIONS): past them every loop runs once and stops, without an error.
+/// The kernels keep each dispatch's invocations under half of it (docs/DESIGN.md).
+const LAVAPIPE_LOOP_LIMIT: usize = 65535;
+
+/// Chain steps (`chain.wgsl`: chain_step) per dispatch for blocks of at most `vars` variables
+/// of `m` states: an invocation's loop iterations in one step are at most those of its share
+/// of the M^2 entries (two log-sum-exp passes of m / 8 iterations, the shift), of the phi
+/// rows (6 m per variable), one message (8 m) and a workgroup maximum.
+pub fn chain_steps_per_dispatch(m: usize, vars: usize) -> usize {
+    let wg = WG as usize;
+    let per_step = (m * m).div_ceil(wg) * (m / 4 + 2) + vars.div_ceil(wg) * 6 * m + 8 * m + 4 * wg;
+    (LAVAPIPE_LOOP_LIMIT / 2 / per_step).max(1)
+}
+
 /// A clear error when a buffer of `bytes` would exceed the adapter's binding limit.
 fn check_binding(gpu: &Gpu, label: &str, bytes: u64) -> Result<()> {
     let limit = gpu.limits.max_storage_buffer_binding_size as u64;
@@ -216,16 +231,21 @@ impl GpuEngine {
     /// Record `stage` over `items`, one workgroup per item, in dispatches of at most
     /// `max_workgroups`.
     fn record_per_item(&mut self, stage: Stage, items: Range<usize>, base: BpParams) {
-        self.record_in_dispatches(stage, items, base, self.limits.max_workgroups as usize);
+        self.record_in_dispatches(stage, items, base, self.limits.max_workgroups as usize, (1, 1));
     }
 
-    /// `record_per_item` in dispatches of at most `step` items (a scratch buffer's regions).
-    fn record_in_dispatches(&mut self, stage: Stage, items: Range<usize>, base: BpParams, step: usize) {
+    /// `record_per_item` in dispatches of at most `step` items (a scratch buffer's regions),
+    /// each group of items running its `steps.0` steps (params.step_begin .. step_end) in
+    /// dispatches of `steps.1`, the steps of a group before the next group's.
+    fn record_in_dispatches(&mut self, stage: Stage, items: Range<usize>, base: BpParams, step: usize, steps: (usize, usize)) {
         let mut s = items.start;
         while s < items.end {
             let n = step.min(items.end - s);
-            let p = BpParams { start: s as u32, count: n as u32, ..base };
-            self.record(stage, bytemuck::bytes_of(&p), (n as u32, 1));
+            for step_begin in (0..steps.0).step_by(steps.1.max(1)) {
+                let step_end = (step_begin + steps.1).min(steps.0);
+                let p = BpParams { start: s as u32, count: n as u32, step_begin: step_begin as u32, step_end: step_end as u32, ..base };
+                self.record(stage, bytemuck::bytes_of(&p), (n as u32, 1));
+            }
             s += n;
         }
     }
@@ -462,7 +482,7 @@ impl Engine for GpuEngine {
             self.temporal_scratch = Some(gpu.scoped("allocating GPU buffers", || zeroed(gpu, "temporal scratch", bytes))??);
         }
         let base = BpParams { scratch_stride: stride as u32, ..super::cpu::temporal_params(&self.graph, &self.params, 0..0) };
-        self.record_in_dispatches(Stage::Temporal, factors, base, self.temporal_per_dispatch);
+        self.record_in_dispatches(Stage::Temporal, factors, base, self.temporal_per_dispatch, (1, 1));
         Ok(())
     }
 
@@ -475,7 +495,9 @@ impl Engine for GpuEngine {
     fn chain(&mut self, side: crate::crf::Side, parity: u32) -> Result<()> {
         let blocks = self.blocks.side(side);
         let base = BpParams { scratch_stride: self.chain_stride as u32, ..super::cpu::chain_params(&self.graph, &self.params, &self.blocks, 0..0, parity) };
-        self.record_in_dispatches(Stage::Chain, blocks, base, self.chain_per_dispatch);
+        let steps = (2 * self.blocks.max_vars).saturating_sub(1);
+        let per = chain_steps_per_dispatch(self.graph.m, self.blocks.max_vars);
+        self.record_in_dispatches(Stage::Chain, blocks, base, self.chain_per_dispatch, (steps, per));
         Ok(())
     }
 
