@@ -3,7 +3,8 @@
 // block's evidence phi, then alpha forward and beta backward over its pairs in the
 // workgroup's scratch region, the M^2 entries of each pair shared among the invocations; each
 // owned variable's message is written as soon as its marginal is known, the separator
-// messages to the neighbouring blocks at the end. Every log-sum-exp is over M terms: maximum
+// messages to the neighbouring blocks at the end, in steps (chain_step) that a dispatch runs
+// a bounded number of. Every log-sum-exp is over M terms: maximum
 // first, then the exps summed in term order (the twin runs 8 invocations in its vector lanes).
 // alpha[i] is stored [x_{i-1}][x_i], beta[i] [x_i][x_{i-1}].
 
@@ -176,7 +177,7 @@ fn send_message(first: u32, i: u32, al: u32, be: u32, later: bool, phi0: u32, m:
     workgroupBarrier();
 }
 
-// One step of block `blk`'s forward-backward (steps 0 .. 2n - 2, the host's `chain_steps`): 0
+// One step of block `blk`'s forward-backward (steps 0 .. 2n - 2; the host's GpuEngine::chain): 0
 // phi and alpha[1]; i in 1 .. n - 2 alpha[i+1]; n - 1 beta[n-1] and variable n-1's message;
 // n - 1 + k (k in 1 .. n - 2) beta[i], i = n - 1 - k, and variable i's message; 2n - 2
 // variable 0's message and the separators. Every invocation of the workgroup calls it with the

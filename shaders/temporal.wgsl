@@ -66,19 +66,20 @@ fn exact_inner_sum(along_next: bool, j: u32, fixed: u32, m: u32) -> f32 {
     return mx + fast_ln(lanes(a0, a1, a2, a3, a4, a5, a6, a7));
 }
 
+// log f of the loaded points: prev state p, mid j, next n.
 fn log_f(p: u32, j: u32, n: u32) -> f32 {
     return ternary_log_factor(p, j, n, params.m, params.power, params.coef);
 }
 
 // e^(log f - c): one term of a scaled sum, c its row's largest log f.
-fn scaled_term(p: u32, j: u32, n: u32, c: f32, m: u32) -> f32 {
-    return fast_exp_fused(ternary_log_factor(p, j, n, m, params.power, params.coef) - c);
+fn scaled_term(p: u32, j: u32, n: u32, c: f32) -> f32 {
+    return fast_exp_fused(log_f(p, j, n) - c);
 }
 
 // acc + (column (j, n)'s term of row p) * (row p's weight).
 fn column_term(p: u32, j: u32, n: u32, m: u32, region: u32, acc: f32) -> f32 {
     let r = region + 4u * m * m + j * m + p;
-    return fma(scaled_term(p, j, n, scratch[r], m), scratch[r + m * m], acc);
+    return fma(scaled_term(p, j, n, scratch[r]), scratch[r + m * m], acc);
 }
 
 // The scaled row sum rho(j, p): lanes n mod 8, starting at the smallest normal f32.
@@ -92,14 +93,14 @@ fn scaled_row(j: u32, p: u32, m: u32, region: u32) {
     let t = SMALLEST_NORMAL;
     var a0 = t; var a1 = t; var a2 = t; var a3 = t; var a4 = t; var a5 = t; var a6 = t; var a7 = t;
     for (var n = 0u; n < m; n += 8u) {
-        a0 = fma(scaled_term(p, j, n, c, m), e_next[n], a0);
-        a1 = fma(scaled_term(p, j, n + 1u, c, m), e_next[n + 1u], a1);
-        a2 = fma(scaled_term(p, j, n + 2u, c, m), e_next[n + 2u], a2);
-        a3 = fma(scaled_term(p, j, n + 3u, c, m), e_next[n + 3u], a3);
-        a4 = fma(scaled_term(p, j, n + 4u, c, m), e_next[n + 4u], a4);
-        a5 = fma(scaled_term(p, j, n + 5u, c, m), e_next[n + 5u], a5);
-        a6 = fma(scaled_term(p, j, n + 6u, c, m), e_next[n + 6u], a6);
-        a7 = fma(scaled_term(p, j, n + 7u, c, m), e_next[n + 7u], a7);
+        a0 = fma(scaled_term(p, j, n, c), e_next[n], a0);
+        a1 = fma(scaled_term(p, j, n + 1u, c), e_next[n + 1u], a1);
+        a2 = fma(scaled_term(p, j, n + 2u, c), e_next[n + 2u], a2);
+        a3 = fma(scaled_term(p, j, n + 3u, c), e_next[n + 3u], a3);
+        a4 = fma(scaled_term(p, j, n + 4u, c), e_next[n + 4u], a4);
+        a5 = fma(scaled_term(p, j, n + 5u, c), e_next[n + 5u], a5);
+        a6 = fma(scaled_term(p, j, n + 6u, c), e_next[n + 6u], a6);
+        a7 = fma(scaled_term(p, j, n + 7u, c), e_next[n + 7u], a7);
     }
     let s = lanes(a0, a1, a2, a3, a4, a5, a6, a7);
     let i = region + j * m + p;
