@@ -259,3 +259,17 @@ fn small_chunks_give_the_same_result_as_one_chunk() {
         assert_eq!(whole.poses, chunked.poses, "{schedule:?}");
     }
 }
+
+/// A read-back that the device rejects (here: a buffer that cannot be copied from) is an
+/// error naming what failed, not a buffer of zeros.
+#[test]
+fn a_rejected_readback_is_an_error() {
+    if gpu_engine().is_none() {
+        return;
+    }
+    let gpu = posefuse::gpu::Gpu::open().unwrap();
+    let usage = wgpu::BufferUsages::STORAGE;
+    let buffer = gpu.device.create_buffer(&wgpu::BufferDescriptor { label: Some("not a copy source"), size: 64, usage, mapped_at_creation: false });
+    let err = gpu.read(&buffer, 64).expect_err("reading a buffer without COPY_SRC");
+    assert!(err.to_string().contains("reading back a GPU buffer"), "{err}");
+}
