@@ -37,11 +37,16 @@ var<workgroup> top: array<f32, 128>;
 // The largest trusted term of each output, [role][state]: to prev, to mid, to next.
 var<workgroup> trusted_top: array<f32, 384>;
 
+// log f of the loaded points: prev state p, mid j, next n.
+fn log_f(p: u32, j: u32, n: u32) -> f32 {
+    return ternary_log_factor(p, j, n, params.m, params.power, params.coef);
+}
+
 // One log-domain term of an inner sum: of rho(j, fixed) (along next) or sigma(j, fixed) (along
 // prev).
 fn term(along_next: bool, j: u32, fixed: u32, k: u32, m: u32) -> f32 {
-    if (along_next) { return ternary_log_factor(fixed, j, k, m, params.power, params.coef) + mu[2u * m + k]; }
-    return ternary_log_factor(k, j, fixed, m, params.power, params.coef) + mu[k];
+    if (along_next) { return log_f(fixed, j, k) + mu[2u * m + k]; }
+    return log_f(k, j, fixed) + mu[k];
 }
 
 // rho(j, fixed) or sigma(j, fixed) as a log-sum-exp with its own maximum (the CPU's lse_parts).
@@ -64,11 +69,6 @@ fn exact_inner_sum(along_next: bool, j: u32, fixed: u32, m: u32) -> f32 {
         a7 += fast_exp_fused(term(along_next, j, fixed, k + 7u, m) - mx);
     }
     return mx + fast_ln(lanes(a0, a1, a2, a3, a4, a5, a6, a7));
-}
-
-// log f of the loaded points: prev state p, mid j, next n.
-fn log_f(p: u32, j: u32, n: u32) -> f32 {
-    return ternary_log_factor(p, j, n, params.m, params.power, params.coef);
 }
 
 // e^(log f - c): one term of a scaled sum, c its row's largest log f.

@@ -73,7 +73,7 @@ pub struct BpParams {
     /// Chain: floats of scratch per workgroup.
     pub scratch_stride: u32,
     /// Chain: the steps of each block's forward-backward this dispatch runs, first and end
-    /// (`gpu::chain_steps`).
+    /// (`gpu::chain_steps_per_dispatch`).
     pub step_begin: u32,
     pub step_end: u32,
     pub _pad: u32,
