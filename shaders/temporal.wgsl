@@ -20,7 +20,7 @@
 @group(0) @binding(3) var<storage, read> beliefs: array<f32>;
 @group(0) @binding(4) var<storage, read_write> messages: array<f32>;
 // Per workgroup (params.scratch_stride = 6 M^2 floats), each [j][p] or [j][n]: rho, its bound,
-// sigma, its bound, the rows' largest log f, the columns' weights.
+// sigma, its bound, the rows' largest log2 f, the columns' weights.
 @group(0) @binding(5) var<storage, read_write> scratch: array<f32>;
 
 // The CPU's constants (temporal.rs): e^-64, the untrusted sums' bound, the negligible gap, and
@@ -40,6 +40,28 @@ var<workgroup> trusted_top: array<f32, 384>;
 // log f of the loaded points: prev state p, mid j, next n.
 fn log_f(p: u32, j: u32, n: u32) -> f32 {
     return ternary_log_factor(p, j, n, params.m, params.power, params.coef);
+}
+
+// log2 f = A r^power with A = -coef log2(e): the scaled sums' exps are taken in base 2.
+fn log2_scale() -> f32 {
+    return -params.coef * bitcast<f32>(0x3fb8aa3bu);
+}
+
+// r^power of (p, j, n): ternary_log_factor's residual, without the factor.
+fn root(p: u32, j: u32, n: u32) -> f32 {
+    return ternary_log_factor(p, j, n, params.m, params.power, -1.0);
+}
+
+// 2^y for y <= 0 (or an ulp above), 0 below -125 (CPU twin: fastmath::exp2_nonpositive, which
+// rounds by adding 1.5 * 2^23; round() is the same rounding to nearest even).
+fn fast_exp2(y: f32) -> f32 {
+    let n = round(y);
+    let f = y - n;
+    let p = fma(fma(fma(fma(fma(bitcast<f32>(0x3aae046du), f, bitcast<f32>(0x3c1e8629u)), f,
+        bitcast<f32>(0x3d635b72u)), f, bitcast<f32>(0x3e75fc8bu)), f, bitcast<f32>(0x3f317215u)), f,
+        bitcast<f32>(0x3f800001u));
+    let scale = bitcast<f32>(u32(i32(n) + 127) << 23u);
+    return select(0.0, p * scale, y >= -125.0);
 }
 
 // One log-domain term of an inner sum: of rho(j, fixed) (along next) or sigma(j, fixed) (along
@@ -71,9 +93,9 @@ fn exact_inner_sum(along_next: bool, j: u32, fixed: u32, m: u32) -> f32 {
     return mx + fast_ln(lanes(a0, a1, a2, a3, a4, a5, a6, a7));
 }
 
-// e^(log f - c): one term of a scaled sum, c its row's largest log f.
-fn scaled_term(p: u32, j: u32, n: u32, c: f32) -> f32 {
-    return fast_exp_fused(log_f(p, j, n) - c);
+// 2^(log2 f - c2): one term of a scaled sum, c2 its row's largest log2 f.
+fn scaled_term(p: u32, j: u32, n: u32, c2: f32) -> f32 {
+    return fast_exp2(fma(root(p, j, n), log2_scale(), -c2));
 }
 
 // acc + (column (j, n)'s term of row p) * (row p's weight).
@@ -82,31 +104,34 @@ fn column_term(p: u32, j: u32, n: u32, m: u32, region: u32, acc: f32) -> f32 {
     return fma(scaled_term(p, j, n, scratch[r]), scratch[r + m * m], acc);
 }
 
-// The scaled row sum rho(j, p): lanes n mod 8, starting at the smallest normal f32.
+// The scaled row sum rho(j, p): lanes n mod 8, starting at the smallest normal f32. Its scale
+// c2, the largest log2 f, is A times the smallest r^power (A < 0), as the CPU takes it.
 fn scaled_row(j: u32, p: u32, m: u32, region: u32) {
     let mm = m * m;
-    var c = -3.0e38;
+    var lo = 3.0e38;
     for (var n = 0u; n < m; n += 8u) {
-        c = max(c, max(max(log_f(p, j, n), log_f(p, j, n + 1u)), max(log_f(p, j, n + 2u), log_f(p, j, n + 3u))));
-        c = max(c, max(max(log_f(p, j, n + 4u), log_f(p, j, n + 5u)), max(log_f(p, j, n + 6u), log_f(p, j, n + 7u))));
+        lo = min(lo, min(min(root(p, j, n), root(p, j, n + 1u)), min(root(p, j, n + 2u), root(p, j, n + 3u))));
+        lo = min(lo, min(min(root(p, j, n + 4u), root(p, j, n + 5u)), min(root(p, j, n + 6u), root(p, j, n + 7u))));
     }
+    let c2 = log2_scale() * lo;
+    let c = c2 * bitcast<f32>(0x3f317218u);
     let t = SMALLEST_NORMAL;
     var a0 = t; var a1 = t; var a2 = t; var a3 = t; var a4 = t; var a5 = t; var a6 = t; var a7 = t;
     for (var n = 0u; n < m; n += 8u) {
-        a0 = fma(scaled_term(p, j, n, c), e_next[n], a0);
-        a1 = fma(scaled_term(p, j, n + 1u, c), e_next[n + 1u], a1);
-        a2 = fma(scaled_term(p, j, n + 2u, c), e_next[n + 2u], a2);
-        a3 = fma(scaled_term(p, j, n + 3u, c), e_next[n + 3u], a3);
-        a4 = fma(scaled_term(p, j, n + 4u, c), e_next[n + 4u], a4);
-        a5 = fma(scaled_term(p, j, n + 5u, c), e_next[n + 5u], a5);
-        a6 = fma(scaled_term(p, j, n + 6u, c), e_next[n + 6u], a6);
-        a7 = fma(scaled_term(p, j, n + 7u, c), e_next[n + 7u], a7);
+        a0 = fma(scaled_term(p, j, n, c2), e_next[n], a0);
+        a1 = fma(scaled_term(p, j, n + 1u, c2), e_next[n + 1u], a1);
+        a2 = fma(scaled_term(p, j, n + 2u, c2), e_next[n + 2u], a2);
+        a3 = fma(scaled_term(p, j, n + 3u, c2), e_next[n + 3u], a3);
+        a4 = fma(scaled_term(p, j, n + 4u, c2), e_next[n + 4u], a4);
+        a5 = fma(scaled_term(p, j, n + 5u, c2), e_next[n + 5u], a5);
+        a6 = fma(scaled_term(p, j, n + 6u, c2), e_next[n + 6u], a6);
+        a7 = fma(scaled_term(p, j, n + 7u, c2), e_next[n + 7u], a7);
     }
     let s = lanes(a0, a1, a2, a3, a4, a5, a6, a7);
     let i = region + j * m + p;
     scratch[i] = c + fast_ln(s);
     scratch[i + mm] = select(c + UNTRUSTED_BOUND, TRUSTED, s >= TRUSTED_SUM);
-    scratch[i + 4u * mm] = c;
+    scratch[i + 4u * mm] = c2;
 }
 
 // The scaled column sum sigma(j, n): lanes p mod 8, the same exps as the rows'.
@@ -197,13 +222,13 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     storageBarrier();
     for (var j = lid; j < m; j += WG) {
         var t = -3.0e38;
-        for (var p = 0u; p < m; p++) { t = max(t, scratch[region + 4u * mm + j * m + p] + mu[p]); }
+        for (var p = 0u; p < m; p++) { t = max(t, scratch[region + 4u * mm + j * m + p] * bitcast<f32>(0x3f317218u) + mu[p]); }
         top[j] = t;
     }
     workgroupBarrier();
     for (var i = lid; i < mm; i += WG) {
         let r = region + 4u * mm + i;
-        scratch[r + mm] = fast_exp_fused((scratch[r] + mu[i % m]) - top[i / m]);
+        scratch[r + mm] = fast_exp_fused((scratch[r] * bitcast<f32>(0x3f317218u) + mu[i % m]) - top[i / m]);
     }
     storageBarrier();
     for (var i = lid; i < mm; i += WG) { scaled_column(i / m, i % m, m, region); }

@@ -6,24 +6,24 @@
 
 pub const EXP_MIN_ARG: f32 = -87.0;
 // Constants as bit patterns, the same in `shaders/common.wgsl`, so no literal is rounded twice.
-const LOG2E: f32 = f32::from_bits(0x3fb8_aa3b);
+pub(crate) const LOG2E: f32 = f32::from_bits(0x3fb8_aa3b);
 // Cody-Waite split of ln 2: the high part has few mantissa bits so n * LN2_HI is exact.
-const LN2_HI: f32 = f32::from_bits(0x3f31_7200);
-const LN2_LO: f32 = f32::from_bits(0x35bf_be8e);
-const LN2: f32 = f32::from_bits(0x3f31_7218);
-const SQRT2: f32 = f32::from_bits(0x3fb5_04f3);
+pub(crate) const LN2_HI: f32 = f32::from_bits(0x3f31_7200);
+pub(crate) const LN2_LO: f32 = f32::from_bits(0x35bf_be8e);
+pub(crate) const LN2: f32 = f32::from_bits(0x3f31_7218);
+pub(crate) const SQRT2: f32 = f32::from_bits(0x3fb5_04f3);
 // Near-minimax degree-5 polynomial for e^r on [-ln2/2, ln2/2] (relative error 1.35e-7),
 // fitted by iteratively reweighted least squares and rounded to f32.
-const E0: f32 = f32::from_bits(0x3f80_0001);
-const E1: f32 = f32::from_bits(0x3f7f_fffb);
-const E2: f32 = f32::from_bits(0x3eff_fe8d);
-const E3: f32 = f32::from_bits(0x3e2a_ad0c);
-const E4: f32 = f32::from_bits(0x3d2b_af77);
-const E5: f32 = f32::from_bits(0x3c07_f2de);
-const T3: f32 = f32::from_bits(0x3eaa_aaab);
-const T5: f32 = f32::from_bits(0x3e4c_cccd);
-const T7: f32 = f32::from_bits(0x3e12_4925);
-const T9: f32 = f32::from_bits(0x3de3_8e39);
+pub(crate) const E0: f32 = f32::from_bits(0x3f80_0001);
+pub(crate) const E1: f32 = f32::from_bits(0x3f7f_fffb);
+pub(crate) const E2: f32 = f32::from_bits(0x3eff_fe8d);
+pub(crate) const E3: f32 = f32::from_bits(0x3e2a_ad0c);
+pub(crate) const E4: f32 = f32::from_bits(0x3d2b_af77);
+pub(crate) const E5: f32 = f32::from_bits(0x3c07_f2de);
+pub(crate) const T3: f32 = f32::from_bits(0x3eaa_aaab);
+pub(crate) const T5: f32 = f32::from_bits(0x3e4c_cccd);
+pub(crate) const T7: f32 = f32::from_bits(0x3e12_4925);
+pub(crate) const T9: f32 = f32::from_bits(0x3de3_8e39);
 
 /// e^x, relative error below 3e-7 for x in [-87, 88]; 0 for x < -87 (and for NaN).
 #[inline(always)]
@@ -59,6 +59,37 @@ pub fn exp_fused(x: f32) -> f32 {
     let ni: i32 = unsafe { n.to_int_unchecked() };
     let scale = f32::from_bits(((ni + 127) as u32) << 23);
     if x >= EXP_MIN_ARG { p * scale } else { 0.0 }
+}
+
+/// Degree-5 polynomial for 2^f on [-1/2, 1/2] (relative error 1.8e-7 evaluated in f32 by
+/// Horner's scheme with fused multiply-adds), fitted by reweighted least squares, rounded to
+/// f32 and tuned by an ulp.
+pub(crate) const X0: f32 = f32::from_bits(0x3f80_0001);
+pub(crate) const X1: f32 = f32::from_bits(0x3f31_7215);
+pub(crate) const X2: f32 = f32::from_bits(0x3e75_fc8b);
+pub(crate) const X3: f32 = f32::from_bits(0x3d63_5b72);
+pub(crate) const X4: f32 = f32::from_bits(0x3c1e_8629);
+pub(crate) const X5: f32 = f32::from_bits(0x3aae_046d);
+/// 1.5 * 2^23: y + this rounds y to the nearest integer (ties to even) for |y| < 2^22.
+pub(crate) const ROUNDING: f32 = 12_582_912.0;
+/// `exp2_nonpositive` is 0 below this: 2^-125 times the polynomial is still a normal f32.
+pub const EXP2_MIN_ARG: f32 = -125.0;
+
+/// 2^y for y <= 0 (or an ulp above), exactly 0 below `EXP2_MIN_ARG` and for NaN; relative
+/// error below 2.5e-7. For the flooding kernel's scaled sums, whose arguments are log2 f minus
+/// its row's maximum: 12 operations where `exp_fused` takes 16, since the argument needs no
+/// clamping and, in base 2, no Cody-Waite reduction (`y - n` is exact). `shaders/temporal.wgsl`
+/// (fast_exp2) computes the same bits with `round`; adding `ROUNDING` here is the same rounding
+/// without a round instruction, and its bits hold n for the scale.
+#[inline(always)]
+pub fn exp2_nonpositive(y: f32) -> f32 {
+    let t = y + ROUNDING;
+    let n = t - ROUNDING;
+    let f = y - n;
+    let p = X5.mul_add(f, X4).mul_add(f, X3).mul_add(f, X2).mul_add(f, X1).mul_add(f, X0);
+    // t's low mantissa bits are n + 2^22 (mod 2^32 after the shift, the 2^22 vanishes).
+    let scale = f32::from_bits((t.to_bits() << 23).wrapping_add(127 << 23));
+    if y >= EXP2_MIN_ARG { p * scale } else { 0.0 }
 }
 
 /// Natural log for positive normal x; values at or below the smallest normal f32 give
@@ -149,6 +180,23 @@ mod tests {
             assert_eq!(f(f32::NAN), 0.0);
         }
         assert!((ln(0.0) - f32::MIN_POSITIVE.ln()).abs() < 1e-4);
+    }
+
+    #[test]
+    fn exp2_nonpositive_is_accurate_and_exactly_zero_below_its_range() {
+        let mut worst = 0.0f64;
+        for i in 0..=500_000 {
+            let y = EXP2_MIN_ARG * i as f32 / 500_000.0;
+            let want = (y as f64).exp2();
+            worst = worst.max(((exp2_nonpositive(y) as f64 - want) / want).abs());
+        }
+        assert!(worst < 2.5e-7, "exp2 rel err {worst}");
+        // An ulp above 0, as a row's maximum minus its rounded self can be.
+        assert!((exp2_nonpositive(1e-7) - 1.0).abs() < 3e-7);
+        assert!(exp2_nonpositive(EXP2_MIN_ARG).is_normal());
+        for y in [EXP2_MIN_ARG - 1e-4, -1000.0, -3.0e38, f32::NEG_INFINITY, f32::NAN] {
+            assert_eq!(exp2_nonpositive(y).to_bits(), 0, "2^{y}");
+        }
     }
 
     #[test]

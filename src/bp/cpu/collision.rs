@@ -1,69 +1,106 @@
 //! CPU twin of `shaders/collision.wgsl`: messages of the pairwise left/right collision factors,
 //! log f = -softplus(k (c - d)). Same phases and summation order as the shader.
 
-use super::{MAX_M, lanes, write_message};
+use super::simd::{F8, Kernel, dispatch};
+use super::{MAX_M, write_message};
 use crate::bp::types::BpParams;
-use crate::fastmath::{exp, ln, softplus};
+use crate::fastmath::ln;
 use rayon::prelude::*;
 
+/// log f = -softplus(sharpness (centre - d)) of 8 pairs, `fastmath::softplus`'s operations.
 #[inline(always)]
-fn log_factor(right: [f32; 3], left: [f32; 3], sharpness: f32, centre: f32) -> f32 {
-    let dx = right[0] - left[0];
-    let dy = right[1] - left[1];
-    let dz = right[2] - left[2];
-    let d = (dx * dx + dy * dy + dz * dz).sqrt();
-    -softplus(sharpness * (centre - d))
+fn log_factor<V: F8>(right: [V; 3], left: [V; 3], sharpness: V, centre: V) -> V {
+    let d: [V; 3] = std::array::from_fn(|i| right[i].sub(left[i]));
+    let d = d[0].mul(d[0]).add(d[1].mul(d[1])).add(d[2].mul(d[2])).sqrt();
+    let x = sharpness.mul(centre.sub(d));
+    x.max(V::splat(0.0)).add(V::splat(1.0).add(x.abs().neg().exp()).ln()).neg()
 }
 
-fn factor(params: &BpParams, vars: [u32; 2], positions: &[[f32; 4]], beliefs: &[f32], out: &mut [f32]) {
-    let m = params.m as usize;
-    let mut pos = [[[0.0f32; 3]; MAX_M]; 2];
-    let mut mu = [[0.0f32; MAX_M]; 2];
-    // Relative to the right joint's first hypothesis, as in temporal.rs.
-    let o = positions[vars[0] as usize * m];
-    for r in 0..2 {
-        let v = vars[r] as usize;
-        for k in 0..m {
-            let p = positions[v * m + k];
-            pos[r][k] = [p[0] - o[0], p[1] - o[1], p[2] - o[2]];
-            mu[r][k] = beliefs[v * m + k] - out[r * m + k];
-        }
-        // Shifted to a maximum of 0, as in temporal.rs.
-        let top = super::temporal::max_of(&mu[r][..m]);
-        for k in 0..m {
-            mu[r][k] -= top;
-        }
+/// Log-sum-exps of 8 outputs at once, `term(k)` the k-th term of each: the maximum, then the
+/// exps summed in lanes k mod 8, combined as `lanes` does.
+#[inline(always)]
+fn lse_columns<V: F8>(m: usize, term: impl Fn(usize) -> V) -> V {
+    let mut mx = V::splat(f32::NEG_INFINITY);
+    for k in 0..m {
+        mx = term(k).max(mx);
     }
-    // The log factor of every (right, left) pair, once for both messages (the shader computes
-    // it in each: the same operations, so the same values).
-    let mut lf = vec![0.0f32; m * m];
-    for a in 0..m {
-        for b in 0..m {
-            lf[a * m + b] = log_factor(pos[0][a], pos[1][b], params.coef, params.centre);
-        }
+    let mut acc = [V::splat(0.0); 8];
+    for k in 0..m {
+        acc[k % 8] = acc[k % 8].add(term(k).sub(mx).exp());
     }
-    let mut raw = [[0.0f32; MAX_M]; 2];
-    let mut xs = [0.0f32; MAX_M];
-    for r in 0..2 {
-        let o = 1 - r;
-        for a in 0..m {
-            let mut mx = f32::NEG_INFINITY;
-            for b in 0..m {
-                let f = if r == 0 { lf[a * m + b] } else { lf[b * m + a] };
-                xs[b] = f + mu[o][b];
-                mx = mx.max(xs[b]);
-            }
-            let mut acc = [0.0f32; 8];
-            for chunk in xs[..m].chunks_exact(8) {
-                for k in 0..8 {
-                    acc[k] += exp(chunk[k] - mx);
+    mx.add(acc[0].add(acc[1]).add(acc[2].add(acc[3])).add(acc[4].add(acc[5]).add(acc[6].add(acc[7]))).ln())
+}
+
+/// One factor's two messages, for `simd::dispatch`.
+struct Factor<'a> {
+    params: &'a BpParams,
+    vars: [u32; 2],
+    positions: &'a [[f32; 4]],
+    beliefs: &'a [f32],
+    out: &'a mut [f32],
+    /// The log factor of every (right, left) pair, [right][left].
+    table: &'a mut Vec<f32>,
+}
+
+impl Kernel for Factor<'_> {
+    type Out = ();
+    #[inline(always)]
+    fn run<V: F8>(self) {
+        let (params, vars, out) = (self.params, self.vars, self.out);
+        let m = params.m as usize;
+        let mut pos = [[[0.0f32; MAX_M]; 3]; 2];
+        let mut mu = [[0.0f32; MAX_M]; 2];
+        // Relative to the right joint's first hypothesis, as in temporal.rs.
+        let o = self.positions[vars[0] as usize * m];
+        for r in 0..2 {
+            let v = vars[r] as usize;
+            for k in 0..m {
+                let p = self.positions[v * m + k];
+                for i in 0..3 {
+                    pos[r][i][k] = p[i] - o[i];
                 }
+                mu[r][k] = self.beliefs[v * m + k] - out[r * m + k];
             }
-            raw[r][a] = mx + ln(lanes(acc));
+            // Shifted to a maximum of 0, as in temporal.rs.
+            let top = super::temporal::max_of(&mu[r][..m]);
+            for k in 0..m {
+                mu[r][k] -= top;
+            }
         }
-    }
-    for r in 0..2 {
-        write_message(&raw[r][..m], &mut out[r * m..(r + 1) * m], params.damping);
+        // The log factor of every pair, once for both messages (the shader computes it in
+        // each: the same operations, so the same values).
+        let (sharpness, centre) = (V::splat(params.coef), V::splat(params.centre));
+        let lf = &mut *self.table;
+        lf.resize(m * m, 0.0);
+        for a in 0..m {
+            let right = std::array::from_fn(|i| V::splat(pos[0][i][a]));
+            for b in (0..m).step_by(8) {
+                let left = std::array::from_fn(|i| V::load(&pos[1][i][b..]));
+                log_factor(right, left, sharpness, centre).store(&mut lf[a * m + b..]);
+            }
+        }
+        // Message to right a: over left b of lf[a][b] + mu_left[b], lanes b mod 8; to left b:
+        // over right a of lf[a][b] + mu_right[a], 8 outputs b at once.
+        let mut raw = [[0.0f32; MAX_M]; 2];
+        for a in 0..m {
+            let term = |b: usize| V::load(&lf[a * m + b..]).add(V::load(&mu[1][b..]));
+            let mut mx = V::splat(f32::NEG_INFINITY);
+            for b in (0..m).step_by(8) {
+                mx = term(b).max(mx);
+            }
+            let mx = mx.array().iter().fold(f32::NEG_INFINITY, |x, &y| x.max(y));
+            let mut acc = V::splat(0.0);
+            for b in (0..m).step_by(8) {
+                acc = acc.add(term(b).sub(V::splat(mx)).exp());
+            }
+            raw[0][a] = mx + ln(acc.lane_sum());
+        }
+        for b in (0..m).step_by(8) {
+            lse_columns::<V>(m, |r| V::load(&lf[r * m + b..]).add(V::splat(mu[0][r]))).store(&mut raw[1][b..]);
+        }
+        for r in 0..2 {
+            write_message(&raw[r][..m], &mut out[r * m..(r + 1) * m], params.damping);
+        }
     }
 }
 
@@ -73,5 +110,7 @@ pub fn collision(params: &BpParams, factors: &[[u32; 2]], positions: &[[f32; 4]]
     let (start, count) = (params.start as usize, params.count as usize);
     let base = params.slot_base as usize;
     let slots = &mut messages[(base + 2 * start) * m..(base + 2 * (start + count)) * m];
-    slots.par_chunks_mut(2 * m).enumerate().for_each(|(i, out)| factor(params, factors[start + i], positions, beliefs, out));
+    slots.par_chunks_mut(2 * m).enumerate().for_each_init(Vec::new, |table, (i, out)| {
+        dispatch(Factor { params, vars: factors[start + i], positions, beliefs, out, table })
+    });
 }

@@ -8,6 +8,7 @@ mod belief;
 mod chain;
 mod collision;
 mod data_term;
+mod simd;
 mod temporal;
 
 pub use argmax::argmax;

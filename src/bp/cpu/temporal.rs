@@ -5,11 +5,13 @@
 //! message, write. Each output is a log-sum-exp over mid (or prev) of an inner sum over the
 //! third variable (`Inner`), and the inner sums share each term's log f and exp, so both are
 //! evaluated once per term instead of three times. Every sum runs in 8 lanes (lane = index
-//! mod 8) in index order, exactly as each shader invocation does it.
+//! mod 8) in index order, exactly as each shader invocation does it; here the 8 lanes are one
+//! `F8` (`simd.rs`), M a multiple of 8.
 
-use super::{MAX_M, lanes, ternary_log_factor, write_message};
+use super::simd::{F8, Kernel, dispatch};
+use super::{MAX_M, write_message};
 use crate::bp::types::BpParams;
-use crate::fastmath::{exp_fused as exp, ln};
+use crate::fastmath::{LN2, LOG2E, ln};
 use rayon::prelude::*;
 
 /// Maximum in index order (the shaders' order; max is exact in any order anyway).
@@ -17,7 +19,8 @@ pub(super) fn max_of(x: &[f32]) -> f32 {
     x.iter().fold(-3.0e38f32, |a, &b| if b > a { b } else { a })
 }
 
-/// Positions of one factor's three variables, structure of arrays.
+/// Positions of one factor's three variables (prev, mid, next), structure of arrays, and
+/// their variable-to-factor messages.
 struct Loaded {
     x: [[f32; MAX_M]; 3],
     y: [[f32; MAX_M]; 3],
@@ -25,55 +28,78 @@ struct Loaded {
     mu: [[f32; MAX_M]; 3],
 }
 
-/// log f along one row: out[n] = log f(prev q, mid s, next n) over the next states.
-#[inline(always)]
-fn log_factor_row<const P1: bool>(out: &mut [f32], next: [&[f32]; 3], s: [f32; 3], q: [f32; 3], coef: f32) {
-    let len = out.len();
-    let (nx, ny, nz) = (&next[0][..len], &next[1][..len], &next[2][..len]);
-    for c in 0..len {
-        out[c] = ternary_log_factor::<P1>(q, s, [nx[c], ny[c], nz[c]], coef);
+impl Loaded {
+    /// Point k of variable r, in every lane.
+    #[inline(always)]
+    fn splat<V: F8>(&self, r: usize, k: usize) -> [V; 3] {
+        [V::splat(self.x[r][k]), V::splat(self.y[r][k]), V::splat(self.z[r][k])]
+    }
+    /// Points i..i + 8 of variable r.
+    #[inline(always)]
+    fn load<V: F8>(&self, r: usize, i: usize) -> [V; 3] {
+        [V::load(&self.x[r][i..]), V::load(&self.y[r][i..]), V::load(&self.z[r][i..])]
     }
 }
 
-/// Log-sum-exp of x[k] + mu[k] (x overwritten), length a multiple of 8: the maximum, then
-/// the exps summed in 8 lanes (lane = k mod 8) combined by `lanes`, as the shader does it.
-/// Returned as (maximum, sum): the result is maximum + ln(sum).
-/// Each pass is a plain loop over a slice: the shape that vectorises.
+/// r2 of `ternary_log_factor` (in `mod.rs`, the shader's operations) for 8 triples: the squared
+/// residual |s - (a + b) / 2|, a and b the outer points (either order: the sum is the same).
 #[inline(always)]
-fn lse_parts(x: &mut [f32], mu: &[f32]) -> (f32, f32) {
-    let mu = &mu[..x.len()];
-    for (v, u) in x.iter_mut().zip(mu) {
-        *v += u;
-    }
-    let mut m8 = [f32::NEG_INFINITY; 8];
-    for x8 in x.chunks_exact(8) {
-        for k in 0..8 {
-            m8[k] = if x8[k] > m8[k] { x8[k] } else { m8[k] };
-        }
-    }
-    let mx = max_of(&m8);
-    for v in x.iter_mut() {
-        *v = exp(*v - mx);
-    }
-    let mut acc = [0.0f32; 8];
-    for x8 in x.chunks_exact(8) {
-        for k in 0..8 {
-            acc[k] += x8[k];
-        }
-    }
-    (mx, lanes(acc))
+fn residual2<V: F8>(a: [V; 3], s: [V; 3], b: [V; 3]) -> V {
+    let half = V::splat(0.5);
+    let e: [V; 3] = std::array::from_fn(|i| a[i].add(b[i]).neg_mul_add(half, s[i]));
+    e[2].mul_add(e[2], e[1].mul_add(e[1], e[0].mul(e[0])))
 }
 
-/// out[i] = max[i] + ln(sum[i]) as one vector loop (a log per row would run one lane wide).
+/// r^power from r2: log f = -coef r^power.
 #[inline(always)]
-fn finish_lse(out: &mut [f32], max: &[f32], sum: &[f32]) {
-    for ((o, &mx), &s) in out.iter_mut().zip(max).zip(sum) {
-        *o = mx + ln(s);
+fn root<V: F8, const P1: bool>(r2: V) -> V {
+    if P1 { r2.sqrt() } else { r2 }
+}
+
+/// Log-sum-exp of 8 outputs at once, `term(k)` the k-th of each lane's M terms (evaluated
+/// twice: once for the maximum, once for the exps), summed in lanes k mod 8 and combined by
+/// `lanes`, as one shader invocation sums one output. Returned as (maximum, sum).
+#[inline(always)]
+fn lse_columns<V: F8>(m: usize, term: impl Fn(usize) -> V) -> (V, V) {
+    let mut mx = V::splat(-3.0e38);
+    for k in 0..m {
+        mx = term(k).max(mx);
+    }
+    let mut acc = [V::splat(0.0); 8];
+    for k in 0..m {
+        acc[k % 8] = acc[k % 8].add(term(k).sub(mx).exp_fused());
+    }
+    let sum = acc[0].add(acc[1]).add(acc[2].add(acc[3])).add(acc[4].add(acc[5]).add(acc[6].add(acc[7])));
+    (mx, sum)
+}
+
+/// Log-sum-exp of one output's M terms x[k] + mu[k] (x overwritten), in the lanes k mod 8.
+#[inline(always)]
+fn lse_row<V: F8>(x: &mut [f32], mu: &[f32]) -> f32 {
+    let mut mx = V::splat(f32::NEG_INFINITY);
+    for i in (0..x.len()).step_by(8) {
+        let t = V::load(&x[i..]).add(V::load(&mu[i..]));
+        t.store(&mut x[i..]);
+        mx = t.max(mx);
+    }
+    let mx = mx.lane_max();
+    let mut acc = V::splat(0.0);
+    for i in (0..x.len()).step_by(8) {
+        acc = acc.add(V::load(&x[i..]).sub(V::splat(mx)).exp_fused());
+    }
+    mx + ln(acc.lane_sum())
+}
+
+/// out[i] = max[i] + ln(sum[i]).
+#[inline(always)]
+fn finish_lse<V: F8>(out: &mut [f32], max: &[f32], sum: &[f32]) {
+    for i in (0..out.len()).step_by(8) {
+        V::load(&max[i..]).add(V::load(&sum[i..]).ln()).store(&mut out[i..]);
     }
 }
 
 #[inline(always)]
-fn factor(params: &BpParams, vars: [u32; 3], positions: &[[f32; 4]], beliefs: &[f32], out: &mut [f32], inner: &mut Inner) {
+fn factor<V: F8>(params: &BpParams, vars: [u32; 3], positions: &[[f32; 4]], beliefs: &[f32], out: &mut [f32], inner: &mut Inner) {
     let m = params.m as usize;
     let mut l = Loaded { x: [[0.0; MAX_M]; 3], y: [[0.0; MAX_M]; 3], z: [[0.0; MAX_M]; 3], mu: [[0.0; MAX_M]; 3] };
     // Coordinates relative to the middle variable's first hypothesis: the residual is a small
@@ -96,24 +122,25 @@ fn factor(params: &BpParams, vars: [u32; 3], positions: &[[f32; 4]], beliefs: &[
             l.mu[r][k] -= top;
         }
     }
-    inner.fill(&l, m, params.power, params.coef);
-    let mut raw = [[0.0f32; MAX_M]; 3];
-    let (mut mx, mut sum) = ([[0.0f32; MAX_M]; 3], [[0.0f32; MAX_M]; 3]);
-    let mut x = [0.0f32; MAX_M];
-    let x = &mut x[..m];
-    let (mu_prev, mu_mid) = (&l.mu[0][..m], &l.mu[1][..m]);
-    for a in 0..m {
-        // Role 0 (prev = a): over mid j of rho[j][a] + mu_mid[j]; role 1 (mid = a): over prev p
-        // of rho[a][p] + mu_prev[p]; role 2 (next = a): over mid j of sigma[j][a] + mu_mid[j].
-        x.iter_mut().enumerate().for_each(|(j, v)| *v = inner.rho[j * m + a]);
-        (mx[0][a], sum[0][a]) = lse_parts(x, mu_mid);
-        x.copy_from_slice(&inner.rho[a * m..][..m]);
-        (mx[1][a], sum[1][a]) = lse_parts(x, mu_prev);
-        x.iter_mut().enumerate().for_each(|(j, v)| *v = inner.sigma[j * m + a]);
-        (mx[2][a], sum[2][a]) = lse_parts(x, mu_mid);
+    if params.power == 1 {
+        inner.fill::<V, true>(&l, m, params.coef);
+    } else {
+        inner.fill::<V, false>(&l, m, params.coef);
     }
-    for r in 0..3 {
-        finish_lse(&mut raw[r][..m], &mx[r][..m], &sum[r][..m]);
+    // Role 0 (prev = a): over mid j of rho[j][a] + mu_mid[j]; role 1 (mid = a): over prev p of
+    // rho[a][p] + mu_prev[p]; role 2 (next = a): over mid j of sigma[j][a] + mu_mid[j].
+    let mut raw = [[0.0f32; MAX_M]; 3];
+    let (mu_prev, mu_mid) = (&l.mu[0][..m], &l.mu[1][..m]);
+    for a in (0..m).step_by(8) {
+        for (r, inner_sum) in [(0, &inner.rho), (2, &inner.sigma)] {
+            let (mx, sum) = lse_columns::<V>(m, |j| V::load(&inner_sum[j * m + a..]).add(V::splat(mu_mid[j])));
+            mx.add(sum.ln()).store(&mut raw[r][a..]);
+        }
+    }
+    let mut x = [0.0f32; MAX_M];
+    for a in 0..m {
+        x[..m].copy_from_slice(&inner.rho[a * m..][..m]);
+        raw[1][a] = lse_row::<V>(&mut x[..m], mu_prev);
     }
     for r in 0..3 {
         write_message(&raw[r][..m], &mut out[r * m..(r + 1) * m], params.damping);
@@ -140,7 +167,7 @@ struct Inner {
     /// `UNTRUSTED_BOUND`); `TRUSTED` where it is. [j][p] and [j][n], as rho and sigma.
     rho_bound: Vec<f32>,
     sigma_bound: Vec<f32>,
-    /// log f(p, j, n) of one mid state j, [p][n].
+    /// r2 of one mid state j, [p][n].
     slab: Vec<f32>,
 }
 
@@ -158,28 +185,42 @@ const TRUSTED: f32 = -3.0e38;
 
 impl Inner {
     #[inline(always)]
-    fn fill(&mut self, l: &Loaded, m: usize, power: u32, coef: f32) {
+    fn fill<V: F8, const P1: bool>(&mut self, l: &Loaded, m: usize, coef: f32) {
         for v in [&mut self.rho, &mut self.sigma, &mut self.rho_bound, &mut self.sigma_bound, &mut self.slab] {
             v.resize(m * m, 0.0);
         }
         let mut e_next = [0.0f32; MAX_M];
-        for (e, &u) in e_next.iter_mut().zip(&l.mu[2][..m]) {
-            *e = exp(u);
+        for i in (0..m).step_by(8) {
+            V::load(&l.mu[2][i..]).exp_fused().store(&mut e_next[i..]);
         }
         for j in 0..m {
-            self.scaled_slab(l, m, power, coef, j, &e_next[..m]);
+            self.scaled_slab::<V, P1>(l, m, coef, j, &e_next[..m]);
         }
-        self.refine(l, m, power, coef);
+        self.refine::<V, P1>(l, m, coef);
     }
 
-    /// rho[j][..] and sigma[j][..] in the scaled exp domain, with their bounds.
+    /// rho[j][..] and sigma[j][..] in the scaled exp domain, with their bounds. The exps are
+    /// taken in base 2: g = 2^(A r^power - c2_p), A = -coef log2(e), c2_p the row's largest
+    /// A r^power (`exp2_nonpositive`); c_p = c2_p ln 2 in nats.
     #[inline(always)]
-    fn scaled_slab(&mut self, l: &Loaded, m: usize, power: u32, coef: f32, j: usize, e_next: &[f32]) {
+    fn scaled_slab<V: F8, const P1: bool>(&mut self, l: &Loaded, m: usize, coef: f32, j: usize, e_next: &[f32]) {
         let mu_prev = &l.mu[0][..m];
-        let mut row_max = [0.0f32; MAX_M];
+        let a2 = V::splat(-coef * LOG2E);
+        let s = l.splat::<V>(1, j);
+        // Pass 1: the slab's r2, and each row's smallest, where log f is largest (coef > 0:
+        // log f falls with r2, and rounding keeps that order).
+        let (mut row_max, mut row_max2) = ([0.0f32; MAX_M], [0.0f32; MAX_M]);
         for (p, row) in self.slab.chunks_exact_mut(m).enumerate() {
-            log_factor_along_next(row, l, power, coef, p, j);
-            row_max[p] = max8(row);
+            let q = l.splat::<V>(0, p);
+            let mut lo = V::splat(f32::INFINITY);
+            for i in (0..m).step_by(8) {
+                let r2 = residual2(q, s, l.load::<V>(2, i));
+                r2.store(&mut row[i..]);
+                lo = r2.min(lo);
+            }
+            let lo = lo.array().iter().fold(f32::INFINITY, |a, &b| a.min(b));
+            row_max2[p] = a2.mul(root::<V, P1>(V::splat(lo))).array()[0];
+            row_max[p] = row_max2[p] * LN2;
         }
         let mut scale = [0.0f32; MAX_M];
         for p in 0..m {
@@ -187,37 +228,31 @@ impl Inner {
         }
         let top = max_of(&scale[..m]);
         let mut weight = [0.0f32; MAX_M];
-        for p in 0..m {
-            weight[p] = exp(scale[p] - top);
+        for i in (0..m).step_by(8) {
+            V::load(&scale[i..]).sub(V::splat(top)).exp_fused().store(&mut weight[i..]);
         }
-        // One pass over the slab: each term's exp goes to its row's sum (lanes n mod 8) and to
-        // its column's (lanes p mod 8).
-        let (mut g, mut row_sum) = ([0.0f32; MAX_M], [0.0f32; MAX_M]);
-        let g = &mut g[..m];
+        // Pass 2, over the slab once: each term's exp goes to its row's sum (lanes n mod 8) and
+        // to its column's (lanes p mod 8).
+        let mut row_sum = [0.0f32; MAX_M];
         let mut col = [[f32::MIN_POSITIVE; MAX_M]; 8];
         for (p, row) in self.slab.chunks_exact(m).enumerate() {
-            let c = row_max[p];
-            for (g, &v) in g.iter_mut().zip(row) {
-                *g = exp(v - c);
+            let (c2, w) = (V::splat(-row_max2[p]), V::splat(weight[p]));
+            let col = &mut col[p % 8];
+            let mut lane = V::splat(f32::MIN_POSITIVE);
+            for i in (0..m).step_by(8) {
+                let g = root::<V, P1>(V::load(&row[i..])).mul_add(a2, c2).exp2_nonpositive();
+                lane = g.mul_add(V::load(&e_next[i..]), lane);
+                g.mul_add(w, V::load(&col[i..])).store(&mut col[i..]);
             }
-            let mut lane = [f32::MIN_POSITIVE; 8];
-            for (g8, e8) in g.chunks_exact(8).zip(e_next.chunks_exact(8)) {
-                for k in 0..8 {
-                    lane[k] = g8[k].mul_add(e8[k], lane[k]);
-                }
-            }
-            row_sum[p] = lanes(lane);
-            let w = weight[p];
-            for (a, &g) in col[p % 8][..m].iter_mut().zip(g.iter()) {
-                *a = g.mul_add(w, *a);
-            }
+            row_sum[p] = lane.lane_sum();
         }
-        finish_lse(&mut self.rho[j * m..][..m], &row_max[..m], &row_sum[..m]);
+        finish_lse::<V>(&mut self.rho[j * m..][..m], &row_max[..m], &row_sum[..m]);
         let mut col_sum = [0.0f32; MAX_M];
-        for (n, s) in col_sum[..m].iter_mut().enumerate() {
-            *s = lanes(std::array::from_fn(|k| col[k][n]));
+        for i in (0..m).step_by(8) {
+            let c: [V; 8] = std::array::from_fn(|k| V::load(&col[k][i..]));
+            c[0].add(c[1]).add(c[2].add(c[3])).add(c[4].add(c[5]).add(c[6].add(c[7]))).store(&mut col_sum[i..]);
         }
-        finish_lse(&mut self.sigma[j * m..][..m], &[top; MAX_M][..m], &col_sum[..m]);
+        finish_lse::<V>(&mut self.sigma[j * m..][..m], &[top; MAX_M][..m], &col_sum[..m]);
         for p in 0..m {
             self.rho_bound[j * m + p] = if row_sum[p] >= TRUSTED_SUM { TRUSTED } else { row_max[p] + UNTRUSTED_BOUND };
         }
@@ -232,96 +267,72 @@ impl Inner {
     /// term of each of them keeps its scaled value; the others become exact log-sum-exps. The
     /// maxima are taken over trusted sums only, before any is redone: the same on every engine.
     #[inline(always)]
-    fn refine(&mut self, l: &Loaded, m: usize, power: u32, coef: f32) {
+    fn refine<V: F8, const P1: bool>(&mut self, l: &Loaded, m: usize, coef: f32) {
         let (mu_prev, mu_mid, mu_next) = (&l.mu[0][..m], &l.mu[1][..m], &l.mu[2][..m]);
-        let trusted_max = |vals: &[f32], bounds: &[f32], mu: &[f32], i: usize, along_j: bool| -> f32 {
-            let mut mx = -3.0e38f32;
-            for k in 0..m {
-                let idx = if along_j { k * m + i } else { i * m + k };
-                if bounds[idx] == TRUSTED && vals[idx] + mu[k] > mx {
-                    mx = vals[idx] + mu[k];
-                }
+        // Largest trusted term of each message: to mid j over p, to prev p over j (rho), to
+        // next n over j (sigma), in loops over contiguous rows.
+        let (mut to_mid, mut to_prev, mut to_next) = ([TRUSTED; MAX_M], [TRUSTED; MAX_M], [TRUSTED; MAX_M]);
+        let trusted = V::splat(TRUSTED);
+        for j in 0..m {
+            let (rho, rb) = (&self.rho[j * m..][..m], &self.rho_bound[j * m..][..m]);
+            let (sigma, sb) = (&self.sigma[j * m..][..m], &self.sigma_bound[j * m..][..m]);
+            let mid = V::splat(mu_mid[j]);
+            let mut mx = trusted;
+            for i in (0..m).step_by(8) {
+                let (r, t) = (V::load(&rho[i..]), V::load(&rb[i..]));
+                mx = t.select_eq(trusted, r.add(V::load(&mu_prev[i..])), trusted).max(mx);
+                t.select_eq(trusted, r.add(mid), trusted).max(V::load(&to_prev[i..])).store(&mut to_prev[i..]);
+                let (sg, st) = (V::load(&sigma[i..]), V::load(&sb[i..]));
+                st.select_eq(trusted, sg.add(mid), trusted).max(V::load(&to_next[i..])).store(&mut to_next[i..]);
             }
-            mx
-        };
-        let mut to_mid = [0.0f32; MAX_M];
-        let mut to_prev = [0.0f32; MAX_M];
-        let mut to_next = [0.0f32; MAX_M];
-        for i in 0..m {
-            to_mid[i] = trusted_max(&self.rho, &self.rho_bound, mu_prev, i, false);
-            to_prev[i] = trusted_max(&self.rho, &self.rho_bound, mu_mid, i, true);
-            to_next[i] = trusted_max(&self.sigma, &self.sigma_bound, mu_mid, i, true);
+            to_mid[j] = mx.lane_max();
         }
+        let neg_coef = V::splat(-coef);
         let mut x = [0.0f32; MAX_M];
         let x = &mut x[..m];
         for j in 0..m {
+            let s = l.splat::<V>(1, j);
             for p in 0..m {
                 let b = self.rho_bound[j * m + p];
                 if b + mu_prev[p] > to_mid[j] - NEGLIGIBLE_NATS || b + mu_mid[j] > to_prev[p] - NEGLIGIBLE_NATS {
-                    log_factor_along_next(x, l, power, coef, p, j);
-                    let (mx, s) = lse_parts(x, mu_next);
-                    self.rho[j * m + p] = mx + ln(s);
+                    let q = l.splat::<V>(0, p);
+                    for i in (0..m).step_by(8) {
+                        neg_coef.mul(root::<V, P1>(residual2(q, s, l.load::<V>(2, i)))).store(&mut x[i..]);
+                    }
+                    self.rho[j * m + p] = lse_row::<V>(x, mu_next);
                 }
             }
             for n in 0..m {
                 let b = self.sigma_bound[j * m + n];
                 if b + mu_mid[j] > to_next[n] - NEGLIGIBLE_NATS {
                     // The column's log f along prev: the same bits as the slab's.
-                    let prev = [&l.x[0][..m], &l.y[0][..m], &l.z[0][..m]];
-                    let s_pt = [l.x[1][j], l.y[1][j], l.z[1][j]];
-                    let n_pt = [l.x[2][n], l.y[2][n], l.z[2][n]];
-                    if power == 1 {
-                        log_factor_row::<true>(x, prev, s_pt, n_pt, coef);
-                    } else {
-                        log_factor_row::<false>(x, prev, s_pt, n_pt, coef);
+                    let h = l.splat::<V>(2, n);
+                    for i in (0..m).step_by(8) {
+                        neg_coef.mul(root::<V, P1>(residual2(h, s, l.load::<V>(0, i)))).store(&mut x[i..]);
                     }
-                    let (mx, s) = lse_parts(x, mu_prev);
-                    self.sigma[j * m + n] = mx + ln(s);
+                    self.sigma[j * m + n] = lse_row::<V>(x, mu_prev);
                 }
             }
         }
     }
 }
 
-/// out[n] = log f(prev p, mid j, next n) over the next states.
-#[inline(always)]
-fn log_factor_along_next(out: &mut [f32], l: &Loaded, power: u32, coef: f32, p: usize, j: usize) {
-    let m = out.len();
-    let next = [&l.x[2][..m], &l.y[2][..m], &l.z[2][..m]];
-    let (s, q) = ([l.x[1][j], l.y[1][j], l.z[1][j]], [l.x[0][p], l.y[0][p], l.z[0][p]]);
-    if power == 1 {
-        log_factor_row::<true>(out, next, s, q, coef);
-    } else {
-        log_factor_row::<false>(out, next, s, q, coef);
-    }
+/// One factor's messages, for `simd::dispatch`.
+struct Factor<'a> {
+    params: &'a BpParams,
+    vars: [u32; 3],
+    positions: &'a [[f32; 4]],
+    beliefs: &'a [f32],
+    out: &'a mut [f32],
+    inner: &'a mut Inner,
 }
 
-/// Maximum of a row (length a multiple of 8) in 8 lanes: the shape that vectorises.
-#[inline(always)]
-fn max8(x: &[f32]) -> f32 {
-    let mut m8 = [f32::NEG_INFINITY; 8];
-    for x8 in x.chunks_exact(8) {
-        for k in 0..8 {
-            m8[k] = if x8[k] > m8[k] { x8[k] } else { m8[k] };
-        }
+impl Kernel for Factor<'_> {
+    type Out = ();
+    #[inline(always)]
+    fn run<V: F8>(self) {
+        factor::<V>(self.params, self.vars, self.positions, self.beliefs, self.out, self.inner)
     }
-    max_of(&m8)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn factor_avx2(params: &BpParams, vars: [u32; 3], positions: &[[f32; 4]], beliefs: &[f32], out: &mut [f32], inner: &mut Inner) {
-    factor(params, vars, positions, beliefs, out, inner)
-}
-
-fn factor_best(params: &BpParams, vars: [u32; 3], positions: &[[f32; 4]], beliefs: &[f32], out: &mut [f32], inner: &mut Inner) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
-        // SAFETY: the CPU supports AVX2 and FMA (checked above); the code is the same, only
-        // wider (mul_add is fused either way).
-        return unsafe { factor_avx2(params, vars, positions, beliefs, out, inner) };
-    }
-    factor(params, vars, positions, beliefs, out, inner)
 }
 
 /// Bindings in `@binding` order: params, factors, positions, beliefs, messages.
@@ -331,6 +342,48 @@ pub fn temporal(params: &BpParams, factors: &[[u32; 3]], positions: &[[f32; 4]],
     let base = params.slot_base as usize;
     let slots = &mut messages[(base + 3 * start) * m..(base + 3 * (start + count)) * m];
     // The inner sums' buffers (5 M^2 floats) per rayon job, reused across its factors.
-    slots.par_chunks_mut(3 * m).enumerate().for_each_init(Inner::default, |t, (i, out)| factor_best(params, factors[start + i], positions, beliefs, out, t));
+    slots.par_chunks_mut(3 * m).enumerate().for_each_init(Inner::default, |inner, (i, out)| {
+        dispatch(Factor { params, vars: factors[start + i], positions, beliefs, out, inner })
+    });
 }
 
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The portable lanes and the AVX2 register give the same messages, bit for bit, on a
+    /// factor with sharp messages (so that `refine` runs) and both powers.
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn both_lane_kinds_give_the_same_bits() {
+        if !crate::bp::cpu::simd::has_avx2() {
+            eprintln!("no AVX2+FMA on this CPU: the portable lanes are the only ones used");
+            return;
+        }
+        let m = 32;
+        let mut rng = crate::rng::Stream::new(7, &[]);
+        // A tight cluster and outliers 20 cm out, as the bench instances' hypotheses.
+        let positions: Vec<[f32; 4]> = (0..3 * m)
+            .map(|k| {
+                let sd = if k % 4 == 3 { 0.2 } else { 0.015 };
+                [(rng.normal() * sd + 1.0) as f32, (rng.normal() * sd) as f32, (rng.normal() * sd + 0.9) as f32, 0.0]
+            })
+            .collect();
+        let beliefs: Vec<f32> = (0..3 * m).map(|_| (rng.normal() * 60.0) as f32).collect();
+        for power in [1, 2] {
+            let params = BpParams { m: m as u32, power, coef: 1250.0, count: 1, ..Default::default() };
+            let init: Vec<f32> = (0..3 * m).map(|_| rng.normal() as f32).collect();
+            let (mut portable, mut avx2) = (init.clone(), init);
+            let (mut a, mut b) = (Inner::default(), Inner::default());
+            let vars = [0, 1, 2];
+            Factor { params: &params, vars, positions: &positions, beliefs: &beliefs, out: &mut portable, inner: &mut a }.run::<crate::bp::cpu::simd::Lanes>();
+            // SAFETY: AVX2 and FMA are present (checked above).
+            unsafe { crate::bp::cpu::simd::run_avx2(Factor { params: &params, vars, positions: &positions, beliefs: &beliefs, out: &mut avx2, inner: &mut b }) };
+            let redone = a.rho_bound.iter().chain(&a.sigma_bound).filter(|&&x| x != TRUSTED).count();
+            assert!(redone > 0, "power {power}: no untrusted sum, refine untested");
+            for (k, (x, y)) in portable.iter().zip(&avx2).enumerate() {
+                assert_eq!(x.to_bits(), y.to_bits(), "power {power}, output {k}: {x} vs {y}");
+            }
+        }
+    }
+}
