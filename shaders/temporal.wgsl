@@ -37,11 +37,6 @@ var<workgroup> top: array<f32, 128>;
 // The largest trusted term of each output, [role][state]: to prev, to mid, to next.
 var<workgroup> trusted_top: array<f32, 384>;
 
-// log f of the loaded points: prev state p, mid j, next n.
-fn log_f(p: u32, j: u32, n: u32) -> f32 {
-    return ternary_log_factor(p, j, n, params.m, params.power, params.coef);
-}
-
 // log2 f = A r^power with A = -coef log2(e): the scaled sums' exps are taken in base 2.
 fn log2_scale() -> f32 {
     return -params.coef * bitcast<f32>(0x3fb8aa3bu);
@@ -64,33 +59,34 @@ fn fast_exp2(y: f32) -> f32 {
     return select(0.0, p * scale, y >= -125.0);
 }
 
-// One log-domain term of an inner sum: of rho(j, fixed) (along next) or sigma(j, fixed) (along
-// prev).
-fn term(along_next: bool, j: u32, fixed: u32, k: u32, m: u32) -> f32 {
-    if (along_next) { return log_f(fixed, j, k) + mu[2u * m + k]; }
-    return log_f(k, j, fixed) + mu[k];
+// One term of an inner sum redone exactly, in base 2 as the scaled sums: A r^power +
+// mu log2(e), of rho(j, fixed) (along next) or sigma(j, fixed) (along prev).
+fn term2(along_next: bool, j: u32, fixed: u32, k: u32, m: u32) -> f32 {
+    if (along_next) { return fma(root(fixed, j, k), log2_scale(), mu[2u * m + k] * bitcast<f32>(0x3fb8aa3bu)); }
+    return fma(root(k, j, fixed), log2_scale(), mu[k] * bitcast<f32>(0x3fb8aa3bu));
 }
 
-// rho(j, fixed) or sigma(j, fixed) as a log-sum-exp with its own maximum (the CPU's lse_parts).
+// rho(j, fixed) or sigma(j, fixed) as a log-sum-exp with its own maximum (the CPU's redo):
+// ln sum 2^term2, as max ln 2 + ln(sum), fused.
 fn exact_inner_sum(along_next: bool, j: u32, fixed: u32, m: u32) -> f32 {
     var mx = -3.0e38;
     for (var k = 0u; k < m; k += 8u) {
-        mx = max(mx, max(max(term(along_next, j, fixed, k, m), term(along_next, j, fixed, k + 1u, m)), max(term(along_next, j, fixed, k + 2u, m), term(along_next, j, fixed, k + 3u, m))));
-        mx = max(mx, max(max(term(along_next, j, fixed, k + 4u, m), term(along_next, j, fixed, k + 5u, m)), max(term(along_next, j, fixed, k + 6u, m), term(along_next, j, fixed, k + 7u, m))));
+        mx = max(mx, max(max(term2(along_next, j, fixed, k, m), term2(along_next, j, fixed, k + 1u, m)), max(term2(along_next, j, fixed, k + 2u, m), term2(along_next, j, fixed, k + 3u, m))));
+        mx = max(mx, max(max(term2(along_next, j, fixed, k + 4u, m), term2(along_next, j, fixed, k + 5u, m)), max(term2(along_next, j, fixed, k + 6u, m), term2(along_next, j, fixed, k + 7u, m))));
     }
     var a0 = 0.0; var a1 = 0.0; var a2 = 0.0; var a3 = 0.0;
     var a4 = 0.0; var a5 = 0.0; var a6 = 0.0; var a7 = 0.0;
     for (var k = 0u; k < m; k += 8u) {
-        a0 += fast_exp_fused(term(along_next, j, fixed, k, m) - mx);
-        a1 += fast_exp_fused(term(along_next, j, fixed, k + 1u, m) - mx);
-        a2 += fast_exp_fused(term(along_next, j, fixed, k + 2u, m) - mx);
-        a3 += fast_exp_fused(term(along_next, j, fixed, k + 3u, m) - mx);
-        a4 += fast_exp_fused(term(along_next, j, fixed, k + 4u, m) - mx);
-        a5 += fast_exp_fused(term(along_next, j, fixed, k + 5u, m) - mx);
-        a6 += fast_exp_fused(term(along_next, j, fixed, k + 6u, m) - mx);
-        a7 += fast_exp_fused(term(along_next, j, fixed, k + 7u, m) - mx);
+        a0 += fast_exp2(term2(along_next, j, fixed, k, m) - mx);
+        a1 += fast_exp2(term2(along_next, j, fixed, k + 1u, m) - mx);
+        a2 += fast_exp2(term2(along_next, j, fixed, k + 2u, m) - mx);
+        a3 += fast_exp2(term2(along_next, j, fixed, k + 3u, m) - mx);
+        a4 += fast_exp2(term2(along_next, j, fixed, k + 4u, m) - mx);
+        a5 += fast_exp2(term2(along_next, j, fixed, k + 5u, m) - mx);
+        a6 += fast_exp2(term2(along_next, j, fixed, k + 6u, m) - mx);
+        a7 += fast_exp2(term2(along_next, j, fixed, k + 7u, m) - mx);
     }
-    return mx + fast_ln(lanes(a0, a1, a2, a3, a4, a5, a6, a7));
+    return fma(mx, bitcast<f32>(0x3f317218u), fast_ln(lanes(a0, a1, a2, a3, a4, a5, a6, a7)));
 }
 
 // 2^(log2 f - c2): one term of a scaled sum, c2 its row's largest log2 f.

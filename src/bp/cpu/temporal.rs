@@ -268,7 +268,7 @@ impl Inner {
     /// maxima are taken over trusted sums only, before any is redone: the same on every engine.
     #[inline(always)]
     fn refine<V: F8, const P1: bool>(&mut self, l: &Loaded, m: usize, coef: f32) {
-        let (mu_prev, mu_mid, mu_next) = (&l.mu[0][..m], &l.mu[1][..m], &l.mu[2][..m]);
+        let (mu_prev, mu_mid) = (&l.mu[0][..m], &l.mu[1][..m]);
         // Largest trusted term of each message: to mid j over p, to prev p over j (rho), to
         // next n over j (sigma), in loops over contiguous rows.
         let (mut to_mid, mut to_prev, mut to_next) = ([TRUSTED; MAX_M], [TRUSTED; MAX_M], [TRUSTED; MAX_M]);
@@ -287,32 +287,60 @@ impl Inner {
             }
             to_mid[j] = mx.lane_max();
         }
-        let neg_coef = V::splat(-coef);
-        let mut x = [0.0f32; MAX_M];
-        let x = &mut x[..m];
+        let (mut redo_rho, mut redo_sigma) = (Vec::new(), Vec::new());
         for j in 0..m {
-            let s = l.splat::<V>(1, j);
             for p in 0..m {
                 let b = self.rho_bound[j * m + p];
                 if b + mu_prev[p] > to_mid[j] - NEGLIGIBLE_NATS || b + mu_mid[j] > to_prev[p] - NEGLIGIBLE_NATS {
-                    let q = l.splat::<V>(0, p);
-                    for i in (0..m).step_by(8) {
-                        neg_coef.mul(root::<V, P1>(residual2(q, s, l.load::<V>(2, i)))).store(&mut x[i..]);
-                    }
-                    self.rho[j * m + p] = lse_row::<V>(x, mu_next);
+                    redo_rho.push(j * m + p);
                 }
             }
             for n in 0..m {
-                let b = self.sigma_bound[j * m + n];
-                if b + mu_mid[j] > to_next[n] - NEGLIGIBLE_NATS {
-                    // The column's log f along prev: the same bits as the slab's.
-                    let h = l.splat::<V>(2, n);
-                    for i in (0..m).step_by(8) {
-                        neg_coef.mul(root::<V, P1>(residual2(h, s, l.load::<V>(0, i)))).store(&mut x[i..]);
-                    }
-                    self.sigma[j * m + n] = lse_row::<V>(x, mu_prev);
+                if self.sigma_bound[j * m + n] + mu_mid[j] > to_next[n] - NEGLIGIBLE_NATS {
+                    redo_sigma.push(j * m + n);
                 }
             }
+        }
+        redo::<V, P1>(&mut self.rho, &redo_rho, l, m, coef, 0, 2);
+        redo::<V, P1>(&mut self.sigma, &redo_sigma, l, m, coef, 2, 0);
+    }
+}
+
+/// Redo inner sums exactly: `sums[i]` for i = j m + o in `list`, o a state of role `outer`
+/// (rho: prev, sigma: next), over the states k of role `summed`, as log-sum-exps in base 2 of
+/// y = A r^power + mu[k] log2(e), A = -coef log2(e) as in the scaled sums. Eight sums at a time,
+/// one per lane, each in the order one shader invocation takes: the maximum, then the lanes
+/// k mod 8, combined by `lanes`; the result max ln 2 + ln(sum), fused.
+#[inline(always)]
+fn redo<V: F8, const P1: bool>(sums: &mut [f32], list: &[usize], l: &Loaded, m: usize, coef: f32, outer: usize, summed: usize) {
+    let a2 = V::splat(-coef * LOG2E);
+    let mut mu2 = [0.0f32; MAX_M];
+    for k in 0..m {
+        mu2[k] = l.mu[summed][k] * LOG2E;
+    }
+    let mut y = [V::splat(0.0); MAX_M];
+    for batch in list.chunks(8) {
+        // Lane t holds sum batch[t] (the last repeated to fill the lanes).
+        let pick = |t: usize| batch[t.min(batch.len() - 1)];
+        let lane = |c: &[[f32; MAX_M]; 3], r: usize, of: fn(usize, usize) -> usize| V::load(&std::array::from_fn::<f32, 8, _>(|t| c[r][of(pick(t), m)]));
+        let (mid, out) = (|i: usize, m: usize| i / m, |i: usize, m: usize| i % m);
+        let s = [lane(&l.x, 1, mid), lane(&l.y, 1, mid), lane(&l.z, 1, mid)];
+        let o = [lane(&l.x, outer, out), lane(&l.y, outer, out), lane(&l.z, outer, out)];
+        let mut mx = V::splat(-3.0e38);
+        for k in 0..m {
+            // The outer point plus the summed one: the slab's sum (addition commutes), its bits.
+            let t = root::<V, P1>(residual2(o, s, l.splat::<V>(summed, k))).mul_add(a2, V::splat(mu2[k]));
+            y[k] = t;
+            mx = t.max(mx);
+        }
+        let mut acc = [V::splat(0.0); 8];
+        for k in 0..m {
+            acc[k % 8] = acc[k % 8].add(y[k].sub(mx).exp2_nonpositive());
+        }
+        let sum = acc[0].add(acc[1]).add(acc[2].add(acc[3])).add(acc[4].add(acc[5]).add(acc[6].add(acc[7])));
+        let r = mx.mul_add(V::splat(LN2), sum.ln()).array();
+        for (t, &i) in batch.iter().enumerate() {
+            sums[i] = r[t];
         }
     }
 }
