@@ -28,8 +28,9 @@ use std::time::Instant;
 
 /// Arithmetic operations (add, sub, mul, compare/select, sqrt) in one evaluation as the kernels
 /// write it: residual 9, squared norm 5, log factor 1, two adds, shift 1, exp 19, accumulate 1
-/// (38); the flooding schedule's evaluations share by two a log factor, its row maximum, shift
-/// and exp, and each adds one fused multiply-add ((15 + 1 + 1 + 19) / 2 + 2 = 20).
+/// (38); the flooding schedule's evaluations share by two a residual, squared norm, row minimum,
+/// root, exponent (a fused multiply-add) and base-2 exp, and each adds one fused multiply-add
+/// ((9 + 5 + 1 + 1 + 2 + 18) / 2 + 2 = 20). Its redone sums are not counted.
 pub fn ops_per_evaluation(schedule: Schedule) -> f64 {
     if schedule == Schedule::Flooding { 20.0 } else { 38.0 }
 }

@@ -1,7 +1,7 @@
 //! CPU twin of `shaders/collision.wgsl`: messages of the pairwise left/right collision factors,
 //! log f = -softplus(k (c - d)). Same phases and summation order as the shader.
 
-use super::simd::{F8, Kernel, dispatch};
+use super::simd::{F8, Kernel, Plain, dispatch, lse_columns};
 use super::{MAX_M, write_message};
 use crate::bp::types::BpParams;
 use crate::fastmath::ln;
@@ -14,21 +14,6 @@ fn log_factor<V: F8>(right: [V; 3], left: [V; 3], sharpness: V, centre: V) -> V 
     let d = d[0].mul(d[0]).add(d[1].mul(d[1])).add(d[2].mul(d[2])).sqrt();
     let x = sharpness.mul(centre.sub(d));
     x.max(V::splat(0.0)).add(V::splat(1.0).add(x.abs().neg().exp()).ln()).neg()
-}
-
-/// Log-sum-exps of 8 outputs at once, `term(k)` the k-th term of each: the maximum, then the
-/// exps summed in lanes k mod 8, combined as `lanes` does.
-#[inline(always)]
-fn lse_columns<V: F8>(m: usize, term: impl Fn(usize) -> V) -> V {
-    let mut mx = V::splat(f32::NEG_INFINITY);
-    for k in 0..m {
-        mx = term(k).max(mx);
-    }
-    let mut acc = [V::splat(0.0); 8];
-    for k in 0..m {
-        acc[k % 8] = acc[k % 8].add(term(k).sub(mx).exp());
-    }
-    mx.add(acc[0].add(acc[1]).add(acc[2].add(acc[3])).add(acc[4].add(acc[5]).add(acc[6].add(acc[7]))).ln())
 }
 
 /// One factor's two messages, for `simd::dispatch`.
@@ -96,7 +81,8 @@ impl Kernel for Factor<'_> {
             raw[0][a] = mx + ln(acc.lane_sum());
         }
         for b in (0..m).step_by(8) {
-            lse_columns::<V>(m, |r| V::load(&lf[r * m + b..]).add(V::splat(mu[0][r]))).store(&mut raw[1][b..]);
+            let (mx, sum) = lse_columns::<V, Plain>(m, f32::NEG_INFINITY, |r| V::load(&lf[r * m + b..]).add(V::splat(mu[0][r])));
+            mx.add(sum.ln()).store(&mut raw[1][b..]);
         }
         for r in 0..2 {
             write_message(&raw[r][..m], &mut out[r * m..(r + 1) * m], params.damping);

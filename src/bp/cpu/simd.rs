@@ -3,6 +3,12 @@
 //! Every operation is the same IEEE operation in both, lane by lane, and `exp`, `exp_fused` and
 //! `ln` are `fastmath`'s operation for operation, so both give the scalar code's bits; the
 //! intrinsics exist because the autovectoriser leaves parts of these loops scalar (2-3x).
+//!
+//! Everything between `run_avx2` and the intrinsics must inline into it, or the intrinsics
+//! become calls from code compiled without AVX2 (4x slower, silently): generic helpers are
+//! `#[inline(always)]`, and closures carry only loads and adds (an exp in a closure is not
+//! inlined; see `Exp`). `perf report` of `posefuse bench --instance` shows it: no
+//! `core_arch` symbol may appear.
 
 use crate::fastmath::{self as fm, EXP_MIN_ARG};
 
@@ -82,6 +88,57 @@ pub(crate) trait F8: Copy {
     fn lane_max(self) -> f32 {
         self.array().iter().fold(-3.0e38f32, |a, &b| if b > a { b } else { a })
     }
+}
+
+/// `lanes` lane by lane: eight sums of eight accumulators each, in the shaders' tree.
+#[inline(always)]
+pub(crate) fn lane_tree<V: F8>(a: [V; 8]) -> V {
+    a[0].add(a[1]).add(a[2].add(a[3])).add(a[4].add(a[5]).add(a[6].add(a[7])))
+}
+
+/// Which exp a log-sum-exp takes: a type rather than a closure, because a closure with an exp
+/// in it is not inlined, and outside the `Avx2` entry point the intrinsics become calls (4x
+/// slower, measured).
+pub(crate) trait Exp {
+    fn of<V: F8>(x: V) -> V;
+}
+/// `F8::exp`, `F8::exp_fused` and `F8::exp2_nonpositive`.
+pub(crate) struct Plain;
+pub(crate) struct Fused;
+pub(crate) struct Base2;
+impl Exp for Plain {
+    #[inline(always)]
+    fn of<V: F8>(x: V) -> V {
+        x.exp()
+    }
+}
+impl Exp for Fused {
+    #[inline(always)]
+    fn of<V: F8>(x: V) -> V {
+        x.exp_fused()
+    }
+}
+impl Exp for Base2 {
+    #[inline(always)]
+    fn of<V: F8>(x: V) -> V {
+        x.exp2_nonpositive()
+    }
+}
+
+/// Log-sum-exps of 8 outputs at once, `term(k)` the k-th of each output's m terms (evaluated
+/// twice: for the maximum, from `init`, then for the exps): the exps summed in lanes k mod 8
+/// and combined by `lanes`, as one shader invocation sums one output. Returns (maximum, sum).
+#[inline(always)]
+pub(crate) fn lse_columns<V: F8, E: Exp>(m: usize, init: f32, term: impl Fn(usize) -> V) -> (V, V) {
+    let mut mx = V::splat(init);
+    for k in 0..m {
+        mx = term(k).max(mx);
+    }
+    let mut acc = [V::splat(0.0); 8];
+    for k in 0..m {
+        acc[k % 8] = acc[k % 8].add(E::of(term(k).sub(mx)));
+    }
+    (mx, lane_tree(acc))
 }
 
 /// Portable lanes: each operation a loop over 8 values.

@@ -8,7 +8,7 @@
 //! mod 8) in index order, exactly as each shader invocation does it; here the 8 lanes are one
 //! `F8` (`simd.rs`), M a multiple of 8.
 
-use super::simd::{F8, Kernel, dispatch};
+use super::simd::{Base2, F8, Fused, Kernel, dispatch, lane_tree, lse_columns};
 use super::{MAX_M, write_message};
 use crate::bp::types::BpParams;
 use crate::fastmath::{LN2, LOG2E, ln};
@@ -54,23 +54,6 @@ fn residual2<V: F8>(a: [V; 3], s: [V; 3], b: [V; 3]) -> V {
 #[inline(always)]
 fn root<V: F8, const P1: bool>(r2: V) -> V {
     if P1 { r2.sqrt() } else { r2 }
-}
-
-/// Log-sum-exp of 8 outputs at once, `term(k)` the k-th of each lane's M terms (evaluated
-/// twice: once for the maximum, once for the exps), summed in lanes k mod 8 and combined by
-/// `lanes`, as one shader invocation sums one output. Returned as (maximum, sum).
-#[inline(always)]
-fn lse_columns<V: F8>(m: usize, term: impl Fn(usize) -> V) -> (V, V) {
-    let mut mx = V::splat(-3.0e38);
-    for k in 0..m {
-        mx = term(k).max(mx);
-    }
-    let mut acc = [V::splat(0.0); 8];
-    for k in 0..m {
-        acc[k % 8] = acc[k % 8].add(term(k).sub(mx).exp_fused());
-    }
-    let sum = acc[0].add(acc[1]).add(acc[2].add(acc[3])).add(acc[4].add(acc[5]).add(acc[6].add(acc[7])));
-    (mx, sum)
 }
 
 /// Log-sum-exp of one output's M terms x[k] + mu[k] (x overwritten), in the lanes k mod 8.
@@ -133,7 +116,7 @@ fn factor<V: F8>(params: &BpParams, vars: [u32; 3], positions: &[[f32; 4]], beli
     let (mu_prev, mu_mid) = (&l.mu[0][..m], &l.mu[1][..m]);
     for a in (0..m).step_by(8) {
         for (r, inner_sum) in [(0, &inner.rho), (2, &inner.sigma)] {
-            let (mx, sum) = lse_columns::<V>(m, |j| V::load(&inner_sum[j * m + a..]).add(V::splat(mu_mid[j])));
+            let (mx, sum) = lse_columns::<V, Fused>(m, -3.0e38, |j| V::load(&inner_sum[j * m + a..]).add(V::splat(mu_mid[j])));
             mx.add(sum.ln()).store(&mut raw[r][a..]);
         }
     }
@@ -249,8 +232,7 @@ impl Inner {
         finish_lse::<V>(&mut self.rho[j * m..][..m], &row_max[..m], &row_sum[..m]);
         let mut col_sum = [0.0f32; MAX_M];
         for i in (0..m).step_by(8) {
-            let c: [V; 8] = std::array::from_fn(|k| V::load(&col[k][i..]));
-            c[0].add(c[1]).add(c[2].add(c[3])).add(c[4].add(c[5]).add(c[6].add(c[7]))).store(&mut col_sum[i..]);
+            lane_tree(std::array::from_fn(|k| V::load(&col[k][i..]))).store(&mut col_sum[i..]);
         }
         finish_lse::<V>(&mut self.sigma[j * m..][..m], &[top; MAX_M][..m], &col_sum[..m]);
         for p in 0..m {
@@ -320,24 +302,22 @@ fn redo<V: F8, const P1: bool>(sums: &mut [f32], list: &[usize], l: &Loaded, m: 
     }
     let mut y = [V::splat(0.0); MAX_M];
     for batch in list.chunks(8) {
-        // Lane t holds sum batch[t] (the last repeated to fill the lanes).
-        let pick = |t: usize| batch[t.min(batch.len() - 1)];
-        let lane = |c: &[[f32; MAX_M]; 3], r: usize, of: fn(usize, usize) -> usize| V::load(&std::array::from_fn::<f32, 8, _>(|t| c[r][of(pick(t), m)]));
-        let (mid, out) = (|i: usize, m: usize| i / m, |i: usize, m: usize| i % m);
-        let s = [lane(&l.x, 1, mid), lane(&l.y, 1, mid), lane(&l.z, 1, mid)];
-        let o = [lane(&l.x, outer, out), lane(&l.y, outer, out), lane(&l.z, outer, out)];
-        let mut mx = V::splat(-3.0e38);
+        // Lane t holds sum batch[t] (the last repeated to fill the lanes): mid j = i / m and
+        // outer state i % m.
+        let (mut s, mut o) = ([[0.0f32; 8]; 3], [[0.0f32; 8]; 3]);
+        for t in 0..8 {
+            let i = batch[t.min(batch.len() - 1)];
+            for (c, coord) in [&l.x, &l.y, &l.z].into_iter().enumerate() {
+                s[c][t] = coord[1][i / m];
+                o[c][t] = coord[outer][i % m];
+            }
+        }
+        let (s, o) = ([V::load(&s[0]), V::load(&s[1]), V::load(&s[2])], [V::load(&o[0]), V::load(&o[1]), V::load(&o[2])]);
         for k in 0..m {
             // The outer point plus the summed one: the slab's sum (addition commutes), its bits.
-            let t = root::<V, P1>(residual2(o, s, l.splat::<V>(summed, k))).mul_add(a2, V::splat(mu2[k]));
-            y[k] = t;
-            mx = t.max(mx);
+            y[k] = root::<V, P1>(residual2(o, s, l.splat::<V>(summed, k))).mul_add(a2, V::splat(mu2[k]));
         }
-        let mut acc = [V::splat(0.0); 8];
-        for k in 0..m {
-            acc[k % 8] = acc[k % 8].add(y[k].sub(mx).exp2_nonpositive());
-        }
-        let sum = acc[0].add(acc[1]).add(acc[2].add(acc[3])).add(acc[4].add(acc[5]).add(acc[6].add(acc[7])));
+        let (mx, sum) = lse_columns::<V, Base2>(m, -3.0e38, |k| y[k]);
         let r = mx.mul_add(V::splat(LN2), sum.ln()).array();
         for (t, &i) in batch.iter().enumerate() {
             sums[i] = r[t];
