@@ -154,11 +154,12 @@ struct Inner {
     slab: Vec<f32>,
 }
 
-/// e^-64 (bit pattern, as in temporal.wgsl). A scaled sum's missing terms are each below e^-87
-/// of its scale and at most M = 128 of them, its 8 lanes start at 2^-126 (so that no sum is
+/// e^-64 (bit pattern, as in temporal.wgsl). A scaled sum's missing terms are each below e^-86.6
+/// of its scale (2^-125, where `exp2_nonpositive` gives 0; e^mu and the weights stop at e^-87)
+/// and at most M = 128 of them, its 8 lanes start at 2^-126 (so that no sum is
 /// ever subnormal): above this their total is below 2^-24 of the sum, f32's rounding.
 const TRUSTED_SUM: f32 = f32::from_bits(0x114b_4ea4);
-/// An untrusted sum is below its scale + ln(e^-64 + 128 e^-87 + 8 * 2^-126) < scale - 63.
+/// An untrusted sum is below its scale + ln(e^-64 + 128 e^-86.6 + 8 * 2^-126) < scale - 63.
 const UNTRUSTED_BOUND: f32 = -63.0;
 /// A term at least this far below the largest term of a log-sum-exp over M <= 128 terms changes
 /// it by less than e^-29 relative: nothing in f32.
