@@ -7,10 +7,11 @@
 //   rho(j, p) = ln sum_n f(p, j, n) e^mu_next[n],  sigma(j, n) = ln sum_p f(p, j, n) e^mu_prev[p];
 //   to prev p: ln sum_j e^(rho(j, p) + mu_mid[j]);  to mid j: ln sum_p e^(rho(j, p) + mu_prev[p]);
 //   to next n: ln sum_j e^(sigma(j, n) + mu_mid[j]).
-// The inner sums are scaled exp-domain sums, each term's exp shared by a row (rho) and a column
-// (sigma); the untrusted ones that can matter are redone as log-sum-exps. They live in the
-// workgroup's scratch region, with the same operations in the same order as the CPU (on
-// lavapipe the messages agree within a few ulp: tests/gpu.rs). The maxima over M take 8 terms
+// The inner sums are scaled exp-domain sums in base 2, each term's exp shared by a row (rho) and
+// a column (sigma); the untrusted ones that can matter are redone as log-sum-exps, in base 2 too.
+// They live in the workgroup's scratch region, with the same operations in the same order as the
+// CPU (on lavapipe the messages agree within 1e-5 as probabilities, 5e-5 with the bench's sharp
+// factor: tests/gpu.rs). The maxima over M take 8 terms
 // per loop iteration: lavapipe ends an invocation's loops after 65535 iterations in all, and so
 // at M = 128 an invocation loops at most about 34,000 times (docs/DESIGN.md).
 
