@@ -135,7 +135,10 @@ fn backward<const P1: bool>(p: &Points, m: usize, coef: f32, next: &[f32], phi_n
 }
 
 /// Marginal of the later (`LATER`) or earlier member of a pair from its alpha ([earlier][later])
-/// and beta ([later][earlier]).
+/// and beta ([later][earlier]). Inlined into `block` like the rest, so that it runs with AVX2
+/// and FMA where `block_avx2` does (as a function of its own it was 5% of the built-in scene,
+/// in scalar `fmaf` calls).
+#[inline(always)]
 fn marginal<const LATER: bool>(m: usize, alpha: &[f32], beta: &[f32], out: &mut [f32]) {
     let mut x = [[0.0f32; 8]; MAX_M];
     for s0 in (0..m).step_by(8) {
