@@ -76,8 +76,8 @@ pub(crate) const ROUNDING: f32 = 12_582_912.0;
 pub const EXP2_MIN_ARG: f32 = -125.0;
 
 /// 2^y for y <= 0 (or an ulp above), exactly 0 below `EXP2_MIN_ARG` and for NaN; relative
-/// error below 2.5e-7. For the flooding kernel's scaled sums, whose arguments are log2 f minus
-/// its row's maximum: 12 operations where `exp_fused` takes 16, since the argument needs no
+/// error below 2.5e-7. For the flooding kernel's sums, whose arguments are a log2 term minus its
+/// sum's maximum: 12 operations where `exp_fused` takes 16, since the argument needs no
 /// clamping and, in base 2, no Cody-Waite reduction (`y - n` is exact). `shaders/temporal.wgsl`
 /// (fast_exp2) computes the same bits with `round`; adding `ROUNDING` here is the same rounding
 /// without a round instruction, and its bits hold n for the scale.
@@ -87,7 +87,8 @@ pub fn exp2_nonpositive(y: f32) -> f32 {
     let n = t - ROUNDING;
     let f = y - n;
     let p = X5.mul_add(f, X4).mul_add(f, X3).mul_add(f, X2).mul_add(f, X1).mul_add(f, X0);
-    // t's low mantissa bits are n + 2^22 (mod 2^32 after the shift, the 2^22 vanishes).
+    // t's bits are those of ROUNDING plus n; shifted left by 23, only n << 23 is left (the
+    // constant's low 9 bits are 0).
     let scale = f32::from_bits((t.to_bits() << 23).wrapping_add(127 << 23));
     if y >= EXP2_MIN_ARG { p * scale } else { 0.0 }
 }

@@ -1,6 +1,6 @@
 //! Eight f32 lanes for the M^3 kernels, written once against the `F8` trait and compiled twice:
 //! `Lanes` (plain arrays, any CPU) and, on x86-64 with AVX2 and FMA, `Avx2` (one register).
-//! Every operation is the same IEEE operation in both, lane by lane, and `exp`, `exp_fused` and
+//! Every operation is the same IEEE operation in both, lane by lane, and the exps and
 //! `ln` are `fastmath`'s operation for operation, so both give the scalar code's bits; the
 //! intrinsics exist because the autovectoriser leaves parts of these loops scalar (2-3x).
 //!
