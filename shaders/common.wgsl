@@ -96,7 +96,7 @@ var<workgroup> per_role: array<f32, 3>;
 
 // The temporal factor's log f for prev state p (role 0), mid j (role 1), next n (role 2) of the
 // loaded points: -coef * r^power, r = |mid - (prev + next) / 2|, with fused multiply-adds as its
-// CPU twin (bp/cpu/mod.rs: ternary_log_factor); (prev + next) * 0.5 is exact, so the fused
+// CPU twin (bp/cpu/mod.rs: ternary_residual2); (prev + next) * 0.5 is exact, so the fused
 // residual equals mid - (prev + next) * 0.5. For temporal.wgsl and chain.wgsl.
 fn ternary_log_factor(p: u32, j: u32, n: u32, m: u32, power: u32, coef: f32) -> f32 {
     let jj = m + j;

@@ -21,7 +21,8 @@
 //! outputs in its vector lanes. Storage: alpha[i] as [x_{i-1}][x_i], beta[i] as
 //! [x_i][x_{i-1}], so that the 8 outputs of a step read and write contiguous lanes.
 
-use super::{MAX_M, ternary_log_factor, write_message};
+use super::simd::{F8, Lanes};
+use super::{MAX_M, ternary_residual2, write_message};
 use crate::bp::types::BpParams;
 use crate::crf::{NO_BLOCK, NO_SLOT};
 use crate::fastmath::{exp_fused as exp, ln};
@@ -83,52 +84,72 @@ fn load(positions: &[[f32; 4]], m: usize, vars: [usize; 3]) -> Points {
 }
 
 impl Points {
-    fn at(&self, role: usize, k: usize) -> [f32; 3] {
-        [self.x[role][k], self.y[role][k], self.z[role][k]]
+    /// Point k of a role in every lane.
+    #[inline(always)]
+    fn splat<V: F8>(&self, role: usize, k: usize) -> [V; 3] {
+        [V::splat(self.x[role][k]), V::splat(self.y[role][k]), V::splat(self.z[role][k])]
+    }
+    /// Points i..i + 8 of a role.
+    #[inline(always)]
+    fn load<V: F8>(&self, role: usize, i: usize) -> [V; 3] {
+        [V::load(&self.x[role][i..]), V::load(&self.y[role][i..]), V::load(&self.z[role][i..])]
     }
 }
 
-/// alpha[i+1] from alpha[i] through factor i: `out[b][c]` from `cur[a][b]`, 8 values of c at
-/// a time.
+/// The log factor of 8 triples (prev q, mid s, next n): -coef r^power.
 #[inline(always)]
-fn forward<const P1: bool>(p: &Points, m: usize, coef: f32, cur: &[f32], phi_next: &[f32], out: &mut [f32]) {
-    let mut x = [[0.0f32; 8]; MAX_M];
+fn log_factor<V: F8, const P1: bool>(q: [V; 3], s: [V; 3], n: [V; 3], neg_coef: V) -> V {
+    let r2 = ternary_residual2(q, s, n);
+    neg_coef.mul(if P1 { r2.sqrt() } else { r2 })
+}
+
+/// `lse_x8` of terms already in lanes: the maximum, then the exps summed in term order.
+#[inline(always)]
+fn lse_terms<V: F8>(x: &[V]) -> V {
+    let mut mx = V::splat(-3.0e38);
+    for &t in x {
+        mx = t.max(mx);
+    }
+    let mut acc = V::splat(0.0);
+    for &t in x {
+        acc = acc.add(t.sub(mx).exp_fused());
+    }
+    mx.add(acc.ln())
+}
+
+/// alpha[i+1] from alpha[i] through factor i: `out[b][c]` from `cur[a][b]`, 8 values of c at
+/// a time (the lanes), each a log-sum-exp over a in term order.
+#[inline(always)]
+fn forward<V: F8, const P1: bool>(p: &Points, m: usize, coef: f32, cur: &[f32], phi_next: &[f32], out: &mut [f32]) {
+    let neg_coef = V::splat(-coef);
+    let mut x = [V::splat(0.0); MAX_M];
     for b in 0..m {
-        let s = p.at(1, b);
+        let s = p.splat::<V>(1, b);
         for c0 in (0..m).step_by(8) {
-            let (nx, ny, nz) = (&p.x[2][c0..c0 + 8], &p.y[2][c0..c0 + 8], &p.z[2][c0..c0 + 8]);
-            for (a, row) in x[..m].iter_mut().enumerate() {
-                let (q, alpha) = (p.at(0, a), cur[a * m + b]);
-                for l in 0..8 {
-                    row[l] = alpha + ternary_log_factor::<P1>(q, s, [nx[l], ny[l], nz[l]], coef);
-                }
+            let n = p.load::<V>(2, c0);
+            for (a, t) in x[..m].iter_mut().enumerate() {
+                *t = V::splat(cur[a * m + b]).add(log_factor::<V, P1>(p.splat::<V>(0, a), s, n, neg_coef));
             }
-            let r = lse_x8(&mut x[..m]);
-            for l in 0..8 {
-                out[b * m + c0 + l] = phi_next[c0 + l] + r[l];
-            }
+            V::load(&phi_next[c0..]).add(lse_terms(&x[..m])).store(&mut out[b * m + c0..]);
         }
     }
     shift_to_max_zero(out);
 }
 
 /// beta[i] from beta[i+1] through factor i: `out[b][a]` from `next[c][b]`, 8 values of a at a
-/// time.
+/// time (the lanes), each a log-sum-exp over c in term order.
 #[inline(always)]
-fn backward<const P1: bool>(p: &Points, m: usize, coef: f32, next: &[f32], phi_next: &[f32], out: &mut [f32]) {
-    let mut x = [[0.0f32; 8]; MAX_M];
+fn backward<V: F8, const P1: bool>(p: &Points, m: usize, coef: f32, next: &[f32], phi_next: &[f32], out: &mut [f32]) {
+    let neg_coef = V::splat(-coef);
+    let mut x = [V::splat(0.0); MAX_M];
     for b in 0..m {
-        let s = p.at(1, b);
+        let s = p.splat::<V>(1, b);
         for a0 in (0..m).step_by(8) {
-            let (qx, qy, qz) = (&p.x[0][a0..a0 + 8], &p.y[0][a0..a0 + 8], &p.z[0][a0..a0 + 8]);
-            for (c, row) in x[..m].iter_mut().enumerate() {
-                let (n, ph, beta) = (p.at(2, c), phi_next[c], next[c * m + b]);
-                for l in 0..8 {
-                    row[l] = ternary_log_factor::<P1>([qx[l], qy[l], qz[l]], s, n, coef) + ph + beta;
-                }
+            let q = p.load::<V>(0, a0);
+            for (c, t) in x[..m].iter_mut().enumerate() {
+                *t = log_factor::<V, P1>(q, s, p.splat::<V>(2, c), neg_coef).add(V::splat(phi_next[c])).add(V::splat(next[c * m + b]));
             }
-            let r = lse_x8(&mut x[..m]);
-            out[b * m + a0..b * m + a0 + 8].copy_from_slice(&r);
+            lse_terms(&x[..m]).store(&mut out[b * m + a0..]);
         }
     }
     shift_to_max_zero(out);
@@ -172,7 +193,7 @@ struct Sent {
 /// One block, `seps_in` giving the separator messages its neighbours sent last time:
 /// `(from the left, from the right)`, None at a chain's end.
 #[inline(always)]
-fn block<const P1: bool>(params: &BpParams, vars: &[[u32; 2]], owned: usize, seps_in: (Option<&[f32]>, Option<&[f32]>), positions: &[[f32; 4]], evidence: Evidence) -> Sent {
+fn block<V: F8, const P1: bool>(params: &BpParams, vars: &[[u32; 2]], owned: usize, seps_in: (Option<&[f32]>, Option<&[f32]>), positions: &[[f32; 4]], evidence: Evidence) -> Sent {
     let (m, n, coef) = (params.m as usize, vars.len(), params.coef);
     let mm = m * m;
     let messages = evidence.messages;
@@ -206,7 +227,7 @@ fn block<const P1: bool>(params: &BpParams, vars: &[[u32; 2]], owned: usize, sep
     shift_to_max_zero(&mut alpha[..mm]);
     for i in 1..n - 1 {
         let (done, rest) = alpha.split_at_mut(i * mm);
-        forward::<P1>(&pts(i), m, coef, &done[(i - 1) * mm..], &phi[(i + 1) * m..(i + 2) * m], &mut rest[..mm]);
+        forward::<V, P1>(&pts(i), m, coef, &done[(i - 1) * mm..], &phi[(i + 1) * m..(i + 2) * m], &mut rest[..mm]);
     }
     let mut marg = vec![0.0f32; n * m];
     let mut beta = match seps_in.1 {
@@ -218,7 +239,7 @@ fn block<const P1: bool>(params: &BpParams, vars: &[[u32; 2]], owned: usize, sep
         marginal::<true>(m, &alpha[(n - 2) * mm..], &beta, &mut marg[(n - 1) * m..]);
     }
     for i in (1..n - 1).rev() {
-        backward::<P1>(&pts(i), m, coef, &beta, &phi[(i + 1) * m..(i + 2) * m], &mut beta_prev);
+        backward::<V, P1>(&pts(i), m, coef, &beta, &phi[(i + 1) * m..(i + 2) * m], &mut beta_prev);
         std::mem::swap(&mut beta, &mut beta_prev);
         if i < owned {
             marginal::<true>(m, &alpha[(i - 1) * mm..i * mm], &beta, &mut marg[i * m..(i + 1) * m]);
@@ -254,7 +275,7 @@ type BlockFn = fn(&BpParams, &[[u32; 2]], usize, (Option<&[f32]>, Option<&[f32]>
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 fn block_avx2<const P1: bool>(params: &BpParams, vars: &[[u32; 2]], owned: usize, seps_in: (Option<&[f32]>, Option<&[f32]>), positions: &[[f32; 4]], evidence: Evidence) -> Sent {
-    block::<P1>(params, vars, owned, seps_in, positions, evidence)
+    block::<super::simd::Avx2, P1>(params, vars, owned, seps_in, positions, evidence)
 }
 
 fn block_fn(power: u32) -> BlockFn {
@@ -264,7 +285,7 @@ fn block_fn(power: u32) -> BlockFn {
         // wider (mul_add is fused either way).
         return if power == 1 { |p, v, o, s, x, e| unsafe { block_avx2::<true>(p, v, o, s, x, e) } } else { |p, v, o, s, x, e| unsafe { block_avx2::<false>(p, v, o, s, x, e) } };
     }
-    if power == 1 { block::<true> } else { block::<false> }
+    if power == 1 { block::<Lanes, true> } else { block::<Lanes, false> }
 }
 
 /// Offset of a separator message in the separator buffer: [parity][block][0: to the right, 1:
@@ -306,6 +327,62 @@ pub fn chain(params: &BpParams, blocks: &[[u32; 4]], vars: &[[u32; 2]], position
         }
         if left != NO_BLOCK {
             separators[separator_offset(params, write, id as u32, 1)..][..mm].copy_from_slice(&s.to_left);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bp::cpu::simd::Kernel;
+
+    /// One forward and one backward step on random points, both powers.
+    struct Steps<'a> {
+        points: &'a Points,
+        m: usize,
+        cur: &'a [f32],
+        phi: &'a [f32],
+    }
+
+    impl Kernel for Steps<'_> {
+        type Out = Vec<f32>;
+        #[inline(always)]
+        fn run<V: F8>(self) -> Vec<f32> {
+            let (m, mm) = (self.m, self.m * self.m);
+            let mut out = vec![0.0f32; 4 * mm];
+            let (f1, rest) = out.split_at_mut(mm);
+            let (f2, rest) = rest.split_at_mut(mm);
+            let (b1, b2) = rest.split_at_mut(mm);
+            forward::<V, true>(self.points, m, 1250.0, self.cur, self.phi, f1);
+            forward::<V, false>(self.points, m, 1250.0, self.cur, self.phi, f2);
+            backward::<V, true>(self.points, m, 1250.0, self.cur, self.phi, b1);
+            backward::<V, false>(self.points, m, 1250.0, self.cur, self.phi, b2);
+            out
+        }
+    }
+
+    /// The portable lanes and the AVX2 register give the same alpha and beta, bit for bit.
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn both_lane_kinds_give_the_same_bits() {
+        use crate::bp::cpu::simd::{has_avx2, run_avx2};
+        if !has_avx2() {
+            eprintln!("no AVX2+FMA on this CPU: the portable lanes are the only ones used");
+            return;
+        }
+        let m = 24;
+        let mut rng = crate::rng::Stream::new(11, &[]);
+        let positions: Vec<[f32; 4]> = (0..3 * m).map(|_| [(rng.normal() * 0.05 + 1.0) as f32, (rng.normal() * 0.05) as f32, (rng.normal() * 0.05 + 0.9) as f32, 0.0]).collect();
+        let points = load(&positions, m, [0, 1, 2]);
+        let cur: Vec<f32> = (0..m * m).map(|_| (rng.normal() * 20.0 - 20.0) as f32).collect();
+        let phi: Vec<f32> = (0..m).map(|_| (rng.normal() * 5.0) as f32).collect();
+        let steps = || Steps { points: &points, m, cur: &cur, phi: &phi };
+        let portable = steps().run::<Lanes>();
+        // SAFETY: AVX2 and FMA are present (checked above).
+        let avx2 = unsafe { run_avx2(steps()) };
+        assert!(portable.iter().all(|x| x.is_finite()));
+        for (k, (x, y)) in portable.iter().zip(&avx2).enumerate() {
+            assert_eq!(x.to_bits(), y.to_bits(), "value {k}: {x} vs {y}");
         }
     }
 }

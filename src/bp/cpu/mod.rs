@@ -44,17 +44,15 @@ pub(crate) fn write_message(raw: &[f32], out: &mut [f32], damping: f32) {
     crate::fastmath::normalise(out);
 }
 
-/// The temporal factor's log f for prev point q, mid point s, next point n: -coef * r^power,
-/// r = |s - (q + n) / 2|, with the operations of `ternary_log_factor` in `common.wgsl`, fused
-/// multiply-adds included (the chain and flooding kernels, whose callers enable FMA).
+/// The temporal factor's squared residual r2 = |s - (q + n) / 2|^2 of 8 triples (prev q, mid s,
+/// next n; q and n in either order, the sum is the same), with the operations of
+/// `ternary_log_factor` in `common.wgsl`, fused multiply-adds included: (q + n) * 0.5 is exact,
+/// so the fused form equals s - (q + n) * 0.5. log f = -coef r^power (power 1 or 2).
 #[inline(always)]
-pub(crate) fn ternary_log_factor<const P1: bool>(q: [f32; 3], s: [f32; 3], n: [f32; 3], coef: f32) -> f32 {
-    // (q + n) * 0.5 is exact, so the fused form equals s - (q + n) * 0.5.
-    let ex = (-(q[0] + n[0])).mul_add(0.5, s[0]);
-    let ey = (-(q[1] + n[1])).mul_add(0.5, s[1]);
-    let ez = (-(q[2] + n[2])).mul_add(0.5, s[2]);
-    let r2 = ez.mul_add(ez, ey.mul_add(ey, ex * ex));
-    if P1 { -coef * r2.sqrt() } else { -coef * r2 }
+pub(crate) fn ternary_residual2<V: simd::F8>(q: [V; 3], s: [V; 3], n: [V; 3]) -> V {
+    let half = V::splat(0.5);
+    let e: [V; 3] = std::array::from_fn(|i| q[i].add(n[i]).neg_mul_add(half, s[i]));
+    e[2].mul_add(e[2], e[1].mul_add(e[1], e[0].mul(e[0])))
 }
 
 /// Sum of 8 lane accumulators in the fixed order the shaders use.

@@ -9,7 +9,7 @@
 //! `F8` (`simd.rs`), M a multiple of 8.
 
 use super::simd::{Base2, F8, Fused, Kernel, dispatch, lane_tree, lse_columns};
-use super::{MAX_M, write_message};
+use super::{MAX_M, ternary_residual2, write_message};
 use crate::bp::types::BpParams;
 use crate::fastmath::{LN2, LOG2E, ln};
 use rayon::prelude::*;
@@ -39,15 +39,6 @@ impl Loaded {
     fn load<V: F8>(&self, r: usize, i: usize) -> [V; 3] {
         [V::load(&self.x[r][i..]), V::load(&self.y[r][i..]), V::load(&self.z[r][i..])]
     }
-}
-
-/// r2 of `ternary_log_factor` (in `mod.rs`, the shader's operations) for 8 triples: the squared
-/// residual |s - (a + b) / 2|, a and b the outer points (either order: the sum is the same).
-#[inline(always)]
-fn residual2<V: F8>(a: [V; 3], s: [V; 3], b: [V; 3]) -> V {
-    let half = V::splat(0.5);
-    let e: [V; 3] = std::array::from_fn(|i| a[i].add(b[i]).neg_mul_add(half, s[i]));
-    e[2].mul_add(e[2], e[1].mul_add(e[1], e[0].mul(e[0])))
 }
 
 /// r^power from r2: log f = -coef r^power.
@@ -198,7 +189,7 @@ impl Inner {
             let q = l.splat::<V>(0, p);
             let mut lo = V::splat(f32::INFINITY);
             for i in (0..m).step_by(8) {
-                let r2 = residual2(q, s, l.load::<V>(2, i));
+                let r2 = ternary_residual2(q, s, l.load::<V>(2, i));
                 r2.store(&mut row[i..]);
                 lo = r2.min(lo);
             }
@@ -316,7 +307,7 @@ fn redo<V: F8, const P1: bool>(sums: &mut [f32], list: &[usize], l: &Loaded, m: 
         let (s, o) = ([V::load(&s[0]), V::load(&s[1]), V::load(&s[2])], [V::load(&o[0]), V::load(&o[1]), V::load(&o[2])]);
         for k in 0..m {
             // The outer point plus the summed one: the slab's sum (addition commutes), its bits.
-            y[k] = root::<V, P1>(residual2(o, s, l.splat::<V>(summed, k))).mul_add(a2, V::splat(mu2[k]));
+            y[k] = root::<V, P1>(ternary_residual2(o, s, l.splat::<V>(summed, k))).mul_add(a2, V::splat(mu2[k]));
         }
         let (mx, sum) = lse_columns::<V, Base2>(m, -3.0e38, |k| y[k]);
         let r = mx.mul_add(V::splat(LN2), sum.ln()).array();
