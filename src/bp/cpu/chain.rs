@@ -22,7 +22,7 @@
 //! [x_i][x_{i-1}], so that the 8 outputs of a step read and write contiguous lanes.
 
 use super::simd::{F8, Lanes};
-use super::{MAX_M, ternary_residual2, write_message};
+use super::{MAX_M, Points, ternary_residual2, write_message};
 use crate::bp::types::BpParams;
 use crate::crf::{NO_BLOCK, NO_SLOT};
 use crate::fastmath::{exp_fused as exp, ln};
@@ -58,41 +58,6 @@ fn shift_to_max_zero(x: &mut [f32]) {
     let top = super::temporal::max_of(x);
     for v in x {
         *v -= top;
-    }
-}
-
-/// Hypotheses of a factor's three variables (prev, mid, next), structure of arrays, relative
-/// to the middle variable's first hypothesis (as in temporal.rs).
-struct Points {
-    x: [[f32; MAX_M]; 3],
-    y: [[f32; MAX_M]; 3],
-    z: [[f32; MAX_M]; 3],
-}
-
-fn load(positions: &[[f32; 4]], m: usize, vars: [usize; 3]) -> Points {
-    let mut p = Points { x: [[0.0; MAX_M]; 3], y: [[0.0; MAX_M]; 3], z: [[0.0; MAX_M]; 3] };
-    let o = positions[vars[1] * m];
-    for (r, &v) in vars.iter().enumerate() {
-        for k in 0..m {
-            let q = positions[v * m + k];
-            p.x[r][k] = q[0] - o[0];
-            p.y[r][k] = q[1] - o[1];
-            p.z[r][k] = q[2] - o[2];
-        }
-    }
-    p
-}
-
-impl Points {
-    /// Point k of a role in every lane.
-    #[inline(always)]
-    fn splat<V: F8>(&self, role: usize, k: usize) -> [V; 3] {
-        [V::splat(self.x[role][k]), V::splat(self.y[role][k]), V::splat(self.z[role][k])]
-    }
-    /// Points i..i + 8 of a role.
-    #[inline(always)]
-    fn load<V: F8>(&self, role: usize, i: usize) -> [V; 3] {
-        [V::load(&self.x[role][i..]), V::load(&self.y[role][i..]), V::load(&self.z[role][i..])]
     }
 }
 
@@ -212,7 +177,7 @@ fn block<V: F8, const P1: bool>(params: &BpParams, vars: &[[u32; 2]], owned: usi
         }
         shift_to_max_zero(row);
     }
-    let pts = |i: usize| load(positions, m, [vars[i - 1][0] as usize, vars[i][0] as usize, vars[i + 1][0] as usize]);
+    let pts = |i: usize| Points::of(positions, m, [vars[i - 1][0] as usize, vars[i][0] as usize, vars[i + 1][0] as usize]);
     // alpha[i] for i = 1 .. n-1 at (i - 1) * mm.
     let mut alpha = vec![0.0f32; (n - 1) * mm];
     for a in 0..m {
@@ -373,7 +338,7 @@ mod tests {
         let m = 24;
         let mut rng = crate::rng::Stream::new(11, &[]);
         let positions: Vec<[f32; 4]> = (0..3 * m).map(|_| [(rng.normal() * 0.05 + 1.0) as f32, (rng.normal() * 0.05) as f32, (rng.normal() * 0.05 + 0.9) as f32, 0.0]).collect();
-        let points = load(&positions, m, [0, 1, 2]);
+        let points = Points::of(&positions, m, [0, 1, 2]);
         let cur: Vec<f32> = (0..m * m).map(|_| (rng.normal() * 20.0 - 20.0) as f32).collect();
         let phi: Vec<f32> = (0..m).map(|_| (rng.normal() * 5.0) as f32).collect();
         let steps = || Steps { points: &points, m, cur: &cur, phi: &phi };

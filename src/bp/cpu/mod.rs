@@ -44,6 +44,42 @@ pub(crate) fn write_message(raw: &[f32], out: &mut [f32], damping: f32) {
     crate::fastmath::normalise(out);
 }
 
+/// Hypotheses of a temporal factor's three variables (prev, mid, next), structure of arrays,
+/// relative to the middle variable's first hypothesis: the residual is a small difference of
+/// points metres from the origin, and in f32 it would otherwise lose about 3e-7 m, 4e-4 nats of
+/// a -1250/m factor.
+pub(crate) struct Points {
+    pub x: [[f32; MAX_M]; 3],
+    pub y: [[f32; MAX_M]; 3],
+    pub z: [[f32; MAX_M]; 3],
+}
+
+impl Points {
+    pub fn of(positions: &[[f32; 4]], m: usize, vars: [usize; 3]) -> Points {
+        let mut p = Points { x: [[0.0; MAX_M]; 3], y: [[0.0; MAX_M]; 3], z: [[0.0; MAX_M]; 3] };
+        let o = positions[vars[1] * m];
+        for (r, &v) in vars.iter().enumerate() {
+            for k in 0..m {
+                let q = positions[v * m + k];
+                p.x[r][k] = q[0] - o[0];
+                p.y[r][k] = q[1] - o[1];
+                p.z[r][k] = q[2] - o[2];
+            }
+        }
+        p
+    }
+    /// Point k of a role in every lane.
+    #[inline(always)]
+    pub fn splat<V: simd::F8>(&self, role: usize, k: usize) -> [V; 3] {
+        [V::splat(self.x[role][k]), V::splat(self.y[role][k]), V::splat(self.z[role][k])]
+    }
+    /// Points i..i + 8 of a role.
+    #[inline(always)]
+    pub fn load<V: simd::F8>(&self, role: usize, i: usize) -> [V; 3] {
+        [V::load(&self.x[role][i..]), V::load(&self.y[role][i..]), V::load(&self.z[role][i..])]
+    }
+}
+
 /// The temporal factor's squared residual r2 = |s - (q + n) / 2|^2 of 8 triples (prev q, mid s,
 /// next n; q and n in either order, the sum is the same), with the operations of
 /// `ternary_log_factor` in `common.wgsl`, fused multiply-adds included: (q + n) * 0.5 is exact,

@@ -9,7 +9,7 @@
 //! `F8` (`simd.rs`), M a multiple of 8.
 
 use super::simd::{Base2, F8, Fused, Kernel, dispatch, lane_tree, lse_columns};
-use super::{MAX_M, ternary_residual2, write_message};
+use super::{MAX_M, Points, ternary_residual2, write_message};
 use crate::bp::types::BpParams;
 use crate::fastmath::{LN2, LOG2E, ln};
 use rayon::prelude::*;
@@ -19,26 +19,10 @@ pub(super) fn max_of(x: &[f32]) -> f32 {
     x.iter().fold(-3.0e38f32, |a, &b| if b > a { b } else { a })
 }
 
-/// Positions of one factor's three variables (prev, mid, next), structure of arrays, and
-/// their variable-to-factor messages.
+/// One factor's points and variable-to-factor messages.
 struct Loaded {
-    x: [[f32; MAX_M]; 3],
-    y: [[f32; MAX_M]; 3],
-    z: [[f32; MAX_M]; 3],
+    p: Points,
     mu: [[f32; MAX_M]; 3],
-}
-
-impl Loaded {
-    /// Point k of variable r, in every lane.
-    #[inline(always)]
-    fn splat<V: F8>(&self, r: usize, k: usize) -> [V; 3] {
-        [V::splat(self.x[r][k]), V::splat(self.y[r][k]), V::splat(self.z[r][k])]
-    }
-    /// Points i..i + 8 of variable r.
-    #[inline(always)]
-    fn load<V: F8>(&self, r: usize, i: usize) -> [V; 3] {
-        [V::load(&self.x[r][i..]), V::load(&self.y[r][i..]), V::load(&self.z[r][i..])]
-    }
 }
 
 /// r^power from r2: log f = -coef r^power.
@@ -75,18 +59,10 @@ fn finish_lse<V: F8>(out: &mut [f32], max: &[f32], sum: &[f32]) {
 #[inline(always)]
 fn factor<V: F8>(params: &BpParams, vars: [u32; 3], positions: &[[f32; 4]], beliefs: &[f32], out: &mut [f32], inner: &mut Inner) {
     let m = params.m as usize;
-    let mut l = Loaded { x: [[0.0; MAX_M]; 3], y: [[0.0; MAX_M]; 3], z: [[0.0; MAX_M]; 3], mu: [[0.0; MAX_M]; 3] };
-    // Coordinates relative to the middle variable's first hypothesis: the residual is a small
-    // difference of points metres from the origin, and in f32 it would otherwise lose about
-    // 3e-7 m, 4e-4 nats of a -1250/m factor.
-    let o = positions[vars[1] as usize * m];
+    let mut l = Loaded { p: Points::of(positions, m, vars.map(|v| v as usize)), mu: [[0.0; MAX_M]; 3] };
     for r in 0..3 {
         let v = vars[r] as usize;
         for k in 0..m {
-            let p = positions[v * m + k];
-            l.x[r][k] = p[0] - o[0];
-            l.y[r][k] = p[1] - o[1];
-            l.z[r][k] = p[2] - o[2];
             l.mu[r][k] = beliefs[v * m + k] - out[r * m + k];
         }
         // Shift each incoming message to a maximum of 0: the output is normalised, so this
@@ -181,15 +157,15 @@ impl Inner {
     fn scaled_slab<V: F8, const P1: bool>(&mut self, l: &Loaded, m: usize, coef: f32, j: usize, e_next: &[f32]) {
         let mu_prev = &l.mu[0][..m];
         let a2 = V::splat(-coef * LOG2E);
-        let s = l.splat::<V>(1, j);
+        let s = l.p.splat::<V>(1, j);
         // Pass 1: the slab's r2, and each row's smallest, where log f is largest (coef > 0:
         // log f falls with r2, and rounding keeps that order).
         let (mut row_max, mut row_max2) = ([0.0f32; MAX_M], [0.0f32; MAX_M]);
         for (p, row) in self.slab.chunks_exact_mut(m).enumerate() {
-            let q = l.splat::<V>(0, p);
+            let q = l.p.splat::<V>(0, p);
             let mut lo = V::splat(f32::INFINITY);
             for i in (0..m).step_by(8) {
-                let r2 = ternary_residual2(q, s, l.load::<V>(2, i));
+                let r2 = ternary_residual2(q, s, l.p.load::<V>(2, i));
                 r2.store(&mut row[i..]);
                 lo = r2.min(lo);
             }
@@ -299,7 +275,7 @@ fn redo<V: F8, const P1: bool>(sums: &mut [f32], list: &[usize], l: &Loaded, m: 
         let (mut s, mut o) = ([[0.0f32; 8]; 3], [[0.0f32; 8]; 3]);
         for t in 0..8 {
             let i = batch[t.min(batch.len() - 1)];
-            for (c, coord) in [&l.x, &l.y, &l.z].into_iter().enumerate() {
+            for (c, coord) in [&l.p.x, &l.p.y, &l.p.z].into_iter().enumerate() {
                 s[c][t] = coord[1][i / m];
                 o[c][t] = coord[outer][i % m];
             }
@@ -307,7 +283,7 @@ fn redo<V: F8, const P1: bool>(sums: &mut [f32], list: &[usize], l: &Loaded, m: 
         let (s, o) = ([V::load(&s[0]), V::load(&s[1]), V::load(&s[2])], [V::load(&o[0]), V::load(&o[1]), V::load(&o[2])]);
         for k in 0..m {
             // The outer point plus the summed one: the slab's sum (addition commutes), its bits.
-            y[k] = root::<V, P1>(ternary_residual2(o, s, l.splat::<V>(summed, k))).mul_add(a2, V::splat(mu2[k]));
+            y[k] = root::<V, P1>(ternary_residual2(o, s, l.p.splat::<V>(summed, k))).mul_add(a2, V::splat(mu2[k]));
         }
         let (mx, sum) = lse_columns::<V, Base2>(m, -3.0e38, |k| y[k]);
         let r = mx.mul_add(V::splat(LN2), sum.ln()).array();
