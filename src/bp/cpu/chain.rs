@@ -246,8 +246,8 @@ fn block_avx2<const P1: bool>(params: &BpParams, vars: &[[u32; 2]], owned: usize
 fn block_fn(power: u32) -> BlockFn {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
-        // SAFETY: the CPU supports AVX2 and FMA (checked above); the code is the same, only
-        // wider (mul_add is fused either way).
+        // SAFETY: the CPU supports AVX2 and FMA (checked above); both lane kinds compute the
+        // same operations (`simd.rs`).
         return if power == 1 { |p, v, o, s, x, e| unsafe { block_avx2::<true>(p, v, o, s, x, e) } } else { |p, v, o, s, x, e| unsafe { block_avx2::<false>(p, v, o, s, x, e) } };
     }
     if power == 1 { block::<Lanes, true> } else { block::<Lanes, false> }
