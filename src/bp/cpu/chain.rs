@@ -22,7 +22,7 @@
 //! [x_i][x_{i-1}], so that the 8 outputs of a step read and write contiguous lanes.
 
 use super::simd::{F8, Lanes};
-use super::{MAX_M, Points, ternary_residual2, write_message};
+use super::{MAX_M, Points, ternary_residual2, ternary_root, write_message};
 use crate::bp::types::BpParams;
 use crate::crf::{NO_BLOCK, NO_SLOT};
 use crate::fastmath::{exp_fused as exp, ln};
@@ -64,8 +64,7 @@ fn shift_to_max_zero(x: &mut [f32]) {
 /// The log factor of 8 triples (prev q, mid s, next n): -coef r^power.
 #[inline(always)]
 fn log_factor<V: F8, const P1: bool>(q: [V; 3], s: [V; 3], n: [V; 3], neg_coef: V) -> V {
-    let r2 = ternary_residual2(q, s, n);
-    neg_coef.mul(if P1 { r2.sqrt() } else { r2 })
+    neg_coef.mul(ternary_root::<V, P1>(ternary_residual2(q, s, n)))
 }
 
 /// `lse_x8` of terms already in lanes: the maximum, then the exps summed in term order.

@@ -1,7 +1,7 @@
 //! CPU twin of `shaders/collision.wgsl`: messages of the pairwise left/right collision factors,
 //! log f = -softplus(k (c - d)). Same phases and summation order as the shader.
 
-use super::simd::{F8, Kernel, Plain, dispatch, lse_columns};
+use super::simd::{F8, Kernel, Plain, dispatch, lse_columns, lse_row};
 use super::{MAX_M, write_message};
 use crate::bp::types::BpParams;
 use crate::fastmath::ln;
@@ -68,17 +68,8 @@ impl Kernel for Factor<'_> {
         // over right a of lf[a][b] + mu_right[a], 8 outputs b at once.
         let mut raw = [[0.0f32; MAX_M]; 2];
         for a in 0..m {
-            let term = |b: usize| V::load(&lf[a * m + b..]).add(V::load(&mu[1][b..]));
-            let mut mx = V::splat(f32::NEG_INFINITY);
-            for b in (0..m).step_by(8) {
-                mx = term(b).max(mx);
-            }
-            let mx = mx.array().iter().fold(f32::NEG_INFINITY, |x, &y| x.max(y));
-            let mut acc = V::splat(0.0);
-            for b in (0..m).step_by(8) {
-                acc = acc.add(term(b).sub(V::splat(mx)).exp());
-            }
-            raw[0][a] = mx + ln(acc.lane_sum());
+            let (mx, sum) = lse_row::<V, Plain>(m, f32::NEG_INFINITY, |b| V::load(&lf[a * m + b..]).add(V::load(&mu[1][b..])));
+            raw[0][a] = mx + ln(sum);
         }
         for b in (0..m).step_by(8) {
             let (mx, sum) = lse_columns::<V, Plain>(m, f32::NEG_INFINITY, |r| V::load(&lf[r * m + b..]).add(V::splat(mu[0][r])));

@@ -91,6 +91,12 @@ pub(crate) fn ternary_residual2<V: simd::F8>(q: [V; 3], s: [V; 3], n: [V; 3]) ->
     e[2].mul_add(e[2], e[1].mul_add(e[1], e[0].mul(e[0])))
 }
 
+/// r^power from a `ternary_residual2`: log f = -coef r^power.
+#[inline(always)]
+pub(crate) fn ternary_root<V: simd::F8, const P1: bool>(r2: V) -> V {
+    if P1 { r2.sqrt() } else { r2 }
+}
+
 /// Sum of 8 lane accumulators in the fixed order the shaders use.
 #[inline(always)]
 pub fn lanes(a: [f32; 8]) -> f32 {

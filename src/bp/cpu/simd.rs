@@ -141,6 +141,23 @@ pub(crate) fn lse_columns<V: F8, E: Exp>(m: usize, init: f32, term: impl Fn(usiz
     (mx, lane_tree(acc))
 }
 
+/// Log-sum-exp of one output's m terms, 8 at a time, `term(i)` the terms i..i + 8 (lane = index
+/// mod 8): the maximum (from `init`), then the exps summed in those lanes and combined by
+/// `lanes`. Returns (maximum, sum).
+#[inline(always)]
+pub(crate) fn lse_row<V: F8, E: Exp>(m: usize, init: f32, term: impl Fn(usize) -> V) -> (f32, f32) {
+    let mut mx = V::splat(init);
+    for i in (0..m).step_by(8) {
+        mx = term(i).max(mx);
+    }
+    let mx = mx.array().iter().fold(init, |a, &b| if b > a { b } else { a });
+    let mut acc = V::splat(0.0);
+    for i in (0..m).step_by(8) {
+        acc = acc.add(E::of(term(i).sub(V::splat(mx))));
+    }
+    (mx, acc.lane_sum())
+}
+
 /// Portable lanes: each operation a loop over 8 values.
 #[derive(Clone, Copy)]
 pub(crate) struct Lanes([f32; 8]);

@@ -8,8 +8,8 @@
 //! mod 8) in index order, exactly as each shader invocation does it; here the 8 lanes are one
 //! `F8` (`simd.rs`), M a multiple of 8.
 
-use super::simd::{Base2, F8, Fused, Kernel, dispatch, lane_tree, lse_columns};
-use super::{MAX_M, Points, ternary_residual2, write_message};
+use super::simd::{Base2, F8, Fused, Kernel, dispatch, lane_tree, lse_columns, lse_row};
+use super::{MAX_M, Points, ternary_residual2, ternary_root, write_message};
 use crate::bp::types::BpParams;
 use crate::fastmath::{LN2, LOG2E, ln};
 use rayon::prelude::*;
@@ -23,29 +23,6 @@ pub(super) fn max_of(x: &[f32]) -> f32 {
 struct Loaded {
     p: Points,
     mu: [[f32; MAX_M]; 3],
-}
-
-/// r^power from r2: log f = -coef r^power.
-#[inline(always)]
-fn root<V: F8, const P1: bool>(r2: V) -> V {
-    if P1 { r2.sqrt() } else { r2 }
-}
-
-/// Log-sum-exp of one output's M terms x[k] + mu[k] (x overwritten), in the lanes k mod 8.
-#[inline(always)]
-fn lse_row<V: F8>(x: &mut [f32], mu: &[f32]) -> f32 {
-    let mut mx = V::splat(f32::NEG_INFINITY);
-    for i in (0..x.len()).step_by(8) {
-        let t = V::load(&x[i..]).add(V::load(&mu[i..]));
-        t.store(&mut x[i..]);
-        mx = t.max(mx);
-    }
-    let mx = mx.lane_max();
-    let mut acc = V::splat(0.0);
-    for i in (0..x.len()).step_by(8) {
-        acc = acc.add(V::load(&x[i..]).sub(V::splat(mx)).exp_fused());
-    }
-    mx + ln(acc.lane_sum())
 }
 
 /// out[i] = max[i] + ln(sum[i]).
@@ -87,10 +64,9 @@ fn factor<V: F8>(params: &BpParams, vars: [u32; 3], positions: &[[f32; 4]], beli
             mx.add(sum.ln()).store(&mut raw[r][a..]);
         }
     }
-    let mut x = [0.0f32; MAX_M];
     for a in 0..m {
-        x[..m].copy_from_slice(&inner.rho[a * m..][..m]);
-        raw[1][a] = lse_row::<V>(&mut x[..m], mu_prev);
+        let (mx, sum) = lse_row::<V, Fused>(m, -3.0e38, |i| V::load(&inner.rho[a * m + i..]).add(V::load(&mu_prev[i..])));
+        raw[1][a] = mx + ln(sum);
     }
     for r in 0..3 {
         write_message(&raw[r][..m], &mut out[r * m..(r + 1) * m], params.damping);
@@ -119,6 +95,9 @@ struct Inner {
     sigma_bound: Vec<f32>,
     /// r2 of one mid state j, [p][n].
     slab: Vec<f32>,
+    /// The untrusted sums `refine` redoes, as j m + p and j m + n.
+    redo_rho: Vec<usize>,
+    redo_sigma: Vec<usize>,
 }
 
 /// e^-64 (bit pattern, as in temporal.wgsl). A scaled sum's missing terms are each below e^-86.6
@@ -170,7 +149,7 @@ impl Inner {
                 lo = r2.min(lo);
             }
             let lo = lo.array().iter().fold(f32::INFINITY, |a, &b| a.min(b));
-            row_max2[p] = a2.mul(root::<V, P1>(V::splat(lo))).array()[0];
+            row_max2[p] = a2.mul(ternary_root::<V, P1>(V::splat(lo))).array()[0];
             row_max[p] = row_max2[p] * LN2;
         }
         let mut scale = [0.0f32; MAX_M];
@@ -191,7 +170,7 @@ impl Inner {
             let col = &mut col[p % 8];
             let mut lane = V::splat(f32::MIN_POSITIVE);
             for i in (0..m).step_by(8) {
-                let g = root::<V, P1>(V::load(&row[i..])).mul_add(a2, c2).exp2_nonpositive();
+                let g = ternary_root::<V, P1>(V::load(&row[i..])).mul_add(a2, c2).exp2_nonpositive();
                 lane = g.mul_add(V::load(&e_next[i..]), lane);
                 g.mul_add(w, V::load(&col[i..])).store(&mut col[i..]);
             }
@@ -237,7 +216,9 @@ impl Inner {
             }
             to_mid[j] = mx.lane_max();
         }
-        let (mut redo_rho, mut redo_sigma) = (Vec::new(), Vec::new());
+        let (redo_rho, redo_sigma) = (&mut self.redo_rho, &mut self.redo_sigma);
+        redo_rho.clear();
+        redo_sigma.clear();
         for j in 0..m {
             for p in 0..m {
                 let b = self.rho_bound[j * m + p];
@@ -251,8 +232,8 @@ impl Inner {
                 }
             }
         }
-        redo::<V, P1>(&mut self.rho, &redo_rho, l, m, coef, 0, 2);
-        redo::<V, P1>(&mut self.sigma, &redo_sigma, l, m, coef, 2, 0);
+        redo::<V, P1>(&mut self.rho, &self.redo_rho, l, m, coef, 0, 2);
+        redo::<V, P1>(&mut self.sigma, &self.redo_sigma, l, m, coef, 2, 0);
     }
 }
 
@@ -283,7 +264,7 @@ fn redo<V: F8, const P1: bool>(sums: &mut [f32], list: &[usize], l: &Loaded, m: 
         let (s, o) = ([V::load(&s[0]), V::load(&s[1]), V::load(&s[2])], [V::load(&o[0]), V::load(&o[1]), V::load(&o[2])]);
         for k in 0..m {
             // The outer point plus the summed one: the slab's sum (addition commutes), its bits.
-            y[k] = root::<V, P1>(ternary_residual2(o, s, l.p.splat::<V>(summed, k))).mul_add(a2, V::splat(mu2[k]));
+            y[k] = ternary_root::<V, P1>(ternary_residual2(o, s, l.p.splat::<V>(summed, k))).mul_add(a2, V::splat(mu2[k]));
         }
         let (mx, sum) = lse_columns::<V, Base2>(m, -3.0e38, |k| y[k]);
         let r = mx.mul_add(V::splat(LN2), sum.ln()).array();
