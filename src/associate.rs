@@ -22,14 +22,11 @@ pub struct AssocConfig {
     pub min_votes: usize,
     /// Joints with a lower detector score are ignored by association.
     pub min_score: f32,
-    /// Frames between the end of one 3D identity and the start of another that continues it
-    /// (`identities::stitch`); 0 keeps association's identities as they are.
-    pub stitch_gap_frames: usize,
 }
 
 impl Default for AssocConfig {
     fn default() -> Self {
-        AssocConfig { iou_min: 0.7, ray_distance_m: 0.10, min_common_joints: 4, min_votes: 2, min_score: 0.1, stitch_gap_frames: crate::identities::MAX_GAP_FRAMES }
+        AssocConfig { iou_min: 0.7, ray_distance_m: 0.10, min_common_joints: 4, min_votes: 2, min_score: 0.1 }
     }
 }
 
@@ -69,7 +66,7 @@ impl UnionFind {
 /// are numbered 0.. in order of first appearance.
 pub fn associate(scene: &Scene, cfg: &AssocConfig) -> Vec<PersonFrame> {
     let n_cam = scene.cameras.len();
-    let frames = scene.frames();
+    let frames = scene.frames;
     // 1. Tracks per camera. track[c][f][k] is a global track index.
     let mut track: Vec<Vec<Vec<usize>>> = vec![Vec::new(); n_cam];
     let mut track_cam: Vec<usize> = Vec::new();

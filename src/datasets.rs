@@ -5,9 +5,9 @@ use crate::assemble::{AssemblyConfig, BODY25_TO_14, assemble, to_detection, top_
 use crate::body::NUM_JOINTS;
 use crate::camera::Camera;
 use crate::error::{Error, Result};
-use crate::heatmap::{HeatMaps, MapLayout};
+use crate::heatmap::MapLayout;
 use crate::io::body25_peaks;
-use crate::scene::{GroundTruth, Peaks, Scene};
+use crate::scene::{Evidence, GroundTruth, Peaks, Scene};
 use std::path::Path;
 
 /// Image pixels per heat-map cell, and the Gaussian radius of a rendered peak, for keypoint
@@ -43,9 +43,10 @@ pub fn body25_scene(name: &str, cameras: Vec<Camera>, peaks: &body25_peaks::Body
         name: name.to_string(),
         cameras,
         fps: 25.0,
-        heatmaps: HeatMaps::layout_only(peaks.first_frame, frames, NUM_JOINTS, layouts),
-        peaks: Some(Peaks { sigma_px: KEYPOINT_SIGMA_PX, peaks: per_frame }),
-        heat_files: None,
+        first_frame: peaks.first_frame,
+        frames,
+        layouts,
+        evidence: Evidence::Keypoints(Peaks { sigma_px: KEYPOINT_SIGMA_PX, peaks: per_frame }),
         detections,
         gt: None,
     };
@@ -110,9 +111,10 @@ pub fn campus_simulated(dir: &Path, calib: Option<&Path>, gt: Option<&Path>, see
         name: "Campus (real rig and ground truth, SIMULATED 2D evidence)".into(),
         cameras,
         fps: 25.0,
-        heatmaps: HeatMaps::layout_only(first, n, NUM_JOINTS, layouts),
-        peaks: Some(Peaks { sigma_px: cfg.peak_sigma_px, peaks }),
-        heat_files: None,
+        first_frame: first,
+        frames: n,
+        layouts,
+        evidence: Evidence::Keypoints(Peaks { sigma_px: cfg.peak_sigma_px, peaks }),
         detections,
         gt: Some(g),
     };
@@ -167,18 +169,21 @@ pub fn keypoint_scene_with_heatmaps(calib: &Path, detections: &Path, heatmaps: O
         return Err(Error::Config(format!("--map-scale must be >= 1 and --peak-sigma positive, got {map_scale} and {sigma_px}")));
     }
     let layouts = cameras.iter().map(|c| MapLayout::for_image(c.width, c.height, map_scale)).collect();
-    let heat_files = match heatmaps {
-        Some(dir) => Some(crate::io::openpose_heatmaps::scan(dir, &cameras, kp.layout, kp.first_frame, frames)?),
-        None => None,
+    let (layouts, evidence) = match heatmaps {
+        Some(dir) => {
+            let pngs = crate::io::openpose_heatmaps::scan(dir, &cameras, kp.layout, kp.first_frame, frames)?;
+            (pngs.layouts.clone(), Evidence::Files(std::sync::Arc::new(pngs)))
+        }
+        None => (layouts, Evidence::Keypoints(Peaks { sigma_px, peaks })),
     };
-    let layouts = heat_files.as_ref().map_or(layouts, |h| h.layouts.clone());
     let scene = Scene {
         name: format!("{} ({:?} keypoints, {} cameras)", detections.display(), kp.layout, cameras.len()),
         cameras,
         fps,
-        heatmaps: HeatMaps::layout_only(kp.first_frame, frames, NUM_JOINTS, layouts),
-        peaks: heat_files.is_none().then_some(Peaks { sigma_px, peaks }),
-        heat_files,
+        first_frame: kp.first_frame,
+        frames,
+        layouts,
+        evidence,
         detections: detections_out,
         gt: None,
     };

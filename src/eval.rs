@@ -3,7 +3,7 @@
 //! estimated person with the smallest MPJPE; an actor with no estimate scores 0 on every part.
 
 use crate::body::{Endpoint, NUM_JOINTS, PCP_PARTS, PartGroup};
-use crate::pipeline::PoseFrame;
+use crate::poses::PoseFrame;
 use crate::scene::GroundTruth;
 use glam::DVec3;
 use serde::Serialize;

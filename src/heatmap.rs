@@ -37,21 +37,20 @@ pub struct HeatMaps {
 }
 
 impl HeatMaps {
-    pub fn zeros(first_frame: usize, frames: usize, joints: usize, layouts: Vec<MapLayout>) -> HeatMaps {
+    /// Where each camera's maps start within one frame's block of maps, and the floats per frame.
+    pub fn frame_offsets(layouts: &[MapLayout], joints: usize) -> (Vec<usize>, usize) {
         let mut cam_offsets = Vec::with_capacity(layouts.len());
         let mut acc = 0;
-        for l in &layouts {
+        for l in layouts {
             cam_offsets.push(acc);
             acc += l.cells() * joints;
         }
-        HeatMaps { first_frame, frames, joints, layouts, cam_offsets, frame_stride: acc, data: vec![0.0; acc * frames] }
+        (cam_offsets, acc)
     }
 
-    /// Layouts and frame range only, no data: for scenes whose maps are rendered on demand.
-    pub fn layout_only(first_frame: usize, frames: usize, joints: usize, layouts: Vec<MapLayout>) -> HeatMaps {
-        let mut h = HeatMaps::zeros(first_frame, 0, joints, layouts);
-        h.frames = frames;
-        h
+    pub fn zeros(first_frame: usize, frames: usize, joints: usize, layouts: Vec<MapLayout>) -> HeatMaps {
+        let (cam_offsets, frame_stride) = HeatMaps::frame_offsets(&layouts, joints);
+        HeatMaps { first_frame, frames, joints, layouts, cam_offsets, frame_stride, data: vec![0.0; frame_stride * frames] }
     }
 
     pub fn cameras(&self) -> usize {

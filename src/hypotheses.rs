@@ -58,25 +58,25 @@ pub fn subsets(ranked: usize, max_pair: usize) -> Vec<Vec<usize>> {
 fn region(scene: &Scene, f: usize, cam: usize, det: usize, margin: f32) -> [f32; 4] {
     let d = &scene.detections[cam][f][det];
     let b = d.bbox().unwrap_or([0.0, 0.0, scene.cameras[cam].width as f32, scene.cameras[cam].height as f32]);
-    let m = margin * (b[2] - b[0]).max(b[3] - b[1]) + 2.0 * scene.heatmaps.layouts[cam].scale;
+    let m = margin * (b[2] - b[0]).max(b[3] - b[1]) + 2.0 * scene.layouts[cam].scale;
     [b[0] - m, b[1] - m, b[2] + m, b[3] + m]
 }
 
 /// Hypotheses for every variable: `[V * M]` points (x, y, z, 0) in metres.
 pub fn generate(scene: &Scene, pfs: &[PersonFrame], cfg: &HypConfig) -> crate::Result<Vec<[f32; 4]>> {
     let mut out = vec![[0.0f32; 4]; pfs.len() * NUM_JOINTS * cfg.m];
-    generate_into(scene, &scene.heat_chunk(0, scene.frames())?, pfs, cfg, &mut out);
+    generate_into(scene, &scene.heat_chunk(0, scene.frames)?, pfs, cfg, &mut out);
     Ok(out)
 }
 
 /// Hypotheses of `pfs`, all of whose frames lie in the heat-map chunk `heat`, into `out`.
 pub fn generate_into(scene: &Scene, heat: &HeatMaps, pfs: &[PersonFrame], cfg: &HypConfig, out: &mut [[f32; 4]]) {
     let m = cfg.m;
-    let base = heat.first_frame - scene.first_frame();
+    let base = heat.first_frame - scene.first_frame;
     out.par_chunks_mut(NUM_JOINTS * m).zip(pfs.par_iter()).for_each(|(chunk, pf)| {
         let f = pf.frame;
         let hf = f - base;
-        let frame_abs = (scene.first_frame() + f) as u64;
+        let frame_abs = (scene.first_frame + f) as u64;
         let regions: Vec<[f32; 4]> = pf.views.iter().map(|&(c, k)| region(scene, f, c, k, cfg.region_margin)).collect();
         // Where the person is, for the rare sample whose rays are parallel.
         let centre_rays: Vec<Ray> = pf

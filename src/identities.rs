@@ -11,8 +11,22 @@
 //!   25 fps; at higher rates they are looser, which only matters when people cross.
 
 use crate::body::NUM_JOINTS;
-use crate::pipeline::PoseFrame;
+use crate::poses::PoseFrame;
+use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, BTreeSet};
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrackConfig {
+    /// Frames between the end of one 3D identity and the start of another that continues it
+    /// (`stitch`); 0 keeps association's identities as they are.
+    pub stitch_gap_frames: usize,
+}
+
+impl Default for TrackConfig {
+    fn default() -> Self {
+        TrackConfig { stitch_gap_frames: MAX_GAP_FRAMES }
+    }
+}
 
 pub const MAX_GAP_FRAMES: usize = 12;
 pub const REACH_M: f64 = 0.30;

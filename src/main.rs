@@ -149,7 +149,7 @@ struct MethodArgs {
     stitch_gap: usize,
     /// Frames per temporal window: longer clips run in windows overlapping by 1/8 of this
     /// (4 to 64 frames), so memory follows the window; 0: the whole clip at once.
-    #[arg(long, default_value_t = posefuse::pipeline::DEFAULT_WINDOW)]
+    #[arg(long, default_value_t = posefuse::config::DEFAULT_WINDOW)]
     window: usize,
     /// Frames of heat maps per chunk (rendered, uploaded, then dropped); 0: the default, 64.
     #[arg(long, default_value_t = 0)]
@@ -174,7 +174,7 @@ impl MethodArgs {
         c.hypotheses.seed = self.seed;
         c.association.iou_min = self.iou;
         c.association.ray_distance_m = self.ray_distance;
-        c.association.stitch_gap_frames = self.stitch_gap;
+        c.tracking.stitch_gap_frames = self.stitch_gap;
         c.chunk_frames = self.chunk_frames;
         c.window = self.window;
         c
@@ -330,7 +330,7 @@ fn load_scene(scene: &Option<PathBuf>, synth: &SynthArgs) -> Result<Scene> {
 
 fn print_table(scene: &Scene, rec: &posefuse::Reconstruction, eval: Option<&Evaluation>, written: &[PathBuf]) {
     println!("posefuse reconstruct: {}", scene.name);
-    println!("  people {}   frames {}   cameras {}   backend {}", rec.people, scene.frames(), scene.cameras.len(), rec.backend);
+    println!("  people {}   frames {}   cameras {}   backend {}", rec.people, scene.frames, scene.cameras.len(), rec.backend);
     if let Some(e) = eval {
         println!("  PCP mean-endpoint {:6.2} %   strict {:6.2} %   (actors averaged)   MPJPE {:.1} mm", e.mean_endpoint_average, e.strict_average, e.mpjpe_m * 1000.0);
     }
@@ -390,7 +390,7 @@ fn reconstruct(a: ReconstructArgs) -> Result<()> {
         let timings: serde_json::Map<String, serde_json::Value> = rec.timings.iter().map(|(n, s)| (n.to_string(), (*s).into())).collect();
         let summary = serde_json::json!({
             "scene": scene.name,
-            "frames": scene.frames(),
+            "frames": scene.frames,
             "people": rec.people,
             "cameras": scene.cameras.len(),
             "backend": rec.backend,
@@ -440,7 +440,7 @@ fn main() -> Result<()> {
             cfg.check()?;
             let scene = posefuse::synth::generate(&cfg);
             posefuse::io::scene_dir::write(&out, &scene)?;
-            println!("wrote {} ({} frames, {} cameras) to {}", scene.name, scene.frames(), scene.cameras.len(), out.display());
+            println!("wrote {} ({} frames, {} cameras) to {}", scene.name, scene.frames, scene.cameras.len(), out.display());
             Ok(())
         }
     }

@@ -4,7 +4,7 @@
 //! median), and the reprojection error against the 2D detections.
 
 use crate::body::*;
-use crate::pipeline::PoseFrame;
+use crate::poses::PoseFrame;
 use crate::scene::Scene;
 use glam::{DVec2, DVec3};
 use serde::Serialize;
@@ -119,7 +119,7 @@ pub fn joint_evidence(scene: &Scene, poses: &[PoseFrame], min_score: f32) -> Vec
     poses
         .iter()
         .map(|p| {
-            let f = p.frame - scene.first_frame();
+            let f = p.frame - scene.first_frame;
             let mut sum = [(0.0f64, 0u32); NUM_JOINTS];
             for c in 0..scene.cameras.len() {
                 if let Some(e) = matched(scene, c, f, p, min_score) {
@@ -144,7 +144,7 @@ pub fn reprojection(scene: &Scene, poses: &[PoseFrame], min_score: f32, lag: isi
     let mut per_cam: Vec<Vec<f64>> = vec![Vec::new(); scene.cameras.len()];
     for c in 0..scene.cameras.len() {
         for p in poses.iter() {
-            let Some(f) = (p.frame - scene.first_frame()).checked_add_signed(lag).filter(|&f| f < scene.frames()) else { continue };
+            let Some(f) = (p.frame - scene.first_frame).checked_add_signed(lag).filter(|&f| f < scene.frames) else { continue };
             if let Some(e) = matched(scene, c, f, p, min_score) {
                 per_cam[c].extend(e[..12].iter().flatten());
             }

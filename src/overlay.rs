@@ -12,7 +12,7 @@
 
 use crate::body::{BONES, LR_PAIRS, NUM_JOINTS};
 use crate::error::{Error, Result};
-use crate::pipeline::PoseFrame;
+use crate::poses::PoseFrame;
 use crate::scene::Scene;
 use glam::DVec3;
 use image::{Rgb, RgbImage};
@@ -68,7 +68,7 @@ pub fn write(dir: &Path, scene: &Scene, poses: &[PoseFrame], every: usize, image
     }
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     let mut written = Vec::new();
-    for (&frame, people) in by_frame.iter().filter(|(f, _)| (**f - scene.first_frame()) % every == 0) {
+    for (&frame, people) in by_frame.iter().filter(|(f, _)| (**f - scene.first_frame) % every == 0) {
         let backgrounds: Vec<Option<image::RgbImage>> = (0..scene.cameras.len())
             .map(|c| {
                 // Images are numbered by absolute frame (the keypoint files' numbering), so a
@@ -98,7 +98,7 @@ fn crop(scene: &Scene, c: usize, frame: usize, projected: &[(f64, f64)]) -> [f64
             b = [b[0].min(x), b[1].min(y), b[2].max(x), b[3].max(y)];
         }
     };
-    for d in &scene.detections[c][frame - scene.first_frame()] {
+    for d in &scene.detections[c][frame - scene.first_frame] {
         if let Some(bb) = d.bbox() {
             grow(bb[0] as f64, bb[1] as f64);
             grow(bb[2] as f64, bb[3] as f64);
@@ -116,7 +116,7 @@ fn crop(scene: &Scene, c: usize, frame: usize, projected: &[(f64, f64)]) -> [f64
 /// image in `backgrounds[c]` where there is one (image pixels = calibration pixels), else on
 /// its heat maps.
 pub fn render(scene: &Scene, frame: usize, people: &[&PoseFrame], backgrounds: &[Option<RgbImage>]) -> Result<RgbImage> {
-    let heat = scene.heat_chunk(frame - scene.first_frame(), 1)?;
+    let heat = scene.heat_chunk(frame - scene.first_frame, 1)?;
     // Per camera: each person's joints in image pixels (None: behind the camera).
     let projected: Vec<Vec<Vec<Option<(f64, f64)>>>> = scene
         .cameras

@@ -1,126 +1,29 @@
 //! The whole method: association -> hypotheses -> data term -> BP -> argmax -> 3D poses.
 
-use crate::associate::{AssocConfig, PersonFrame, associate};
+use crate::associate::{PersonFrame, associate};
 use crate::body::NUM_JOINTS;
 use crate::bp::engine::{Engine, Problem};
 use crate::bp::schedule;
 use crate::bp::types::{MapInfo, PfInfo};
-use crate::crf::{CrfParams, Graph};
+use crate::config::{Config, DEFAULT_CHUNK_FRAMES};
+use crate::crf::Graph;
 use crate::error::{Error, Result};
-use crate::hypotheses::{self, HypConfig};
+use crate::hypotheses;
+use crate::poses::{PoseFrame, Reconstruction};
 use crate::scene::Scene;
-use serde::{Deserialize, Serialize};
 use std::time::Instant;
-
-/// Frames of a temporal window unless `Config::window` says otherwise (see `reconstruct`).
-pub const DEFAULT_WINDOW: usize = 512;
-
-/// Frames of heat maps per chunk unless `Config::chunk_frames` says otherwise.
-pub const DEFAULT_CHUNK_FRAMES: usize = 64;
-
-/// Every option that shapes a reconstruction. Plain fields with defaults.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Config {
-    pub association: AssocConfig,
-    pub hypotheses: HypConfig,
-    pub crf: CrfParams,
-    /// Frames of heat maps per chunk (0: `DEFAULT_CHUNK_FRAMES`); no effect on the result.
-    #[serde(skip)]
-    pub chunk_frames: usize,
-    /// Frames per temporal window (0: the whole clip in one); see `reconstruct`.
-    pub window: usize,
-}
-
-impl Default for Config {
-    fn default() -> Self {
-        Config {
-            association: AssocConfig::default(),
-            hypotheses: HypConfig::default(),
-            crf: CrfParams::default(),
-            chunk_frames: 0,
-            window: DEFAULT_WINDOW,
-        }
-    }
-}
-
-impl Config {
-    /// The defaults for a clip recorded at `fps` frames per second: the temporal sigma (5 cm
-    /// of second difference at 25 fps) scales with the square of the frame interval.
-    pub fn for_frame_rate(fps: f32) -> Config {
-        let mut c = Config::default();
-        c.crf.temporal_sigma_m *= (25.0 / fps).powi(2);
-        c
-    }
-
-    /// Frames two consecutive windows share: context for the frames near a border, and the
-    /// frames on which identities are carried from one window to the next.
-    pub fn overlap(&self) -> usize {
-        (self.window / 8).clamp(4, 64)
-    }
-
-    /// Progress steps of one window (`reconstruct_window`): hypotheses and data term, then one
-    /// per BP iteration.
-    fn steps_per_window(&self) -> u64 {
-        self.crf.iterations as u64 + 1
-    }
-
-    pub fn check(&self) -> Result<()> {
-        if self.window != 0 && self.window < 16 {
-            return Err(Error::Config(format!("--window must be 0 (the whole clip) or at least 16 frames, got {}", self.window)));
-        }
-        self.crf.check()?;
-        let m = self.hypotheses.m;
-        if m == 0 || m % 8 != 0 || m > crate::bp::cpu::MAX_M {
-            return Err(Error::Config(format!("--hypotheses must be a multiple of 8 between 8 and {}, got {m}", crate::bp::cpu::MAX_M)));
-        }
-        if !(self.association.iou_min >= 0.0 && self.association.iou_min <= 1.0) {
-            return Err(Error::Config(format!("--iou must be in [0, 1], got {}", self.association.iou_min)));
-        }
-        if !(self.association.ray_distance_m > 0.0) {
-            return Err(Error::Config("--ray-distance must be positive (metres)".into()));
-        }
-        Ok(())
-    }
-}
-
-/// One person at one frame: joints (x, y, z metres, confidence).
-#[derive(Clone, Debug, PartialEq)]
-pub struct PoseFrame {
-    pub person: usize,
-    /// Absolute frame number.
-    pub frame: usize,
-    pub joints: [[f32; 4]; NUM_JOINTS],
-}
-
-#[derive(Clone, Debug)]
-pub struct Reconstruction {
-    pub poses: Vec<PoseFrame>,
-    pub people: usize,
-    /// The chosen hypothesis of every variable (for engine comparisons).
-    pub chosen: Vec<u32>,
-    /// Seconds per stage, in pipeline order.
-    pub timings: Vec<(&'static str, f64)>,
-    pub backend: String,
-}
 
 /// The per-stage inputs of the engines, derived from the scene and the association.
 pub fn engine_inputs(scene: &Scene, pfs: &[PersonFrame]) -> Result<(Vec<MapInfo>, Vec<PfInfo>)> {
     if scene.cameras.len() > 32 {
         return Err(Error::input(&scene.name, format!("{} cameras; at most 32 are supported", scene.cameras.len())));
     }
+    let (offsets, _) = crate::heatmap::HeatMaps::frame_offsets(&scene.layouts, NUM_JOINTS);
     let maps = scene
-        .heatmaps
         .layouts
         .iter()
-        .enumerate()
-        .map(|(c, l)| MapInfo {
-            width: l.width,
-            height: l.height,
-            inv_scale: 1.0 / l.scale,
-            offset: scene.heatmaps.offset_in_frame(c, 0) as u32,
-            cells: l.cells() as u32,
-            _pad: [0; 3],
-        })
+        .zip(offsets)
+        .map(|(l, offset)| MapInfo { width: l.width, height: l.height, inv_scale: 1.0 / l.scale, offset: offset as u32, cells: l.cells() as u32, _pad: [0; 3] })
         .collect();
     let infos = pfs
         .iter()
@@ -161,14 +64,14 @@ pub fn reconstruct_with_progress(scene: &Scene, cfg: &Config, engine: &mut dyn E
     cfg.check()?;
     scene.validate(&scene.name)?;
     let per_window = cfg.steps_per_window();
-    let mut rec = if cfg.window == 0 || scene.frames() <= cfg.window {
+    let mut rec = if cfg.window == 0 || scene.frames <= cfg.window {
         let mut report = |done: u64| progress(Progress { done, total: per_window, window: 0, windows: 1 });
         reconstruct_window(scene, cfg, engine, &mut report)?
     } else {
         reconstruct_windows(scene, cfg, engine, progress)?
     };
-    if cfg.association.stitch_gap_frames > 0 {
-        rec.people = crate::identities::stitch(&mut rec.poses, cfg.association.stitch_gap_frames);
+    if cfg.tracking.stitch_gap_frames > 0 {
+        rec.people = crate::identities::stitch(&mut rec.poses, cfg.tracking.stitch_gap_frames);
     }
     Ok(rec)
 }
@@ -177,7 +80,7 @@ pub fn reconstruct_with_progress(scene: &Scene, cfg: &Config, engine: &mut dyn E
 fn reconstruct_windows(scene: &Scene, cfg: &Config, engine: &mut dyn Engine, progress: &mut dyn FnMut(Progress)) -> Result<Reconstruction> {
     let per_window = cfg.steps_per_window();
     let (w, o) = (cfg.window, cfg.overlap());
-    let (first, n) = (scene.first_frame(), scene.frames());
+    let (first, n) = (scene.first_frame, scene.frames);
     let mut starts = vec![0];
     while starts.last().unwrap() + w < n {
         starts.push(starts.last().unwrap() + w - o);
@@ -247,7 +150,7 @@ fn reconstruct_window(scene: &Scene, cfg: &Config, engine: &mut dyn Engine, step
         return Err(Error::EmptyScene(format!(
             "{}: no person is seen by two or more cameras in any of its {} frames",
             scene.name,
-            scene.frames()
+            scene.frames
         )));
     }
     let people = pfs.iter().map(|p| p.person).max().map_or(0, |p| p + 1);
@@ -256,8 +159,8 @@ fn reconstruct_window(scene: &Scene, cfg: &Config, engine: &mut dyn Engine, step
     // the hypotheses and once for the data term, so that memory follows the chunk.
     let chunk = if cfg.chunk_frames == 0 { DEFAULT_CHUNK_FRAMES } else { cfg.chunk_frames };
     let m = cfg.hypotheses.m;
-    let graph = Graph::build(&pfs, scene.frames(), m, cfg.crf.factors);
-    let chunks = schedule::chunks(scene.frames(), chunk);
+    let graph = Graph::build(&pfs, scene.frames, m, cfg.crf.factors);
+    let chunks = schedule::chunks(scene.frames, chunk);
     let pf_range = |f0: usize, f1: usize| graph.frame_vars[f0] / NUM_JOINTS..graph.frame_vars[f1] / NUM_JOINTS;
     let mut positions = vec![[0.0f32; 4]; pfs.len() * NUM_JOINTS * m];
     let mut kept = None;
@@ -294,7 +197,7 @@ fn reconstruct_window(scene: &Scene, cfg: &Config, engine: &mut dyn Engine, step
         .enumerate()
         .map(|(i, pf)| PoseFrame {
             person: pf.person,
-            frame: scene.first_frame() + pf.frame,
+            frame: scene.first_frame + pf.frame,
             joints: std::array::from_fn(|j| {
                 let [x, y, z, c] = estimate[i * NUM_JOINTS + j];
                 [to_tenth_mm(x), to_tenth_mm(y), to_tenth_mm(z), c]

@@ -4,8 +4,9 @@
 use crate::body::NUM_JOINTS;
 use crate::camera::Camera;
 use crate::error::Error;
-use crate::heatmap::HeatMaps;
+use crate::heatmap::{HeatMaps, MapLayout};
 use serde::{Deserialize, Serialize};
+use std::sync::Arc;
 
 /// One detected 2D person: per joint (x px, y px, score); score 0 means not detected.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -53,48 +54,84 @@ pub struct Peaks {
     pub peaks: Vec<Vec<Vec<Vec<[f32; 3]>>>>,
 }
 
+/// Heat maps kept in files and decoded on demand (OpenPose's PNGs: `io::openpose_heatmaps`).
+pub trait MapFiles: Send + Sync + std::fmt::Debug {
+    /// The maps of frames [start, start + n) of the files (relative to their first frame),
+    /// laid out as `layouts`, labelled as starting at absolute frame `first_frame + start`.
+    fn chunk(&self, first_frame: usize, start: usize, n: usize, layouts: &[MapLayout]) -> Result<HeatMaps, Error>;
+    /// Frames [start, start + n) as files of their own.
+    fn select(&self, start: usize, n: usize) -> Arc<dyn MapFiles>;
+    /// Frames (relative) whose file is missing for some camera, as (frame, camera).
+    fn missing(&self) -> Vec<(usize, usize)>;
+}
+
+/// Where a scene's heat maps come from.
+#[derive(Clone, Debug)]
+pub enum Evidence {
+    /// Dense maps of every frame, in memory (scene folders, the built-in scene).
+    Maps(HeatMaps),
+    /// Keypoints, rendered as Gaussians a chunk of frames at a time.
+    Keypoints(Peaks),
+    /// Files decoded a chunk of frames at a time.
+    Files(Arc<dyn MapFiles>),
+}
+
 #[derive(Clone, Debug)]
 pub struct Scene {
     pub name: String,
     pub cameras: Vec<Camera>,
     pub fps: f32,
-    /// Heat maps of every frame; their `first_frame` and `frames` define the scene's frames.
-    /// When `peaks` is set, this holds only the layouts and the maps are rendered from it.
-    pub heatmaps: HeatMaps,
-    pub peaks: Option<Peaks>,
-    /// OpenPose heat-map PNGs, decoded a chunk at a time; when set, `heatmaps` holds only
-    /// the layouts.
-    pub heat_files: Option<crate::io::openpose_heatmaps::HeatmapPngs>,
+    /// Absolute number of the scene's first frame, and how many frames it holds.
+    pub first_frame: usize,
+    pub frames: usize,
+    /// Each camera's heat-map resolution.
+    pub layouts: Vec<MapLayout>,
+    pub evidence: Evidence,
     /// `detections[camera][frame - first_frame]`: the 2D people found there.
     pub detections: Vec<Vec<Vec<Detection2D>>>,
     pub gt: Option<GroundTruth>,
 }
 
 impl Scene {
-    pub fn first_frame(&self) -> usize {
-        self.heatmaps.first_frame
+    /// The dense maps, when the evidence is held in memory.
+    pub fn maps(&self) -> Option<&HeatMaps> {
+        match &self.evidence {
+            Evidence::Maps(h) => Some(h),
+            _ => None,
+        }
     }
-    pub fn frames(&self) -> usize {
-        self.heatmaps.frames
+
+    pub fn maps_mut(&mut self) -> Option<&mut HeatMaps> {
+        match &mut self.evidence {
+            Evidence::Maps(h) => Some(h),
+            _ => None,
+        }
+    }
+
+    /// Floats of heat maps per frame (every camera and joint).
+    pub fn frame_stride(&self) -> usize {
+        HeatMaps::frame_offsets(&self.layouts, NUM_JOINTS).1
     }
 
     /// Heat maps of frames [start, start + n) (relative to the first frame).
     pub fn heat_chunk(&self, start: usize, n: usize) -> Result<HeatMaps, Error> {
-        if let Some(files) = &self.heat_files {
-            return files.chunk(self.first_frame(), start, n);
-        }
-        let Some(p) = &self.peaks else { return Ok(self.heatmaps.slice_frames(start, n)) };
-        let mut h = HeatMaps::zeros(self.first_frame() + start, n, self.heatmaps.joints, self.heatmaps.layouts.clone());
-        for f in 0..n {
-            for (c, per_cam) in p.peaks[start + f].iter().enumerate() {
-                for (j, list) in per_cam.iter().enumerate() {
-                    for k in list {
-                        h.splat(f, c, j, [k[0], k[1]], k[2], p.sigma_px);
+        match &self.evidence {
+            Evidence::Maps(h) => Ok(h.slice_frames(start, n)),
+            Evidence::Files(files) => files.chunk(self.first_frame, start, n, &self.layouts),
+            Evidence::Keypoints(p) => {
+                let mut h = HeatMaps::zeros(self.first_frame + start, n, NUM_JOINTS, self.layouts.clone());
+                for f in 0..n {
+                    for (c, per_cam) in p.peaks[start + f].iter().enumerate() {
+                        for (j, list) in per_cam.iter().enumerate() {
+                            for k in list {
+                                h.splat(f, c, j, [k[0], k[1]], k[2], p.sigma_px);
+                            }
+                        }
                     }
                 }
+                Ok(h)
             }
         }
-        Ok(h)
     }
 
     /// Check the parts against each other; `source` names where the scene came from, for the
@@ -104,97 +141,103 @@ impl Scene {
         if self.cameras.is_empty() {
             return bad("the scene has no cameras".into());
         }
-        if self.frames() == 0 {
+        if self.frames == 0 {
             return bad("the scene has no frames".into());
         }
-        if self.heatmaps.cameras() != self.cameras.len() {
-            return bad(format!(
-                "the calibration has {} cameras but the heat maps have {}",
-                self.cameras.len(),
-                self.heatmaps.cameras()
-            ));
+        if self.layouts.len() != self.cameras.len() {
+            return bad(format!("the calibration has {} cameras but the heat maps have {}", self.cameras.len(), self.layouts.len()));
         }
         if self.detections.len() != self.cameras.len() {
-            return bad(format!(
-                "the calibration has {} cameras but the detections have {}",
-                self.cameras.len(),
-                self.detections.len()
-            ));
+            return bad(format!("the calibration has {} cameras but the detections have {}", self.cameras.len(), self.detections.len()));
         }
         for (c, per_cam) in self.detections.iter().enumerate() {
-            if per_cam.len() != self.frames() {
-                return bad(format!(
-                    "camera {c} ({}) has detections for {} frames, the heat maps for {}",
-                    self.cameras[c].name,
-                    per_cam.len(),
-                    self.frames()
-                ));
+            if per_cam.len() != self.frames {
+                return bad(format!("camera {c} ({}) has detections for {} frames, the scene {}", self.cameras[c].name, per_cam.len(), self.frames));
             }
             for (f, people) in per_cam.iter().enumerate() {
                 for (k, d) in people.iter().enumerate() {
                     if d.joints.iter().flatten().any(|v| !v.is_finite()) {
                         return bad(format!(
                             "frame {}, camera {c} ({}), person {k}: a detection holds a non-finite value",
-                            self.first_frame() + f,
+                            self.first_frame + f,
                             self.cameras[c].name
                         ));
                     }
                 }
             }
         }
-        if let Some(p) = &self.peaks {
-            if p.peaks.len() != self.frames() {
-                return bad(format!("keypoints for {} frames, expected {}", p.peaks.len(), self.frames()));
-            }
-            for (f, per_frame) in p.peaks.iter().enumerate() {
-                if per_frame.len() != self.cameras.len() {
-                    return bad(format!("frame {}: keypoints for {} cameras, the calibration has {}", self.first_frame() + f, per_frame.len(), self.cameras.len()));
+        match &self.evidence {
+            Evidence::Keypoints(p) => {
+                if p.peaks.len() != self.frames {
+                    return bad(format!("keypoints for {} frames, expected {}", p.peaks.len(), self.frames));
                 }
-                for (c, per_cam) in per_frame.iter().enumerate() {
-                    for (j, list) in per_cam.iter().enumerate() {
-                        if let Some(k) = list.iter().find(|k| !k.iter().all(|v| v.is_finite()) || !(0.0..=1.0).contains(&k[2])) {
-                            return bad(format!(
-                                "frame {}, camera {c} ({}), joint {j}: keypoint {k:?} is not finite or its score is outside [0, 1]",
-                                self.first_frame() + f,
-                                self.cameras[c].name
-                            ));
+                for (f, per_frame) in p.peaks.iter().enumerate() {
+                    if per_frame.len() != self.cameras.len() {
+                        return bad(format!("frame {}: keypoints for {} cameras, the calibration has {}", self.first_frame + f, per_frame.len(), self.cameras.len()));
+                    }
+                    for (c, per_cam) in per_frame.iter().enumerate() {
+                        for (j, list) in per_cam.iter().enumerate() {
+                            if let Some(k) = list.iter().find(|k| !k.iter().all(|v| v.is_finite()) || !(0.0..=1.0).contains(&k[2])) {
+                                return bad(format!(
+                                    "frame {}, camera {c} ({}), joint {j}: keypoint {k:?} is not finite or its score is outside [0, 1]",
+                                    self.first_frame + f,
+                                    self.cameras[c].name
+                                ));
+                            }
                         }
                     }
                 }
             }
-        }
-        if let Some((f, c, j, v)) = self.heatmaps.find_invalid() {
-            return bad(format!(
-                "frame {f}, camera {c} ({}), joint {} ({}): heat-map value {v} is not a finite number in [0, 1]",
-                self.cameras[c].name,
-                j,
-                crate::body::JOINT_NAMES.get(j).unwrap_or(&"?")
-            ));
+            Evidence::Maps(h) => {
+                if h.layouts != self.layouts || h.frames != self.frames || h.first_frame != self.first_frame {
+                    return bad(format!(
+                        "heat maps of frames {}..{} in {} layouts, but the scene has frames {}..{} in {}",
+                        h.first_frame,
+                        h.first_frame + h.frames,
+                        h.layouts.len(),
+                        self.first_frame,
+                        self.first_frame + self.frames,
+                        self.layouts.len()
+                    ));
+                }
+                if let Some((f, c, j, v)) = h.find_invalid() {
+                    return bad(format!(
+                        "frame {f}, camera {c} ({}), joint {} ({}): heat-map value {v} is not a finite number in [0, 1]",
+                        self.cameras[c].name,
+                        j,
+                        crate::body::JOINT_NAMES.get(j).unwrap_or(&"?")
+                    ));
+                }
+            }
+            Evidence::Files(_) => {}
         }
         Ok(())
     }
-}
 
-impl Scene {
     /// The frames `first..=last` (absolute numbers) as a scene of their own.
     pub fn select_frames(&self, first: usize, last: usize) -> Result<Scene, Error> {
-        let (a, b) = (self.first_frame(), self.first_frame() + self.frames() - 1);
-        if first > last || first < a || last > b {
+        let (a, b) = (self.first_frame, self.first_frame + self.frames - 1);
+        if first > last {
+            return Err(Error::input(&self.name, format!("frames {first}..{last}: the first is after the last")));
+        }
+        if first < a || last > b {
             return Err(Error::input(&self.name, format!("frames {first}..{last} are outside the data, which holds frames {a}..{b}")));
         }
         let (s, n) = (first - a, last - first + 1);
         let gt = self.gt.as_ref().map(|g| GroundTruth { frames: g.frames.iter().filter(|f| f.frame >= first && f.frame <= last).cloned().collect() });
+        let evidence = match &self.evidence {
+            Evidence::Maps(h) => Evidence::Maps(h.slice_frames(s, n)),
+            Evidence::Keypoints(p) => Evidence::Keypoints(Peaks { sigma_px: p.sigma_px, peaks: p.peaks[s..s + n].to_vec() }),
+            Evidence::Files(f) => Evidence::Files(f.select(s, n)),
+        };
         Ok(Scene {
             name: self.name.clone(),
             cameras: self.cameras.clone(),
             fps: self.fps,
-            heatmaps: if self.peaks.is_some() || self.heat_files.is_some() {
-                HeatMaps::layout_only(first, n, self.heatmaps.joints, self.heatmaps.layouts.clone())
-            } else {
-                self.heatmaps.slice_frames(s, n)
-            },
-            peaks: self.peaks.as_ref().map(|p| Peaks { sigma_px: p.sigma_px, peaks: p.peaks[s..s + n].to_vec() }),
-            heat_files: self.heat_files.as_ref().map(|h| h.frames(s, n)),
+            first_frame: first,
+            frames: n,
+            layouts: self.layouts.clone(),
+            evidence,
             detections: self.detections.iter().map(|d| d[s..s + n].to_vec()).collect(),
             gt,
         })

@@ -5,9 +5,9 @@
 
 use crate::body::*;
 use crate::camera::Camera;
-use crate::heatmap::{HeatMaps, MapLayout};
+use crate::heatmap::MapLayout;
 use crate::rng::{self, Stream};
-use crate::scene::{Detection2D, GroundTruth, GtActor, GtFrame, Peaks, Scene};
+use crate::scene::{Detection2D, Evidence, GroundTruth, GtActor, GtFrame, Peaks, Scene};
 use glam::{DVec2, DVec3};
 use serde::{Deserialize, Serialize};
 
@@ -313,17 +313,17 @@ pub fn generate(cfg: &SynthConfig) -> Scene {
         name: format!("synthetic (seed {seed}, {} people, {} cameras, {} frames)", cfg.people, cfg.cameras, cfg.frames),
         cameras,
         fps: cfg.fps,
-        heatmaps: HeatMaps::layout_only(0, cfg.frames, NUM_JOINTS, vec![layout; cfg.cameras]),
-        peaks: Some(Peaks { sigma_px: cfg.peak_sigma_px, peaks }),
-        heat_files: None,
+        first_frame: 0,
+        frames: cfg.frames,
+        layouts: vec![layout; cfg.cameras],
+        evidence: Evidence::Keypoints(Peaks { sigma_px: cfg.peak_sigma_px, peaks }),
         detections,
         gt: Some(gt),
     };
     // The built-in scene carries dense maps, as a heat-map detector gives them; a clip whose
     // maps would pass 1 GiB keeps its peaks and renders them a chunk at a time.
-    if scene.heatmaps.frame_stride() * cfg.frames * 4 <= 1 << 30 {
-        scene.heatmaps = scene.heat_chunk(0, cfg.frames).expect("rendering keypoints cannot fail");
-        scene.peaks = None;
+    if scene.frame_stride() * cfg.frames * 4 <= 1 << 30 {
+        scene.evidence = Evidence::Maps(scene.heat_chunk(0, cfg.frames).expect("rendering keypoints cannot fail"));
     }
     scene
 }
@@ -355,10 +355,10 @@ mod tests {
     fn same_seed_same_scene_and_faults_are_present() {
         let cfg = SynthConfig { frames: 30, ..Default::default() };
         let (a, b) = (generate(&cfg), generate(&cfg));
-        assert_eq!(a.heatmaps.data, b.heatmaps.data);
+        assert_eq!(a.maps().unwrap().data, b.maps().unwrap().data);
         assert_eq!(a.detections, b.detections);
         let c = generate(&SynthConfig { seed: 2, ..cfg.clone() });
-        assert_ne!(a.heatmaps.data, c.heatmaps.data);
+        assert_ne!(a.maps().unwrap().data, c.maps().unwrap().data);
         a.validate("synth").unwrap();
 
         // Faults: some joints missed, and some people not seen by every camera at every frame.

@@ -126,7 +126,7 @@ fn keypoint_and_pose_readers_survive_corruption() {
         serde_json::json!({"version": 1.3, "people": people}).to_string()
     };
     for c in 0..scene.cameras.len() {
-        for f in 0..scene.frames() {
+        for f in 0..scene.frames {
             std::fs::write(frame_file(c, f), openpose(c, f)).unwrap();
         }
     }

@@ -7,7 +7,7 @@ use posefuse::crf::Factors;
 use posefuse::eval::score;
 use std::path::{Path, PathBuf};
 
-fn run(scene: &posefuse::Scene, factors: Factors) -> Vec<posefuse::pipeline::PoseFrame> {
+fn run(scene: &posefuse::Scene, factors: Factors) -> Vec<posefuse::PoseFrame> {
     let mut cfg = posefuse::Config::default();
     cfg.crf.factors = factors;
     posefuse::reconstruct(scene, &cfg, &mut posefuse::bp::cpu::CpuEngine::new()).unwrap().poses
@@ -112,7 +112,7 @@ fn pose2sim_demo_is_steadier_than_pose2sim_unfiltered_and_does_not_lag() {
     let (fps, _) = posefuse::io::frame_rate::detect(&dir.join("pose")).unwrap().expect("video_info.json");
     assert_eq!(fps, 60.0);
     let scene = posefuse::datasets::keypoint_scene(&calib, &dir.join("pose"), fps, posefuse::datasets::VIDEO_MAP_SCALE, posefuse::datasets::VIDEO_SIGMA_PX).unwrap();
-    assert_eq!((scene.cameras.len(), scene.frames()), (4, 100));
+    assert_eq!((scene.cameras.len(), scene.frames), (4, 100));
     let cfg = posefuse::Config::for_frame_rate(fps);
     let rec = posefuse::reconstruct(&scene, &cfg, &mut posefuse::bp::cpu::CpuEngine::new()).unwrap();
     assert_eq!(rec.people, 1);

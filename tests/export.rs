@@ -81,7 +81,7 @@ fn overlays_draw_each_skeleton_on_its_heat() {
     let written = posefuse::overlay::write(&dir, &scene, &poses, 4, None).unwrap();
     let names: Vec<String> = written.iter().map(|p| p.file_name().unwrap().to_string_lossy().into_owned()).collect();
     assert_eq!(names, ["frame_000000.png", "frame_000004.png"]);
-    let frame0: Vec<&posefuse::pipeline::PoseFrame> = poses.iter().filter(|p| p.frame == 0).collect();
+    let frame0: Vec<&posefuse::PoseFrame> = poses.iter().filter(|p| p.frame == 0).collect();
     let img = posefuse::overlay::render(&scene, 0, &frame0, &[]).unwrap();
     let read = image::open(&written[0]).unwrap().to_rgb8();
     assert_eq!(read, img, "the file holds the rendered picture");

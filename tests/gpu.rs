@@ -208,7 +208,7 @@ fn data_term_matches_its_cpu_twin() {
     cfg.hypotheses.seed = 4;
     let pfs = posefuse::associate::associate(&scene, &cfg.association);
     let positions = posefuse::hypotheses::generate(&scene, &pfs, &cfg.hypotheses).unwrap();
-    let graph = Graph::build(&pfs, scene.frames(), 24, Factors::All);
+    let graph = Graph::build(&pfs, scene.frames, 24, Factors::All);
     assert!(graph.num_vars * 24 % 64 != 0 || graph.num_vars % 64 != 0);
     let cams: Vec<_> = scene.cameras.iter().map(|c| c.gpu()).collect();
     let (maps, infos) = posefuse::pipeline::engine_inputs(&scene, &pfs).unwrap();
@@ -216,8 +216,8 @@ fn data_term_matches_its_cpu_twin() {
     let mut cpu = posefuse::bp::cpu::CpuEngine::new();
     cpu.prepare(&problem).unwrap();
     gpu.prepare(&problem).unwrap();
-    schedule::data_term(&mut cpu, &graph, &schedule::chunks(scene.frames(), 2), |f0, n| scene.heat_chunk(f0, n)).unwrap();
-    schedule::data_term(&mut gpu, &graph, &schedule::chunks(scene.frames(), 2), |f0, n| scene.heat_chunk(f0, n)).unwrap();
+    schedule::data_term(&mut cpu, &graph, &schedule::chunks(scene.frames, 2), |f0, n| scene.heat_chunk(f0, n)).unwrap();
+    schedule::data_term(&mut gpu, &graph, &schedule::chunks(scene.frames, 2), |f0, n| scene.heat_chunk(f0, n)).unwrap();
     let (a, b) = (cpu.read_unary().unwrap(), gpu.read_unary().unwrap());
     assert!(a.iter().all(|x| x.is_finite()));
     let d = max_diff(&a, &b);
@@ -247,7 +247,7 @@ fn small_chunks_give_the_same_result_as_one_chunk() {
     let Some(gpu) = gpu_engine() else { return };
     let scene = small_scene(9, 11);
     // 3 workgroups per dispatch, two frames of heat maps per upload, 3-frame data-term chunks.
-    let frame_bytes = (scene.heatmaps.frame_stride() * 4) as u64;
+    let frame_bytes = (scene.frame_stride() * 4) as u64;
     let mut small = gpu.with_limits(3, 2 * frame_bytes);
     for schedule in [Schedule::Parallel, Schedule::Flooding] {
         let mut cfg = config(Factors::All, 16);

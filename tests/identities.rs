@@ -5,7 +5,7 @@ mod common;
 
 use common::*;
 use posefuse::crf::Factors;
-use posefuse::pipeline::PoseFrame;
+use posefuse::PoseFrame;
 use posefuse::synth::{SynthConfig, generate};
 use std::collections::BTreeMap;
 
@@ -26,9 +26,9 @@ fn actors_per_identity(scene: &posefuse::Scene, poses: &[PoseFrame]) -> BTreeMap
 fn stitching_joins_broken_tracks_without_mixing_people() {
     let scene = generate(&SynthConfig { people: 3, cameras: 3, frames: 400, seed: 5, ..Default::default() });
     let mut cfg = config(Factors::All, 16);
-    cfg.association.stitch_gap_frames = 0;
+    cfg.tracking.stitch_gap_frames = 0;
     let raw = run_cpu(&scene, &cfg);
-    cfg.association.stitch_gap_frames = posefuse::identities::MAX_GAP_FRAMES;
+    cfg.tracking.stitch_gap_frames = posefuse::identities::MAX_GAP_FRAMES;
     let stitched = run_cpu(&scene, &cfg);
     // The same poses, relabelled.
     let key = |p: &PoseFrame| (p.frame, p.joints.map(|j| j.map(f32::to_bits)));

@@ -220,7 +220,7 @@ fn every_keypoint_format_reads_back_to_the_same_reconstruction() {
         let dir = root.join(f.name);
         write_detections(&dir, &scene, f);
         let s = posefuse::datasets::keypoint_scene(&calib, &dir, 25.0, 4.0, 6.0).unwrap();
-        assert_eq!((s.cameras.len(), s.frames()), (scene.cameras.len(), scene.frames()), "{}", f.name);
+        assert_eq!((s.cameras.len(), s.frames), (scene.cameras.len(), scene.frames), "{}", f.name);
         // The limbs come back as written (where their score passes the reader's 0.3).
         for (c, per_frame) in s.detections.iter().enumerate() {
             for (t, dets) in per_frame.iter().enumerate() {
@@ -289,10 +289,10 @@ fn openpose_heatmap_pngs_feed_the_data_term() {
     write_detections(&det, &scene, &FORMATS[0]);
     let body25 = &FORMATS[0];
     for c in 0..scene.cameras.len() {
-        let l = scene.heatmaps.layouts[c];
+        let l = scene.layouts[c];
         let dir = root.join(format!("heat/cam{:02}", c + 1));
         std::fs::create_dir_all(&dir).unwrap();
-        for f in 0..scene.frames() {
+        for f in 0..scene.frames {
             let mut img = image::GrayImage::new(26 * l.width, l.height);
             let mut part_of = vec![None; 26];
             for (j, &p) in body25.limbs.iter().enumerate() {
@@ -303,7 +303,7 @@ fn openpose_heatmap_pngs_feed_the_data_term() {
             part_of[18] = Some(HEAD_TOP);
             for (p, joint) in part_of.iter().enumerate() {
                 let Some(j) = joint else { continue };
-                let map = scene.heatmaps.map(f, c, *j);
+                let map = scene.maps().unwrap().map(f, c, *j);
                 for y in 0..l.height {
                     for x in 0..l.width {
                         let v = (map[(y * l.width + x) as usize].clamp(0.0, 1.0) * 255.0).round() as u8;
@@ -315,12 +315,12 @@ fn openpose_heatmap_pngs_feed_the_data_term() {
         }
     }
     let s = posefuse::datasets::keypoint_scene_with_heatmaps(&calib, &det, Some(&root.join("heat")), 25.0, 4.0, 6.0).unwrap();
-    let heat = s.heat_chunk(0, s.frames()).unwrap();
+    let heat = s.heat_chunk(0, s.frames).unwrap();
     for c in 0..scene.cameras.len() {
-        assert_eq!((heat.layouts[c].width, heat.layouts[c].height), (scene.heatmaps.layouts[c].width, scene.heatmaps.layouts[c].height));
-        for f in 0..scene.frames() {
+        assert_eq!((heat.layouts[c].width, heat.layouts[c].height), (scene.layouts[c].width, scene.layouts[c].height));
+        for f in 0..scene.frames {
             for j in 0..14 {
-                let (a, b) = (heat.map(f, c, j), scene.heatmaps.map(f, c, j));
+                let (a, b) = (heat.map(f, c, j), scene.maps().unwrap().map(f, c, j));
                 assert!(a.iter().zip(b).all(|(x, y)| (x - (y.clamp(0.0, 1.0) * 255.0).round() / 255.0).abs() < 1e-6), "camera {c}, frame {f}, joint {j}");
             }
         }
@@ -339,7 +339,7 @@ fn openpose_heatmap_pngs_feed_the_data_term() {
     image::GrayImage::new(101, 7).save(frame(2)).unwrap();
     let err = read();
     assert!(err.contains("cam01_000000000002_pose_heatmaps.png") && err.contains("101 x 7 px"), "{err}");
-    for f in 0..scene.frames() {
+    for f in 0..scene.frames {
         image::GrayImage::new(101, 7).save(frame(f)).unwrap();
     }
     let err = read();

@@ -27,8 +27,8 @@ fn move_peak(scene: &mut posefuse::Scene, frame: usize, j: usize, from: DVec3, t
     for c in 0..scene.cameras.len() {
         let cam = scene.cameras[c].clone();
         let Some(p) = cam.project(from) else { continue };
-        let l = scene.heatmaps.layouts[c];
-        let map = scene.heatmaps.map_mut(frame, c, j);
+        let l = scene.layouts[c];
+        let map = scene.maps_mut().unwrap().map_mut(frame, c, j);
         for y in 0..l.height {
             for x in 0..l.width {
                 let (u, v) = ((x as f64 + 0.5) * l.scale as f64, (y as f64 + 0.5) * l.scale as f64);
@@ -38,7 +38,7 @@ fn move_peak(scene: &mut posefuse::Scene, frame: usize, j: usize, from: DVec3, t
             }
         }
         if let Some(q) = cam.project(to) {
-            scene.heatmaps.splat(frame, c, j, [q.x as f32, q.y as f32], peak, 6.0);
+            scene.maps_mut().unwrap().splat(frame, c, j, [q.x as f32, q.y as f32], peak, 6.0);
         }
     }
 }
@@ -53,7 +53,7 @@ fn temporal_term_repairs_a_joint_wrong_in_one_frame() {
     // Keep a weak trace of the true position (the detector is unsure, not blind).
     for c in 0..scene.cameras.len() {
         if let Some(p) = scene.cameras[c].project(truth) {
-            scene.heatmaps.splat(frame, c, j, [p.x as f32, p.y as f32], 0.25, 6.0);
+            scene.maps_mut().unwrap().splat(frame, c, j, [p.x as f32, p.y as f32], 0.25, 6.0);
         }
     }
     let data = run_cpu(&scene, &config(Factors::Data, 64));
@@ -81,7 +81,7 @@ fn collision_term_separates_a_left_right_pair() {
     move_peak(&mut scene, frame, L_ANKLE, l, r, 0.9);
     for c in 0..scene.cameras.len() {
         if let Some(p) = scene.cameras[c].project(l) {
-            scene.heatmaps.splat(frame, c, L_ANKLE, [p.x as f32, p.y as f32], 0.75, 6.0);
+            scene.maps_mut().unwrap().splat(frame, c, L_ANKLE, [p.x as f32, p.y as f32], 0.75, 6.0);
         }
     }
     let data = run_cpu(&scene, &config(Factors::Data, 64));
@@ -109,12 +109,12 @@ fn both_schedules_converge_in_five_iterations() {
                 cfg.crf.iterations = iterations;
                 let pfs = posefuse::associate::associate(&scene, &cfg.association);
                 let pos = posefuse::hypotheses::generate(&scene, &pfs, &cfg.hypotheses).unwrap();
-                let graph = posefuse::crf::Graph::build(&pfs, scene.frames(), 32, Factors::All);
+                let graph = posefuse::crf::Graph::build(&pfs, scene.frames, 32, Factors::All);
                 let cams: Vec<_> = scene.cameras.iter().map(|c| c.gpu()).collect();
                 let (maps, infos) = posefuse::pipeline::engine_inputs(&scene, &pfs).unwrap();
                 let mut e = posefuse::bp::cpu::CpuEngine::new();
                 e.prepare(&Problem { graph: &graph, positions: &pos, cameras: &cams, maps: &maps, pfs: &infos, params: &cfg.crf }).unwrap();
-                posefuse::bp::schedule::data_term(&mut e, &graph, &posefuse::bp::schedule::chunks(scene.frames(), 7), |f0, n| scene.heat_chunk(f0, n)).unwrap();
+                posefuse::bp::schedule::data_term(&mut e, &graph, &posefuse::bp::schedule::chunks(scene.frames, 7), |f0, n| scene.heat_chunk(f0, n)).unwrap();
                 posefuse::bp::schedule::belief_propagation(&mut e, &graph, &cfg.crf).unwrap();
                 e.read_beliefs().unwrap()
             };

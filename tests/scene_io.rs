@@ -20,7 +20,7 @@ fn a_written_scene_reads_back_to_the_same_reconstruction() {
     let dir = tmp("roundtrip");
     scene_dir::write(&dir, &scene).unwrap();
     let back = scene_dir::read(&dir).unwrap();
-    assert_eq!(back.heatmaps.data, scene.heatmaps.data);
+    assert_eq!(back.maps().unwrap().data, scene.maps().unwrap().data);
     assert_eq!(back.detections, scene.detections);
     assert_eq!(back.cameras, scene.cameras);
     let cfg = config(Factors::All, 32);
@@ -64,8 +64,8 @@ fn bad_scenes_give_clear_errors() {
     // A NaN in a heat map.
     let dir = tmp("nan");
     let mut bad = scene.clone();
-    let o = bad.heatmaps.offset(2, 1, 5) + 17;
-    bad.heatmaps.data[o] = f32::NAN;
+    let o = bad.maps().unwrap().offset(2, 1, 5) + 17;
+    bad.maps_mut().unwrap().data[o] = f32::NAN;
     scene_dir::write(&dir, &bad).unwrap();
     expect_error(&dir, &["frame 2", "camera 1", "joint 5", "NaN"]);
 

@@ -101,26 +101,26 @@ pub fn bench(a: BenchArgs) -> Result<()> {
         posefuse::reconstruct(&scene, &cfg, &mut timer)?;
         let kernels: Vec<(&'static str, f64, usize)> = timer.stages.into_iter().filter(|s| !matches!(s.0, "prepare" | "reset")).collect();
         let pfs = posefuse::associate::associate(&scene, &cfg.association);
-        let graph = posefuse::crf::Graph::build(&pfs, scene.frames(), cfg.hypotheses.m, cfg.crf.factors);
+        let graph = posefuse::crf::Graph::build(&pfs, scene.frames, cfg.hypotheses.m, cfg.crf.factors);
         evals = posefuse::bench::evaluations(&graph, &cfg.crf);
         let total: f64 = stages.iter().map(|s| s.1).sum();
         let bp = stages.iter().find(|s| s.0 == "bp").map_or(0.0, |s| s.1);
         let key = if which == Backend::Cpu { "cpu" } else { "gpu" };
         let st: serde_json::Map<String, serde_json::Value> = stages.iter().map(|(n, s)| (n.to_string(), (*s).into())).collect();
         let ks: serde_json::Map<String, serde_json::Value> = kernels.iter().map(|(n, s, calls)| (n.to_string(), serde_json::json!({"s": s, "calls": calls}))).collect();
-        report.insert(key.into(), serde_json::json!({"backend": e.backend(), "bp_s": bp, "total_s": total, "stages_s": st, "kernels": ks, "frames_per_s": scene.frames() as f64 / total, "evaluations_per_s": evals / bp}));
+        report.insert(key.into(), serde_json::json!({"backend": e.backend(), "bp_s": bp, "total_s": total, "stages_s": st, "kernels": ks, "frames_per_s": scene.frames as f64 / total, "evaluations_per_s": evals / bp}));
         rows.push((e.backend(), stages, total, bp, kernels));
     }
     let floor = posefuse::bench::measure_floor();
     let ops = evals * posefuse::bench::ops_per_evaluation(cfg.crf.schedule);
     let cpu_bp = rows.first().map(|r| r.3);
-    report.insert("frames".into(), scene.frames().into());
+    report.insert("frames".into(), scene.frames.into());
     report.insert("evaluations".into(), evals.into());
     report.insert("ops".into(), ops.into());
     report.insert("floor_ops_per_s".into(), floor.into());
     report.insert("machine".into(), machine.clone().into());
     if let Some(first) = rows.first() {
-        report.insert("frames_per_s".into(), (scene.frames() as f64 / first.2).into());
+        report.insert("frames_per_s".into(), (scene.frames as f64 / first.2).into());
     }
     if let Some(bp) = cpu_bp {
         report.insert("cpu_bp_over_floor".into(), (bp / (ops / floor)).into());
@@ -130,10 +130,10 @@ pub fn bench(a: BenchArgs) -> Result<()> {
         println!("{}", serde_json::Value::Object(report));
         return Ok(());
     }
-    println!("posefuse bench: {} ({} frames), {machine}", scene.name, scene.frames());
+    println!("posefuse bench: {} ({} frames), {machine}", scene.name, scene.frames);
     for (name, stages, total, bp, kernels) in &rows {
         let s: Vec<String> = stages.iter().map(|(n, t)| format!("{n} {t:.3}")).collect();
-        println!("  {name}: {}   total {total:.3} s   {:.1} frames/s   BP {:.2e} evaluations/s", s.join("   "), scene.frames() as f64 / total, evals / bp);
+        println!("  {name}: {}   total {total:.3} s   {:.1} frames/s   BP {:.2e} evaluations/s", s.join("   "), scene.frames as f64 / total, evals / bp);
         let k: Vec<String> = kernels.iter().map(|(n, t, calls)| format!("{n} {t:.3} ({calls}x)")).collect();
         println!("    per kernel, one run, each call waited for: {}", k.join("   "));
     }

@@ -87,7 +87,7 @@ pub fn eval_cmd(a: EvalArgs) -> Result<()> {
     let gt = scene.gt.clone().ok_or_else(|| anyhow::anyhow!("{}: no ground truth found (use --gt FILE)", a.data.display()))?;
     let (g0, g1) = (gt.frames.iter().map(|f| f.frame).min().unwrap_or(0), gt.frames.iter().map(|f| f.frame).max().unwrap_or(0));
     let range = a.frames.unwrap_or((g0, g1));
-    let (s0, s1) = (scene.first_frame(), scene.first_frame() + scene.frames() - 1);
+    let (s0, s1) = (scene.first_frame, scene.first_frame + scene.frames - 1);
     if range.0 > range.1 || range.0 < s0.max(g0) || range.1 > s1.min(g1) {
         anyhow::bail!("--frames {}..{} is outside the data: detections cover {s0}..{s1}, the ground truth {g0}..{g1}", range.0, range.1);
     }

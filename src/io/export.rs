@@ -16,7 +16,7 @@
 
 use crate::body::{JOINT_NAMES, NUM_JOINTS};
 use crate::error::{Error, Result};
-use crate::pipeline::PoseFrame;
+use crate::poses::PoseFrame;
 use std::collections::BTreeMap;
 use std::fmt::Write;
 use std::path::Path;

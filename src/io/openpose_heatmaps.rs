@@ -14,7 +14,7 @@
 //! model take their part's map; top_head the stronger of the two ears' maps (where the
 //! keypoint path uses the ears' midpoint), bottom_head the neck's.
 //!
-//! The maps are decoded a chunk of frames at a time (`Scene::heat_chunk`); only file names are
+//! The maps are decoded a chunk of frames at a time (`Scene::heat_chunk`, through `scene::MapFiles`); only file names are
 //! held in memory.
 
 use super::openpose_json::Layout;
@@ -98,11 +98,10 @@ pub fn scan(dir: &Path, cameras: &[Camera], layout: Layout, first_frame: usize, 
     Ok(HeatmapPngs { files, parts, top_head: ears, geometry, layouts })
 }
 
-impl HeatmapPngs {
-    /// The maps of frames [start, start + n) (relative), into a fresh `HeatMaps`; a missing PNG
-    /// leaves that camera's maps at 0 (no evidence).
-    pub fn chunk(&self, first_frame: usize, start: usize, n: usize) -> Result<HeatMaps> {
-        let mut h = HeatMaps::zeros(first_frame + start, n, NUM_JOINTS, self.layouts.clone());
+impl crate::scene::MapFiles for HeatmapPngs {
+    /// A missing PNG leaves that camera's maps at 0 (no evidence).
+    fn chunk(&self, first_frame: usize, start: usize, n: usize, layouts: &[MapLayout]) -> Result<HeatMaps> {
+        let mut h = HeatMaps::zeros(first_frame + start, n, NUM_JOINTS, layouts.to_vec());
         for f in 0..n {
             for (c, file) in self.files[start + f].iter().enumerate() {
                 let Some(path) = file else { continue };
@@ -129,7 +128,19 @@ impl HeatmapPngs {
         Ok(h)
     }
 
-    pub fn frames(&self, start: usize, n: usize) -> HeatmapPngs {
-        HeatmapPngs { files: self.files[start..start + n].to_vec(), ..self.clone() }
+    fn select(&self, start: usize, n: usize) -> std::sync::Arc<dyn crate::scene::MapFiles> {
+        std::sync::Arc::new(HeatmapPngs { files: self.files[start..start + n].to_vec(), ..self.clone() })
+    }
+
+    fn missing(&self) -> Vec<(usize, usize)> {
+        let mut out = Vec::new();
+        for (f, per) in self.files.iter().enumerate() {
+            for (c, file) in per.iter().enumerate() {
+                if file.is_none() {
+                    out.push((f, c));
+                }
+            }
+        }
+        out
     }
 }

@@ -11,7 +11,8 @@
 
 use crate::body::{JOINT_NAMES, NUM_JOINTS};
 use crate::error::{Error, Result};
-use crate::pipeline::{Config, PoseFrame};
+use crate::config::Config;
+use crate::poses::PoseFrame;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 

@@ -12,7 +12,7 @@ use crate::body::NUM_JOINTS;
 use crate::camera::Camera;
 use crate::error::{Error, Result};
 use crate::heatmap::{HeatMaps, MapLayout};
-use crate::scene::{Detection2D, GroundTruth, Scene};
+use crate::scene::{Detection2D, Evidence, GroundTruth, Scene};
 use serde::{Deserialize, Serialize};
 use npyz::WriterBuilder;
 use std::path::Path;
@@ -42,17 +42,17 @@ struct CameraDetections {
 }
 
 pub fn write(dir: &Path, scene: &Scene) -> Result<()> {
-    if scene.peaks.is_some() {
-        return Err(Error::Config("writing a keypoint scene as a scene folder is not supported (it would render every heat map)".into()));
-    }
+    let Some(maps) = scene.maps() else {
+        return Err(Error::Config("only a scene with its heat maps in memory can be written as a scene folder (a keypoint scene would render every map)".into()));
+    };
     let file = SceneFile {
         format: FORMAT.into(),
         name: scene.name.clone(),
         fps: scene.fps,
-        first_frame: scene.first_frame(),
-        frames: scene.frames(),
+        first_frame: scene.first_frame,
+        frames: scene.frames,
         cameras: scene.cameras.clone(),
-        map_scales: scene.heatmaps.layouts.iter().map(|l| l.scale).collect(),
+        map_scales: scene.layouts.iter().map(|l| l.scale).collect(),
     };
     super::write_file(&dir.join("scene.json"), serde_json::to_string_pretty(&file).unwrap().as_bytes())?;
     let dets = DetectionsFile {
@@ -65,14 +65,14 @@ pub fn write(dir: &Path, scene: &Scene) -> Result<()> {
     };
     super::write_file(&dir.join("detections.json"), serde_json::to_string(&dets).unwrap().as_bytes())?;
     for (c, cam) in scene.cameras.iter().enumerate() {
-        let l = scene.heatmaps.layouts[c];
+        let l = scene.layouts[c];
         let mut buf = Vec::new();
         {
-            let shape = [scene.frames() as u64, NUM_JOINTS as u64, l.height as u64, l.width as u64];
+            let shape = [scene.frames as u64, NUM_JOINTS as u64, l.height as u64, l.width as u64];
             let mut w = npyz::WriteOptions::<f32>::new().default_dtype().shape(&shape).writer(&mut buf).begin_nd().map_err(|e| Error::io(dir, e))?;
-            for f in 0..scene.frames() {
+            for f in 0..scene.frames {
                 for j in 0..NUM_JOINTS {
-                    w.extend(scene.heatmaps.map(f, c, j).iter().copied()).map_err(|e| Error::io(dir, e))?;
+                    w.extend(maps.map(f, c, j).iter().copied()).map_err(|e| Error::io(dir, e))?;
                 }
             }
             w.finish().map_err(|e| Error::io(dir, e))?;
@@ -143,7 +143,17 @@ pub fn read(dir: &Path) -> Result<Scene> {
     }
     let gt_path = dir.join("gt.json");
     let gt: Option<GroundTruth> = if gt_path.exists() { Some(super::read_json(&gt_path)?) } else { None };
-    let scene = Scene { name: file.name, cameras: file.cameras, fps: file.fps, heatmaps: heat, peaks: None, heat_files: None, detections, gt };
+    let scene = Scene {
+        name: file.name,
+        cameras: file.cameras,
+        fps: file.fps,
+        first_frame: file.first_frame,
+        frames: file.frames,
+        layouts,
+        evidence: Evidence::Maps(heat),
+        detections,
+        gt,
+    };
     scene.validate(&dir.display().to_string())?;
     Ok(scene)
 }

@@ -4,7 +4,7 @@
 use glam::DVec3;
 use posefuse::bp::cpu::CpuEngine;
 use posefuse::crf::Factors;
-use posefuse::pipeline::PoseFrame;
+use posefuse::PoseFrame;
 use posefuse::synth::{SynthConfig, generate};
 use posefuse::{Config, Reconstruction, Scene};
 
