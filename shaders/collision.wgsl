@@ -1,8 +1,8 @@
-// Messages of the pairwise left/right collision factors, log f = -softplus(k (c - d))
+// Messages of the pairwise left/right collision collision_factors, log f = -softplus(k (c - d))
 // (CPU twin: src/bp/cpu/collision.rs). One workgroup per factor, same phases as temporal.wgsl.
 
 @group(0) @binding(0) var<uniform> params: BpParams;
-@group(0) @binding(1) var<storage, read> factors: array<u32>;
+@group(0) @binding(1) var<storage, read> collision_factors: array<u32>;
 @group(0) @binding(2) var<storage, read> positions: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read> beliefs: array<f32>;
 @group(0) @binding(4) var<storage, read_write> messages: array<f32>;
@@ -43,9 +43,9 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     let m = params.m;
     let slot0 = params.slot_base + 2u * f;
     // Relative to one hypothesis of the factor: small differences stay precise in f32.
-    let o = positions[factors[2u * f + 0u] * m];
+    let o = positions[collision_factors[2u * f + 0u] * m];
     for (var i = lid; i < 2u * m; i += WG) {
-        let v = factors[2u * f + i / m];
+        let v = collision_factors[2u * f + i / m];
         let p = positions[v * m + i % m];
         px[i] = p.x - o.x;
         py[i] = p.y - o.y;

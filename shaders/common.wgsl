@@ -1,6 +1,7 @@
-// Shared by every posefuse kernel (prepended to each shader's source): exp and ln from + - *
-// and bit operations, operation for operation the same as src/fastmath.rs, and the uniform of
-// the BP dispatches (src/bp/types.rs: BpParams).
+// Shared by every posefuse kernel (prepended to each shader's source, after the constants that
+// src/bp/types.rs emits: wgsl_constants): exp and ln from + - * and bit operations, operation
+// for operation the same as src/fastmath.rs, and the uniform of the BP dispatches
+// (src/bp/types.rs: BpParams).
 
 struct BpParams {
     start: u32,
@@ -21,18 +22,14 @@ struct BpParams {
     _pad: u32,
 }
 
-const EXP_MIN_ARG: f32 = -87.0;
-const MAX_M: u32 = 128u;
-const WG: u32 = 64u;
-
 fn fast_exp(x: f32) -> f32 {
-    let xc = min(max(x, EXP_MIN_ARG), 88.0);
-    let n = floor(xc * bitcast<f32>(0x3fb8aa3bu) + 0.5);
-    let r = (xc - n * bitcast<f32>(0x3f317200u)) - n * bitcast<f32>(0x35bfbe8eu);
+    let xc = min(max(x, EXP_MIN_ARG), EXP_MAX_ARG);
+    let n = floor(xc * LOG2E + 0.5);
+    let r = (xc - n * LN2_HI) - n * LN2_LO;
     let r2 = r * r;
-    let p = (bitcast<f32>(0x3f800001u) + bitcast<f32>(0x3f7ffffbu) * r)
-        + r2 * ((bitcast<f32>(0x3efffe8du) + bitcast<f32>(0x3e2aad0cu) * r)
-        + r2 * (bitcast<f32>(0x3d2baf77u) + bitcast<f32>(0x3c07f2deu) * r));
+    let p = (E0 + E1 * r)
+        + r2 * ((E2 + E3 * r)
+        + r2 * (E4 + E5 * r));
     let scale = bitcast<f32>(u32(i32(n) + 127) << 23u);
     return select(0.0, p * scale, x >= EXP_MIN_ARG);
 }
@@ -40,36 +37,36 @@ fn fast_exp(x: f32) -> f32 {
 // fast_exp with its multiply-adds fused (CPU twin: fastmath::exp_fused), for the M^3 kernels
 // (temporal.wgsl, chain.wgsl).
 fn fast_exp_fused(x: f32) -> f32 {
-    let xc = min(max(x, EXP_MIN_ARG), 88.0);
-    let n = floor(fma(xc, bitcast<f32>(0x3fb8aa3bu), 0.5));
-    let r = fma(-n, bitcast<f32>(0x35bfbe8eu), fma(-n, bitcast<f32>(0x3f317200u), xc));
+    let xc = min(max(x, EXP_MIN_ARG), EXP_MAX_ARG);
+    let n = floor(fma(xc, LOG2E, 0.5));
+    let r = fma(-n, LN2_LO, fma(-n, LN2_HI, xc));
     let r2 = r * r;
-    let p = fma(r2, fma(r2, fma(bitcast<f32>(0x3c07f2deu), r, bitcast<f32>(0x3d2baf77u)),
-        fma(bitcast<f32>(0x3e2aad0cu), r, bitcast<f32>(0x3efffe8du))),
-        fma(bitcast<f32>(0x3f7ffffbu), r, bitcast<f32>(0x3f800001u)));
+    let p = fma(r2, fma(r2, fma(E5, r, E4),
+        fma(E3, r, E2)),
+        fma(E1, r, E0));
     let scale = bitcast<f32>(u32(i32(n) + 127) << 23u);
     return select(0.0, p * scale, x >= EXP_MIN_ARG);
 }
 
 fn fast_ln(x: f32) -> f32 {
-    let xc = max(x, bitcast<f32>(0x00800000u));
+    let xc = max(x, SMALLEST_NORMAL);
     let bits = bitcast<u32>(xc);
     var e = f32(i32(bits >> 23u) - 127);
     var m = bitcast<f32>((bits & 0x007fffffu) | 0x3f800000u);
-    if (m > bitcast<f32>(0x3fb504f3u)) {
+    if (m > SQRT2) {
         m = m * 0.5;
         e = e + 1.0;
     }
     let s = (m - 1.0) / (m + 1.0);
     let s2 = s * s;
-    let series = 2.0 * s * (1.0 + s2 * (bitcast<f32>(0x3eaaaaabu) + s2 * (bitcast<f32>(0x3e4ccccdu)
-        + s2 * (bitcast<f32>(0x3e124925u) + s2 * bitcast<f32>(0x3de38e39u)))));
-    return e * bitcast<f32>(0x3f317218u) + series;
+    let series = 2.0 * s * (1.0 + s2 * (T3 + s2 * (T5
+        + s2 * (T7 + s2 * T9))));
+    return e * LN2 + series;
 }
 
 // 1 / x for normal positive x (CPU twin and why: fastmath.rs recip).
 fn fast_recip(x: f32) -> f32 {
-    var r = bitcast<f32>(0x7ef311c7u - bitcast<u32>(x));
+    var r = bitcast<f32>(RECIP_MAGIC - bitcast<u32>(x));
     r = r * (2.0 - x * r);
     r = r * (2.0 - x * r);
     return r * (2.0 - x * r);
@@ -85,13 +82,13 @@ fn lanes(a0: f32, a1: f32, a2: f32, a3: f32, a4: f32, a5: f32, a6: f32, a7: f32)
 
 // The factor kernels (temporal.wgsl, collision.wgsl): one workgroup per factor, `roles`
 // variables of M states each, role r's state k at index r * M + k. Unused by the other stages.
-var<workgroup> px: array<f32, 384>;
-var<workgroup> py: array<f32, 384>;
-var<workgroup> pz: array<f32, 384>;
+var<workgroup> px: array<f32, FACTOR_STATES>;
+var<workgroup> py: array<f32, FACTOR_STATES>;
+var<workgroup> pz: array<f32, FACTOR_STATES>;
 // Variable-to-factor messages, the factor's old messages, and its new ones.
-var<workgroup> mu: array<f32, 384>;
-var<workgroup> old: array<f32, 384>;
-var<workgroup> raw: array<f32, 384>;
+var<workgroup> mu: array<f32, FACTOR_STATES>;
+var<workgroup> old: array<f32, FACTOR_STATES>;
+var<workgroup> raw: array<f32, FACTOR_STATES>;
 var<workgroup> per_role: array<f32, 3>;
 
 // The temporal factor's log f for prev state p (role 0), mid j (role 1), next n (role 2) of the

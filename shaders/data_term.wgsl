@@ -48,7 +48,6 @@ struct PersonFrame {
 @group(0) @binding(5) var<storage, read> heat: array<f32>;
 @group(0) @binding(6) var<storage, read_write> unary: array<f32>;
 
-const MIN_DEPTH: f32 = 0.001;
 
 fn tap(base: u32, w: u32, h: u32, x: i32, y: i32) -> f32 {
     if (x < 0 || y < 0 || x >= i32(w) || y >= i32(h)) { return 0.0; }

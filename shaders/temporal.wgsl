@@ -1,4 +1,4 @@
-// Messages of the ternary temporal factors (CPU twin: src/bp/cpu/temporal.rs, where the method
+// Messages of the ternary temporal temporal_factors (CPU twin: src/bp/cpu/temporal.rs, where the method
 // is explained). One workgroup per factor: load the three variables' hypotheses and
 // variable-to-factor messages, compute the 3M outputs, normalise each message (with damping
 // when set), write in place.
@@ -9,38 +9,33 @@
 //   to next n: ln sum_j e^(sigma(j, n) + mu_mid[j]).
 // The inner sums are scaled exp-domain sums in base 2, each term's exp shared by a row (rho) and
 // a column (sigma); the untrusted ones that can matter are redone as log-sum-exps, in base 2 too.
-// They live in the workgroup's scratch region, with the same operations in the same order as the
+// They live in the workgroup's region of temporal_scratch, with the same operations in the same order as the
 // CPU (on lavapipe the messages agree within 1e-5 as probabilities, 5e-5 with the bench's sharp
 // factor: tests/gpu.rs). The maxima over M take 8 terms
 // per loop iteration: lavapipe ends an invocation's loops after 65535 iterations in all, and so
 // at M = 128 an invocation loops at most about 34,000 times (docs/DESIGN.md).
 
 @group(0) @binding(0) var<uniform> params: BpParams;
-@group(0) @binding(1) var<storage, read> factors: array<u32>;
+@group(0) @binding(1) var<storage, read> temporal_factors: array<u32>;
 @group(0) @binding(2) var<storage, read> positions: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read> beliefs: array<f32>;
 @group(0) @binding(4) var<storage, read_write> messages: array<f32>;
 // Per workgroup (params.scratch_stride = 6 M^2 floats), each [j][p] or [j][n]: rho, its bound,
 // sigma, its bound, the rows' largest log2 f, the columns' weights.
-@group(0) @binding(5) var<storage, read_write> scratch: array<f32>;
+@group(0) @binding(5) var<storage, read_write> temporal_scratch: array<f32>;
 
-// The CPU's constants (temporal.rs): e^-64, the untrusted sums' bound, the negligible gap, and
-// the bound of a trusted sum.
-const TRUSTED_SUM: f32 = 1.6038109e-28; // bits 0x114b4ea4, as the CPU's
-const UNTRUSTED_BOUND: f32 = -63.0;
-const NEGLIGIBLE_NATS: f32 = 34.0;
-const TRUSTED: f32 = -3.0e38;
-const SMALLEST_NORMAL: f32 = 1.17549435e-38;
+// TRUSTED_SUM, UNTRUSTED_BOUND, NEGLIGIBLE_NATS and TRUSTED: the trust bounds of the scaled
+// sums, emitted from the CPU's values (src/bp/types.rs).
 
-var<workgroup> e_next: array<f32, 128>;
+var<workgroup> e_next: array<f32, MAX_M>;
 // Per mid state: the largest row_max + mu_prev (the columns' scale).
-var<workgroup> top: array<f32, 128>;
+var<workgroup> top: array<f32, MAX_M>;
 // The largest trusted term of each output, [role][state]: to prev, to mid, to next.
-var<workgroup> trusted_top: array<f32, 384>;
+var<workgroup> trusted_top: array<f32, FACTOR_STATES>;
 
 // log2 f = A r^power with A = -coef log2(e): the scaled sums' exps are taken in base 2.
 fn log2_scale() -> f32 {
-    return -params.coef * bitcast<f32>(0x3fb8aa3bu);
+    return -params.coef * LOG2E;
 }
 
 // r^power of (p, j, n): ternary_log_factor's residual, without the factor.
@@ -53,18 +48,18 @@ fn root(p: u32, j: u32, n: u32) -> f32 {
 fn fast_exp2(y: f32) -> f32 {
     let n = round(y);
     let f = y - n;
-    let p = fma(fma(fma(fma(fma(bitcast<f32>(0x3aae046du), f, bitcast<f32>(0x3c1e8629u)), f,
-        bitcast<f32>(0x3d635b72u)), f, bitcast<f32>(0x3e75fc8bu)), f, bitcast<f32>(0x3f317215u)), f,
-        bitcast<f32>(0x3f800001u));
+    let p = fma(fma(fma(fma(fma(X5, f, X4), f,
+        X3), f, X2), f, X1), f,
+        X0);
     let scale = bitcast<f32>(u32(i32(n) + 127) << 23u);
-    return select(0.0, p * scale, y >= -125.0);
+    return select(0.0, p * scale, y >= EXP2_MIN_ARG);
 }
 
 // One term of an inner sum redone exactly, in base 2 as the scaled sums: A r^power +
 // mu log2(e), of rho(j, fixed) (along next) or sigma(j, fixed) (along prev).
 fn term2(along_next: bool, j: u32, fixed: u32, k: u32, m: u32) -> f32 {
-    if (along_next) { return fma(root(fixed, j, k), log2_scale(), mu[2u * m + k] * bitcast<f32>(0x3fb8aa3bu)); }
-    return fma(root(k, j, fixed), log2_scale(), mu[k] * bitcast<f32>(0x3fb8aa3bu));
+    if (along_next) { return fma(root(fixed, j, k), log2_scale(), mu[2u * m + k] * LOG2E); }
+    return fma(root(k, j, fixed), log2_scale(), mu[k] * LOG2E);
 }
 
 // rho(j, fixed) or sigma(j, fixed) as a log-sum-exp with its own maximum (the CPU's redo):
@@ -87,7 +82,7 @@ fn exact_inner_sum(along_next: bool, j: u32, fixed: u32, m: u32) -> f32 {
         a6 += fast_exp2(term2(along_next, j, fixed, k + 6u, m) - mx);
         a7 += fast_exp2(term2(along_next, j, fixed, k + 7u, m) - mx);
     }
-    return fma(mx, bitcast<f32>(0x3f317218u), fast_ln(lanes(a0, a1, a2, a3, a4, a5, a6, a7)));
+    return fma(mx, LN2, fast_ln(lanes(a0, a1, a2, a3, a4, a5, a6, a7)));
 }
 
 // 2^(log2 f - c2): one term of a scaled sum, c2 its row's largest log2 f.
@@ -98,7 +93,7 @@ fn scaled_term(p: u32, j: u32, n: u32, c2: f32) -> f32 {
 // acc + (column (j, n)'s term of row p) * (row p's weight).
 fn column_term(p: u32, j: u32, n: u32, m: u32, region: u32, acc: f32) -> f32 {
     let r = region + 4u * m * m + j * m + p;
-    return fma(scaled_term(p, j, n, scratch[r]), scratch[r + m * m], acc);
+    return fma(scaled_term(p, j, n, temporal_scratch[r]), temporal_scratch[r + m * m], acc);
 }
 
 // The scaled row sum rho(j, p): lanes n mod 8, starting at the smallest normal f32. Its scale
@@ -111,7 +106,7 @@ fn scaled_row(j: u32, p: u32, m: u32, region: u32) {
         lo = min(lo, min(min(root(p, j, n + 4u), root(p, j, n + 5u)), min(root(p, j, n + 6u), root(p, j, n + 7u))));
     }
     let c2 = log2_scale() * lo;
-    let c = c2 * bitcast<f32>(0x3f317218u);
+    let c = c2 * LN2;
     let t = SMALLEST_NORMAL;
     var a0 = t; var a1 = t; var a2 = t; var a3 = t; var a4 = t; var a5 = t; var a6 = t; var a7 = t;
     for (var n = 0u; n < m; n += 8u) {
@@ -126,9 +121,9 @@ fn scaled_row(j: u32, p: u32, m: u32, region: u32) {
     }
     let s = lanes(a0, a1, a2, a3, a4, a5, a6, a7);
     let i = region + j * m + p;
-    scratch[i] = c + fast_ln(s);
-    scratch[i + mm] = select(c + UNTRUSTED_BOUND, TRUSTED, s >= TRUSTED_SUM);
-    scratch[i + 4u * mm] = c2;
+    temporal_scratch[i] = c + fast_ln(s);
+    temporal_scratch[i + mm] = select(c + UNTRUSTED_BOUND, TRUSTED, s >= TRUSTED_SUM);
+    temporal_scratch[i + 4u * mm] = c2;
 }
 
 // The scaled column sum sigma(j, n): lanes p mod 8, the same exps as the rows'.
@@ -148,8 +143,8 @@ fn scaled_column(j: u32, n: u32, m: u32, region: u32) {
     }
     let s = lanes(a0, a1, a2, a3, a4, a5, a6, a7);
     let i = region + 2u * mm + j * m + n;
-    scratch[i] = top[j] + fast_ln(s);
-    scratch[i + mm] = select(top[j] + UNTRUSTED_BOUND, TRUSTED, s >= TRUSTED_SUM);
+    temporal_scratch[i] = top[j] + fast_ln(s);
+    temporal_scratch[i + mm] = select(top[j] + UNTRUSTED_BOUND, TRUSTED, s >= TRUSTED_SUM);
 }
 
 // Largest trusted term of output (role r, state a), over mid (roles 0, 2) or prev (role 1).
@@ -161,7 +156,7 @@ fn largest_trusted(r: u32, a: u32, m: u32, region: u32) -> f32 {
         var u = mu[m + k];
         if (r == 1u) { i = region + a * m + k; u = mu[k]; }
         if (r == 2u) { i = i + 2u * mm; }
-        if (scratch[i + mm] == TRUSTED && scratch[i] + u > mx) { mx = scratch[i] + u; }
+        if (temporal_scratch[i + mm] == TRUSTED && temporal_scratch[i] + u > mx) { mx = temporal_scratch[i] + u; }
     }
     return mx;
 }
@@ -172,9 +167,9 @@ fn entry(r: u32, a: u32, m: u32, region: u32) -> f32 {
     let mm = m * m;
     var inner: array<f32, MAX_M>;
     for (var k = 0u; k < m; k++) {
-        if (r == 0u) { inner[k] = scratch[region + k * m + a] + mu[m + k]; }
-        else if (r == 1u) { inner[k] = scratch[region + a * m + k] + mu[k]; }
-        else { inner[k] = scratch[region + 2u * mm + k * m + a] + mu[m + k]; }
+        if (r == 0u) { inner[k] = temporal_scratch[region + k * m + a] + mu[m + k]; }
+        else if (r == 1u) { inner[k] = temporal_scratch[region + a * m + k] + mu[k]; }
+        else { inner[k] = temporal_scratch[region + 2u * mm + k * m + a] + mu[m + k]; }
     }
     var mx = -3.0e38;
     for (var k = 0u; k < m; k++) { mx = max(mx, inner[k]); }
@@ -201,9 +196,9 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     let region = wid.x * params.scratch_stride;
     let slot0 = params.slot_base + 3u * f;
     // Relative to one hypothesis of the factor: small differences stay precise in f32.
-    let o = positions[factors[3u * f + 1u] * m];
+    let o = positions[temporal_factors[3u * f + 1u] * m];
     for (var i = lid; i < 3u * m; i += WG) {
-        let v = factors[3u * f + i / m];
+        let v = temporal_factors[3u * f + i / m];
         let p = positions[v * m + i % m];
         px[i] = p.x - o.x;
         py[i] = p.y - o.y;
@@ -219,13 +214,13 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     storageBarrier();
     for (var j = lid; j < m; j += WG) {
         var t = -3.0e38;
-        for (var p = 0u; p < m; p++) { t = max(t, scratch[region + 4u * mm + j * m + p] * bitcast<f32>(0x3f317218u) + mu[p]); }
+        for (var p = 0u; p < m; p++) { t = max(t, temporal_scratch[region + 4u * mm + j * m + p] * LN2 + mu[p]); }
         top[j] = t;
     }
     workgroupBarrier();
     for (var i = lid; i < mm; i += WG) {
         let r = region + 4u * mm + i;
-        scratch[r + mm] = fast_exp_fused((scratch[r] * bitcast<f32>(0x3f317218u) + mu[i % m]) - top[i / m]);
+        temporal_scratch[r + mm] = fast_exp_fused((temporal_scratch[r] * LN2 + mu[i % m]) - top[i / m]);
     }
     storageBarrier();
     for (var i = lid; i < mm; i += WG) { scaled_column(i / m, i % m, m, region); }
@@ -236,13 +231,13 @@ fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     for (var i = lid; i < mm; i += WG) {
         let j = i / m;
         let p = i % m;
-        let b = scratch[region + mm + i];
+        let b = temporal_scratch[region + mm + i];
         if (b + mu[p] > trusted_top[m + j] - NEGLIGIBLE_NATS || b + mu[m + j] > trusted_top[p] - NEGLIGIBLE_NATS) {
-            scratch[region + i] = exact_inner_sum(true, j, p, m);
+            temporal_scratch[region + i] = exact_inner_sum(true, j, p, m);
         }
-        let bs = scratch[region + 3u * mm + i];
+        let bs = temporal_scratch[region + 3u * mm + i];
         if (bs + mu[m + j] > trusted_top[2u * m + p] - NEGLIGIBLE_NATS) {
-            scratch[region + 2u * mm + i] = exact_inner_sum(false, j, p, m);
+            temporal_scratch[region + 2u * mm + i] = exact_inner_sum(false, j, p, m);
         }
     }
     storageBarrier();

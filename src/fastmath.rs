@@ -5,7 +5,10 @@
 //! `EXP_MIN_ARG` give exactly 0 on both engines.
 
 pub const EXP_MIN_ARG: f32 = -87.0;
-// Constants as bit patterns, the same in `shaders/common.wgsl`, so no literal is rounded twice.
+/// Arguments above this are clamped to it (e^88 is still a finite f32).
+pub const EXP_MAX_ARG: f32 = 88.0;
+// Constants as bit patterns, emitted into the shaders from these values
+// (`bp::types::wgsl_constants`), so no literal is rounded twice.
 pub(crate) const LOG2E: f32 = f32::from_bits(0x3fb8_aa3b);
 // Cody-Waite split of ln 2: the high part has few mantissa bits so n * LN2_HI is exact.
 pub(crate) const LN2_HI: f32 = f32::from_bits(0x3f31_7200);
@@ -29,7 +32,7 @@ pub(crate) const T9: f32 = f32::from_bits(0x3de3_8e39);
 #[inline(always)]
 pub fn exp(x: f32) -> f32 {
     // max/min (not clamp) so that NaN becomes EXP_MIN_ARG here and 0 below.
-    let xc = x.max(EXP_MIN_ARG).min(88.0);
+    let xc = x.max(EXP_MIN_ARG).min(EXP_MAX_ARG);
     let n = (xc * LOG2E + 0.5).floor();
     let r = (xc - n * LN2_HI) - n * LN2_LO;
     // Estrin's scheme: a shorter dependency chain than Horner's, which is what bounds the
@@ -50,7 +53,7 @@ pub fn exp(x: f32) -> f32 {
 /// feature (without it `mul_add` becomes a library call: correct, much slower).
 #[inline(always)]
 pub fn exp_fused(x: f32) -> f32 {
-    let xc = x.max(EXP_MIN_ARG).min(88.0);
+    let xc = x.max(EXP_MIN_ARG).min(EXP_MAX_ARG);
     let n = xc.mul_add(LOG2E, 0.5).floor();
     let r = (-n).mul_add(LN2_LO, (-n).mul_add(LN2_HI, xc));
     let r2 = r * r;
@@ -136,12 +139,15 @@ pub fn softplus(x: f32) -> f32 {
     x.max(0.0) + ln(1.0 + exp(-x.abs()))
 }
 
+/// The first guess of `recip`: its bits minus x's.
+pub(crate) const RECIP_MAGIC: u32 = 0x7ef3_11c7;
+
 /// 1 / x for normal positive x, relative error below 3e-7: a bit-level first guess and three
 /// Newton steps, + - * only. GPU compilers may lower `a / b` to `a * rcp(b)` with their own
 /// rounding (lavapipe does); this gives the same bits on both engines.
 #[inline(always)]
 pub fn recip(x: f32) -> f32 {
-    let mut r = f32::from_bits(0x7ef3_11c7u32.wrapping_sub(x.to_bits()));
+    let mut r = f32::from_bits(RECIP_MAGIC.wrapping_sub(x.to_bits()));
     r = r * (2.0 - x * r);
     r = r * (2.0 - x * r);
     r * (2.0 - x * r)

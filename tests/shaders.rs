@@ -1,44 +1,131 @@
-//! Every shader is parsed and validated by naga (no adapter needed), and every struct shared
-//! with WGSL has the size and field offsets naga lays out for its declaration.
+//! The shaders without an adapter: every one parses and validates with naga; each stage's
+//! binding list (`bp/gpu/<stage>.rs`, from which the engine builds its bind groups) is the
+//! shader's own, name, order and access as naga reflects them; its CPU twin takes the same
+//! bindings in the same order; the constants emitted from Rust read back bit for bit; and every
+//! struct shared with WGSL has the size and field offsets naga lays out for its declaration.
 
-use posefuse::bp::gpu::shader_source;
+use posefuse::bp::gpu::{Access, STAGES, shader_source};
 use std::mem::{offset_of, size_of};
 
-fn stages() -> Vec<(String, String)> {
-    let mut out = Vec::new();
-    for entry in std::fs::read_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/shaders")).unwrap() {
-        let path = entry.unwrap().path();
-        if path.extension().is_some_and(|e| e == "wgsl") {
-            let name = path.file_stem().unwrap().to_string_lossy().to_string();
-            out.push((name, std::fs::read_to_string(&path).unwrap()));
-        }
-    }
-    out.sort();
-    out
-}
+const ROOT: &str = env!("CARGO_MANIFEST_DIR");
 
 fn module(src: &str) -> naga::Module {
     naga::front::wgsl::parse_str(src).unwrap_or_else(|e| panic!("{}", e.emit_to_string(src)))
 }
 
+fn validate(name: &str, src: &str) -> naga::Module {
+    let m = module(src);
+    naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::all())
+        .validate(&m)
+        .unwrap_or_else(|e| panic!("shaders/{name}.wgsl: {}", e.emit_to_string(src)));
+    m
+}
+
 #[test]
-fn every_shader_validates() {
-    let all = stages();
-    assert!(all.len() >= 6, "expected the common snippet and five stages, found {}", all.len());
-    for (name, src) in &all {
-        // Stages are compiled with common.wgsl in front; common.wgsl alone must validate too.
-        let full = if name == "common" { src.clone() } else { shader_source(src) };
-        let m = module(&full);
-        naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::all())
-            .validate(&m)
-            .unwrap_or_else(|e| panic!("shaders/{name}.wgsl: {}", e.emit_to_string(&full)));
-        if name != "common" {
-            assert!(m.entry_points.iter().any(|e| e.name == "main"), "shaders/{name}.wgsl has no main");
-            // Each stage has a CPU twin of the same name.
-            let twin = format!("{}/src/bp/cpu/{name}.rs", env!("CARGO_MANIFEST_DIR"));
-            assert!(std::path::Path::new(&twin).exists(), "no CPU twin {twin}");
-        }
+fn every_shader_is_a_registered_stage_and_validates() {
+    let mut files: Vec<String> = std::fs::read_dir(format!("{ROOT}/shaders"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "wgsl"))
+        .map(|p| p.file_stem().unwrap().to_string_lossy().into_owned())
+        .filter(|n| n != "common")
+        .collect();
+    files.sort();
+    let mut registered: Vec<String> = STAGES.iter().map(|s| s.name.to_string()).collect();
+    registered.sort();
+    assert_eq!(files, registered, "shaders/ and bp::gpu::STAGES");
+    for stage in STAGES {
+        let on_disk = std::fs::read_to_string(format!("{ROOT}/shaders/{}.wgsl", stage.name)).unwrap();
+        assert_eq!(on_disk, stage.source, "{}: the engine compiles another source", stage.name);
+        let m = validate(stage.name, &shader_source(stage.source));
+        assert!(m.entry_points.iter().any(|e| e.name == "main"), "shaders/{}.wgsl has no main", stage.name);
     }
+    validate("common", &shader_source(""));
+}
+
+/// (binding, name, access) of a module's group-0 resources, in binding order.
+fn reflected(m: &naga::Module) -> Vec<(u32, String, Access)> {
+    let mut out: Vec<(u32, String, Access)> = m
+        .global_variables
+        .iter()
+        .filter_map(|(_, g)| {
+            let b = g.binding.as_ref()?;
+            assert_eq!(b.group, 0);
+            let access = match g.space {
+                naga::AddressSpace::Uniform => Access::Uniform,
+                naga::AddressSpace::Storage { access } if access.contains(naga::StorageAccess::STORE) => Access::ReadWrite,
+                naga::AddressSpace::Storage { .. } => Access::Read,
+                other => panic!("{:?}: unexpected address space {other:?}", g.name),
+            };
+            Some((b.binding, g.name.clone().unwrap(), access))
+        })
+        .collect();
+    out.sort_by_key(|b| b.0);
+    out
+}
+
+/// The engine binds buffers by the names in each stage's list: a list out of step with its
+/// shader (two entries swapped, one missing, read-only where the shader writes) fails here.
+#[test]
+fn stage_binding_lists_are_the_shaders_own() {
+    for stage in STAGES {
+        let m = module(&shader_source(stage.source));
+        let shader = reflected(&m);
+        let listed: Vec<(u32, String, Access)> = stage.bindings.iter().enumerate().map(|(i, b)| (i as u32, b.name.to_string(), b.access)).collect();
+        assert_eq!(listed, shader, "{}: binding list vs shaders/{}.wgsl", stage.name, stage.name);
+        assert_eq!(stage.bindings[0].access, Access::Uniform, "{}: binding 0 is the dispatch's parameters", stage.name);
+    }
+}
+
+/// The parameter names of `pub fn <stage>(...)` in `src/bp/cpu/<stage>.rs`.
+fn twin_parameters(stage: &str) -> Vec<String> {
+    let src = std::fs::read_to_string(format!("{ROOT}/src/bp/cpu/{stage}.rs")).unwrap_or_else(|e| panic!("no CPU twin of {stage}: {e}"));
+    let sig = src.split(&format!("\npub fn {stage}(")).nth(1).unwrap_or_else(|| panic!("src/bp/cpu/{stage}.rs has no `pub fn {stage}(`"));
+    let args = &sig[..sig.find(')').unwrap()];
+    args.split(',').filter_map(|a| a.split(':').next()).map(|n| n.trim().to_string()).filter(|n| !n.is_empty()).collect()
+}
+
+/// Each CPU twin takes its shader's bindings in `@binding` order, under the same names; the
+/// shaders' scratch buffers (a GPU workgroup's working memory) are the twins' own memory.
+#[test]
+fn cpu_twins_take_their_shaders_bindings_in_order() {
+    for stage in STAGES {
+        let shader: Vec<&str> = stage.bindings.iter().map(|b| b.name).filter(|n| !n.ends_with("_scratch")).collect();
+        assert_eq!(twin_parameters(stage.name), shader, "src/bp/cpu/{}.rs vs shaders/{}.wgsl", stage.name, stage.name);
+    }
+}
+
+/// What naga reads from the emitted constants is the Rust value, bit for bit.
+#[test]
+fn emitted_constants_keep_their_bits() {
+    use posefuse::bp::types as t;
+    let m = module(&shader_source(""));
+    let value = |name: &str| -> naga::Literal {
+        let (_, c) = m.constants.iter().find(|(_, c)| c.name.as_deref() == Some(name)).unwrap_or_else(|| panic!("no constant {name}"));
+        match m.global_expressions[c.init] {
+            naga::Expression::Literal(l) => l,
+            ref other => panic!("{name}: {other:?}"),
+        }
+    };
+    let f = |name: &str, want: f32| match value(name) {
+        naga::Literal::F32(v) => assert_eq!(v.to_bits(), want.to_bits(), "{name}: {v} vs {want}"),
+        other => panic!("{name}: {other:?}"),
+    };
+    let u = |name: &str, want: u32| assert_eq!(value(name), naga::Literal::U32(want), "{name}");
+    f("EXP_MIN_ARG", posefuse::fastmath::EXP_MIN_ARG);
+    f("EXP2_MIN_ARG", posefuse::fastmath::EXP2_MIN_ARG);
+    f("SMALLEST_NORMAL", f32::MIN_POSITIVE);
+    f("TRUSTED_SUM", t::TRUSTED_SUM);
+    f("TRUSTED", t::TRUSTED);
+    f("UNTRUSTED_BOUND", t::UNTRUSTED_BOUND);
+    f("MIN_DEPTH", posefuse::camera::MIN_DEPTH as f32);
+    // The polynomial coefficients, whose bits the shaders once spelled out themselves.
+    for (name, bits) in [("LOG2E", 0x3fb8_aa3b), ("LN2_HI", 0x3f31_7200), ("LN2_LO", 0x35bf_be8e), ("E0", 0x3f80_0001), ("E5", 0x3c07_f2de), ("T9", 0x3de3_8e39), ("X5", 0x3aae_046d)] {
+        f(name, f32::from_bits(bits));
+    }
+    u("MAX_M", t::MAX_M as u32);
+    u("WG", t::WG);
+    u("NO_SLOT", posefuse::crf::NO_SLOT);
 }
 
 /// (size, member offsets) of a struct as naga lays it out.
@@ -59,7 +146,7 @@ fn shared_structs_match_naga_layouts() {
     use posefuse::bp::types::*;
     use posefuse::camera::GpuCamera;
     let common = shader_source("");
-    let data = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/shaders/data_term.wgsl")).unwrap();
+    let data = std::fs::read_to_string(format!("{ROOT}/shaders/data_term.wgsl")).unwrap();
     let data = shader_source(&data);
     let cases: Vec<(&str, &str, usize, Vec<usize>)> = vec![
         (&common, "BpParams", size_of::<BpParams>(), vec![

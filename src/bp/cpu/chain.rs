@@ -24,7 +24,7 @@
 use super::simd::{F8, Lanes};
 use super::{MAX_M, Points, ternary_residual2, ternary_root, write_message};
 use crate::bp::types::BpParams;
-use crate::crf::{NO_BLOCK, NO_SLOT};
+use crate::crf::{Blocks, NO_BLOCK, NO_SLOT};
 use crate::fastmath::{exp_fused as exp, ln};
 use rayon::prelude::*;
 
@@ -258,12 +258,12 @@ pub fn separator_offset(params: &BpParams, parity: u32, block: u32, dir: u32) ->
     (((parity * params.total + block) * 2 + dir) as usize) * (params.m * params.m) as usize
 }
 
-/// Bindings in `@binding` order: params, the block table (`blocks` then `vars` in one buffer on
-/// the GPU), positions, unary, incoming, messages, separators (the shader's scratch binding is
-/// each task's own memory here). Separators are read from half `params.parity` and written to
-/// the other.
-#[allow(clippy::too_many_arguments)]
-pub fn chain(params: &BpParams, blocks: &[[u32; 4]], vars: &[[u32; 2]], positions: &[[f32; 4]], unary: &[f32], incoming: &[[u32; 4]], messages: &mut [f32], separators: &mut [f32]) {
+/// Bindings in `@binding` order: params, block_table (the blocks then their variables, in one
+/// buffer on the GPU), positions, unary, incoming, messages, separators (the shader's
+/// chain_scratch is each task's own memory here). Separators are read from half
+/// `params.parity` and written to the other.
+pub fn chain(params: &BpParams, block_table: &Blocks, positions: &[[f32; 4]], unary: &[f32], incoming: &[[u32; 4]], messages: &mut [f32], separators: &mut [f32]) {
+    let (blocks, vars) = (&block_table.blocks, &block_table.vars);
     let m = params.m as usize;
     let mm = m * m;
     let (start, count) = (params.start as usize, params.count as usize);

@@ -81,13 +81,13 @@ impl Kernel for Factor<'_> {
     }
 }
 
-/// Bindings in `@binding` order: params, factors, positions, beliefs, messages.
-pub fn collision(params: &BpParams, factors: &[[u32; 2]], positions: &[[f32; 4]], beliefs: &[f32], messages: &mut [f32]) {
+/// Bindings in `@binding` order: params, collision_factors, positions, beliefs, messages.
+pub fn collision(params: &BpParams, collision_factors: &[[u32; 2]], positions: &[[f32; 4]], beliefs: &[f32], messages: &mut [f32]) {
     let m = params.m as usize;
     let (start, count) = (params.start as usize, params.count as usize);
     let base = params.slot_base as usize;
     let slots = &mut messages[(base + 2 * start) * m..(base + 2 * (start + count)) * m];
     slots.par_chunks_mut(2 * m).enumerate().for_each_init(Vec::new, |table, (i, out)| {
-        dispatch(Factor { params, vars: factors[start + i], positions, beliefs, out, table })
+        dispatch(Factor { params, vars: collision_factors[start + i], positions, beliefs, out, table })
     });
 }

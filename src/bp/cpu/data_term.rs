@@ -7,7 +7,7 @@ use crate::fastmath::ln;
 use crate::heatmap::bilinear;
 use rayon::prelude::*;
 
-/// Bindings in `@binding` order: params, cameras, maps, person-frames, positions, heat maps, unary.
+/// Bindings in `@binding` order: params, cameras, maps, pfs (person-frames), positions, heat, unary.
 pub fn data_term(params: &DataParams, cameras: &[GpuCamera], maps: &[MapInfo], pfs: &[PfInfo], positions: &[[f32; 4]], heat: &[f32], unary: &mut [f32]) {
     let m = params.m as usize;
     let j_n = params.joints as usize;

@@ -19,14 +19,12 @@ pub use data_term::data_term;
 pub use temporal::temporal;
 
 use super::engine::{Engine, Problem};
-use super::types::{BpParams, DataParams, MapInfo, PfInfo};
+pub use super::types::MAX_M;
+use super::types::{DataParams, MapInfo, PfInfo, chain_params, collision_params, temporal_params, var_params};
 use crate::camera::GpuCamera;
 use crate::crf::Graph;
 use crate::error::Result;
 use std::ops::Range;
-
-/// Largest M the kernels accept (workgroup memory on the GPU).
-pub const MAX_M: usize = 128;
 
 /// Write a factor's new message: `raw` unnormalised, `out` holding the old message.
 #[inline(always)]
@@ -102,58 +100,6 @@ pub(crate) fn ternary_root<V: simd::F8, const P1: bool>(r2: V) -> V {
 pub fn lanes(a: [f32; 8]) -> f32 {
     ((a[0] + a[1]) + (a[2] + a[3])) + ((a[4] + a[5]) + (a[6] + a[7]))
 }
-
-/// Uniforms of each BP dispatch, shared by both engines.
-pub fn temporal_params(graph: &Graph, params: &crate::crf::CrfParams, factors: Range<usize>) -> BpParams {
-    BpParams {
-        start: factors.start as u32,
-        count: factors.len() as u32,
-        m: graph.m as u32,
-        power: params.temporal_power,
-        coef: params.temporal_coef(),
-        centre: 0.0,
-        slot_base: 0,
-        damping: params.effective_damping(),
-        ..Default::default()
-    }
-}
-
-pub fn chain_params(graph: &Graph, params: &crate::crf::CrfParams, all: &crate::crf::Blocks, blocks: Range<usize>, parity: u32) -> BpParams {
-    // slot_base: the first collision slot, where a block's evidence starts.
-    BpParams { parity, total: all.blocks.len() as u32, slot_base: 3 * graph.temporal.len() as u32, ..temporal_params(graph, params, blocks) }
-}
-
-pub fn collision_params(graph: &Graph, params: &crate::crf::CrfParams, factors: Range<usize>) -> BpParams {
-    BpParams {
-        start: factors.start as u32,
-        count: factors.len() as u32,
-        m: graph.m as u32,
-        power: 0,
-        coef: params.collision_sharpness_per_m,
-        centre: params.collision_centre_m,
-        slot_base: 3 * graph.temporal.len() as u32,
-        damping: params.effective_damping(),
-        ..Default::default()
-    }
-}
-
-pub fn var_params(graph: &Graph, vars: Range<usize>) -> BpParams {
-    BpParams {
-        start: vars.start as u32,
-        count: vars.len() as u32,
-        m: graph.m as u32,
-        radius2: CONFIDENCE_RADIUS_M * CONFIDENCE_RADIUS_M,
-        mean_radius2: MEAN_RADIUS_M * MEAN_RADIUS_M,
-        ..Default::default()
-    }
-}
-
-/// Radius of the confidence mass around the chosen hypothesis, metres (the design card's).
-pub const CONFIDENCE_RADIUS_M: f32 = 0.05;
-/// Radius of the belief-weighted mean around the chosen hypothesis, metres. 10 cm by
-/// measurement (docs/DESIGN.md): on the Pose2Sim demo 5 cm leaves a longer worst bone (1.27x
-/// vs 1.17x its median); half a forearm keeps a left/right ghost out.
-pub const MEAN_RADIUS_M: f32 = 0.10;
 
 #[derive(Default)]
 pub struct CpuEngine {
@@ -248,7 +194,7 @@ impl Engine for CpuEngine {
 
     fn chain(&mut self, side: crate::crf::Side, parity: u32) -> Result<()> {
         let p = chain_params(&self.graph, &self.params, &self.blocks, self.blocks.side(side), parity);
-        chain(&p, &self.blocks.blocks, &self.blocks.vars, &self.positions, &self.unary, &self.graph.incoming, &mut self.messages, &mut self.separators);
+        chain(&p, &self.blocks, &self.positions, &self.unary, &self.graph.incoming, &mut self.messages, &mut self.separators);
         Ok(())
     }
 

@@ -100,18 +100,15 @@ struct Inner {
     redo_sigma: Vec<usize>,
 }
 
-/// e^-64 (bit pattern, as in temporal.wgsl). A scaled sum's missing terms are each below e^-86.6
-/// of its scale (2^-125, where `exp2_nonpositive` gives 0; e^mu and the weights stop at e^-87)
-/// and at most M = 128 of them, its 8 lanes start at 2^-126 (so that no sum is
-/// ever subnormal): above this their total is below 2^-24 of the sum, f32's rounding.
-const TRUSTED_SUM: f32 = f32::from_bits(0x114b_4ea4);
-/// An untrusted sum is below its scale + ln(e^-64 + 128 e^-86.6 + 8 * 2^-126) < scale - 63.
-const UNTRUSTED_BOUND: f32 = -63.0;
-/// A term at least this far below the largest term of a log-sum-exp over M <= 128 terms changes
-/// it by less than e^-29 relative: nothing in f32.
-const NEGLIGIBLE_NATS: f32 = 34.0;
-/// The bound of a trusted sum: below any real one, finite (WGSL has no infinities).
-const TRUSTED: f32 = -3.0e38;
+// The trust bounds, shared with temporal.wgsl (`bp/types.rs`). TRUSTED_SUM, e^-64: a scaled
+// sum's missing terms are each below e^-86.6 of its scale (2^-125, where `exp2_nonpositive`
+// gives 0; e^mu and the weights stop at e^-87) and at most M = 128 of them, its 8 lanes start
+// at 2^-126 (so that no sum is ever subnormal): above e^-64 their total is below 2^-24 of the
+// sum, f32's rounding. UNTRUSTED_BOUND: an untrusted sum is below its scale + ln(e^-64 + 128
+// e^-86.6 + 8 * 2^-126) < scale - 63. NEGLIGIBLE_NATS: a term at least this far below the
+// largest of a log-sum-exp over M <= 128 terms changes it by less than e^-29 relative.
+// TRUSTED: the bound of a trusted sum, below any real one and finite (WGSL has no infinities).
+use crate::bp::types::{NEGLIGIBLE_NATS, TRUSTED, TRUSTED_SUM, UNTRUSTED_BOUND};
 
 impl Inner {
     #[inline(always)]
@@ -292,15 +289,16 @@ impl Kernel for Factor<'_> {
     }
 }
 
-/// Bindings in `@binding` order: params, factors, positions, beliefs, messages.
-pub fn temporal(params: &BpParams, factors: &[[u32; 3]], positions: &[[f32; 4]], beliefs: &[f32], messages: &mut [f32]) {
+/// Bindings in `@binding` order: params, temporal_factors, positions, beliefs, messages (the
+/// shader's temporal_scratch is each task's own memory here).
+pub fn temporal(params: &BpParams, temporal_factors: &[[u32; 3]], positions: &[[f32; 4]], beliefs: &[f32], messages: &mut [f32]) {
     let m = params.m as usize;
     let (start, count) = (params.start as usize, params.count as usize);
     let base = params.slot_base as usize;
     let slots = &mut messages[(base + 3 * start) * m..(base + 3 * (start + count)) * m];
     // The inner sums' buffers (5 M^2 floats) per rayon job, reused across its factors.
     slots.par_chunks_mut(3 * m).enumerate().for_each_init(Inner::default, |inner, (i, out)| {
-        dispatch(Factor { params, vars: factors[start + i], positions, beliefs, out, inner })
+        dispatch(Factor { params, vars: temporal_factors[start + i], positions, beliefs, out, inner })
     });
 }
 

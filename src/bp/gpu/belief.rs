@@ -1,4 +1,17 @@
-//! `shaders/belief.wgsl` (CPU twin: `src/bp/cpu/belief.rs`). Bindings, in order: params, incoming, unary, messages, beliefs.
-//! The engine (`mod.rs`) records its dispatches and binds those buffers.
+//! `shaders/belief.wgsl` on the GPU (CPU twin: `src/bp/cpu/belief.rs`): one invocation per
+//! variable.
 
-pub const SOURCE: &str = include_str!("../../../shaders/belief.wgsl");
+use super::{GpuEngine, Stage, read, read_write, uniform};
+use crate::bp::types::var_params;
+use std::ops::Range;
+
+pub const STAGE: Stage = Stage {
+    name: "belief",
+    source: include_str!("../../../shaders/belief.wgsl"),
+    bindings: &[uniform("params"), read("incoming"), read("unary"), read("messages"), read_write("beliefs")],
+};
+
+pub(super) fn record(e: &mut GpuEngine, vars: Range<usize>) {
+    let p = var_params(&e.graph, 0..0);
+    e.record_per_var(&STAGE, vars, p);
+}
