@@ -55,7 +55,7 @@ pub fn machine() -> String {
 /// registers (ops/s, a multiply and an add counted as 2, fused or not): the floor of a kernel
 /// made of multiply-adds alone. The kernels' other operations (compares, selects, integer and
 /// bit operations, square roots) also issue on other execution ports, so a kernel can take
-/// less than the floor's time (the chains do since session 7, about 0.8x).
+/// less than the floor's time (the chains do: BENCHMARKS.md).
 pub fn measure_floor() -> f64 {
     fn kernel<const FUSED: bool>(iters: usize, seed: f32) -> f32 {
         // 8 independent chains of 8 lanes: enough parallelism to hide latency.

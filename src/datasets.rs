@@ -151,7 +151,7 @@ pub fn keypoint_scene_with_heatmaps(calib: &Path, detections: &Path, heatmaps: O
         for (f, people) in per_cam.iter().enumerate() {
             let mut dets = Vec::new();
             for person in people {
-                let d = crate::io::openpose_json::to_detection(kp.layout, person, 0.3);
+                let d = crate::io::openpose_json::to_detection(kp.layout, person, crate::motion::MIN_EVIDENCE_SCORE);
                 if d.joints.iter().filter(|j| j[2] > 0.0).count() < 4 {
                     continue;
                 }
@@ -189,7 +189,7 @@ pub fn keypoint_scene_with_heatmaps(calib: &Path, detections: &Path, heatmaps: O
     };
     scene.validate(&detections.display().to_string())?;
     if !kp.missing.is_empty() {
-        eprintln!("posefuse: {} (camera, frame) files missing in {}, read as no person seen", kp.missing.len(), detections.display());
+        log::warn!("{} (camera, frame) files missing in {}, read as no person seen", kp.missing.len(), detections.display());
     }
     Ok(scene)
 }

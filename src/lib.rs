@@ -19,15 +19,18 @@ pub mod gpu;
 pub mod heatmap;
 pub mod hypotheses;
 pub mod identities;
+pub mod input;
 pub mod io;
 pub mod motion;
 pub mod overlay;
 pub mod pipeline;
 pub mod plot;
 pub mod poses;
+pub mod report;
 pub mod rng;
 pub mod scene;
 pub mod synth;
+pub mod verify;
 
 pub use error::{Error, Result};
 pub use config::Config;

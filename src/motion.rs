@@ -10,6 +10,10 @@ use glam::{DVec2, DVec3};
 use serde::Serialize;
 use std::collections::BTreeMap;
 
+/// Detections below this score do not count as evidence in the reprojection error and the
+/// exports' evidence columns (the keypoint readers keep them at 0.3 too).
+pub const MIN_EVIDENCE_SCORE: f32 = 0.3;
+
 pub const BONES_REPORTED: [(&str, usize, usize); 8] = [
     ("thigh_r", R_HIP, R_KNEE),
     ("thigh_l", L_HIP, L_KNEE),

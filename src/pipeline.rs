@@ -10,6 +10,7 @@ use crate::crf::Graph;
 use crate::error::{Error, Result};
 use crate::hypotheses;
 use crate::poses::{PoseFrame, Reconstruction};
+use crate::heatmap::HeatMaps;
 use crate::scene::Scene;
 use std::time::Instant;
 
@@ -40,11 +41,11 @@ pub fn engine_inputs(scene: &Scene, pfs: &[PersonFrame]) -> Result<(Vec<MapInfo>
 /// Reconstruct every person in the scene with `engine`.
 ///
 /// A clip longer than `cfg.window` frames is cut into windows overlapping by `cfg.overlap()`
-/// frames; each window runs the whole method on its own, and keeps the frames nearer its
-/// centre than its neighbours' (the overlap gives the frames near a border temporal context
-/// from both sides). Identities are carried across windows by matching poses on the shared
-/// frames. A window covering the clip gives exactly the single-window result. Identities
-/// that continue one another are then joined (`identities::stitch`).
+/// frames (`windows`); each window runs the whole method on its own, and keeps the frames
+/// nearer its centre than its neighbours' (the overlap gives the frames near a border temporal
+/// context from both sides). Identities are carried across windows by matching poses on the
+/// shared frames. A window covering the clip gives exactly the single-window result.
+/// Identities that continue one another are then joined (`identities::stitch`).
 pub fn reconstruct(scene: &Scene, cfg: &Config, engine: &mut dyn Engine) -> Result<Reconstruction> {
     reconstruct_with_progress(scene, cfg, engine, &mut |_| {})
 }
@@ -59,16 +60,32 @@ pub struct Progress {
     pub windows: usize,
 }
 
+/// The temporal windows of a clip of `frames` frames, as [start, end) relative to its first
+/// frame: one covering it when it is at most `cfg.window` long (or `cfg.window` is 0), else
+/// windows of `cfg.window` frames, each starting `cfg.overlap()` before the previous ends.
+pub fn windows(cfg: &Config, frames: usize) -> Vec<(usize, usize)> {
+    if cfg.window == 0 || frames <= cfg.window {
+        return vec![(0, frames)];
+    }
+    let (w, o) = (cfg.window, cfg.overlap());
+    let mut starts = vec![0];
+    while starts.last().unwrap() + w < frames {
+        starts.push(starts.last().unwrap() + w - o);
+    }
+    starts.into_iter().map(|s| (s, (s + w).min(frames))).collect()
+}
+
 /// `reconstruct`, reporting progress to `progress` as it goes.
 pub fn reconstruct_with_progress(scene: &Scene, cfg: &Config, engine: &mut dyn Engine, progress: &mut dyn FnMut(Progress)) -> Result<Reconstruction> {
     cfg.check()?;
     scene.validate(&scene.name)?;
     let per_window = cfg.steps_per_window();
-    let mut rec = if cfg.window == 0 || scene.frames <= cfg.window {
+    let spans = windows(cfg, scene.frames);
+    let mut rec = if spans.len() == 1 {
         let mut report = |done: u64| progress(Progress { done, total: per_window, window: 0, windows: 1 });
         reconstruct_window(scene, cfg, engine, &mut report)?
     } else {
-        reconstruct_windows(scene, cfg, engine, progress)?
+        reconstruct_windows(scene, cfg, &spans, engine, progress)?
     };
     if cfg.tracking.stitch_gap_frames > 0 {
         rec.people = crate::identities::stitch(&mut rec.poses, cfg.tracking.stitch_gap_frames);
@@ -76,21 +93,20 @@ pub fn reconstruct_with_progress(scene: &Scene, cfg: &Config, engine: &mut dyn E
     Ok(rec)
 }
 
+fn no_person(scene: &Scene) -> Error {
+    Error::EmptyScene(format!("{}: no person is seen by two or more cameras in any of its {} frames", scene.name, scene.frames))
+}
+
 /// Overlapping windows (see `reconstruct`), identities carried across them.
-fn reconstruct_windows(scene: &Scene, cfg: &Config, engine: &mut dyn Engine, progress: &mut dyn FnMut(Progress)) -> Result<Reconstruction> {
+fn reconstruct_windows(scene: &Scene, cfg: &Config, spans: &[(usize, usize)], engine: &mut dyn Engine, progress: &mut dyn FnMut(Progress)) -> Result<Reconstruction> {
     let per_window = cfg.steps_per_window();
-    let (w, o) = (cfg.window, cfg.overlap());
+    let o = cfg.overlap();
     let (first, n) = (scene.first_frame, scene.frames);
-    let mut starts = vec![0];
-    while starts.last().unwrap() + w < n {
-        starts.push(starts.last().unwrap() + w - o);
-    }
     let mut out = Reconstruction { poses: Vec::new(), people: 0, chosen: Vec::new(), timings: Vec::new(), backend: engine.backend() };
-    let windows = starts.len();
+    let windows = spans.len();
     // Poses of the previous window on the frames it shares with the next, by global id.
     let mut prev_tail: Vec<PoseFrame> = Vec::new();
-    for (k, &s0) in starts.iter().enumerate() {
-        let s1 = (s0 + w).min(n);
+    for (k, &(s0, s1)) in spans.iter().enumerate() {
         let sub = scene.select_frames(first + s0, first + s1 - 1)?;
         let mut report = |done: u64| progress(Progress { done: k as u64 * per_window + done, total: windows as u64 * per_window, window: k, windows });
         let rec = match reconstruct_window(&sub, cfg, engine, &mut report) {
@@ -110,19 +126,19 @@ fn reconstruct_windows(scene: &Scene, cfg: &Config, engine: &mut dyn Engine, pro
         // Window-local person -> global id, greedy by mean joint distance on shared frames.
         let ids = crate::identities::carry(&prev_tail, &rec.poses, &mut out.people);
         let keep_from = if k == 0 { 0 } else { s0 + o / 2 };
-        let keep_to = if k + 1 == starts.len() { n } else { s0 + w - o + o / 2 };
+        let keep_to = if k + 1 == windows { n } else { spans[k + 1].0 + o / 2 };
         for p in &rec.poses {
             let rel = p.frame - first;
             if rel >= keep_from && rel < keep_to {
                 out.poses.push(PoseFrame { person: ids[&p.person], ..p.clone() });
             }
         }
-        let next_start = first + s0 + w - o;
+        let next_start = spans.get(k + 1).map_or(usize::MAX, |s| first + s.0);
         prev_tail = rec.poses.iter().filter(|p| p.frame >= next_start).map(|p| PoseFrame { person: ids[&p.person], ..p.clone() }).collect();
         out.chosen.extend(rec.chosen);
     }
     if out.poses.is_empty() {
-        return Err(Error::EmptyScene(format!("{}: no person is seen by two or more cameras in any of its {} frames", scene.name, n)));
+        return Err(no_person(scene));
     }
     out.poses.sort_by_key(|p| (p.frame, p.person));
     Ok(out)
@@ -134,75 +150,144 @@ fn to_tenth_mm(x: f32) -> f32 {
     ((x as f64 * 1e4).round() / 1e4) as f32
 }
 
+/// Seconds per stage, in pipeline order.
+struct Laps {
+    clock: Instant,
+    laps: Vec<(&'static str, f64)>,
+}
+
+impl Laps {
+    fn new() -> Laps {
+        Laps { clock: Instant::now(), laps: Vec::new() }
+    }
+    fn lap(&mut self, name: &'static str) {
+        self.laps.push((name, self.clock.elapsed().as_secs_f64()));
+        self.clock = Instant::now();
+    }
+}
+
+/// Where `Window::solve` lets an observer look at the engine's state.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Checkpoint {
+    /// The data term is done (`Engine::read_unary`).
+    DataTerm,
+    /// BP is done (`Engine::read_beliefs`).
+    Bp,
+}
+
+/// One window's problem, everything the engines need but the heat maps, which are streamed
+/// in chunks: the association, the hypotheses, and the factor graph.
+pub struct Window {
+    pub pfs: Vec<PersonFrame>,
+    pub graph: Graph,
+    pub positions: Vec<[f32; 4]>,
+    chunks: Vec<(usize, usize)>,
+    /// The heat maps, when the window is one chunk (rendered or decoded once, not twice).
+    kept: Option<HeatMaps>,
+    laps: Laps,
+}
+
+/// What an engine chose for a window: the chosen hypothesis of every variable and its
+/// estimate (x, y, z, confidence).
+pub struct Solved {
+    pub chosen: Vec<u32>,
+    pub estimate: Vec<[f32; 4]>,
+}
+
+impl Window {
+    /// Association and hypotheses for `scene` (one window); `None` when no person is seen by
+    /// two cameras.
+    pub fn prepare(scene: &Scene, cfg: &Config) -> Result<Option<Window>> {
+        let mut laps = Laps::new();
+        let pfs = associate(scene, &cfg.association);
+        laps.lap("association");
+        if pfs.is_empty() {
+            return Ok(None);
+        }
+        // Heat maps a chunk of frames at a time (rendered from keypoints, or decoded), once for
+        // the hypotheses and once for the data term, so that memory follows the chunk.
+        let chunk = if cfg.chunk_frames == 0 { DEFAULT_CHUNK_FRAMES } else { cfg.chunk_frames };
+        let m = cfg.hypotheses.m;
+        let graph = Graph::build(&pfs, scene.frames, m, cfg.crf.factors);
+        let chunks = schedule::chunks(scene.frames, chunk);
+        let pf_range = |f0: usize, f1: usize| graph.frame_vars[f0] / NUM_JOINTS..graph.frame_vars[f1] / NUM_JOINTS;
+        let mut positions = vec![[0.0f32; 4]; pfs.len() * NUM_JOINTS * m];
+        let mut kept = None;
+        for &(f0, f1) in &chunks {
+            let r = pf_range(f0, f1);
+            if r.is_empty() {
+                continue;
+            }
+            let heat = scene.heat_chunk(f0, f1 - f0)?;
+            hypotheses::generate_into(scene, &heat, &pfs[r.clone()], &cfg.hypotheses, &mut positions[r.start * NUM_JOINTS * m..r.end * NUM_JOINTS * m]);
+            if chunks.len() == 1 {
+                kept = Some(heat);
+            }
+        }
+        laps.lap("hypotheses");
+        Ok(Some(Window { pfs, graph, positions, chunks, kept, laps }))
+    }
+
+    /// Data term, BP and argmax on `engine`; `step_done(n)` after step n (1: the data term,
+    /// then one per BP iteration), `observe` at each checkpoint.
+    pub fn solve(
+        &mut self,
+        scene: &Scene,
+        cfg: &Config,
+        engine: &mut dyn Engine,
+        step_done: &mut dyn FnMut(u64),
+        observe: &mut dyn FnMut(Checkpoint, &mut dyn Engine) -> Result<()>,
+    ) -> Result<Solved> {
+        let cameras: Vec<_> = scene.cameras.iter().map(|c| c.gpu()).collect();
+        let (maps, infos) = engine_inputs(scene, &self.pfs)?;
+        let graph = &self.graph;
+        engine.prepare(&Problem { graph, positions: &self.positions, cameras: &cameras, maps: &maps, pfs: &infos, params: &cfg.crf })?;
+        // The kept chunk is used once: a window solved again renders (or decodes) it again.
+        let mut kept = self.kept.take();
+        schedule::data_term(engine, graph, &self.chunks, |f0, n| kept.take().map_or_else(|| scene.heat_chunk(f0, n), Ok))?;
+        engine.finish()?;
+        self.laps.lap("data_term");
+        step_done(1);
+        observe(Checkpoint::DataTerm, engine)?;
+        self.laps.clock = Instant::now();
+
+        schedule::belief_propagation_with(engine, graph, &cfg.crf, &mut |it, _| {
+            step_done(1 + it as u64);
+            Ok(())
+        })?;
+        engine.finish()?;
+        self.laps.lap("bp");
+        observe(Checkpoint::Bp, engine)?;
+        self.laps.clock = Instant::now();
+
+        let (chosen, estimate) = engine.argmax()?;
+        self.laps.lap("argmax");
+        Ok(Solved { chosen, estimate })
+    }
+
+    /// The poses of `estimate` (positions rounded to 0.1 mm), absolute frame numbers.
+    pub fn poses(&self, scene: &Scene, estimate: &[[f32; 4]]) -> Vec<PoseFrame> {
+        self.pfs
+            .iter()
+            .enumerate()
+            .map(|(i, pf)| PoseFrame {
+                person: pf.person,
+                frame: scene.first_frame + pf.frame,
+                joints: std::array::from_fn(|j| {
+                    let [x, y, z, c] = estimate[i * NUM_JOINTS + j];
+                    [to_tenth_mm(x), to_tenth_mm(y), to_tenth_mm(z), c]
+                }),
+            })
+            .collect()
+    }
+}
+
 /// One window; `step_done(n)` after its n-th step (1: hypotheses and data term, then one per BP
 /// iteration).
 fn reconstruct_window(scene: &Scene, cfg: &Config, engine: &mut dyn Engine, step_done: &mut dyn FnMut(u64)) -> Result<Reconstruction> {
-    let mut timings = Vec::new();
-    let mut clock = Instant::now();
-    let mut lap = |name: &'static str, timings: &mut Vec<(&'static str, f64)>| {
-        timings.push((name, clock.elapsed().as_secs_f64()));
-        clock = Instant::now();
-    };
-
-    let pfs = associate(scene, &cfg.association);
-    lap("association", &mut timings);
-    if pfs.is_empty() {
-        return Err(Error::EmptyScene(format!(
-            "{}: no person is seen by two or more cameras in any of its {} frames",
-            scene.name,
-            scene.frames
-        )));
-    }
-    let people = pfs.iter().map(|p| p.person).max().map_or(0, |p| p + 1);
-
-    // Heat maps a chunk of frames at a time (rendered from keypoints, or sliced), once for
-    // the hypotheses and once for the data term, so that memory follows the chunk.
-    let chunk = if cfg.chunk_frames == 0 { DEFAULT_CHUNK_FRAMES } else { cfg.chunk_frames };
-    let m = cfg.hypotheses.m;
-    let graph = Graph::build(&pfs, scene.frames, m, cfg.crf.factors);
-    let chunks = schedule::chunks(scene.frames, chunk);
-    let pf_range = |f0: usize, f1: usize| graph.frame_vars[f0] / NUM_JOINTS..graph.frame_vars[f1] / NUM_JOINTS;
-    let mut positions = vec![[0.0f32; 4]; pfs.len() * NUM_JOINTS * m];
-    let mut kept = None;
-    for &(f0, f1) in &chunks {
-        let r = pf_range(f0, f1);
-        if r.is_empty() {
-            continue;
-        }
-        let heat = scene.heat_chunk(f0, f1 - f0)?;
-        hypotheses::generate_into(scene, &heat, &pfs[r.clone()], &cfg.hypotheses, &mut positions[r.start * NUM_JOINTS * m..r.end * NUM_JOINTS * m]);
-        if chunks.len() == 1 {
-            kept = Some(heat);
-        }
-    }
-    lap("hypotheses", &mut timings);
-
-    let cameras: Vec<_> = scene.cameras.iter().map(|c| c.gpu()).collect();
-    let (maps, infos) = engine_inputs(scene, &pfs)?;
-    engine.prepare(&Problem { graph: &graph, positions: &positions, cameras: &cameras, maps: &maps, pfs: &infos, params: &cfg.crf })?;
-    schedule::data_term(engine, &graph, &chunks, |f0, n| kept.take().map_or_else(|| scene.heat_chunk(f0, n), Ok))?;
-    engine.finish()?;
-    lap("data_term", &mut timings);
-    step_done(1);
-
-    schedule::belief_propagation_with(engine, &graph, &cfg.crf, &mut |it| step_done(1 + it as u64))?;
-    engine.finish()?;
-    lap("bp", &mut timings);
-
-    let (chosen, estimate) = engine.argmax()?;
-    lap("argmax", &mut timings);
-
-    let poses = pfs
-        .iter()
-        .enumerate()
-        .map(|(i, pf)| PoseFrame {
-            person: pf.person,
-            frame: scene.first_frame + pf.frame,
-            joints: std::array::from_fn(|j| {
-                let [x, y, z, c] = estimate[i * NUM_JOINTS + j];
-                [to_tenth_mm(x), to_tenth_mm(y), to_tenth_mm(z), c]
-            }),
-        })
-        .collect();
-    Ok(Reconstruction { poses, people, chosen, timings, backend: engine.backend() })
+    let Some(mut window) = Window::prepare(scene, cfg)? else { return Err(no_person(scene)) };
+    let solved = window.solve(scene, cfg, engine, step_done, &mut |_, _| Ok(()))?;
+    let people = window.pfs.iter().map(|p| p.person).max().map_or(0, |p| p + 1);
+    let poses = window.poses(scene, &solved.estimate);
+    Ok(Reconstruction { poses, people, chosen: solved.chosen, timings: window.laps.laps, backend: engine.backend() })
 }

@@ -89,13 +89,53 @@ fn auto_prefers_the_cpu_engine_over_a_software_adapter() {
     }
 }
 
+/// An error is one line naming what is wrong, with RUST_BACKTRACE=1 in the environment too;
+/// POSEFUSE_BACKTRACE=1 adds the backtrace.
 #[test]
-fn bad_options_are_errors_not_panics() {
-    for bad in [&["reconstruct", "--hypotheses", "20"][..], &["reconstruct", "--frames-range", "50..70", "--frames", "10"], &["reconstruct", "--scene", "/nonexistent/dir"]] {
-        let o = posefuse(bad, &[]);
+fn bad_options_are_one_line_errors_not_panics() {
+    let cases: [(&[&str], &str); 3] = [
+        (&["reconstruct", "--hypotheses", "20"], "--hypotheses"),
+        (&["reconstruct", "--frames-range", "50..70", "--frames", "10"], "50..70"),
+        (&["reconstruct", "--scene", "/nonexistent/dir"], "/nonexistent/dir"),
+    ];
+    for (bad, culprit) in cases {
+        let o = posefuse(bad, &[("RUST_BACKTRACE", "1")]);
         assert!(!o.status.success(), "{bad:?} should fail");
         let err = String::from_utf8_lossy(&o.stderr);
-        assert!(err.starts_with("Error:") && !err.contains("panicked"), "{bad:?}: {err}");
+        assert!(err.starts_with("posefuse: error:") && err.contains(culprit), "{bad:?}: {err}");
+        assert_eq!(err.lines().count(), 1, "{bad:?}: {err}");
+    }
+    let o = posefuse(cases[2].0, &[("POSEFUSE_BACKTRACE", "1")]);
+    assert!(String::from_utf8_lossy(&o.stderr).lines().count() > 1);
+}
+
+/// `posefuse verify` on inputs sized for lavapipe: the built-in scene, a few frames of Shelf.
+/// It needs an adapter: with POSEFUSE_REQUIRE_GPU=1 (CI) it must find one.
+#[test]
+fn verify_passes_on_the_built_in_scene_and_on_shelf() {
+    let require = std::env::var("POSEFUSE_REQUIRE_GPU").is_ok_and(|v| v == "1");
+    let mut runs: Vec<Vec<String>> = vec![["verify", "--frames", "10", "--people", "2", "--cameras", "3", "--hypotheses", "16", "--json"].map(String::from).to_vec()];
+    let shelf = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/datasets/shelf");
+    if shelf.exists() {
+        runs.push(["verify", "--scene", shelf.to_str().unwrap(), "--frames-range", "300..305", "--hypotheses", "16", "--json"].map(String::from).to_vec());
+    } else if std::env::var("POSEFUSE_REQUIRE_DATA").is_ok_and(|v| v == "1") {
+        panic!("POSEFUSE_REQUIRE_DATA=1 but {} is missing", shelf.display());
+    }
+    for args in runs {
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let o = posefuse(&args, &[]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        if !require && err.contains("no GPU adapter") {
+            eprintln!("skipping: {err}");
+            return;
+        }
+        assert!(o.status.success(), "{args:?}: {err}\n{}", String::from_utf8_lossy(&o.stdout));
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        let a = &v["agreement"];
+        assert_eq!(v["passed"], true, "{v}");
+        assert!(a["variables"].as_u64().unwrap() > 100, "{v}");
+        assert_eq!(a["differing"], 0, "{v}");
+        assert!(a["belief"].as_f64().unwrap() <= v["tolerances"]["belief"].as_f64().unwrap(), "{v}");
     }
 }
 

@@ -15,20 +15,24 @@ fn run(scene: &posefuse::Scene, factors: Factors) -> Vec<posefuse::PoseFrame> {
 
 /// Shelf 300-449 with default options: mean-endpoint PCP averaged over actors, measured 96.67
 /// (paper: 88.92); guarded within a point. Table II's order: the temporal term earns its
-/// place, the collision term changes little.
+/// place, the collision term changes little. Reconstructed over 300-459 (the detections start
+/// at 300; ten frames of context after the scored ones) rather than all of 300-600 as `eval
+/// shelf` does: the same scores, in half the time.
 #[test]
 fn shelf_scores_and_ablation_order() {
     let Some(dir) = common::shared("datasets/shelf") else { return };
-    let scene = posefuse::datasets::shelf(&dir, None, None).unwrap();
+    let scene = posefuse::datasets::shelf(&dir, None, None).unwrap().select_frames(300, 459).unwrap();
     let gt = scene.gt.clone().unwrap();
     let range = (300, 449);
     let all = score(&gt, &run(&scene, Factors::All), range, 0.10).fixed;
+    eprintln!("Shelf 300-449: mean-endpoint {:.2}, strict {:.2}", all.mean_endpoint_average, all.strict_average);
     assert!((all.mean_endpoint_average - 96.67).abs() <= 1.0, "Shelf mean-endpoint PCP {}", all.mean_endpoint_average);
     assert!(all.mean_endpoint_average > 88.92);
     assert!((all.strict_average - 95.15).abs() <= 1.0, "Shelf strict PCP {}", all.strict_average);
     let data_only = score(&gt, &run(&scene, Factors::Data), range, 0.10).fixed.mean_endpoint_average;
     let collision = score(&gt, &run(&scene, Factors::Collision), range, 0.10).fixed.mean_endpoint_average;
     let temporal = score(&gt, &run(&scene, Factors::Temporal), range, 0.10).fixed.mean_endpoint_average;
+    eprintln!("Table II: data {data_only:.2}, temporal {temporal:.2}, collision {collision:.2}, all {:.2}", all.mean_endpoint_average);
     assert!(temporal > data_only + 1.0, "temporal {temporal} vs data {data_only}");
     assert!(collision >= data_only - 0.01 && collision < temporal, "collision {collision}");
     assert!(all.mean_endpoint_average >= temporal - 0.01, "all {} vs temporal {temporal}", all.mean_endpoint_average);
@@ -99,7 +103,7 @@ fn frames_with_no_people_are_an_empty_result_not_a_panic() {
 
 /// The Pose2Sim demo (real BlazePose keypoints, 4 cameras, 60 fps) with default options, the
 /// frame rate read from the folder's video_info.json as the command line does. Pose2Sim's
-/// figures (issue 7), unfiltered / Butterworth-filtered: bone standard deviations thigh 22/31
+/// figures on the same input, unfiltered / Butterworth-filtered: bone standard deviations thigh 22/31
 /// and 15/25, shank 22/35 and 15/13, upper arm 51/116 and 11/71, forearm 204/73 and 21/14 mm
 /// (right/left); jitter 8.42 / 1.96 mm. Measured here (BENCHMARKS.md): every bone below the
 /// unfiltered figures, thigh R and L, shank R and upper arm L below the filtered ones too;

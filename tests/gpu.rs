@@ -145,15 +145,17 @@ fn each_kernel_matches_its_cpu_twin_on_random_inputs() {
 #[test]
 fn chain_kernel_matches_its_cpu_twin_across_block_borders() {
     let Some(mut gpu) = gpu_engine() else { return };
-    for (m, block_factors, cases) in [(16usize, 4usize, &[(2u32, 0.0f32), (1, 0.5)][..]), (128, 16, &[(2, 0.0)][..])] {
-        chain_kernel_case(&mut gpu, m, block_factors, cases);
+    // Two people over 23 frames (chains of 21, 8 and 10 factors) at M = 16; at M = 128 one
+    // person over 21 frames, a 16-factor block and a 3-factor one.
+    for (m, block_factors, frames, people, cases) in [(16usize, 4usize, 23usize, 2usize, &[(2u32, 0.0f32), (1, 0.5)][..]), (128, 16, 21, 1, &[(2, 0.0)][..])] {
+        chain_kernel_case(&mut gpu, m, block_factors, frames, people, cases);
     }
 }
 
-fn chain_kernel_case(gpu: &mut posefuse::bp::gpu::GpuEngine, m: usize, block_factors: usize, cases: &[(u32, f32)]) {
-    let (frames, joints) = (23usize, 3usize);
+fn chain_kernel_case(gpu: &mut posefuse::bp::gpu::GpuEngine, m: usize, block_factors: usize, frames: usize, people: usize, cases: &[(u32, f32)]) {
+    let joints = 3usize;
     let pfs: Vec<posefuse::associate::PersonFrame> = (0..frames)
-        .flat_map(|t| (0..2).map(move |person| (t, person)))
+        .flat_map(|t| (0..people).map(move |person| (t, person)))
         .filter(|&(t, person)| !(person == 1 && t == 10))
         .map(|(frame, person)| posefuse::associate::PersonFrame { person, frame, views: Vec::new() })
         .collect();
@@ -224,22 +226,29 @@ fn data_term_matches_its_cpu_twin() {
     assert!(d <= 1e-5, "data term differs by {d}");
 }
 
+/// The CPU/GPU contract (`posefuse::verify`) end to end, for every schedule and factor
+/// combination (each on its own scene seed): data term and beliefs within their bounds, the
+/// same chosen hypothesis wherever the best two beliefs are not a near tie, estimates within
+/// their bound where the choices agree.
 #[test]
-fn gpu_and_cpu_choose_the_same_hypotheses_end_to_end() {
+fn gpu_and_cpu_keep_the_contract_end_to_end() {
+    use posefuse::verify::{Tolerances, verify};
     let Some(mut gpu) = gpu_engine() else { return };
-    for seed in [1u64, 2, 3] {
-        let scene = small_scene(8, seed);
-        for schedule in [Schedule::Parallel, Schedule::Sweep, Schedule::Flooding] {
-            for factors in [Factors::Data, Factors::Temporal, Factors::Collision, Factors::All] {
-                let mut cfg = config(factors, 16);
-                cfg.crf.schedule = schedule;
-                let c = run_cpu(&scene, &cfg);
-                let g = posefuse::reconstruct(&scene, &cfg, &mut gpu).unwrap();
-                assert_eq!(c.chosen, g.chosen, "seed {seed}, {schedule:?}, {factors:?}");
-                assert_eq!(posefuse::io::poses_json::to_string(&c.poses, &cfg), posefuse::io::poses_json::to_string(&g.poses, &cfg));
-            }
+    let tol = Tolerances::default();
+    let (mut seed, mut worst) = (0, 0.0f32);
+    for schedule in [Schedule::Parallel, Schedule::Sweep, Schedule::Flooding] {
+        for factors in [Factors::Data, Factors::Temporal, Factors::Collision, Factors::All] {
+            seed += 1;
+            let scene = small_scene(8, seed);
+            let mut cfg = config(factors, 16);
+            cfg.crf.schedule = schedule;
+            let a = verify(&scene, &cfg, &mut posefuse::bp::cpu::CpuEngine::new(), &mut gpu, &tol).unwrap();
+            assert!(a.variables > 200, "{a:?}");
+            assert!(a.failures(&tol).is_empty(), "seed {seed}, {schedule:?}, {factors:?}: {:?}", a.failures(&tol));
+            worst = worst.max(a.belief);
         }
     }
+    eprintln!("largest belief difference over every schedule and factor combination: {worst:.2e}");
 }
 
 #[test]

@@ -93,34 +93,35 @@ fn collision_term_separates_a_left_right_pair() {
     assert!((pc[L_ANKLE] - l).length() < 0.06, "collision term should move the left ankle back: {}", (pc[L_ANKLE] - l).length());
 }
 
-/// The criterion: beliefs change by < 1e-4 between iterations 4 and 5, for both
-/// schedules with the defaults (temporal chains solved exactly in blocks, the two sides of the
-/// body in turn), on two scenes. (Loopy BP on the ternary factors themselves moved beliefs by
-/// 0.054 there: docs/DESIGN.md.)
+/// Beliefs change by < 1e-4 between iterations 4 and 5, for both schedules with the defaults
+/// (temporal chains solved exactly in blocks, the two sides of the body in turn), on two
+/// scenes. (Loopy BP on the ternary factors themselves moved beliefs by 0.054 there:
+/// docs/DESIGN.md.) One BP run per case, its beliefs read after every iteration.
 #[test]
 fn both_schedules_converge_in_five_iterations() {
     use posefuse::bp::engine::{Engine, Problem};
     for (frames, seed) in [(20, 5), (40, 8)] {
         let scene = small_scene(frames, seed);
+        let mut cfg = config(Factors::All, 32);
+        let pfs = posefuse::associate::associate(&scene, &cfg.association);
+        let pos = posefuse::hypotheses::generate(&scene, &pfs, &cfg.hypotheses).unwrap();
+        let graph = posefuse::crf::Graph::build(&pfs, scene.frames, 32, Factors::All);
+        let cams: Vec<_> = scene.cameras.iter().map(|c| c.gpu()).collect();
+        let (maps, infos) = posefuse::pipeline::engine_inputs(&scene, &pfs).unwrap();
         for schedule in [Schedule::Sweep, Schedule::Parallel] {
-            let run = |iterations: usize| {
-                let mut cfg = config(Factors::All, 32);
-                cfg.crf.schedule = schedule;
-                cfg.crf.iterations = iterations;
-                let pfs = posefuse::associate::associate(&scene, &cfg.association);
-                let pos = posefuse::hypotheses::generate(&scene, &pfs, &cfg.hypotheses).unwrap();
-                let graph = posefuse::crf::Graph::build(&pfs, scene.frames, 32, Factors::All);
-                let cams: Vec<_> = scene.cameras.iter().map(|c| c.gpu()).collect();
-                let (maps, infos) = posefuse::pipeline::engine_inputs(&scene, &pfs).unwrap();
-                let mut e = posefuse::bp::cpu::CpuEngine::new();
-                e.prepare(&Problem { graph: &graph, positions: &pos, cameras: &cams, maps: &maps, pfs: &infos, params: &cfg.crf }).unwrap();
-                posefuse::bp::schedule::data_term(&mut e, &graph, &posefuse::bp::schedule::chunks(scene.frames, 7), |f0, n| scene.heat_chunk(f0, n)).unwrap();
-                posefuse::bp::schedule::belief_propagation(&mut e, &graph, &cfg.crf).unwrap();
-                e.read_beliefs().unwrap()
-            };
+            cfg.crf.schedule = schedule;
+            let mut e = posefuse::bp::cpu::CpuEngine::new();
+            e.prepare(&Problem { graph: &graph, positions: &pos, cameras: &cams, maps: &maps, pfs: &infos, params: &cfg.crf }).unwrap();
+            posefuse::bp::schedule::data_term(&mut e, &graph, &posefuse::bp::schedule::chunks(scene.frames, 7), |f0, n| scene.heat_chunk(f0, n)).unwrap();
+            let mut after: Vec<Vec<f32>> = Vec::new();
+            posefuse::bp::schedule::belief_propagation_with(&mut e, &graph, &cfg.crf, &mut |_, e| {
+                after.push(e.read_beliefs()?);
+                Ok(())
+            })
+            .unwrap();
+            assert_eq!(after.len(), 5);
             let change = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(a, b)| (a.exp() - b.exp()).abs()).fold(0.0f32, f32::max);
-            let (r1, r2, r4, r5) = (run(1), run(2), run(4), run(5));
-            let (first, last) = (change(&r1, &r2), change(&r4, &r5));
+            let (first, last) = (change(&after[0], &after[1]), change(&after[3], &after[4]));
             eprintln!("{frames} frames, {schedule:?}: belief change 1->2 {first}, 4->5 {last}");
             assert!(first > 1e-2, "{schedule:?}: BP should have work to do (1->2 change {first})");
             assert!(last < 1e-4, "{frames} frames, {schedule:?}: beliefs still change by {last} between iterations 4 and 5");
@@ -191,5 +192,9 @@ fn stage_timer_changes_nothing_and_sees_the_schedule() {
     let it = cfg.crf.iterations;
     assert_eq!((calls("chain"), calls("collision"), calls("beliefs")), (2 * it, 2 * it, 1 + 4 * it));
     assert_eq!((calls("temporal"), calls("argmax")), (0, 1));
-    assert!(timer.stages.iter().all(|s| s.1 >= 0.0 && s.1.is_finite()));
+    // Every engine call happens inside the data term, BP and argmax stages: the timed calls
+    // together take no longer than those stages.
+    let kernels: f64 = timer.stages.iter().map(|s| s.1).sum();
+    let stages: f64 = timed.timings.iter().filter(|t| matches!(t.0, "data_term" | "bp" | "argmax")).map(|t| t.1).sum();
+    assert!(kernels > 0.0 && kernels <= stages, "engine calls {kernels} s, their stages {stages} s");
 }

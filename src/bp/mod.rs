@@ -1,5 +1,5 @@
 //! Belief propagation: the one host schedule (`schedule`), the engine trait it drives
-//! (`engine`), the layouts shared with the WGSL kernels (`types`), and the two engines:
+//! (`engine`), what the engines share with the WGSL kernels (`types`), and the two engines:
 //! `cpu` (the reference, one file per shader) and `gpu` (wgpu, one file per shader);
 //! `stage_timer` times each stage of either.
 
@@ -11,3 +11,33 @@ pub mod stage_timer;
 pub mod types;
 
 pub use engine::Engine;
+
+/// Which engine runs the data term and BP.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Backend {
+    /// The GPU engine on a hardware adapter, else the CPU engine (saying why).
+    Auto,
+    /// The GPU engine on whatever adapter the environment picks, software ones included.
+    Gpu,
+    Cpu,
+}
+
+/// The engine `backend` names. Auto takes the GPU engine only on a hardware adapter: a
+/// software one (lavapipe, llvmpipe, WARP) is CPU code slower than the CPU engine.
+pub fn open_engine(backend: Backend) -> crate::Result<Box<dyn Engine>> {
+    Ok(match backend {
+        Backend::Cpu => Box::new(cpu::CpuEngine::new()),
+        Backend::Gpu => Box::new(gpu::GpuEngine::new()?),
+        Backend::Auto => match gpu::GpuEngine::new() {
+            Ok(e) if !e.is_software() => Box::new(e),
+            Ok(e) => {
+                log::info!("using the CPU engine: the only GPU adapter is a software one ({}); --backend gpu uses it anyway", e.adapter_name());
+                Box::new(cpu::CpuEngine::new())
+            }
+            Err(e) => {
+                log::info!("using the CPU engine: {e}");
+                Box::new(cpu::CpuEngine::new())
+            }
+        },
+    })
+}

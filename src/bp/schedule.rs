@@ -28,11 +28,12 @@ pub fn data_term(engine: &mut dyn Engine, graph: &Graph, chunks: &[(usize, usize
 
 /// BP from the data term: messages reset, then `params.iterations` iterations.
 pub fn belief_propagation(engine: &mut dyn Engine, graph: &Graph, params: &CrfParams) -> Result<()> {
-    belief_propagation_with(engine, graph, params, &mut |_| {})
+    belief_propagation_with(engine, graph, params, &mut |_, _| Ok(()))
 }
 
-/// `belief_propagation`, calling `iteration_done(i)` after iteration i (1-based) is recorded.
-pub fn belief_propagation_with(engine: &mut dyn Engine, graph: &Graph, params: &CrfParams, iteration_done: &mut dyn FnMut(usize)) -> Result<()> {
+/// `belief_propagation`, calling `iteration_done(i, engine)` after iteration i (1-based) is
+/// recorded (a reader of the engine's state waits for it).
+pub fn belief_propagation_with(engine: &mut dyn Engine, graph: &Graph, params: &CrfParams, iteration_done: &mut dyn FnMut(usize, &mut dyn Engine) -> Result<()>) -> Result<()> {
     let all_vars = 0..graph.num_vars;
     engine.reset_messages()?;
     engine.beliefs(all_vars.clone())?;
@@ -47,7 +48,7 @@ pub fn belief_propagation_with(engine: &mut dyn Engine, graph: &Graph, params: &
                 engine.collision(0..graph.collision.len())?;
             }
             engine.beliefs(all_vars.clone())?;
-            iteration_done(it);
+            iteration_done(it, engine)?;
             continue;
         }
         // Right (and unpaired) joints' chains, then the collision factors, then the left
@@ -66,7 +67,7 @@ pub fn belief_propagation_with(engine: &mut dyn Engine, graph: &Graph, params: &
                 engine.beliefs(all_vars.clone())?;
             }
         }
-        iteration_done(it);
+        iteration_done(it, engine)?;
     }
     Ok(())
 }

@@ -63,12 +63,13 @@ pub struct BpParams {
     pub centre: f32,
     /// First message slot of this factor type.
     pub slot_base: u32,
-    /// Argmax: squared radius (m^2) of the confidence mass around the chosen point (5 cm, the
-    /// design card's).
+    /// Argmax: squared radius (m^2) of the confidence mass around the chosen point
+    /// (`CONFIDENCE_RADIUS_M`).
     pub radius2: f32,
     /// Messages: new = normalise((1 - damping) * computed + damping * old), in the log domain.
     pub damping: f32,
-    /// Argmax: squared radius (m^2) of the belief-weighted mean around the chosen point.
+    /// Argmax: squared radius (m^2) of the belief-weighted mean around the chosen point
+    /// (`MEAN_RADIUS_M`).
     pub mean_radius2: f32,
     /// Chain: which half of the separator buffer is read (the other is written).
     pub parity: u32,

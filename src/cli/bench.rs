@@ -1,9 +1,10 @@
 //! `posefuse bench`: per-stage timings of both engines on one scene, or BP on a shared/bench
 //! instance; the measurements themselves are in the library (`posefuse::bench`).
 
-use crate::{Backend, MethodArgs, SynthArgs, engine, load_scene};
+use super::{InputArgs, MethodArgs};
 use anyhow::Result;
 use clap::Args;
+use posefuse::bp::{Backend, open_engine};
 use std::path::PathBuf;
 
 #[derive(Args)]
@@ -22,11 +23,9 @@ pub struct BenchArgs {
     backend: Backend,
     #[arg(long)]
     json: bool,
-    /// A scene folder to time; default: the built-in synthetic scene.
-    #[arg(long)]
-    scene: Option<PathBuf>,
+    /// The scene to time (default: the built-in synthetic scene).
     #[command(flatten)]
-    synth: SynthArgs,
+    input: InputArgs,
     #[command(flatten)]
     method: MethodArgs,
 }
@@ -46,14 +45,14 @@ fn median_stages(runs: &[posefuse::Reconstruction]) -> Vec<(&'static str, f64)> 
         .collect()
 }
 
-pub fn bench(a: BenchArgs) -> Result<()> {
+pub fn run(a: BenchArgs) -> Result<()> {
     let machine = posefuse::bench::machine();
     if let Some(path) = &a.instance {
         let inst = posefuse::io::bench_instance::read(path)?;
         let reference = a.reference.as_ref().map(|r| posefuse::io::bench_instance::read_reference(r, &inst)).transpose()?;
         let mut engine = match a.backend {
-            Backend::Gpu => engine(Backend::Gpu)?,
-            _ => engine(Backend::Cpu)?,
+            Backend::Gpu => open_engine(Backend::Gpu)?,
+            _ => open_engine(Backend::Cpu)?,
         };
         let run = posefuse::bench::run_instance(&inst, engine.as_mut(), a.repeat.max(1), reference.as_deref())?;
         if a.json {
@@ -72,7 +71,7 @@ pub fn bench(a: BenchArgs) -> Result<()> {
         }
         return Ok(());
     }
-    let scene = load_scene(&a.scene, &a.synth)?;
+    let scene = a.input.open()?;
     let cfg = a.method.config(scene.fps);
     let mut report = serde_json::Map::new();
     let mut rows = Vec::new();

@@ -1,8 +1,9 @@
 //! `posefuse eval`: reconstruct an evaluation dataset and score it the way the paper does.
 
-use crate::{Backend, MethodArgs, engine, parse_range};
+use super::{MethodArgs, parse_range, reconstruct_shown};
 use anyhow::Result;
 use clap::Args;
+use posefuse::bp::Backend;
 use posefuse::crf::Factors;
 use std::path::PathBuf;
 
@@ -47,9 +48,6 @@ pub struct EvalArgs {
     plot: Option<PathBuf>,
     #[arg(long)]
     json: bool,
-    /// No progress bar and no notices.
-    #[arg(long, short)]
-    quiet: bool,
     #[arg(long, value_enum, default_value_t = Backend::Auto)]
     backend: Backend,
     #[command(flatten)]
@@ -72,7 +70,7 @@ fn eval_json(e: &posefuse::eval::Evaluation) -> serde_json::Value {
     serde_json::json!({"mean_endpoint": per(false), "strict": per(true), "mpjpe_m": e.mpjpe_m, "frames": e.frames})
 }
 
-pub fn eval_cmd(a: EvalArgs) -> Result<()> {
+pub fn run(a: EvalArgs) -> Result<()> {
     let scene = match a.dataset {
         Dataset::Shelf => posefuse::datasets::shelf(&a.data, a.calib.as_deref(), a.gt.as_deref())?,
         Dataset::Campus if !a.simulate => anyhow::bail!(
@@ -93,9 +91,8 @@ pub fn eval_cmd(a: EvalArgs) -> Result<()> {
     }
     let cfg = a.method.config(scene.fps);
     cfg.check()?;
-    crate::QUIET.store(a.quiet, std::sync::atomic::Ordering::Relaxed);
-    let mut engine = engine(a.backend)?;
-    let rec = crate::reconstruct_shown(&scene, &cfg, engine.as_mut(), a.json, "factors all")?;
+    let mut engine = posefuse::bp::open_engine(a.backend)?;
+    let rec = reconstruct_shown(&scene, &cfg, engine.as_mut(), a.json, "factors all")?;
     if let Some(out) = &a.out {
         posefuse::io::poses_json::write(out, &rec.poses, &cfg)?;
     }
@@ -110,7 +107,7 @@ pub fn eval_cmd(a: EvalArgs) -> Result<()> {
         for f in [Factors::Data, Factors::Temporal, Factors::Collision, Factors::All] {
             let mut c = cfg.clone();
             c.crf.factors = f;
-            let r = if f == cfg.crf.factors { rec.clone() } else { crate::reconstruct_shown(&scene, &c, engine.as_mut(), a.json, &format!("factors {f:?}"))? };
+            let r = if f == cfg.crf.factors { rec.clone() } else { reconstruct_shown(&scene, &c, engine.as_mut(), a.json, &format!("factors {f:?}"))? };
             ablation.push((f, posefuse::eval::score(&gt, &r.poses, range, head_dz)));
         }
     }

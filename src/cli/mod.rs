@@ -1,4 +1,225 @@
-//! The subcommands that are more than a few lines, one file each.
+//! The options shared by several commands, and the progress bar.
 
 pub mod bench;
 pub mod eval;
+pub mod reconstruct;
+pub mod verify;
+
+use clap::Args;
+use posefuse::crf::{Factors, Schedule};
+use posefuse::input::{Input, Keypoints};
+use posefuse::synth::SynthConfig;
+use posefuse::{Config, Scene};
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// `--quiet`: no progress bars and no notices.
+pub static QUIET: AtomicBool = AtomicBool::new(false);
+
+/// `posefuse::reconstruct` with a progress bar on stderr, labelled `what` (may be empty);
+/// hidden with --quiet, with --json, and when stdout is not a terminal (a pipe, a log, CI).
+pub fn reconstruct_shown(scene: &Scene, cfg: &Config, engine: &mut dyn posefuse::bp::Engine, json: bool, what: &str) -> posefuse::Result<posefuse::Reconstruction> {
+    let bar = if json || QUIET.load(Ordering::Relaxed) || !std::io::stdout().is_terminal() {
+        indicatif::ProgressBar::hidden()
+    } else {
+        let bar = indicatif::ProgressBar::new(1);
+        bar.set_style(indicatif::ProgressStyle::with_template("{spinner} {msg} [{bar:30}] {pos}/{len} steps, {elapsed} (eta {eta})").unwrap().progress_chars("=> "));
+        bar
+    };
+    let label = if what.is_empty() { String::new() } else { format!("{what}, ") };
+    let rec = posefuse::reconstruct_with_progress(scene, cfg, engine, &mut |p| {
+        bar.set_length(p.total);
+        bar.set_position(p.done);
+        bar.set_message(format!("{label}window {}/{}", p.window + 1, p.windows));
+    });
+    bar.finish_and_clear();
+    rec
+}
+
+/// "A..B" (inclusive) or a single frame "A".
+pub fn parse_range(s: &str) -> Result<(usize, usize), String> {
+    let num = |t: &str| t.trim().parse::<usize>().map_err(|_| format!("{s:?} is not a frame range like 300..449"));
+    let (a, b) = match s.split_once("..") {
+        Some((a, b)) => (num(a)?, num(b.trim_start_matches('='))?),
+        None => num(s).map(|a| (a, a))?,
+    };
+    if a > b {
+        return Err(format!("{s:?}: the first frame is after the last"));
+    }
+    Ok((a, b))
+}
+
+#[derive(Args, Clone)]
+pub struct SynthArgs {
+    /// People in the synthetic scene.
+    #[arg(long, default_value_t = SynthConfig::default().people)]
+    pub people: usize,
+    /// Cameras around the synthetic scene.
+    #[arg(long, default_value_t = SynthConfig::default().cameras)]
+    pub cameras: usize,
+    /// Frames (25 fps) of the synthetic scene.
+    #[arg(long, default_value_t = SynthConfig::default().frames)]
+    pub frames: usize,
+    /// Seed of the synthetic scene (people, cameras, detector faults).
+    #[arg(long, default_value_t = SynthConfig::default().seed)]
+    pub scene_seed: u64,
+}
+
+impl SynthArgs {
+    pub fn config(&self) -> SynthConfig {
+        SynthConfig { people: self.people, cameras: self.cameras, frames: self.frames, seed: self.scene_seed, ..Default::default() }
+    }
+}
+
+/// Where the scene comes from: the built-in synthetic scene, a folder, or keypoints.
+#[derive(Args, Clone)]
+pub struct InputArgs {
+    /// A scene folder (as `posefuse synth` writes) or a Shelf-style folder; default: the
+    /// built-in synthetic scene.
+    #[arg(long, conflicts_with = "detections")]
+    pub scene: Option<PathBuf>,
+    /// A calibration (VoxelPose .json, Anipose/Pose2Sim .toml, Qualisys .qca.txt, EasyMocap
+    /// intri.yml / extri.yml), with --detections.
+    #[arg(long, requires = "detections")]
+    pub calib: Option<PathBuf>,
+    /// A keypoint folder: one sub-folder per camera, one file per frame (OpenPose JSON with
+    /// BODY_25, COCO-18, COCO-17 or BlazePose 33; MMPose / RTMPose COCO-17 predictions).
+    #[arg(long, requires = "calib")]
+    pub detections: Option<PathBuf>,
+    /// With --detections: OpenPose's --write_heatmaps PNGs of the same run (one sub-folder per
+    /// camera), used as the data term's evidence instead of Gaussians at the keypoints.
+    #[arg(long, requires = "detections")]
+    pub heatmaps: Option<PathBuf>,
+    /// Frame rate of a keypoint recording, frames per second (the temporal prior and the TRC
+    /// timestamps follow it). Default: from a video_info.json or a Pose2Sim Config.toml in
+    /// the detections folder or its parent, else 25 (with a notice).
+    #[arg(long)]
+    pub fps: Option<f32>,
+    /// Keypoint inputs: image pixels per heat-map cell.
+    #[arg(long, default_value_t = posefuse::datasets::VIDEO_MAP_SCALE)]
+    pub map_scale: f32,
+    /// Keypoint inputs: Gaussian radius of a rendered keypoint, image pixels.
+    #[arg(long, default_value_t = posefuse::datasets::VIDEO_SIGMA_PX)]
+    pub peak_sigma: f32,
+    /// Reconstruct only frames A..B (inclusive, absolute frame numbers).
+    #[arg(long, value_parser = parse_range)]
+    pub frames_range: Option<(usize, usize)>,
+    #[command(flatten)]
+    pub synth: SynthArgs,
+}
+
+impl InputArgs {
+    pub fn input(&self) -> Input {
+        match (&self.calib, &self.detections, &self.scene) {
+            (Some(calib), Some(detections), _) => Input::Keypoints(Keypoints {
+                calib: calib.clone(),
+                detections: detections.clone(),
+                heatmaps: self.heatmaps.clone(),
+                fps: self.fps,
+                map_scale: self.map_scale,
+                peak_sigma_px: self.peak_sigma,
+            }),
+            (_, _, Some(dir)) => Input::Folder(dir.clone()),
+            _ => Input::Synthetic(self.synth.config()),
+        }
+    }
+
+    pub fn open(&self) -> posefuse::Result<Scene> {
+        posefuse::input::open(&self.input(), self.frames_range)
+    }
+}
+
+#[derive(Args, Clone)]
+pub struct MethodArgs {
+    /// Which factors: data (data term only, no BP), temporal, collision (each with data), all.
+    #[arg(long, value_enum, default_value_t = Factors::All)]
+    pub factors: Factors,
+    /// Temporal message schedule.
+    #[arg(long, value_enum, default_value_t = Schedule::Parallel)]
+    pub schedule: Schedule,
+    /// BP iterations.
+    #[arg(long, default_value_t = 5)]
+    pub iterations: usize,
+    /// Hypotheses per joint and frame (M), a multiple of 8 up to 128.
+    #[arg(long, default_value_t = 64)]
+    pub hypotheses: usize,
+    /// Seed of the hypothesis sampling.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Temporal factor sigma, metres. Default: 5 cm at 25 fps, scaled by (25 / fps)^2 (the
+    /// constant-velocity residual scales with the square of the frame interval); the paper's
+    /// 2 cm is a stronger prior (docs/DESIGN.md).
+    #[arg(long)]
+    pub temporal_sigma: Option<f32>,
+    /// Temporal factor exponent p in exp(-r^p / (2 sigma^2)): 2 or 1.
+    #[arg(long, default_value_t = 2)]
+    pub temporal_power: u32,
+    /// Collision factor: distance (metres) at which it is 1/2.
+    #[arg(long, default_value_t = 0.10)]
+    pub collision_centre: f32,
+    /// Collision factor sharpness k, per metre.
+    #[arg(long, default_value_t = 100.0)]
+    pub collision_sharpness: f32,
+    /// Message damping (log domain) for sweep and parallel; flooding is undamped. The chain
+    /// blocks converge without it (docs/DESIGN.md).
+    #[arg(long, default_value_t = 0.0)]
+    pub damping: f32,
+    /// Temporal factors per block of the parallel schedule: each block is solved exactly, the
+    /// blocks of a chain exchange messages once an iteration.
+    #[arg(long, default_value_t = 16)]
+    pub block: usize,
+    /// Floor of the data term.
+    #[arg(long, default_value_t = 1e-3)]
+    pub data_floor: f32,
+    /// Tracking: minimum bounding-box IoU between consecutive frames.
+    #[arg(long, default_value_t = 0.7)]
+    pub iou: f32,
+    /// Cross-view matching: maximum mean distance between joint rays, metres.
+    #[arg(long, default_value_t = 0.10)]
+    pub ray_distance: f64,
+    /// Identities: an identity starting within this many frames of one that ended, near
+    /// where it ended, continues it (src/identities.rs); 0 keeps association's identities.
+    #[arg(long, default_value_t = posefuse::identities::MAX_GAP_FRAMES)]
+    pub stitch_gap: usize,
+    /// Frames per temporal window: longer clips run in windows overlapping by 1/8 of this
+    /// (4 to 64 frames), so memory follows the window; 0: the whole clip at once.
+    #[arg(long, default_value_t = posefuse::config::DEFAULT_WINDOW)]
+    pub window: usize,
+    /// Frames of heat maps per chunk (rendered, uploaded, then dropped); 0: the default, 64.
+    #[arg(long, default_value_t = 0)]
+    pub chunk_frames: usize,
+}
+
+impl MethodArgs {
+    /// The options for a clip recorded at `fps` frames per second.
+    pub fn config(&self, fps: f32) -> Config {
+        let mut c = Config::for_frame_rate(fps);
+        c.crf.factors = self.factors;
+        c.crf.schedule = self.schedule;
+        c.crf.iterations = self.iterations;
+        c.crf.temporal_sigma_m = self.temporal_sigma.unwrap_or(c.crf.temporal_sigma_m);
+        c.crf.temporal_power = self.temporal_power;
+        c.crf.collision_centre_m = self.collision_centre;
+        c.crf.collision_sharpness_per_m = self.collision_sharpness;
+        c.crf.data_floor = self.data_floor;
+        c.crf.damping = self.damping;
+        c.crf.block_factors = self.block;
+        c.hypotheses.m = self.hypotheses;
+        c.hypotheses.seed = self.seed;
+        c.association.iou_min = self.iou;
+        c.association.ray_distance_m = self.ray_distance;
+        c.tracking.stitch_gap_frames = self.stitch_gap;
+        c.chunk_frames = self.chunk_frames;
+        c.window = self.window;
+        c
+    }
+}
+
+/// The CPU engine's worker threads: at least 1, at most 4 per core (more only waits).
+pub fn set_threads(t: usize) -> anyhow::Result<()> {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    anyhow::ensure!(t >= 1 && t <= 4 * cores, "--threads must be between 1 and {} (4 per core on this machine), got {t}", 4 * cores);
+    rayon::ThreadPoolBuilder::new().num_threads(t).build_global()?;
+    Ok(())
+}

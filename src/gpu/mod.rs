@@ -103,7 +103,7 @@ impl Gpu {
         let flag = lost.clone();
         device.set_device_lost_callback(move |_, _| flag.store(true, Ordering::SeqCst));
         // Errors are caught by scopes; an error outside them must not abort the process.
-        device.on_uncaptured_error(Arc::new(|e: wgpu::Error| eprintln!("posefuse: uncaptured GPU error: {e}")));
+        device.on_uncaptured_error(Arc::new(|e: wgpu::Error| log::error!("uncaptured GPU error: {e}")));
         Ok(Gpu { device, queue, info: summary(adapter), limits, lost })
     }
 

@@ -48,7 +48,7 @@ fn to_metres(path: &Path, mut cameras: Vec<Camera>) -> Vec<Camera> {
     far.sort_by(f64::total_cmp);
     let Some(&median) = far.get(far.len() / 2) else { return cameras };
     if median > MM_IF_FARTHER {
-        eprintln!("posefuse: {}: cameras {median:.0} units from the origin (median): read as millimetres", path.display());
+        log::info!("{}: cameras {median:.0} units from the origin (median): read as millimetres", path.display());
         for c in &mut cameras {
             c.translation = c.translation.map(|t| t / 1000.0);
         }

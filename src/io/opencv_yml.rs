@@ -136,7 +136,7 @@ pub fn read(path: &Path) -> Result<Vec<Camera>> {
             (Some(w), Some(h)) => (w, h),
             _ => {
                 let (w, h) = ((2.0 * k[2]).round().max(1.0) as u32, (2.0 * k[5]).round().max(1.0) as u32);
-                eprintln!("posefuse: {}: no H_{name} / W_{name}; image size taken as twice the principal point, {w} x {h}", intri_path.display());
+                log::warn!("{}: no H_{name} / W_{name}; image size taken as twice the principal point, {w} x {h}", intri_path.display());
                 (w, h)
             }
         };

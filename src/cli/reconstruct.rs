@@ -1,0 +1,106 @@
+//! `posefuse reconstruct`: the main job. The library reconstructs and summarises; this prints.
+
+use super::{InputArgs, MethodArgs, reconstruct_shown};
+use anyhow::Result;
+use clap::Args;
+use posefuse::bp::Backend;
+use posefuse::report::Summary;
+use std::path::PathBuf;
+
+#[derive(Args)]
+pub struct ReconstructArgs {
+    #[command(flatten)]
+    input: InputArgs,
+    #[command(flatten)]
+    method: MethodArgs,
+    /// Where to write poses.json (default: in --out-dir).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Which files to write into --out-dir: any of json, csv (Anipose columns), trc (one
+    /// OpenSim file per person); formats in src/io/export.rs.
+    #[arg(long, default_value = "json")]
+    export: posefuse::io::export::Exports,
+    /// Folder of the exports.
+    #[arg(long, default_value = "posefuse-out")]
+    out_dir: PathBuf,
+    /// Write pictures of the skeletons projected onto every camera's heat maps into this
+    /// folder (frame_<n>.png, the cameras side by side, one colour per person).
+    #[arg(long)]
+    overlay: Option<PathBuf>,
+    /// With --overlay: one picture every N frames.
+    #[arg(long, default_value_t = 10)]
+    overlay_every: usize,
+    /// With --overlay: draw on the video's own frames from this folder (one sub-folder per
+    /// camera, one numbered PNG/JPEG per frame) instead of the heat maps.
+    #[arg(long, requires = "overlay")]
+    overlay_images: Option<PathBuf>,
+    /// The number in the name of frame 0's image (ffmpeg's %06d starts at 1).
+    #[arg(long, default_value_t = 1)]
+    overlay_image_start: usize,
+    /// Print the summary as one JSON object on stdout instead of a table.
+    #[arg(long)]
+    json: bool,
+    /// Worker threads of the CPU engine (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Which engine runs the data term and BP: gpu, cpu, or auto (the GPU on a hardware
+    /// adapter, else the CPU with a notice saying why). WGPU_BACKEND and WGPU_ADAPTER_NAME pick
+    /// the adapter.
+    #[arg(long, value_enum, default_value_t = Backend::Auto)]
+    backend: Backend,
+}
+
+pub fn run(a: ReconstructArgs) -> Result<()> {
+    if let Some(t) = a.threads {
+        super::set_threads(t)?;
+    }
+    let scene = a.input.open()?;
+    let cfg = a.method.config(scene.fps);
+    cfg.check()?;
+    let mut engine = posefuse::bp::open_engine(a.backend)?;
+    let rec = reconstruct_shown(&scene, &cfg, engine.as_mut(), a.json, "")?;
+    let evidence = a.export.csv.then(|| posefuse::motion::joint_evidence(&scene, &rec.poses, posefuse::motion::MIN_EVIDENCE_SCORE));
+    let mut written = posefuse::io::export::write_all(&a.out_dir, a.out.as_deref(), a.export, &rec.poses, evidence.as_deref(), &cfg, scene.fps)?;
+    if let Some(dir) = &a.overlay {
+        let images = a.overlay_images.as_deref().map(|d| posefuse::overlay::Frames::scan(d, scene.cameras.len(), a.overlay_image_start)).transpose()?;
+        let pictures = posefuse::overlay::write(dir, &scene, &rec.poses, a.overlay_every, images.as_ref())?;
+        log::info!("{} overlay pictures in {}", pictures.len(), dir.display());
+        written.push(dir.clone());
+    }
+    let summary = Summary::new(&scene, &rec, written);
+    if a.json {
+        println!("{}", summary.to_json());
+    } else {
+        print_table(&summary);
+    }
+    Ok(())
+}
+
+fn print_table(s: &Summary) {
+    println!("posefuse reconstruct: {}", s.scene);
+    println!("  people {}   frames {}   cameras {}   backend {}", s.people, s.frames, s.cameras, s.backend);
+    if let (Some(pcp), Some(mpjpe)) = (&s.pcp, s.mpjpe_m) {
+        println!("  PCP mean-endpoint {:6.2} %   strict {:6.2} %   (actors averaged)   MPJPE {:.1} mm", pcp.mean_endpoint, pcp.strict, mpjpe * 1000.0);
+    }
+    let total: f64 = s.timings_s.iter().map(|t| t.1).sum();
+    let stages: Vec<String> = s.timings_s.iter().map(|(n, t)| format!("{n} {t:.3}")).collect();
+    println!("  seconds: {}   total {total:.3}", stages.join("   "));
+    let names: Vec<String> = s.written.iter().map(|p| p.display().to_string()).collect();
+    println!("  written: {}", names.join(", "));
+    if let (Some(people), Some(reproj)) = (&s.motion, &s.reprojection) {
+        for m in people {
+            let bones: Vec<String> = m.bones.iter().map(|b| format!("{} {:.0}+-{:.0}", b.name, b.median_mm, b.std_mm)).collect();
+            let worst = m.bones.iter().map(|b| b.max_over_median).fold(0.0, f64::max);
+            println!("  person {} ({} frames): bones (median+-std mm) {}", m.person, m.frames, bones.join(", "));
+            println!("    jitter {:.2} mm (median |second difference|), longest bone {:.2}x its median", m.jitter_mm, worst);
+        }
+        let cams: Vec<String> = reproj.per_camera_median_px.iter().map(|e| format!("{e:.1}")).collect();
+        println!(
+            "  reprojection error (limb joints, detections with score >= {}): median {:.1} px (per camera {}), mean {:.1} px",
+            posefuse::motion::MIN_EVIDENCE_SCORE,
+            reproj.median_px,
+            cams.join(" / "),
+            reproj.mean_px
+        );
+    }
+}

@@ -1,0 +1,66 @@
+//! The summary of a reconstruction that `posefuse reconstruct` prints (as a table, or as one
+//! JSON object with `--json`): the scene, the people found, seconds per stage, the files
+//! written, and the scores: PCP and MPJPE against ground truth where the scene has it, else the
+//! measures that need none (`motion`: bone lengths, jitter, reprojection error).
+
+use crate::eval::{Evaluation, evaluate};
+use crate::motion::{MIN_EVIDENCE_SCORE, Motion, Reprojection, motion, reprojection};
+use crate::poses::Reconstruction;
+use crate::scene::Scene;
+use serde::Serialize;
+use std::path::PathBuf;
+
+#[derive(Clone, Debug, Serialize)]
+pub struct Pcp {
+    pub mean_endpoint: f64,
+    pub strict: f64,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct Summary {
+    pub scene: String,
+    pub frames: usize,
+    pub people: usize,
+    pub cameras: usize,
+    pub backend: String,
+    /// Against the scene's ground truth (actors averaged), when it has one.
+    pub pcp: Option<Pcp>,
+    pub mpjpe_m: Option<f64>,
+    /// Seconds per stage, in pipeline order.
+    pub timings_s: Vec<(String, f64)>,
+    pub written: Vec<PathBuf>,
+    /// Without ground truth: bones and jitter per person, and the reprojection error.
+    pub motion: Option<Vec<Motion>>,
+    pub reprojection: Option<Reprojection>,
+    #[serde(skip)]
+    pub evaluation: Option<Evaluation>,
+}
+
+impl Summary {
+    pub fn new(scene: &Scene, rec: &Reconstruction, written: Vec<PathBuf>) -> Summary {
+        let evaluation = scene.gt.as_ref().map(|gt| evaluate(gt, &rec.poses, None, None));
+        let without_gt = evaluation.is_none();
+        Summary {
+            scene: scene.name.clone(),
+            frames: scene.frames,
+            people: rec.people,
+            cameras: scene.cameras.len(),
+            backend: rec.backend.clone(),
+            pcp: evaluation.as_ref().map(|e| Pcp { mean_endpoint: e.mean_endpoint_average, strict: e.strict_average }),
+            mpjpe_m: evaluation.as_ref().map(|e| e.mpjpe_m),
+            timings_s: rec.timings.iter().map(|(n, s)| (n.to_string(), *s)).collect(),
+            written,
+            motion: without_gt.then(|| motion(&rec.poses)),
+            reprojection: without_gt.then(|| reprojection(scene, &rec.poses, MIN_EVIDENCE_SCORE, 0)),
+            evaluation,
+        }
+    }
+
+    /// The summary as one JSON object (stage timings as an object in pipeline order).
+    pub fn to_json(&self) -> serde_json::Value {
+        let mut v = serde_json::to_value(self).expect("a summary serialises");
+        let timings: serde_json::Map<String, serde_json::Value> = self.timings_s.iter().map(|(n, s)| (n.clone(), (*s).into())).collect();
+        v["timings_s"] = timings.into();
+        v
+    }
+}
