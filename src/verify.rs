@@ -31,7 +31,8 @@ pub struct Tolerances {
 }
 
 impl Default for Tolerances {
-    /// Ten times the largest differences measured on lavapipe (docs/DESIGN.md).
+    /// At least a hundred times the largest differences measured on lavapipe (docs/DESIGN.md),
+    /// leaving room for compilers that fuse multiply-adds differently.
     fn default() -> Self {
         Tolerances { data_term: 1e-4, belief: 1e-4, position_m: 1e-3, confidence: 1e-3 }
     }
