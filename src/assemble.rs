@@ -1,16 +1,18 @@
 //! 2D people from BODY_25 peaks and part affinities, per camera and frame: OpenPose's greedy
-//! limb-by-limb matching. Then the mapping to the 14-joint model, with a top-of-head point
-//! derived from the face keypoints.
+//! limb-by-limb matching. Then the mapping to the 14-joint model, its head joints from the
+//! neck and face keypoints (`head::evidence`).
 
 use crate::body::NUM_JOINTS;
 use crate::io::body25_peaks::PeakFrame;
 use crate::scene::Detection2D;
 
-/// BODY_25 joint feeding each of joints 0..12 of the 14-joint model (FORMAT.md of Shelf; 12,
-/// bottom_head, is OpenPose's neck). Joint 13, top_head, has no counterpart: see `top_head`.
+/// BODY_25 joint feeding each of joints 0..12 of the 14-joint model (FORMAT.md of Shelf; 12 is
+/// OpenPose's neck). Joint 13, the head centre, comes from the face: `head::evidence`.
 pub const BODY25_TO_14: [usize; 13] = [11, 10, 9, 12, 13, 14, 4, 3, 2, 5, 6, 7, 1];
 const NECK: usize = 1;
 const NOSE: usize = 0;
+const R_SHOULDER: usize = 2;
+const L_SHOULDER: usize = 5;
 const EYES: [usize; 2] = [15, 16];
 const EARS: [usize; 2] = [17, 18];
 
@@ -88,26 +90,15 @@ pub fn assemble(frame: &PeakFrame, paf_pairs: &[[usize; 2]], cfg: &AssemblyConfi
     people
 }
 
-/// Evidence for the head joint (the 14-joint model's top_head): the head centre, the ears'
-/// midpoint (else the eyes', else the nose), at about the level where OpenPose puts its head.
-/// Like the paper, we leave the ground truth's top-of-head convention to the evaluation's
-/// head offset (fixed 10 cm, or learned). Measured on Shelf 300-449: extrapolating to the top
-/// in 2D (VoxelPose's 1.5 centre - 0.5 neck) gave a 11-12 cm median 3D error on that joint,
-/// the centre raised 10 cm a smaller one. The score is the smallest score used.
-pub fn top_head(frame: &PeakFrame, p: &[Option<usize>; 25]) -> Option<[f32; 3]> {
+/// The head keypoints of an assembled person (`head::Keypoints`).
+fn head_keypoints(frame: &PeakFrame, p: &[Option<usize>; 25]) -> crate::head::Keypoints {
     let at = |t: usize| p[t].map(|i| frame.joints[t][i]);
-    let neck = at(NECK)?;
-    let centre = |pts: Vec<[f32; 3]>| -> Option<[f32; 3]> {
-        if pts.is_empty() {
-            return None;
-        }
-        let n = pts.len() as f32;
-        Some([pts.iter().map(|q| q[0]).sum::<f32>() / n, pts.iter().map(|q| q[1]).sum::<f32>() / n, pts.iter().map(|q| q[2]).fold(1.0, f32::min)])
-    };
-    let hc = centre(EARS.iter().filter_map(|&t| at(t)).collect())
-        .or_else(|| centre(EYES.iter().filter_map(|&t| at(t)).collect()))
-        .or_else(|| at(NOSE))?;
-    Some([hc[0], hc[1], hc[2].min(neck[2])])
+    crate::head::Keypoints { neck: at(NECK), shoulders: [at(R_SHOULDER), at(L_SHOULDER)], ears: EARS.map(at), eyes: EYES.map(at), nose: at(NOSE) }
+}
+
+/// Evidence for joint 13 (the head centre, `head::evidence`) of an assembled person.
+pub fn head_centre(frame: &PeakFrame, p: &[Option<usize>; 25]) -> Option<[f32; 3]> {
+    crate::head::evidence(&head_keypoints(frame, p)).1
 }
 
 /// The 14-joint detection of an assembled person.
@@ -118,8 +109,11 @@ pub fn to_detection(frame: &PeakFrame, p: &[Option<usize>; 25]) -> Detection2D {
             joints[j] = frame.joints[t][i];
         }
     }
-    if let Some(h) = top_head(frame, p) {
-        joints[crate::body::HEAD_TOP] = h;
+    let (neck, head) = crate::head::evidence(&head_keypoints(frame, p));
+    for (j, e) in [(crate::body::NECK, neck), (crate::body::HEAD_TOP, head)] {
+        if let Some(e) = e {
+            joints[j] = e;
+        }
     }
     Detection2D { joints }
 }

@@ -1,7 +1,7 @@
 //! The evaluation datasets in `shared/datasets`: Shelf (real OpenPose BODY_25 detections) and
 //! Campus (real rig and ground truth, simulated 2D evidence).
 
-use crate::assemble::{AssemblyConfig, BODY25_TO_14, assemble, to_detection, top_head};
+use crate::assemble::{AssemblyConfig, BODY25_TO_14, assemble, head_centre, to_detection};
 use crate::body::NUM_JOINTS;
 use crate::camera::Camera;
 use crate::error::{Error, Result};
@@ -31,7 +31,7 @@ pub fn body25_scene(name: &str, cameras: Vec<Camera>, peaks: &body25_peaks::Body
             let fr = &view[f];
             let people = assemble(fr, &peaks.paf_pairs, &cfg);
             let mut lists: Vec<Vec<[f32; 3]>> = BODY25_TO_14.iter().map(|&t| fr.joints[t].clone()).collect();
-            lists.push(people.iter().filter_map(|p| top_head(fr, p)).collect());
+            lists.push(people.iter().filter_map(|p| head_centre(fr, p)).collect());
             debug_assert_eq!(lists.len(), NUM_JOINTS);
             detections[c].push(people.iter().map(|p| to_detection(fr, p)).collect());
             cams.push(lists);
@@ -105,7 +105,7 @@ pub fn campus_simulated(dir: &Path, calib: Option<&Path>, gt: Option<&Path>, see
     // Campus images are 360 px wide: noise and peak size scaled down from the 640 px default.
     let cfg = crate::synth::SynthConfig { seed, noise_px: 2.0, peak_sigma_px: 4.0, map_scale: 2.0, ..Default::default() };
     let keys: Vec<usize> = (first..=last).collect();
-    let (peaks, detections) = crate::synth::simulate_detector(&cameras, &poses, &keys, &cfg);
+    let (peaks, detections) = crate::synth::simulate_detector(&cameras, &crate::synth::detected(&poses), &keys, &cfg);
     let layouts = cameras.iter().map(|c| MapLayout::for_image(c.width, c.height, cfg.map_scale)).collect();
     let scene = Scene {
         name: "Campus (real rig and ground truth, SIMULATED 2D evidence)".into(),

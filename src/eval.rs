@@ -177,7 +177,8 @@ pub fn with_offsets(poses: &[PoseFrame], offset: &[[f64; 3]; NUM_JOINTS]) -> Vec
         .collect()
 }
 
-/// The paper's convention: bottom and top head raised by `dz` metres (10 cm in the paper).
+/// The paper's convention on the detected head joints: both raised by `dz` metres along z (10 cm
+/// in the paper).
 pub fn head_shift(dz: f64) -> [[f64; 3]; NUM_JOINTS] {
     let mut o = [[0.0; 3]; NUM_JOINTS];
     o[crate::body::NECK] = [0.0, 0.0, dz];
@@ -225,19 +226,32 @@ pub fn table(e: &Evaluation, strict: bool) -> String {
     s
 }
 
-/// Scores of one reconstruction under the head/neck conventions, actors 1-3 (ids 0-2), on the
-/// frames `range` (inclusive); `fixed` raises neck and top head by `head_dz` metres.
+/// Scores of one reconstruction, actors 1-3 (ids 0-2), on the frames `range` (inclusive):
+/// `written`, the poses as posefuse writes them (their head joints from the head rule,
+/// `head`); `learned`, with a head/neck offset learned two-fold on disjoint halves of the
+/// frames; `paper`, the paper's convention: the detected neck and head centre (the rule undone)
+/// raised by `paper_dz` metres along z, when given.
 pub struct Scored {
-    pub fixed: Evaluation,
+    pub written: Evaluation,
     pub learned: Evaluation,
-    pub raw: Evaluation,
+    pub paper: Option<Evaluation>,
     pub learned_offsets: [[f64; 3]; 2],
 }
 
-pub fn score(gt: &GroundTruth, poses: &[PoseFrame], range: (usize, usize), head_dz: f64) -> Scored {
+pub fn score(gt: &GroundTruth, poses: &[PoseFrame], range: (usize, usize), paper_dz: Option<f64>) -> Scored {
     let actors: &[usize] = &[0, 1, 2];
-    let fixed = evaluate(gt, &with_offsets(poses, &head_shift(head_dz)), Some(range), Some(actors));
-    let raw = evaluate(gt, poses, Some(range), Some(actors));
+    let written = evaluate(gt, poses, Some(range), Some(actors));
+    let paper = paper_dz.map(|dz| {
+        let detected: Vec<PoseFrame> = poses
+            .iter()
+            .map(|p| {
+                let mut q = p.clone();
+                crate::head::to_detected(&mut q.joints);
+                q
+            })
+            .collect();
+        evaluate(gt, &with_offsets(&detected, &head_shift(dz)), Some(range), Some(actors))
+    });
     // Learned head/neck offsets, two-fold: each half of the scored frames is adjusted with the
     // offset learned on the other half, so no frame is scored with an offset fitted to it.
     let mid = (range.0 + range.1) / 2;
@@ -253,7 +267,7 @@ pub fn score(gt: &GroundTruth, poses: &[PoseFrame], range: (usize, usize), head_
         .collect();
     let learned = evaluate(gt, &adjusted, Some(range), Some(actors));
     let mean = |j: usize| std::array::from_fn(|k| (oa[j][k] + ob[j][k]) / 2.0);
-    Scored { fixed, learned, raw, learned_offsets: [mean(joints[0]), mean(joints[1])] }
+    Scored { written, learned, paper, learned_offsets: [mean(joints[0]), mean(joints[1])] }
 }
 
 /// Group labels in Table I order.

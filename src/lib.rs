@@ -16,6 +16,7 @@ pub mod error;
 pub mod eval;
 pub mod fastmath;
 pub mod gpu;
+pub mod head;
 pub mod heatmap;
 pub mod hypotheses;
 pub mod identities;

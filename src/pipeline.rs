@@ -265,18 +265,17 @@ impl Window {
         Ok(Solved { chosen, estimate })
     }
 
-    /// The poses of `estimate` (positions rounded to 0.1 mm), absolute frame numbers.
+    /// The poses of `estimate`, the head joints as the datasets annotate them (`head`),
+    /// positions rounded to 0.1 mm, absolute frame numbers.
     pub fn poses(&self, scene: &Scene, estimate: &[[f32; 4]]) -> Vec<PoseFrame> {
         self.pfs
             .iter()
             .enumerate()
-            .map(|(i, pf)| PoseFrame {
-                person: pf.person,
-                frame: scene.first_frame + pf.frame,
-                joints: std::array::from_fn(|j| {
-                    let [x, y, z, c] = estimate[i * NUM_JOINTS + j];
-                    [to_tenth_mm(x), to_tenth_mm(y), to_tenth_mm(z), c]
-                }),
+            .map(|(i, pf)| {
+                let mut joints: [[f32; 4]; NUM_JOINTS] = std::array::from_fn(|j| estimate[i * NUM_JOINTS + j]);
+                crate::head::to_annotated(&mut joints);
+                let joints = joints.map(|[x, y, z, c]| [to_tenth_mm(x), to_tenth_mm(y), to_tenth_mm(z), c]);
+                PoseFrame { person: pf.person, frame: scene.first_frame + pf.frame, joints }
             })
             .collect()
     }

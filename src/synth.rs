@@ -222,6 +222,11 @@ pub type Simulated = (Vec<Vec<Vec<Vec<[f32; 3]>>>>, Vec<Vec<Vec<Detection2D>>>);
 /// (per frame, the people present), with the faults of `cfg`: localisation noise, missed and
 /// occluded joints (occlusion from the geometry), left/right ghosts and swaps, spurious peaks.
 /// `frame_keys` seed each frame (absolute frame numbers, so a subrange simulates the same).
+/// What a detector sees of the poses: their head joints as `head::to_detected` gives them.
+pub fn detected(poses: &[Vec<[DVec3; NUM_JOINTS]>]) -> Vec<Vec<[DVec3; NUM_JOINTS]>> {
+    poses.iter().map(|people| people.iter().map(|p| crate::head::detected_points(*p)).collect()).collect()
+}
+
 pub fn simulate_detector(cameras: &[Camera], poses: &[Vec<[DVec3; NUM_JOINTS]>], frame_keys: &[usize], cfg: &SynthConfig) -> Simulated {
     let seed = cfg.seed;
     let mut peaks = vec![vec![vec![Vec::new(); NUM_JOINTS]; cameras.len()]; poses.len()];
@@ -307,7 +312,7 @@ pub fn generate(cfg: &SynthConfig) -> Scene {
             .collect(),
     };
     let keys: Vec<usize> = (0..cfg.frames).collect();
-    let (peaks, detections) = simulate_detector(&cameras, &poses, &keys, cfg);
+    let (peaks, detections) = simulate_detector(&cameras, &detected(&poses), &keys, cfg);
     let layout = MapLayout::for_image(cfg.image.0, cfg.image.1, cfg.map_scale);
     let mut scene = Scene {
         name: format!("synthetic (seed {seed}, {} people, {} cameras, {} frames)", cfg.people, cfg.cameras, cfg.frames),

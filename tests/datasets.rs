@@ -24,14 +24,14 @@ fn shelf_scores_and_ablation_order() {
     let scene = posefuse::datasets::shelf(&dir, None, None).unwrap().select_frames(300, 459).unwrap();
     let gt = scene.gt.clone().unwrap();
     let range = (300, 449);
-    let all = score(&gt, &run(&scene, Factors::All), range, 0.10).fixed;
+    let all = score(&gt, &run(&scene, Factors::All), range, None).written;
     eprintln!("Shelf 300-449: mean-endpoint {:.2}, strict {:.2}", all.mean_endpoint_average, all.strict_average);
     assert!((all.mean_endpoint_average - 96.67).abs() <= 1.0, "Shelf mean-endpoint PCP {}", all.mean_endpoint_average);
     assert!(all.mean_endpoint_average > 88.92);
     assert!((all.strict_average - 95.15).abs() <= 1.0, "Shelf strict PCP {}", all.strict_average);
-    let data_only = score(&gt, &run(&scene, Factors::Data), range, 0.10).fixed.mean_endpoint_average;
-    let collision = score(&gt, &run(&scene, Factors::Collision), range, 0.10).fixed.mean_endpoint_average;
-    let temporal = score(&gt, &run(&scene, Factors::Temporal), range, 0.10).fixed.mean_endpoint_average;
+    let data_only = score(&gt, &run(&scene, Factors::Data), range, None).written.mean_endpoint_average;
+    let collision = score(&gt, &run(&scene, Factors::Collision), range, None).written.mean_endpoint_average;
+    let temporal = score(&gt, &run(&scene, Factors::Temporal), range, None).written.mean_endpoint_average;
     eprintln!("Table II: data {data_only:.2}, temporal {temporal:.2}, collision {collision:.2}, all {:.2}", all.mean_endpoint_average);
     assert!(temporal > data_only + 1.0, "temporal {temporal} vs data {data_only}");
     assert!(collision >= data_only - 0.01 && collision < temporal, "collision {collision}");
@@ -45,7 +45,7 @@ fn campus_simulated_scores() {
     let scene = posefuse::datasets::campus_simulated(&dir, None, None, 1).unwrap();
     assert!(scene.name.contains("SIMULATED"));
     let gt = scene.gt.clone().unwrap();
-    let e = score(&gt, &run(&scene, Factors::All), (350, 750), 0.0).fixed;
+    let e = score(&gt, &run(&scene, Factors::All), (350, 750), None).written;
     assert!((e.mean_endpoint_average - 95.91).abs() <= 1.0, "Campus (simulated) mean-endpoint PCP {}", e.mean_endpoint_average);
     assert_eq!(e.actors.len(), 3);
 }

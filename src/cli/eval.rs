@@ -80,8 +80,8 @@ pub fn run(a: EvalArgs) -> Result<()> {
     };
     let dataset = if a.dataset == Dataset::Shelf { "shelf" } else { "campus" };
     let simulated = a.dataset == Dataset::Campus;
-    // Simulated evidence follows the ground truth's own joints: no head convention applies.
-    let head_dz = if simulated { 0.0 } else { 0.10 };
+    // The paper's convention (detected head joints raised 10 cm) is for real detections only.
+    let paper_dz = (!simulated).then_some(0.10);
     let gt = scene.gt.clone().ok_or_else(|| anyhow::anyhow!("{}: no ground truth found (use --gt FILE)", a.data.display()))?;
     let (g0, g1) = (gt.frames.iter().map(|f| f.frame).min().unwrap_or(0), gt.frames.iter().map(|f| f.frame).max().unwrap_or(0));
     let range = a.frames.unwrap_or((g0, g1));
@@ -96,11 +96,11 @@ pub fn run(a: EvalArgs) -> Result<()> {
     if let Some(out) = &a.out {
         posefuse::io::poses_json::write(out, &rec.poses, &cfg)?;
     }
-    let s = posefuse::eval::score(&gt, &rec.poses, range, head_dz);
+    let s = posefuse::eval::score(&gt, &rec.poses, range, paper_dz);
     if let Some(plot) = &a.plot {
         let evidence = if simulated { " (simulated evidence)" } else { "" };
-        let title = format!("{dataset} {}-{}{evidence}: mean-endpoint PCP {:.2}", range.0, range.1, s.fixed.mean_endpoint_average);
-        posefuse::plot::write(plot, &s.fixed, &title)?;
+        let title = format!("{dataset} {}-{}{evidence}: mean-endpoint PCP {:.2}", range.0, range.1, s.written.mean_endpoint_average);
+        posefuse::plot::write(plot, &s.written, &title)?;
     }
     let mut ablation = Vec::new();
     if a.ablation {
@@ -108,7 +108,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
             let mut c = cfg.clone();
             c.crf.factors = f;
             let r = if f == cfg.crf.factors { rec.clone() } else { reconstruct_shown(&scene, &c, engine.as_mut(), a.json, &format!("factors {f:?}"))? };
-            ablation.push((f, posefuse::eval::score(&gt, &r.poses, range, head_dz)));
+            ablation.push((f, posefuse::eval::score(&gt, &r.poses, range, paper_dz)));
         }
     }
     if a.json {
@@ -117,19 +117,19 @@ pub fn run(a: EvalArgs) -> Result<()> {
             "dataset": dataset,
             "evidence": if simulated { "SIMULATED by the synthetic detector model: not comparable with published numbers" } else { "real OpenPose BODY_25 detections" },
             "frames_evaluated": [range.0, range.1],
-            "frames": s.fixed.frames,
+            "frames": s.written.frames,
             "people": rec.people,
             "backend": rec.backend,
-            "head_convention": if simulated { "none (simulated evidence)" } else { "neck and top head raised 10 cm (the paper's)" },
-            "pcp": eval_json(&s.fixed)["mean_endpoint"].clone(),
-            "mpjpe_m": s.fixed.mpjpe_m,
+            "head_convention": "the head rule (docs/DESIGN.md): bottom and top head 10 cm above the detected neck and head centre along the torso, 4 cm forward",
+            "pcp": eval_json(&s.written)["mean_endpoint"].clone(),
+            "mpjpe_m": s.written.mpjpe_m,
             "learned_head_offset": {"offsets_m": {"bottom_head": s.learned_offsets[0], "top_head": s.learned_offsets[1]}, "scores": eval_json(&s.learned)},
-            "no_head_offset": eval_json(&s.raw),
+            "paper_convention": s.paper.as_ref().map(eval_json),
             "timings_s": timings,
         });
-        v["pcp"] = serde_json::json!({"mean_endpoint": eval_json(&s.fixed)["mean_endpoint"], "strict": eval_json(&s.fixed)["strict"]});
+        v["pcp"] = serde_json::json!({"mean_endpoint": eval_json(&s.written)["mean_endpoint"], "strict": eval_json(&s.written)["strict"]});
         if a.ablation {
-            v["ablation"] = ablation.iter().map(|(f, sc)| (format!("{f:?}").to_lowercase(), eval_json(&sc.fixed))).collect::<serde_json::Map<_, _>>().into();
+            v["ablation"] = ablation.iter().map(|(f, sc)| (format!("{f:?}").to_lowercase(), eval_json(&sc.written))).collect::<serde_json::Map<_, _>>().into();
         }
         println!("{v}");
         return Ok(());
@@ -137,29 +137,30 @@ pub fn run(a: EvalArgs) -> Result<()> {
     if simulated {
         println!("NOTE: the 2D evidence is SIMULATED (synthetic detector model on Campus's real cameras and ground truth); these numbers are not comparable with published Campus results.");
     }
-    println!("posefuse eval {dataset}: frames {}..{} scored ({} frames; reconstruction over {s0}..{s1}), {} people found, backend {}", range.0, range.1, s.fixed.frames, rec.people, rec.backend);
-    let conv = if simulated { "no head offset (simulated evidence)" } else { "neck and top head raised 10 cm (the paper's convention)" };
-    println!("PCP, mean-endpoint (as mvpose and VoxelPose compute it); {conv}:");
-    print!("{}", posefuse::eval::table(&s.fixed, false));
+    println!("posefuse eval {dataset}: frames {}..{} scored ({} frames; reconstruction over {s0}..{s1}), {} people found, backend {}", range.0, range.1, s.written.frames, rec.people, rec.backend);
+    println!("PCP, mean-endpoint (as mvpose and VoxelPose compute it); head joints by the head rule (docs/DESIGN.md):");
+    print!("{}", posefuse::eval::table(&s.written, false));
     println!("PCP, strict (both endpoints within half the limb length); same convention:");
-    print!("{}", posefuse::eval::table(&s.fixed, true));
+    print!("{}", posefuse::eval::table(&s.written, true));
     println!(
         "With a head/neck offset learned two-fold on disjoint halves of the scored frames (bottom head {:+.3?} m, top head {:+.3?} m): mean-endpoint {:.2}, strict {:.2}",
         s.learned_offsets[0], s.learned_offsets[1], s.learned.mean_endpoint_average, s.learned.strict_average
     );
-    println!("With no head/neck offset: mean-endpoint {:.2}, strict {:.2}", s.raw.mean_endpoint_average, s.raw.strict_average);
-    println!("MPJPE {:.1} mm   paper, Table I average: Shelf 88.92, Campus 85.15", s.fixed.mpjpe_m * 1000.0);
+    if let Some(p) = &s.paper {
+        println!("With the paper's convention (the detected neck and head centre raised 10 cm): mean-endpoint {:.2}, strict {:.2}", p.mean_endpoint_average, p.strict_average);
+    }
+    println!("MPJPE {:.1} mm   paper, Table I average: Shelf 88.92, Campus 85.15", s.written.mpjpe_m * 1000.0);
     let stages: Vec<String> = rec.timings.iter().map(|(n, t)| format!("{n} {t:.2}")).collect();
     println!("seconds: {}", stages.join("   "));
     if a.ablation {
-        println!("Table II (mean-endpoint PCP, all parts; 10 cm convention):");
+        println!("Table II (mean-endpoint PCP, all parts):");
         println!("  {:<8}{:>9}{:>14}{:>14}{:>9}", "", "Data", "Temp + Data", "Col + Data", "All");
-        let ids: Vec<usize> = ablation[0].1.fixed.actors.iter().map(|x| x.id).collect();
+        let ids: Vec<usize> = ablation[0].1.written.actors.iter().map(|x| x.id).collect();
         for (i, id) in ids.iter().enumerate() {
-            let v: Vec<f64> = ablation.iter().map(|(_, sc)| sc.fixed.actors[i].mean_endpoint.all).collect();
+            let v: Vec<f64> = ablation.iter().map(|(_, sc)| sc.written.actors[i].mean_endpoint.all).collect();
             println!("  Actor{:<3}{:>9.2}{:>14.2}{:>14.2}{:>9.2}", id + 1, v[0], v[1], v[2], v[3]);
         }
-        let v: Vec<f64> = ablation.iter().map(|(_, sc)| sc.fixed.mean_endpoint_average).collect();
+        let v: Vec<f64> = ablation.iter().map(|(_, sc)| sc.written.mean_endpoint_average).collect();
         println!("  {:<8}{:>9.2}{:>14.2}{:>14.2}{:>9.2}", "Average", v[0], v[1], v[2], v[3]);
     }
     Ok(())

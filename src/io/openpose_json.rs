@@ -49,7 +49,7 @@ impl Layout {
         }
     }
 
-    /// (neck source, or the shoulders whose midpoint stands for it; ears; eyes; nose).
+    /// (neck, if the layout has one; shoulders (right, left); ears; eyes; nose).
     pub fn head_sources(self) -> (Option<usize>, [usize; 2], [usize; 2], [usize; 2], usize) {
         match self {
             Layout::Body25 => (Some(1), [2, 5], [17, 18], [15, 16], 0),
@@ -60,16 +60,11 @@ impl Layout {
     }
 }
 
-/// The 14-joint detection of one person's keypoints: limbs mapped directly; bottom_head from
-/// the neck (BlazePose and COCO-17 have none: the shoulders' midpoint); top_head evidence at the head
-/// centre (ears' midpoint, else the eyes', else the nose), as for Shelf (`assemble.rs`).
-/// Keypoints with confidence below `min_conf` count as not detected.
+/// The 14-joint detection of one person's keypoints: limbs mapped directly, joints 12 and 13
+/// from the neck (or the shoulders) and the face (`head::evidence`). Keypoints with confidence
+/// below `min_conf` count as not detected.
 pub fn to_detection(layout: Layout, kp: &[[f32; 3]], min_conf: f32) -> Detection2D {
     let at = |i: usize| (kp[i][2] >= min_conf).then_some(kp[i]);
-    let mid = |a: usize, b: usize| match (at(a), at(b)) {
-        (Some(p), Some(q)) => Some([(p[0] + q[0]) / 2.0, (p[1] + q[1]) / 2.0, p[2].min(q[2])]),
-        _ => None,
-    };
     let mut joints = [[0.0f32; 3]; NUM_JOINTS];
     for (j, &s) in layout.limb_sources().iter().enumerate() {
         if let Some(p) = at(s) {
@@ -77,11 +72,12 @@ pub fn to_detection(layout: Layout, kp: &[[f32; 3]], min_conf: f32) -> Detection
         }
     }
     let (neck, shoulders, ears, eyes, nose) = layout.head_sources();
-    if let Some(p) = neck.and_then(at).or_else(|| mid(shoulders[0], shoulders[1])) {
-        joints[crate::body::NECK] = p;
-    }
-    if let Some(p) = mid(ears[0], ears[1]).or_else(|| mid(eyes[0], eyes[1])).or_else(|| at(nose)) {
-        joints[crate::body::HEAD_TOP] = p;
+    let keypoints = crate::head::Keypoints { neck: neck.and_then(at), shoulders: shoulders.map(at), ears: ears.map(at), eyes: eyes.map(at), nose: at(nose) };
+    let (neck, head) = crate::head::evidence(&keypoints);
+    for (j, e) in [(crate::body::NECK, neck), (crate::body::HEAD_TOP, head)] {
+        if let Some(e) = e {
+            joints[j] = e;
+        }
     }
     Detection2D { joints }
 }
