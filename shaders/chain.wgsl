@@ -14,7 +14,8 @@
 @group(0) @binding(1) var<storage, read> block_table: array<u32>;
 @group(0) @binding(2) var<storage, read> positions: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read> unary: array<f32>;
-@group(0) @binding(4) var<storage, read> incoming: array<vec4<u32>>;
+// MAX_FACTORS_PER_VAR message slots per variable, NO_SLOT where unused.
+@group(0) @binding(4) var<storage, read> incoming: array<u32>;
 @group(0) @binding(5) var<storage, read_write> messages: array<f32>;
 // [parity][block][0: to the right, 1: to the left] M^2 each.
 @group(0) @binding(6) var<storage, read_write> separators: array<f32>;
@@ -195,14 +196,15 @@ fn chain_step(step: u32, blk: u32, n: u32, left: u32, right: u32, first: u32, re
     let write = 1u - params.parity;
 
     if (step == 0u) {
-        // phi: data term + collision messages, one variable per invocation.
+        // phi: data term + the messages of the factors that are not temporal (collision, limb),
+        // one variable per invocation.
         for (var i = lid; i < n; i += WG) {
             let v = block_table[var_entry(first, i)];
             var top = -3.0e38;
             for (var k = 0u; k < m; k++) {
                 var x = unary[v * m + k];
-                for (var j = 0u; j < 4u; j++) {
-                    let s = incoming[v][j];
+                for (var j = 0u; j < MAX_FACTORS_PER_VAR; j++) {
+                    let s = incoming[v * MAX_FACTORS_PER_VAR + j];
                     if (s != NO_SLOT && s >= params.slot_base) { x += messages[s * m + k]; }
                 }
                 chain_scratch[phi0 + i * m + k] = x;

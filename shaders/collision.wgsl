@@ -1,4 +1,4 @@
-// Messages of the pairwise left/right collision collision_factors, log f = -softplus(k (c - d))
+// Messages of the pairwise left/right collision factors, log f = -softplus(k (c - d))
 // (CPU twin: src/bp/cpu/collision.rs). One workgroup per factor, same phases as temporal.wgsl.
 
 @group(0) @binding(0) var<uniform> params: BpParams;

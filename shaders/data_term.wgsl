@@ -1,6 +1,7 @@
 // The data term (CPU twin: src/bp/cpu/data_term.rs): project every hypothesis into the heat
-// map of every camera that sees the person, sample bilinearly (0 outside), average over those
-// cameras, floor, take the log. One invocation per (variable, hypothesis).
+// map of every camera that saw the joint (joint_cams), sample bilinearly (0 outside), average
+// over those cameras, floor, take the log (the floor where no camera saw it). One invocation
+// per (variable, hypothesis).
 
 struct DataParams {
     var_start: u32,
@@ -33,20 +34,16 @@ struct MapInfo {
     _pad2: u32,
 }
 
-struct PersonFrame {
-    frame: u32,
-    cam_mask: u32,
-    n_cams: u32,
-    _pad: u32,
-}
 
 @group(0) @binding(0) var<uniform> params: DataParams;
 @group(0) @binding(1) var<storage, read> cameras: array<Camera>;
 @group(0) @binding(2) var<storage, read> maps: array<MapInfo>;
-@group(0) @binding(3) var<storage, read> pfs: array<PersonFrame>;
-@group(0) @binding(4) var<storage, read> positions: array<vec4<f32>>;
-@group(0) @binding(5) var<storage, read> heat: array<f32>;
-@group(0) @binding(6) var<storage, read_write> unary: array<f32>;
+// The frame of each person-frame, and per variable the cameras that count (bit c: camera c).
+@group(0) @binding(3) var<storage, read> pf_frames: array<u32>;
+@group(0) @binding(4) var<storage, read> joint_cams: array<u32>;
+@group(0) @binding(5) var<storage, read> positions: array<vec4<f32>>;
+@group(0) @binding(6) var<storage, read> heat: array<f32>;
+@group(0) @binding(7) var<storage, read_write> unary: array<f32>;
 
 
 fn tap(base: u32, w: u32, h: u32, x: i32, y: i32) -> f32 {
@@ -77,13 +74,13 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     if (i >= params.var_count * m) { return; }
     let v = params.var_start + i / m;
     let k = i % m;
-    let pf = pfs[v / params.joints];
+    let mask = joint_cams[v];
     let j = v % params.joints;
-    let frame_base = (pf.frame - params.chunk_first_frame) * params.frame_stride;
+    let frame_base = (pf_frames[v / params.joints] - params.chunk_first_frame) * params.frame_stride;
     let p = positions[v * m + k];
     var sum = 0.0;
     for (var c = 0u; c < params.cameras; c++) {
-        if ((pf.cam_mask & (1u << c)) == 0u) { continue; }
+        if ((mask & (1u << c)) == 0u) { continue; }
         let cam = cameras[c];
         let x = cam.rt0.x * p.x + cam.rt0.y * p.y + cam.rt0.z * p.z + cam.rt0.w;
         let y = cam.rt1.x * p.x + cam.rt1.y * p.y + cam.rt1.z * p.z + cam.rt1.w;
@@ -107,6 +104,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
         let mi = maps[c];
         sum += sample_map(frame_base + mi.offset + j * mi.cells, mi, u, w);
     }
-    let mean = sum / f32(pf.n_cams);
+    let n = countOneBits(mask);
+    var mean = 0.0;
+    if (n > 0u) { mean = sum / f32(n); }
     unary[v * m + k] = fast_ln(max(mean, params.floor));
 }

@@ -1,4 +1,4 @@
-// Messages of the ternary temporal temporal_factors (CPU twin: src/bp/cpu/temporal.rs, where the method
+// Messages of the ternary temporal factors (CPU twin: src/bp/cpu/temporal.rs, where the method
 // is explained). One workgroup per factor: load the three variables' hypotheses and
 // variable-to-factor messages, compute the 3M outputs, normalise each message (with damping
 // when set), write in place.

@@ -39,6 +39,14 @@ pub struct PersonFrame {
     pub views: Vec<(usize, usize)>,
 }
 
+impl PersonFrame {
+    /// The views whose detection of the person holds joint `j` with a score of at least
+    /// `min_score`, as (camera, detection).
+    pub fn views_with<'a>(&'a self, scene: &'a Scene, j: usize, min_score: f32) -> impl Iterator<Item = (usize, &'a crate::scene::Detection2D)> + 'a {
+        self.views.iter().map(move |&(c, k)| (c, &scene.detections[c][self.frame][k])).filter(move |(_, d)| d.joints[j][2] >= min_score)
+    }
+}
+
 pub fn iou(a: [f32; 4], b: [f32; 4]) -> f32 {
     let ix = (a[2].min(b[2]) - a[0].max(b[0])).max(0.0);
     let iy = (a[3].min(b[3]) - a[1].max(b[1])).max(0.0);

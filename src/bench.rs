@@ -140,7 +140,7 @@ pub fn instance_params() -> CrfParams {
 
 pub fn instance_graph(inst: &Instance) -> Graph {
     let pfs: Vec<PersonFrame> = (0..inst.frames).map(|t| PersonFrame { person: 0, frame: t, views: Vec::new() }).collect();
-    Graph::build_with(&pfs, inst.frames, inst.m, Factors::All, inst.joints, &inst.pairs)
+    Graph::build_with(&pfs, inst.frames, inst.m, Factors::All, inst.joints, &inst.pairs, &[])
 }
 
 /// BP on an instance: `repeats` timed runs after one warm-up; compared with `reference`
@@ -148,7 +148,7 @@ pub fn instance_graph(inst: &Instance) -> Graph {
 pub fn run_instance(inst: &Instance, engine: &mut dyn Engine, repeats: usize, reference: Option<&[f32]>) -> Result<InstanceRun> {
     let params = instance_params();
     let graph = instance_graph(inst);
-    engine.prepare(&Problem { graph: &graph, positions: &inst.positions, cameras: &[], maps: &[], pfs: &[], params: &params })?;
+    engine.prepare(&Problem { graph: &graph, positions: &inst.positions, cameras: &[], maps: &[], pf_frames: &[], joint_cams: &[], params: &params })?;
     let mut runs = Vec::new();
     for i in 0..repeats + 1 {
         engine.set_unary(&inst.unary)?;

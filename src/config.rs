@@ -25,6 +25,8 @@ pub struct Config {
     pub chunk_frames: usize,
     /// Frames per temporal window (0: the whole clip in one); see `reconstruct`.
     pub window: usize,
+    /// The exports write joints whose confidence is below this as gaps (`io::export`).
+    pub min_confidence: f32,
 }
 
 impl Default for Config {
@@ -36,6 +38,7 @@ impl Default for Config {
             crf: CrfParams::default(),
             chunk_frames: 0,
             window: DEFAULT_WINDOW,
+            min_confidence: 0.0,
         }
     }
 }
@@ -64,6 +67,9 @@ impl Config {
     pub fn check(&self) -> Result<()> {
         if self.window != 0 && self.window < 16 {
             return Err(Error::Config(format!("--window must be 0 (the whole clip) or at least 16 frames, got {}", self.window)));
+        }
+        if !(0.0..=1.0).contains(&self.min_confidence) {
+            return Err(Error::Config(format!("--min-confidence must be between 0 and 1, got {}", self.min_confidence)));
         }
         self.crf.check()?;
         let m = self.hypotheses.m;

@@ -6,7 +6,7 @@ use crate::body::{LR_PAIRS, NUM_JOINTS};
 use crate::error::Error;
 use serde::{Deserialize, Serialize};
 
-/// Which factors are on (the paper's Table II rows).
+/// Which factors are on (the paper's Table II rows, and the limb factors').
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum Factors {
@@ -16,7 +16,9 @@ pub enum Factors {
     Temporal,
     /// Data + collision.
     Collision,
-    /// Data + temporal + collision.
+    /// Data + limb (the bones' lengths, `skeleton`).
+    Limb,
+    /// Data + temporal + collision + limb.
     All,
 }
 
@@ -26,6 +28,9 @@ impl Factors {
     }
     pub fn collision(self) -> bool {
         matches!(self, Factors::Collision | Factors::All)
+    }
+    pub fn limb(self) -> bool {
+        matches!(self, Factors::Limb | Factors::All)
     }
 }
 
@@ -65,6 +70,17 @@ pub struct CrfParams {
     pub damping: f32,
     /// Temporal factors per block of the parallel schedule (`Graph::temporal_blocks`).
     pub block_factors: usize,
+    /// Limb factors, log f = -(d - L)^2 / (2 sigma^2) with L the person's own length of the bone
+    /// (`skeleton`): sigma of the limbs (shins, thighs, forearms, upper arms), metres ...
+    pub limb_sigma_m: f32,
+    /// ... and of the torso and head links, which bend and twist.
+    pub torso_sigma_m: f32,
+    /// The most a limb factor takes off (nats): a length that is wrong (a bone estimated on a
+    /// mixture of frames) cannot outweigh a data term that places both joints.
+    pub limb_cap_nats: f32,
+    /// Rounds of limb messages after each collision update (a round moves evidence one bone
+    /// along the skeleton).
+    pub limb_rounds: usize,
 }
 
 impl Default for CrfParams {
@@ -81,6 +97,11 @@ impl Default for CrfParams {
             data_floor: 1e-3,
             damping: 0.0,
             block_factors: 16,
+            // Chosen by measurement: docs/DESIGN.md.
+            limb_sigma_m: 0.04,
+            torso_sigma_m: 0.05,
+            limb_cap_nats: 4.0,
+            limb_rounds: 1,
         }
     }
 }
@@ -109,6 +130,17 @@ impl CrfParams {
         if self.iterations > 1000 {
             return bad(format!("--iterations {} is more than 1000", self.iterations));
         }
+        for (name, v) in [("--limb-sigma", self.limb_sigma_m), ("--torso-sigma", self.torso_sigma_m)] {
+            if !(v.is_finite() && (0.001..=1.0).contains(&v)) {
+                return bad(format!("{name} must be between 0.001 and 1 metres, got {v}"));
+            }
+        }
+        if !(self.limb_cap_nats.is_finite() && self.limb_cap_nats > 0.0) {
+            return bad(format!("--limb-cap must be a positive number of nats, got {}", self.limb_cap_nats));
+        }
+        if self.limb_rounds > 100 {
+            return bad(format!("--limb-rounds {} is more than 100", self.limb_rounds));
+        }
         Ok(())
     }
 
@@ -129,12 +161,23 @@ impl CrfParams {
     pub fn temporal_coef(&self) -> f32 {
         1.0 / (2.0 * self.temporal_sigma_m * self.temporal_sigma_m)
     }
+
+    /// Log of a limb factor of `bone`: -coef * (d - L)^2.
+    pub fn limb_coef(&self, bone: &crate::skeleton::Bone) -> f32 {
+        let sigma = match bone.kind {
+            crate::skeleton::BoneKind::Limb => self.limb_sigma_m,
+            crate::skeleton::BoneKind::Torso => self.torso_sigma_m,
+        };
+        1.0 / (2.0 * sigma * sigma)
+    }
 }
 
 /// The factor graph. Variable v = pf * NUM_JOINTS + joint, person-frames sorted by frame, so
 /// the variables of a range of frames are contiguous. Messages live in one buffer of slots of
 /// M floats: temporal factor f sends slot 3f + role (role 0: t-1, 1: t, 2: t+1); collision
-/// factor g sends slot 3 * n_temporal + 2g + role (role 0: right joint, 1: left joint).
+/// factor g sends slot 3 * n_temporal + 2g + role (role 0: right joint, 1: left joint); limb
+/// factor l sends slot 3 * n_temporal + 2 * n_collision + 2l + role (role 0: the bone's first
+/// joint, 1: its second).
 #[derive(Clone, Debug, Default)]
 pub struct Graph {
     pub m: usize,
@@ -143,13 +186,21 @@ pub struct Graph {
     pub temporal: Vec<[u32; 3]>,
     /// Variables of each collision factor (right, left).
     pub collision: Vec<[u32; 2]>,
+    /// Variables of each limb factor (`skeleton::BONES[bone].a`, `.b`), and its entry in the
+    /// table of bone lengths: person * NUM_BONES + bone.
+    pub limb: Vec<[u32; 2]>,
+    pub limb_bone: Vec<u32>,
     /// Incoming message slots per variable (`NO_SLOT` where unused).
-    pub incoming: Vec<[u32; 4]>,
+    pub incoming: Vec<[u32; MAX_FACTORS_PER_VAR]>,
     /// First variable of each frame (relative frame index), len frames + 1.
     pub frame_vars: Vec<usize>,
 }
 
 pub const NO_SLOT: u32 = u32::MAX;
+
+/// Factors one variable takes part in, at most: three temporal roles, a collision factor, and
+/// four bones (the neck's: head link, two shoulder links; a hip's: thigh, flank, pelvis).
+pub const MAX_FACTORS_PER_VAR: usize = 8;
 
 /// The temporal chains (consecutive temporal factors of one person's joint) cut into blocks of
 /// consecutive factors, which the chain kernel (`shaders/chain.wgsl`) solves exactly by
@@ -196,10 +247,13 @@ impl Blocks {
 
 impl Graph {
     pub fn num_slots(&self) -> usize {
-        3 * self.temporal.len() + 2 * self.collision.len()
+        3 * self.temporal.len() + 2 * self.collision.len() + 2 * self.limb.len()
     }
     pub fn collision_slot(&self, g: usize, role: usize) -> usize {
         3 * self.temporal.len() + 2 * g + role
+    }
+    pub fn limb_slot(&self, l: usize, role: usize) -> usize {
+        3 * self.temporal.len() + 2 * self.collision.len() + 2 * l + role
     }
 
     /// The temporal chains cut into blocks of at most `max_factors` factors (at least 1).
@@ -257,13 +311,15 @@ impl Graph {
         out
     }
 
-    /// The graph of the 14-joint body model.
+    /// The graph of the 14-joint body model, with its bones.
     pub fn build(pfs: &[PersonFrame], frames: usize, m: usize, factors: Factors) -> Graph {
-        Graph::build_with(pfs, frames, m, factors, NUM_JOINTS, &LR_PAIRS)
+        let bones: Vec<(usize, usize)> = crate::skeleton::BONES.iter().map(|b| (b.a, b.b)).collect();
+        Graph::build_with(pfs, frames, m, factors, NUM_JOINTS, &LR_PAIRS, &bones)
     }
 
-    /// The graph for `joints` joints per person-frame with collision factors on `pairs`.
-    pub fn build_with(pfs: &[PersonFrame], frames: usize, m: usize, factors: Factors, joints: usize, pairs: &[(usize, usize)]) -> Graph {
+    /// The graph for `joints` joints per person-frame with collision factors on `pairs` and limb
+    /// factors on `bones` (bone k's length entry: person * bones.len() + k).
+    pub fn build_with(pfs: &[PersonFrame], frames: usize, m: usize, factors: Factors, joints: usize, pairs: &[(usize, usize)], bones: &[(usize, usize)]) -> Graph {
         let j_n = joints;
         let num_vars = pfs.len() * j_n;
         let mut frame_vars = vec![0usize; frames + 1];
@@ -294,9 +350,18 @@ impl Graph {
                 }
             }
         }
-        let mut incoming = vec![[NO_SLOT; 4]; num_vars];
+        let (mut limb, mut limb_bone) = (Vec::new(), Vec::new());
+        if factors.limb() {
+            for (i, pf) in pfs.iter().enumerate() {
+                for (k, &(a, b)) in bones.iter().enumerate() {
+                    limb.push([(i * j_n + a) as u32, (i * j_n + b) as u32]);
+                    limb_bone.push((pf.person * bones.len() + k) as u32);
+                }
+            }
+        }
+        let mut incoming = vec![[NO_SLOT; MAX_FACTORS_PER_VAR]; num_vars];
         let mut add = |v: u32, slot: usize| {
-            let s = incoming[v as usize].iter_mut().find(|s| **s == NO_SLOT).expect("at most 4 factors per variable");
+            let s = incoming[v as usize].iter_mut().find(|s| **s == NO_SLOT).expect("at most MAX_FACTORS_PER_VAR factors per variable");
             *s = slot as u32;
         };
         for (f, vars) in temporal.iter().enumerate() {
@@ -310,7 +375,13 @@ impl Graph {
                 add(v, base + 2 * g + role);
             }
         }
-        Graph { m, num_vars, temporal, collision, incoming, frame_vars }
+        let base = base + 2 * collision.len();
+        for (l, vars) in limb.iter().enumerate() {
+            for (role, &v) in vars.iter().enumerate() {
+                add(v, base + 2 * l + role);
+            }
+        }
+        Graph { m, num_vars, temporal, collision, limb, limb_bone, incoming, frame_vars }
     }
 }
 
@@ -326,7 +397,7 @@ mod tests {
         // Two people, 23 frames, the second missing at frame 10: chains of 21, 8 and 10 factors.
         let pfs: Vec<PersonFrame> =
             (0..23).flat_map(|frame| (0..2).map(move |person| PersonFrame { person, frame, views: Vec::new() })).filter(|pf| !(pf.person == 1 && pf.frame == 10)).collect();
-        let graph = Graph::build_with(&pfs, 23, 8, Factors::All, 3, &[(1, 2)]);
+        let graph = Graph::build_with(&pfs, 23, 8, Factors::All, 3, &[(1, 2)], &[(0, 1)]);
         for max in [1, 4, usize::MAX] {
             let b = graph.temporal_blocks(max);
             let factors: usize = b.blocks.iter().map(|k| k[1] as usize - 2).sum();

@@ -7,27 +7,30 @@
 //!   the shoulders' midpoint (the same point within 3 mm in 3D on Shelf); joint 13's is the
 //!   head centre: the ears' midpoint (one ear where only one is found), else the eyes', else the
 //!   nose. Every keypoint layout and the heat-map PNGs use this.
-//! - in 3D, on the reconstruction (`to_annotated`): bottom_head = neck + `UP_M` along the torso
-//!   + `FORWARD_M` the way the shoulders face; top_head = head centre + the same. The torso's
-//!   axis runs from the hips' midpoint to the shoulders' midpoint, so the rule needs no world
-//!   up and follows a person who bends; forward is up x (right shoulder - left shoulder).
+//! - in 3D, on the reconstruction (`to_annotated`): bottom_head = neck + `BOTTOM` and top_head
+//!   = head centre + `TOP`, each an offset along the torso's axis (up) and the way the
+//!   shoulders face (forward). The torso's axis runs from the hips' midpoint to the shoulders'
+//!   midpoint, so the rule needs no world up and follows a person who bends; forward is up x
+//!   (right shoulder - left shoulder).
 //!
-//! The offsets are the paper's 10 cm raise, taken along the body instead of the world's z, and
-//! the 4 cm by which the face's centre stands in front of the ears and the chin in front of the
-//! neck: measured on Shelf 300-449 with keypoints triangulated from the real detections, the
-//! annotated bottom_head stands 10.0 / 7.7 cm above the neck and 3.0 / 5.5 cm in front of it
-//! (actors 1 / 3), the annotated top_head 13.0 / 5.3 cm above the ears and 2.2 / 5.5 cm in
-//! front: the two actors' annotators disagree by 8 cm on the top of the head, and the rule sits
-//! between them. `to_detected` is the exact inverse (the frame depends only on the shoulders and
-//! hips, which the rule leaves alone), for the synthetic detector and the paper's convention.
+//! The offsets are where the published conversions put the head (VoxelPose's and mvpose's
+//! evaluation code, which blend the shoulders' midpoint and the nose with factors set in
+//! Shelf's world axes), expressed in the body's own frame: computed with keypoints
+//! triangulated from Shelf's real detections (frames 300-449, both actors), VoxelPose's
+//! bottom_head stands 10.7 cm above the neck and 6.9 cm in front of it, its top_head 6.8 cm
+//! above the ears' midpoint and 5.9 cm in front (mvpose's: 8.9 and 9.6, 6.8 and 7.3). Shelf's
+//! own annotators disagree by 8 cm on the top of the head (13.0 cm above the ears for actor 1,
+//! 5.3 cm for actor 3), and these offsets sit between them. `to_detected` is the exact inverse
+//! (the frame depends only on the shoulders and hips, which the rule leaves alone), for the
+//! synthetic detector and the paper's convention.
 
 use crate::body::{HEAD_TOP, L_HIP, L_SHOULDER, NECK, NUM_JOINTS, R_HIP, R_SHOULDER};
 use glam::DVec3;
 
-/// Along the torso's axis, from the detected neck and head centre to the annotated joints.
-pub const UP_M: f64 = 0.10;
-/// The way the shoulders face.
-pub const FORWARD_M: f64 = 0.04;
+/// From the detected neck to the annotated bottom_head: (up the torso, forward), metres.
+pub const BOTTOM: (f64, f64) = (0.10, 0.07);
+/// From the detected head centre to the annotated top_head.
+pub const TOP: (f64, f64) = (0.07, 0.06);
 
 /// The face and shoulder keypoints of one detected person, (x px, y px, score), where found.
 #[derive(Clone, Copy, Debug, Default)]
@@ -60,19 +63,19 @@ fn point(j: [f32; 4]) -> DVec3 {
     DVec3::new(j[0] as f64, j[1] as f64, j[2] as f64)
 }
 
-/// The offset from the detected head joints to the annotated ones, in the pose's own frame
-/// (None where the torso is too short to give one).
-fn offset(p: &[DVec3; NUM_JOINTS]) -> Option<DVec3> {
+/// The offsets from the detected neck and head centre to the annotated bottom and top head,
+/// in the pose's own frame (None where the torso is too short to give one).
+fn offsets(p: &[DVec3; NUM_JOINTS]) -> Option<[DVec3; 2]> {
     let sh = (p[R_SHOULDER] + p[L_SHOULDER]) * 0.5;
     let hip = (p[R_HIP] + p[L_HIP]) * 0.5;
     let up = (sh - hip).try_normalize().filter(|_| (sh - hip).length() > 0.1)?;
     let forward = up.cross(p[R_SHOULDER] - p[L_SHOULDER]).try_normalize().unwrap_or(DVec3::ZERO);
-    Some(up * UP_M + forward * FORWARD_M)
+    Some([BOTTOM, TOP].map(|(u, f)| up * u + forward * f))
 }
 
 fn shift(joints: &mut [[f32; 4]; NUM_JOINTS], sign: f64) {
-    let Some(o) = offset(&joints.map(point)) else { return };
-    for j in [NECK, HEAD_TOP] {
+    let Some(o) = offsets(&joints.map(point)) else { return };
+    for (j, o) in [(NECK, o[0]), (HEAD_TOP, o[1])] {
         for k in 0..3 {
             joints[j][k] = (joints[j][k] as f64 + sign * o[k]) as f32;
         }
@@ -91,9 +94,9 @@ pub fn to_detected(joints: &mut [[f32; 4]; NUM_JOINTS]) {
 
 /// `to_detected` of a pose in f64 (ground truth), for the synthetic detector.
 pub fn detected_points(mut p: [DVec3; NUM_JOINTS]) -> [DVec3; NUM_JOINTS] {
-    if let Some(o) = offset(&p) {
-        p[NECK] -= o;
-        p[HEAD_TOP] -= o;
+    if let Some(o) = offsets(&p) {
+        p[NECK] -= o[0];
+        p[HEAD_TOP] -= o[1];
     }
     p
 }
@@ -119,9 +122,8 @@ mod tests {
         let mut j = upright();
         to_annotated(&mut j);
         let d = |a: [f32; 4], b: [f32; 4]| DVec3::new((a[0] - b[0]) as f64, (a[1] - b[1]) as f64, (a[2] - b[2]) as f64);
-        let moved = d(j[NECK], upright()[NECK]);
-        assert!((moved - DVec3::new(FORWARD_M, 0.0, UP_M)).length() < 1e-6, "{moved}");
-        assert_eq!(d(j[HEAD_TOP], upright()[HEAD_TOP]), moved);
+        assert!((d(j[NECK], upright()[NECK]) - DVec3::new(BOTTOM.1, 0.0, BOTTOM.0)).length() < 1e-6);
+        assert!((d(j[HEAD_TOP], upright()[HEAD_TOP]) - DVec3::new(TOP.1, 0.0, TOP.0)).length() < 1e-6);
         assert_eq!(j[R_HIP], upright()[R_HIP]);
         to_detected(&mut j);
         for (a, b) in j.iter().zip(upright().iter()) {
@@ -135,7 +137,7 @@ mod tests {
         }
         let before = lying[HEAD_TOP];
         to_annotated(&mut lying);
-        assert!((lying[HEAD_TOP][0] - before[0] - UP_M as f32).abs() < 1e-6, "{:?} -> {:?}", before, lying[HEAD_TOP]);
+        assert!((lying[HEAD_TOP][0] - before[0] - TOP.0 as f32).abs() < 1e-6, "{:?} -> {:?}", before, lying[HEAD_TOP]);
     }
 
     #[test]

@@ -17,6 +17,7 @@
 use crate::body::NUM_JOINTS;
 use crate::associate::PersonFrame;
 use crate::camera::{Ray, triangulate};
+use crate::evidence::JointViews;
 use crate::heatmap::{HeatMaps, MapLayout, RegionPmf};
 use crate::rng;
 use crate::scene::Scene;
@@ -62,18 +63,105 @@ fn region(scene: &Scene, f: usize, cam: usize, det: usize, margin: f32) -> [f32;
     [b[0] - m, b[1] - m, b[2] + m, b[3] + m]
 }
 
+/// Where a joint that fewer than two views detected is expected, and how far from there it may
+/// be (`predict`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Predicted {
+    pub centre: DVec3,
+    pub spread_m: f64,
+}
+
+/// The spread of a prediction: `SPREAD_M` plus `SPREAD_M_PER_S` per second to the nearest frame
+/// that placed the joint (walking speed), at most `MAX_SPREAD_M`; none beyond `MAX_GAP_S`.
+const SPREAD_M: f64 = 0.03;
+const SPREAD_M_PER_S: f64 = 1.0;
+const MAX_SPREAD_M: f64 = 0.4;
+const MAX_GAP_S: f64 = 2.0;
+/// Frames that placed the joint on each side of a gap whose median stands for that side (a
+/// single triangulation can be a gross error: two views, one of them wrong).
+const SIDE_ANCHORS: usize = 3;
+
+/// The median frame and the per-coordinate median position of `side`.
+fn median_of(side: &[(usize, DVec3)]) -> (f64, DVec3) {
+    let med = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        let n = v.len();
+        if n % 2 == 1 { v[n / 2] } else { (v[n / 2 - 1] + v[n / 2]) / 2.0 }
+    };
+    let frame = med(side.iter().map(|s| s.0 as f64).collect());
+    (frame, DVec3::new(med(side.iter().map(|s| s.1.x).collect()), med(side.iter().map(|s| s.1.y).collect()), med(side.iter().map(|s| s.1.z).collect())))
+}
+
+/// For each variable (pf * NUM_JOINTS + joint) that fewer than two views detected, where to look
+/// for it: the joint triangulated from the person's own 2D detections in the frames before and
+/// after where two or more views detected it (the median of the nearest `SIDE_ANCHORS` on each
+/// side), interpolated in time (or the nearer side, at a clip's end); as an offset from its
+/// parent joint (`skeleton::parent`) where that is placed in the frame itself, so that a hidden
+/// wrist follows its elbow. Its hypotheses are drawn around there too, so that the skeleton and temporal
+/// terms have somewhere plausible to put a joint the data term cannot place.
+pub fn predict(scene: &Scene, pfs: &[PersonFrame], views: &JointViews) -> Vec<Option<Predicted>> {
+    let anchors = &views.points;
+    // Per person, its person-frames in frame order.
+    let mut by_person: std::collections::BTreeMap<usize, Vec<usize>> = Default::default();
+    for (i, pf) in pfs.iter().enumerate() {
+        by_person.entry(pf.person).or_default().push(i);
+    }
+    let max_gap = (MAX_GAP_S * scene.fps as f64).round() as usize;
+    let mut out = vec![None; anchors.len()];
+    for list in by_person.values_mut() {
+        list.sort_by_key(|&i| pfs[i].frame);
+        for j in 0..NUM_JOINTS {
+            // Where the joint's parent (towards the torso) is placed in the same frame, the
+            // joint moves with it: what is interpolated is the offset from the parent. Else the
+            // joint's own position.
+            let parent = crate::skeleton::parent(j);
+            let at = |i: usize, j: usize| anchors[i * NUM_JOINTS + j];
+            let own: Vec<(usize, DVec3)> = list.iter().filter_map(|&i| at(i, j).map(|p| (pfs[i].frame, p))).collect();
+            let relative: Vec<(usize, DVec3)> = parent.map_or(Vec::new(), |q| list.iter().filter_map(|&i| Some((pfs[i].frame, at(i, j)? - at(i, q)?))).collect());
+            for &i in list.iter().filter(|&&i| at(i, j).is_none()) {
+                let f = pfs[i].frame;
+                let base = parent.and_then(|q| at(i, q)).filter(|_| !relative.is_empty());
+                let (placed, origin) = match base {
+                    Some(b) => (&relative, b),
+                    None => (&own, DVec3::ZERO),
+                };
+                let split = placed.partition_point(|&(g, _)| g < f);
+                let near = |side: &[(usize, DVec3)]| (!side.is_empty()).then(|| median_of(side));
+                let before = near(&placed[split.saturating_sub(SIDE_ANCHORS)..split]);
+                let after = near(&placed[split..(split + SIDE_ANCHORS).min(placed.len())]);
+                let (centre, gap) = match (before, after) {
+                    (Some((fa, a)), Some((fb, b))) => (a.lerp(b, (f as f64 - fa) / (fb - fa)), (f as f64 - fa).min(fb - f as f64)),
+                    (Some((fa, a)), None) => (a, f as f64 - fa),
+                    (None, Some((fb, b))) => (b, fb - f as f64),
+                    (None, None) => continue,
+                };
+                if gap <= max_gap as f64 {
+                    let spread_m = (SPREAD_M + SPREAD_M_PER_S * gap / scene.fps as f64).min(MAX_SPREAD_M);
+                    out[i * NUM_JOINTS + j] = Some(Predicted { centre: origin + centre, spread_m });
+                }
+            }
+        }
+    }
+    out
+}
+
 /// Hypotheses for every variable: `[V * M]` points (x, y, z, 0) in metres.
 pub fn generate(scene: &Scene, pfs: &[PersonFrame], cfg: &HypConfig) -> crate::Result<Vec<[f32; 4]>> {
     let mut out = vec![[0.0f32; 4]; pfs.len() * NUM_JOINTS * cfg.m];
-    generate_into(scene, &scene.heat_chunk(0, scene.frames)?, pfs, cfg, &mut out);
+    let views = crate::evidence::joint_views(scene, pfs);
+    generate_into(scene, &scene.heat_chunk(0, scene.frames)?, pfs, &views.cameras, &predict(scene, pfs, &views), cfg, &mut out);
     Ok(out)
 }
 
-/// Hypotheses of `pfs`, all of whose frames lie in the heat-map chunk `heat`, into `out`.
-pub fn generate_into(scene: &Scene, heat: &HeatMaps, pfs: &[PersonFrame], cfg: &HypConfig, out: &mut [[f32; 4]]) {
+/// Hypotheses of `pfs`, all of whose frames lie in the heat-map chunk `heat`, into `out`;
+/// `seen` (`evidence::JointViews::cameras`) and `predicted` (`predict`) per variable of `pfs`.
+/// A joint that two or more views saw is sampled from those views; the others from every view
+/// of the person, the second half of their hypotheses drawn around their prediction.
+pub fn generate_into(scene: &Scene, heat: &HeatMaps, pfs: &[PersonFrame], seen: &[u32], predicted: &[Option<Predicted>], cfg: &HypConfig, out: &mut [[f32; 4]]) {
     let m = cfg.m;
     let base = heat.first_frame - scene.first_frame;
-    out.par_chunks_mut(NUM_JOINTS * m).zip(pfs.par_iter()).for_each(|(chunk, pf)| {
+    let per_pf = pfs.par_iter().zip(seen.par_chunks(NUM_JOINTS)).zip(predicted.par_chunks(NUM_JOINTS));
+    out.par_chunks_mut(NUM_JOINTS * m).zip(per_pf).for_each(|(chunk, ((pf, seen), predicted))| {
         let f = pf.frame;
         let hf = f - base;
         let frame_abs = (scene.first_frame + f) as u64;
@@ -87,11 +175,15 @@ pub fn generate_into(scene: &Scene, heat: &HeatMaps, pfs: &[PersonFrame], cfg: &
             .collect();
         let centre = triangulate(&centre_rays).unwrap_or(DVec3::ZERO);
         for j in 0..NUM_JOINTS {
+            // The views that saw the joint, where two or more did (`evidence`); else every view.
+            let detected: Vec<bool> = pf.views.iter().map(|&(c, _)| seen[j] & (1 << c) != 0).collect();
+            let use_detected = seen[j].count_ones() >= 2;
             // (view index, pmf or None for "no evidence: sample uniformly in the region")
             let mut ranked: Vec<(usize, Option<RegionPmf>)> = pf
                 .views
                 .iter()
                 .enumerate()
+                .filter(|(vi, _)| !use_detected || detected[*vi])
                 .map(|(vi, &(c, _))| (vi, RegionPmf::new(heat.map(hf, c, j), heat.layouts[c], regions[vi])))
                 .collect();
             ranked.sort_by(|a, b| {
@@ -104,12 +196,23 @@ pub fn generate_into(scene: &Scene, heat: &HeatMaps, pfs: &[PersonFrame], cfg: &
             let mut s_idx = 0usize;
             for (si, sub) in subs.iter().enumerate() {
                 let n = base + usize::from(si < extra);
+                // Per camera of the subset, the order in which its draws take the CDF's slices.
+                let strata: Vec<Vec<usize>> = sub
+                    .iter()
+                    .map(|&r| {
+                        let cam = pf.views[ranked[r].0].0 as u64;
+                        let mut order: Vec<usize> = (0..n.saturating_sub(1)).collect();
+                        order.sort_by_key(|&i| rng::hash(cfg.seed, &[frame_abs, pf.person as u64, j as u64, si as u64, cam, i as u64, 0x5354_5241]));
+                        order
+                    })
+                    .collect();
                 for k in 0..n {
                     let mut point = None;
                     for attempt in 0..4u64 {
                         let rays: Vec<Ray> = sub
                             .iter()
-                            .map(|&r| {
+                            .zip(&strata)
+                            .map(|(&r, order)| {
                                 let (vi, pmf) = &ranked[r];
                                 let cam = pf.views[*vi].0;
                                 let key = |w: u64| [frame_abs, pf.person as u64, j as u64, s_idx as u64, attempt, cam as u64, w];
@@ -117,6 +220,15 @@ pub fn generate_into(scene: &Scene, heat: &HeatMaps, pfs: &[PersonFrame], cfg: &
                                 let layout: MapLayout = heat.layouts[cam];
                                 let px = match pmf {
                                     Some(p) if k == 0 && attempt == 0 => p.mode,
+                                    // Stratified: the subset's n - 1 draws from a camera
+                                    // take one slice of its CDF each, the slices dealt to the
+                                    // draws in a random order per camera (a Latin hypercube), so
+                                    // that each camera's draws cover its map evenly and the
+                                    // cameras still pair up at random.
+                                    Some(p) if attempt == 0 => {
+                                        let stratum = order[k - 1] as f64;
+                                        p.sample(layout, (stratum + u(0)) / (n - 1) as f64, u(1), u(2))
+                                    }
                                     Some(p) => p.sample(layout, u(0), u(1), u(2)),
                                     None => {
                                         let g = regions[*vi];
@@ -134,6 +246,13 @@ pub fn generate_into(scene: &Scene, heat: &HeatMaps, pfs: &[PersonFrame], cfg: &
                     let p = point.unwrap_or(centre);
                     chunk[j * m + s_idx] = [p.x as f32, p.y as f32, p.z as f32, 0.0];
                     s_idx += 1;
+                }
+            }
+            if let Some(pred) = predicted[j] {
+                for k in m / 2..m {
+                    let g = |axis: u64| if k == m / 2 { 0.0 } else { pred.spread_m * rng::normal(cfg.seed, &[frame_abs, pf.person as u64, j as u64, k as u64, axis, 0x5052_4544]) };
+                    let p = pred.centre + DVec3::new(g(0), g(1), g(2));
+                    chunk[j * m + k] = [p.x as f32, p.y as f32, p.z as f32, 0.0];
                 }
             }
         }

@@ -14,6 +14,7 @@ pub mod crf;
 pub mod datasets;
 pub mod error;
 pub mod eval;
+pub mod evidence;
 pub mod fastmath;
 pub mod gpu;
 pub mod head;
@@ -30,6 +31,7 @@ pub mod poses;
 pub mod report;
 pub mod rng;
 pub mod scene;
+pub mod skeleton;
 pub mod synth;
 pub mod verify;
 

@@ -4,18 +4,27 @@ use crate::associate::{PersonFrame, associate};
 use crate::body::NUM_JOINTS;
 use crate::bp::engine::{Engine, Problem};
 use crate::bp::schedule;
-use crate::bp::types::{MapInfo, PfInfo};
+use crate::bp::types::MapInfo;
 use crate::config::{Config, DEFAULT_CHUNK_FRAMES};
 use crate::crf::Graph;
 use crate::error::{Error, Result};
 use crate::hypotheses;
 use crate::poses::{PoseFrame, Reconstruction};
+use crate::evidence::JointViews;
 use crate::heatmap::HeatMaps;
 use crate::scene::Scene;
 use std::time::Instant;
 
-/// The per-stage inputs of the engines, derived from the scene and the association.
-pub fn engine_inputs(scene: &Scene, pfs: &[PersonFrame]) -> Result<(Vec<MapInfo>, Vec<PfInfo>)> {
+/// The engines' inputs that come from the scene and the association: each camera's heat-map
+/// geometry, each person-frame's frame, and each variable's cameras (those that saw the joint,
+/// `evidence`).
+pub struct EngineInputs {
+    pub maps: Vec<MapInfo>,
+    pub pf_frames: Vec<u32>,
+    pub joint_cams: Vec<u32>,
+}
+
+pub fn engine_inputs(scene: &Scene, pfs: &[PersonFrame], views: &JointViews) -> Result<EngineInputs> {
     if scene.cameras.len() > 32 {
         return Err(Error::input(&scene.name, format!("{} cameras; at most 32 are supported", scene.cameras.len())));
     }
@@ -26,16 +35,8 @@ pub fn engine_inputs(scene: &Scene, pfs: &[PersonFrame]) -> Result<(Vec<MapInfo>
         .zip(offsets)
         .map(|(l, offset)| MapInfo { width: l.width, height: l.height, inv_scale: 1.0 / l.scale, offset: offset as u32, cells: l.cells() as u32, _pad: [0; 3] })
         .collect();
-    let infos = pfs
-        .iter()
-        .map(|pf| PfInfo {
-            frame: pf.frame as u32,
-            cam_mask: pf.views.iter().fold(0u32, |m, &(c, _)| m | (1 << c)),
-            n_cams: pf.views.len() as u32,
-            _pad: 0,
-        })
-        .collect();
-    Ok((maps, infos))
+    let pf_frames = pfs.iter().map(|pf| pf.frame as u32).collect();
+    Ok(EngineInputs { maps, pf_frames, joint_cams: views.cameras.clone() })
 }
 
 /// Reconstruct every person in the scene with `engine`.
@@ -166,6 +167,19 @@ impl Laps {
     }
 }
 
+/// Which variables count towards the bone lengths (`Window::bone_lengths`).
+#[derive(Clone, Copy)]
+enum Reliable {
+    /// Those whose best hypothesis has a data term (the mean heat-map value over the cameras)
+    /// of at least this.
+    DataTerm(f32),
+    /// Those with at least this belief mass near their best hypothesis.
+    Mass(f32),
+}
+
+const RELIABLE_DATA_TERM: Reliable = Reliable::DataTerm(0.5);
+const RELIABLE_BELIEF: Reliable = Reliable::Mass(0.5);
+
 /// Where `Window::solve` lets an observer look at the engine's state.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Checkpoint {
@@ -179,6 +193,8 @@ pub enum Checkpoint {
 /// in chunks: the association, the hypotheses, and the factor graph.
 pub struct Window {
     pub pfs: Vec<PersonFrame>,
+    /// The views that saw each joint (`evidence`).
+    pub views: JointViews,
     pub graph: Graph,
     pub positions: Vec<[f32; 4]>,
     chunks: Vec<(usize, usize)>,
@@ -212,6 +228,8 @@ impl Window {
         let chunks = schedule::chunks(scene.frames, chunk);
         let pf_range = |f0: usize, f1: usize| graph.frame_vars[f0] / NUM_JOINTS..graph.frame_vars[f1] / NUM_JOINTS;
         let mut positions = vec![[0.0f32; 4]; pfs.len() * NUM_JOINTS * m];
+        let views = crate::evidence::joint_views(scene, &pfs);
+        let predicted = hypotheses::predict(scene, &pfs, &views);
         let mut kept = None;
         for &(f0, f1) in &chunks {
             let r = pf_range(f0, f1);
@@ -219,13 +237,14 @@ impl Window {
                 continue;
             }
             let heat = scene.heat_chunk(f0, f1 - f0)?;
-            hypotheses::generate_into(scene, &heat, &pfs[r.clone()], &cfg.hypotheses, &mut positions[r.start * NUM_JOINTS * m..r.end * NUM_JOINTS * m]);
+            let vars = r.start * NUM_JOINTS..r.end * NUM_JOINTS;
+            hypotheses::generate_into(scene, &heat, &pfs[r.clone()], &views.cameras[vars.clone()], &predicted[vars.clone()], &cfg.hypotheses, &mut positions[vars.start * m..vars.end * m]);
             if chunks.len() == 1 {
                 kept = Some(heat);
             }
         }
         laps.lap("hypotheses");
-        Ok(Some(Window { pfs, graph, positions, chunks, kept, laps }))
+        Ok(Some(Window { pfs, views, graph, positions, chunks, kept, laps }))
     }
 
     /// Data term, BP and argmax on `engine`; `step_done(n)` after step n (1: the data term,
@@ -239,9 +258,17 @@ impl Window {
         observe: &mut dyn FnMut(Checkpoint, &mut dyn Engine) -> Result<()>,
     ) -> Result<Solved> {
         let cameras: Vec<_> = scene.cameras.iter().map(|c| c.gpu()).collect();
-        let (maps, infos) = engine_inputs(scene, &self.pfs)?;
+        let inputs = engine_inputs(scene, &self.pfs, &self.views)?;
         let graph = &self.graph;
-        engine.prepare(&Problem { graph, positions: &self.positions, cameras: &cameras, maps: &maps, pfs: &infos, params: &cfg.crf })?;
+        engine.prepare(&Problem {
+            graph,
+            positions: &self.positions,
+            cameras: &cameras,
+            maps: &inputs.maps,
+            pf_frames: &inputs.pf_frames,
+            joint_cams: &inputs.joint_cams,
+            params: &cfg.crf,
+        })?;
         // The kept chunk is used once: a window solved again renders (or decodes) it again.
         let mut kept = self.kept.take();
         schedule::data_term(engine, graph, &self.chunks, |f0, n| kept.take().map_or_else(|| scene.heat_chunk(f0, n), Ok))?;
@@ -251,7 +278,19 @@ impl Window {
         observe(Checkpoint::DataTerm, engine)?;
         self.laps.clock = Instant::now();
 
-        schedule::belief_propagation_with(engine, graph, &cfg.crf, &mut |it, _| {
+        // The bones' lengths: from the data term's best hypotheses first, then from the
+        // beliefs after each iteration but the last, as BP sharpens them.
+        let limbs = !graph.limb.is_empty();
+        if limbs {
+            let unary = engine.read_unary()?;
+            engine.set_limb_lengths(&self.bone_lengths(&unary, cfg, RELIABLE_DATA_TERM))?;
+        }
+        let iterations = cfg.crf.iterations;
+        schedule::belief_propagation_with(engine, graph, &cfg.crf, &mut |it, e| {
+            if limbs && it < iterations {
+                let beliefs = e.read_beliefs()?;
+                e.set_limb_lengths(&self.bone_lengths(&beliefs, cfg, RELIABLE_BELIEF))?;
+            }
             step_done(1 + it as u64);
             Ok(())
         })?;
@@ -265,14 +304,49 @@ impl Window {
         Ok(Solved { chosen, estimate })
     }
 
+    /// Each limb factor's (L, coef) from a log distribution over every variable's hypotheses
+    /// (the data term or the beliefs): a variable is placed at its most likely hypothesis, and
+    /// counts towards its person's bone lengths where the distribution's mass within
+    /// `CONFIDENCE_RADIUS_M` of it is at least `reliable` (for the data term, normalised first).
+    fn bone_lengths(&self, logs: &[f32], cfg: &Config, reliable: Reliable) -> Vec<[f32; 2]> {
+        let m = self.graph.m;
+        let r2 = crate::bp::types::CONFIDENCE_RADIUS_M * crate::bp::types::CONFIDENCE_RADIUS_M;
+        let (mut points, mut ok) = (Vec::with_capacity(self.graph.num_vars), Vec::with_capacity(self.graph.num_vars));
+        for v in 0..self.graph.num_vars {
+            let row = &logs[v * m..(v + 1) * m];
+            let best = (0..m).fold(0, |b, k| if row[k] > row[b] { k } else { b });
+            let p = self.positions[v * m + best];
+            points.push([p[0], p[1], p[2]]);
+            ok.push(match reliable {
+                Reliable::DataTerm(min) => row[best].exp() >= min,
+                Reliable::Mass(min) => {
+                    let near = (0..m).filter(|&k| {
+                        let q = self.positions[v * m + k];
+                        (q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2) + (q[2] - p[2]).powi(2) <= r2
+                    });
+                    near.map(|k| row[k].exp()).sum::<f32>() >= min
+                }
+            });
+        }
+        let people = self.pfs.iter().map(|p| p.person + 1).max().unwrap_or(0);
+        let lengths = crate::skeleton::lengths(&self.pfs, people, &points, &ok);
+        let coefs = crate::skeleton::BONES.map(|b| cfg.crf.limb_coef(&b));
+        self.graph.limb_bone.iter().map(|&i| [lengths[i as usize], coefs[i as usize % crate::skeleton::NUM_BONES]]).collect()
+    }
+
     /// The poses of `estimate`, the head joints as the datasets annotate them (`head`),
-    /// positions rounded to 0.1 mm, absolute frame numbers.
+    /// positions rounded to 0.1 mm, absolute frame numbers. A joint's confidence is its belief
+    /// mass near the estimate, scaled by the views that saw it (`evidence`): a joint no camera
+    /// saw has its position from the skeleton and temporal terms alone, and confidence 0.
     pub fn poses(&self, scene: &Scene, estimate: &[[f32; 4]]) -> Vec<PoseFrame> {
         self.pfs
             .iter()
             .enumerate()
             .map(|(i, pf)| {
                 let mut joints: [[f32; 4]; NUM_JOINTS] = std::array::from_fn(|j| estimate[i * NUM_JOINTS + j]);
+                for (j, joint) in joints.iter_mut().enumerate() {
+                    joint[3] *= (self.views.count(i * NUM_JOINTS + j) as f32 / VIEWS_FOR_FULL_CONFIDENCE).min(1.0);
+                }
                 crate::head::to_annotated(&mut joints);
                 let joints = joints.map(|[x, y, z, c]| [to_tenth_mm(x), to_tenth_mm(y), to_tenth_mm(z), c]);
                 PoseFrame { person: pf.person, frame: scene.first_frame + pf.frame, joints }
@@ -280,6 +354,10 @@ impl Window {
             .collect()
     }
 }
+
+/// A joint seen in fewer views has its confidence scaled by views / this: two views
+/// triangulate it, one leaves its depth to the priors.
+const VIEWS_FOR_FULL_CONFIDENCE: f32 = 2.0;
 
 /// One window; `step_done(n)` after its n-th step (1: hypotheses and data term, then one per BP
 /// iteration).

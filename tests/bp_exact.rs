@@ -3,14 +3,14 @@
 
 use posefuse::bp::engine::{Engine, Problem};
 use posefuse::bp::schedule::belief_propagation;
-use posefuse::crf::{CrfParams, Factors, Graph, NO_SLOT, Schedule};
+use posefuse::crf::{CrfParams, Factors, Graph, MAX_FACTORS_PER_VAR, NO_SLOT, Schedule};
 use posefuse::rng::uniform;
 
 const M: usize = 8;
 
 fn engine_with(graph: &Graph, positions: &[[f32; 4]], unary: &[f32], params: &CrfParams) -> posefuse::bp::cpu::CpuEngine {
     let mut e = posefuse::bp::cpu::CpuEngine::new();
-    e.prepare(&Problem { graph, positions, cameras: &[], maps: &[], pfs: &[], params }).unwrap();
+    e.prepare(&Problem { graph, positions, cameras: &[], maps: &[], pf_frames: &[], joint_cams: &[], params }).unwrap();
     e.set_unary(unary).unwrap();
     e
 }
@@ -38,6 +38,11 @@ fn marginals(n_vars: usize, joint: impl Fn(&[usize]) -> f64) -> Vec<Vec<f64>> {
     marg
 }
 
+/// One variable's incoming slots.
+fn slots(list: &[u32]) -> [u32; MAX_FACTORS_PER_VAR] {
+    std::array::from_fn(|i| list.get(i).copied().unwrap_or(NO_SLOT))
+}
+
 fn dist(a: [f32; 4], b: [f32; 4]) -> f64 {
     (0..3).map(|k| ((a[k] - b[k]) as f64).powi(2)).sum::<f64>().sqrt()
 }
@@ -46,7 +51,7 @@ fn dist(a: [f32; 4], b: [f32; 4]) -> f64 {
 fn one_temporal_factor_gives_exact_marginals() {
     for power in [1, 2] {
         let (pos, unary) = random_problem(3, 11 + power as u64);
-        let graph = Graph { m: M, num_vars: 3, temporal: vec![[0, 1, 2]], collision: vec![], incoming: vec![[0, NO_SLOT, NO_SLOT, NO_SLOT], [1, NO_SLOT, NO_SLOT, NO_SLOT], [2, NO_SLOT, NO_SLOT, NO_SLOT]], frame_vars: vec![] };
+        let graph = Graph { m: M, num_vars: 3, temporal: vec![[0, 1, 2]], collision: vec![], limb: vec![], limb_bone: vec![], incoming: vec![slots(&[0]), slots(&[1]), slots(&[2])], frame_vars: vec![] };
         let params = CrfParams { factors: Factors::Temporal, schedule: Schedule::Flooding, iterations: 2, temporal_power: power, ..Default::default() };
         let mut e = engine_with(&graph, &pos, &unary, &params);
         belief_propagation(&mut e, &graph, &params).unwrap();
@@ -81,10 +86,10 @@ fn one_sharp_temporal_factor_is_exact_in_the_log_domain() {
         let seed = 21 + power as u64;
         let pos: Vec<[f32; 4]> = (0..3 * MS).map(|i| std::array::from_fn(|k| if k < 3 { 0.4 * uniform(seed, &[i as u64, k as u64]) as f32 } else { 0.0 })).collect();
         let unary: Vec<f32> = (0..3 * MS).map(|i| -150.0 * uniform(seed, &[i as u64, 9]) as f32).collect();
-        let graph = Graph { m: MS, num_vars: 3, temporal: vec![[0, 1, 2]], collision: vec![], incoming: vec![[0, NO_SLOT, NO_SLOT, NO_SLOT], [1, NO_SLOT, NO_SLOT, NO_SLOT], [2, NO_SLOT, NO_SLOT, NO_SLOT]], frame_vars: vec![] };
+        let graph = Graph { m: MS, num_vars: 3, temporal: vec![[0, 1, 2]], collision: vec![], limb: vec![], limb_bone: vec![], incoming: vec![slots(&[0]), slots(&[1]), slots(&[2])], frame_vars: vec![] };
         let params = CrfParams { factors: Factors::Temporal, schedule: Schedule::Flooding, iterations: 1, temporal_power: power, temporal_sigma_m: 0.02, ..Default::default() };
         let mut e = posefuse::bp::cpu::CpuEngine::new();
-        e.prepare(&Problem { graph: &graph, positions: &pos, cameras: &[], maps: &[], pfs: &[], params: &params }).unwrap();
+        e.prepare(&Problem { graph: &graph, positions: &pos, cameras: &[], maps: &[], pf_frames: &[], joint_cams: &[], params: &params }).unwrap();
         e.set_unary(&unary).unwrap();
         belief_propagation(&mut e, &graph, &params).unwrap();
         let b = e.read_beliefs().unwrap();
@@ -120,7 +125,7 @@ fn one_sharp_temporal_factor_is_exact_in_the_log_domain() {
 #[test]
 fn one_collision_factor_gives_exact_marginals() {
     let (pos, unary) = random_problem(2, 5);
-    let graph = Graph { m: M, num_vars: 2, temporal: vec![], collision: vec![[0, 1]], incoming: vec![[0, NO_SLOT, NO_SLOT, NO_SLOT], [1, NO_SLOT, NO_SLOT, NO_SLOT]], frame_vars: vec![] };
+    let graph = Graph { m: M, num_vars: 2, temporal: vec![], collision: vec![[0, 1]], limb: vec![], limb_bone: vec![], incoming: vec![slots(&[0]), slots(&[1])], frame_vars: vec![] };
     let params = CrfParams { factors: Factors::Collision, schedule: Schedule::Sweep, iterations: 3, damping: 0.0, collision_centre_m: 0.04, ..Default::default() };
     let mut e = engine_with(&graph, &pos, &unary, &params);
     belief_propagation(&mut e, &graph, &params).unwrap();
@@ -138,6 +143,36 @@ fn one_collision_factor_gives_exact_marginals() {
     }
 }
 
+/// Limb factors along a path of four joints (a tree of three bones, one length each): the
+/// limb rounds are exact once evidence has crossed it, one bone a round.
+#[test]
+fn limb_factors_on_a_tree_give_exact_marginals() {
+    let pfs = [posefuse::associate::PersonFrame { person: 0, frame: 0, views: Vec::new() }];
+    let graph = Graph::build_with(&pfs, 1, M, Factors::Limb, 4, &[], &[(0, 1), (1, 2), (2, 3)]);
+    assert_eq!((graph.limb.len(), graph.limb_bone.clone()), (3, vec![0, 1, 2]));
+    let (pos, unary) = random_problem(4, 31);
+    let lengths = [[0.05f32, 300.0], [0.03, 500.0], [0.08, 200.0]];
+    let params = CrfParams { factors: Factors::Limb, schedule: Schedule::Parallel, iterations: 4, limb_rounds: 1, ..Default::default() };
+    let mut e = engine_with(&graph, &pos, &unary, &params);
+    e.set_limb_lengths(&lengths).unwrap();
+    belief_propagation(&mut e, &graph, &params).unwrap();
+    let b = e.read_beliefs().unwrap();
+    let marg = marginals(4, |s| {
+        let mut log_p: f64 = (0..4).map(|v| unary[v * M + s[v]] as f64).sum();
+        for (k, [l, coef]) in lengths.iter().enumerate() {
+            let e = dist(pos[k * M + s[k]], pos[(k + 1) * M + s[k + 1]]) - *l as f64;
+            log_p -= *coef as f64 * e * e;
+        }
+        log_p.exp()
+    });
+    for v in 0..4 {
+        for k in 0..M {
+            let got = (b[v * M + k] as f64).exp();
+            assert!((got - marg[v][k]).abs() < 2e-5, "var {v}, state {k}: {got} vs {}", marg[v][k]);
+        }
+    }
+}
+
 /// A temporal chain of 6 frames (4 overlapping ternary factors: a loopy factor graph) is a tree
 /// on pairs of frames, so the chain blocks are exact: one block (sweep) after one iteration,
 /// blocks of 1 or 2 factors (parallel, separators between them) once the separators have
@@ -146,7 +181,7 @@ fn one_collision_factor_gives_exact_marginals() {
 fn temporal_chain_blocks_give_exact_marginals() {
     const T: usize = 6;
     let pfs: Vec<posefuse::associate::PersonFrame> = (0..T).map(|frame| posefuse::associate::PersonFrame { person: 0, frame, views: Vec::new() }).collect();
-    let graph = Graph::build_with(&pfs, T, M, Factors::Temporal, 1, &[]);
+    let graph = Graph::build_with(&pfs, T, M, Factors::Temporal, 1, &[], &[]);
     assert_eq!(graph.temporal.len(), T - 2);
     let (mut pos, unary) = random_problem(T, 21);
     for (i, p) in pos.iter_mut().enumerate() {

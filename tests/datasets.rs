@@ -13,11 +13,12 @@ fn run(scene: &posefuse::Scene, factors: Factors) -> Vec<posefuse::PoseFrame> {
     posefuse::reconstruct(scene, &cfg, &mut posefuse::bp::cpu::CpuEngine::new()).unwrap().poses
 }
 
-/// Shelf 300-449 with default options: mean-endpoint PCP averaged over actors, measured 96.67
-/// (paper: 88.92); guarded within a point. Table II's order: the temporal term earns its
-/// place, the collision term changes little. Reconstructed over 300-459 (the detections start
-/// at 300; ten frames of context after the scored ones) rather than all of 300-600 as `eval
-/// shelf` does: the same scores, in half the time.
+/// Shelf 300-449 with default options: mean-endpoint PCP averaged over actors, measured 98.27
+/// (paper: 88.92), strict 97.49; guarded within half a point. Actor 3's head by the head rule:
+/// measured 96.15. Table II's order: the temporal and limb terms each earn their place, the
+/// collision term changes little. Reconstructed over 300-459 (the detections start at 300; ten
+/// frames of context after the scored ones) rather than all of 300-600 as `eval shelf` does:
+/// the same scores, in half the time.
 #[test]
 fn shelf_scores_and_ablation_order() {
     let Some(dir) = common::shared("datasets/shelf") else { return };
@@ -25,20 +26,20 @@ fn shelf_scores_and_ablation_order() {
     let gt = scene.gt.clone().unwrap();
     let range = (300, 449);
     let all = score(&gt, &run(&scene, Factors::All), range, None).written;
-    eprintln!("Shelf 300-449: mean-endpoint {:.2}, strict {:.2}", all.mean_endpoint_average, all.strict_average);
-    assert!((all.mean_endpoint_average - 96.67).abs() <= 1.0, "Shelf mean-endpoint PCP {}", all.mean_endpoint_average);
-    assert!(all.mean_endpoint_average > 88.92);
-    assert!((all.strict_average - 95.15).abs() <= 1.0, "Shelf strict PCP {}", all.strict_average);
-    let data_only = score(&gt, &run(&scene, Factors::Data), range, None).written.mean_endpoint_average;
-    let collision = score(&gt, &run(&scene, Factors::Collision), range, None).written.mean_endpoint_average;
-    let temporal = score(&gt, &run(&scene, Factors::Temporal), range, None).written.mean_endpoint_average;
-    eprintln!("Table II: data {data_only:.2}, temporal {temporal:.2}, collision {collision:.2}, all {:.2}", all.mean_endpoint_average);
-    assert!(temporal > data_only + 1.0, "temporal {temporal} vs data {data_only}");
+    let actor3 = all.actors.iter().find(|a| a.id == 2).unwrap();
+    eprintln!("Shelf 300-449: mean-endpoint {:.2}, strict {:.2}, actor 3 head {:.2}", all.mean_endpoint_average, all.strict_average, actor3.mean_endpoint.head);
+    assert!((all.mean_endpoint_average - 98.27).abs() <= 0.5, "Shelf mean-endpoint PCP {}", all.mean_endpoint_average);
+    assert!((all.strict_average - 97.49).abs() <= 0.5, "Shelf strict PCP {}", all.strict_average);
+    assert!(actor3.mean_endpoint.head >= 95.0, "actor 3 head {}", actor3.mean_endpoint.head);
+    let pcp = |f: Factors| score(&gt, &run(&scene, f), range, None).written.mean_endpoint_average;
+    let (data_only, collision, temporal, limb) = (pcp(Factors::Data), pcp(Factors::Collision), pcp(Factors::Temporal), pcp(Factors::Limb));
+    eprintln!("Table II: data {data_only:.2}, temporal {temporal:.2}, collision {collision:.2}, limb {limb:.2}, all {:.2}", all.mean_endpoint_average);
+    assert!(temporal > data_only + 1.0 && limb > data_only + 1.0, "temporal {temporal}, limb {limb} vs data {data_only}");
     assert!(collision >= data_only - 0.01 && collision < temporal, "collision {collision}");
-    assert!(all.mean_endpoint_average >= temporal - 0.01, "all {} vs temporal {temporal}", all.mean_endpoint_average);
+    assert!(all.mean_endpoint_average >= temporal.max(limb) - 0.01, "all {} vs temporal {temporal}, limb {limb}", all.mean_endpoint_average);
 }
 
-/// Campus with simulated evidence (seed 1): measured 95.91 mean-endpoint; guarded within a point.
+/// Campus with simulated evidence (seed 1): measured 99.21 mean-endpoint; guarded within a point.
 #[test]
 fn campus_simulated_scores() {
     let Some(dir) = common::shared("datasets/campus") else { return };
@@ -46,7 +47,7 @@ fn campus_simulated_scores() {
     assert!(scene.name.contains("SIMULATED"));
     let gt = scene.gt.clone().unwrap();
     let e = score(&gt, &run(&scene, Factors::All), (350, 750), None).written;
-    assert!((e.mean_endpoint_average - 95.91).abs() <= 1.0, "Campus (simulated) mean-endpoint PCP {}", e.mean_endpoint_average);
+    assert!((e.mean_endpoint_average - 99.21).abs() <= 1.0, "Campus (simulated) mean-endpoint PCP {}", e.mean_endpoint_average);
     assert_eq!(e.actors.len(), 3);
 }
 
@@ -102,15 +103,14 @@ fn frames_with_no_people_are_an_empty_result_not_a_panic() {
 }
 
 /// The Pose2Sim demo (real BlazePose keypoints, 4 cameras, 60 fps) with default options, the
-/// frame rate read from the folder's video_info.json as the command line does. Pose2Sim's
-/// figures on the same input, unfiltered / Butterworth-filtered: bone standard deviations thigh 22/31
-/// and 15/25, shank 22/35 and 15/13, upper arm 51/116 and 11/71, forearm 204/73 and 21/14 mm
-/// (right/left); jitter 8.42 / 1.96 mm. Measured here (BENCHMARKS.md): every bone below the
-/// unfiltered figures, thigh R and L, shank R and upper arm L below the filtered ones too;
-/// longest bone 1.19x its median; jitter 3.60 mm; reprojection median 12.5 / 10.8 / 12.8 px at
-/// lag -1 / 0 / +1 (nothing lags).
+/// frame rate read from the folder's video_info.json as the command line does. Every bone is
+/// steadier than in Pose2Sim's Butterworth-filtered output on the same input (standard
+/// deviations thigh 15/25, shank 15/13, upper arm 11/71, forearm 21/14 mm, right/left; measured
+/// here 8/8, 11/9, 9/10, 11/13: BENCHMARKS.md), with no filter: jitter 3.57 mm (Pose2Sim
+/// unfiltered 8.42, filtered 1.96); reprojection median 10.7 px at lag 0 and more at -1 and +1
+/// (nothing lags).
 #[test]
-fn pose2sim_demo_is_steadier_than_pose2sim_unfiltered_and_does_not_lag() {
+fn pose2sim_demo_is_steadier_than_pose2sim_filtered_and_does_not_lag() {
     let Some(dir) = common::shared("datasets/pose2sim-demo") else { return };
     let calib = dir.join("calibration/Calib_qualisys.toml");
     let (fps, _) = posefuse::io::frame_rate::detect(&dir.join("pose")).unwrap().expect("video_info.json");
@@ -122,12 +122,12 @@ fn pose2sim_demo_is_steadier_than_pose2sim_unfiltered_and_does_not_lag() {
     assert_eq!(rec.people, 1);
     let m = &posefuse::motion::motion(&rec.poses)[0];
     assert_eq!(m.frames, 100);
-    let pose2sim_std = [22.0, 31.0, 22.0, 35.0, 51.0, 116.0, 204.0, 73.0];
-    for (b, limit) in m.bones.iter().zip(pose2sim_std) {
-        assert!(b.std_mm < limit, "{}: std {} mm, Pose2Sim unfiltered {limit}", b.name, b.std_mm);
+    let pose2sim_filtered_std = [15.0, 25.0, 15.0, 13.0, 11.0, 71.0, 21.0, 14.0];
+    for (b, limit) in m.bones.iter().zip(pose2sim_filtered_std) {
+        assert!(b.std_mm <= limit, "{}: std {} mm, Pose2Sim filtered {limit}", b.name, b.std_mm);
         assert!(b.max_over_median < 1.25, "{}: a frame at {}x the median", b.name, b.max_over_median);
     }
-    assert!(m.jitter_mm < 6.0, "jitter {} mm (Pose2Sim unfiltered 8.42)", m.jitter_mm);
+    assert!(m.jitter_mm < 4.0, "jitter {} mm (Pose2Sim unfiltered 8.42)", m.jitter_mm);
     let at = |lag| posefuse::motion::reprojection(&scene, &rec.poses, 0.3, lag);
     let (before, now, after) = (at(-1), at(0), at(1));
     eprintln!("jitter {:.2} mm; reprojection median {:.2} / {:.2} / {:.2} px at lag -1 / 0 / +1", m.jitter_mm, before.median_px, now.median_px, after.median_px);

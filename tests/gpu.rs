@@ -8,7 +8,7 @@ use common::*;
 use posefuse::bp::Engine;
 use posefuse::bp::engine::Problem;
 use posefuse::bp::schedule;
-use posefuse::crf::{CrfParams, Factors, Graph, NO_SLOT, Schedule};
+use posefuse::crf::{CrfParams, Factors, Graph, MAX_FACTORS_PER_VAR, NO_SLOT, Schedule};
 use posefuse::rng::uniform;
 
 /// Largest difference of normalised distributions given as logs, compared as probabilities
@@ -29,11 +29,11 @@ fn max_diff(a: &[f32], b: &[f32]) -> f32 {
     a.iter().zip(b).map(|(x, y)| if x.is_nan() || y.is_nan() { f32::INFINITY } else { (x - y).abs() }).fold(0.0, f32::max)
 }
 
-/// A random graph: `n` variables, temporal triples and collision pairs over them.
+/// A random graph: `n` variables, temporal triples, collision pairs and limb pairs over them.
 fn random_graph(n: usize, m: usize, seed: u64) -> Graph {
     let u = |k: u64, w: u64| (uniform(seed, &[k, w]) * n as f64) as u32;
-    let mut incoming = vec![[NO_SLOT; 4]; n];
-    fn free(incoming: &mut [[u32; 4]], v: u32, slot: usize) -> bool {
+    let mut incoming = vec![[NO_SLOT; MAX_FACTORS_PER_VAR]; n];
+    fn free(incoming: &mut [[u32; MAX_FACTORS_PER_VAR]], v: u32, slot: usize) -> bool {
         match incoming[v as usize].iter_mut().find(|s| **s == NO_SLOT) {
             Some(s) => {
                 *s = slot as u32;
@@ -67,7 +67,29 @@ fn random_graph(n: usize, m: usize, seed: u64) -> Graph {
             collision.push(p);
         }
     }
-    Graph { m, num_vars: n, temporal, collision, incoming, frame_vars: vec![0, n] }
+    let base = base + 2 * collision.len();
+    let (mut limb, mut limb_bone) = (Vec::new(), Vec::new());
+    for k in 0..n as u64 {
+        let p = [u(k, 11), u(k, 12)];
+        if p[0] != p[1] && (0..2).all(|r| incoming[p[r] as usize].contains(&NO_SLOT)) && limb.len() < 37 {
+            let l = limb.len();
+            assert!(free(&mut incoming, p[0], base + 2 * l));
+            assert!(free(&mut incoming, p[1], base + 2 * l + 1));
+            limb.push(p);
+            limb_bone.push(l as u32);
+        }
+    }
+    Graph { m, num_vars: n, temporal, collision, limb, limb_bone, incoming, frame_vars: vec![0, n] }
+}
+
+/// Each limb factor's (L, coef): lengths of 0.1 to 0.4 m, sigma 3 to 10 cm.
+fn random_lengths(graph: &Graph, seed: u64) -> Vec<[f32; 2]> {
+    (0..graph.limb.len())
+        .map(|l| {
+            let sigma = 0.03 + 0.07 * uniform(seed, &[l as u64, 21]) as f32;
+            [0.1 + 0.3 * uniform(seed, &[l as u64, 20]) as f32, 1.0 / (2.0 * sigma * sigma)]
+        })
+        .collect()
 }
 
 /// A CPU engine and `gpu`, both prepared for `problem` with the data term `unary` and their
@@ -89,7 +111,8 @@ fn each_kernel_matches_its_cpu_twin_on_random_inputs() {
     // all, which the temporal kernel's sums must stay under.
     for (seed, m, n) in [(1u64, 16usize, 67usize), (2, 24, 45), (3, 128, 21)] {
         let graph = random_graph(n, m, seed);
-        assert!(graph.temporal.len() % 64 != 0 && !graph.collision.is_empty());
+        assert!(graph.temporal.len() % 64 != 0 && !graph.collision.is_empty() && !graph.limb.is_empty());
+        let lengths = random_lengths(&graph, seed);
         let positions: Vec<[f32; 4]> = (0..n * m).map(|i| std::array::from_fn(|k| if k < 3 { 0.3 * uniform(seed, &[i as u64, k as u64, 5]) as f32 } else { 0.0 })).collect();
         let unary: Vec<f32> = (0..n * m).map(|i| -6.0 * uniform(seed, &[i as u64, 9]) as f32).collect();
         // The last: shared/bench's sharp factor (-1250 per metre), which spans hundreds of nats
@@ -98,8 +121,10 @@ fn each_kernel_matches_its_cpu_twin_on_random_inputs() {
         for (power, damping, sigma, spread) in [(2u32, 0.0f32, 0.05f32, 1.0f32), (1, 0.5, 0.05, 1.0), (1, 0.0, 0.02, 25.0)] {
             let unary: Vec<f32> = unary.iter().map(|u| u * spread).collect();
             let params = CrfParams { temporal_power: power, damping, temporal_sigma_m: sigma, ..Default::default() };
-            let problem = Problem { graph: &graph, positions: &positions, cameras: &[], maps: &[], pfs: &[], params: &params };
+            let problem = Problem { graph: &graph, positions: &positions, cameras: &[], maps: &[], pf_frames: &[], joint_cams: &[], params: &params };
             let mut cpu = prepare_both(&problem, &unary, &mut gpu);
+            cpu.set_limb_lengths(&lengths).unwrap();
+            gpu.set_limb_lengths(&lengths).unwrap();
             // The sharp factor's terms are hundreds of nats before normalisation, where one f32
             // ulp is 3e-5: its messages agree to that.
             let tol = if spread > 1.0 { 5e-5 } else { 1e-5 };
@@ -123,6 +148,10 @@ fn each_kernel_matches_its_cpu_twin_on_random_inputs() {
                 c.collision(0..graph.collision.len()).unwrap();
                 g.collision(0..graph.collision.len()).unwrap();
                 compare(&format!("collision, iteration {it}"), c, g);
+                // Limb factors from the second on: a range that starts inside the buffer.
+                c.limb(1..graph.limb.len()).unwrap();
+                g.limb(1..graph.limb.len()).unwrap();
+                compare(&format!("limb, iteration {it}"), c, g);
                 // Beliefs of a range that does not start at 0 or end on a workgroup boundary.
                 c.beliefs(3..n).unwrap();
                 g.beliefs(3..n).unwrap();
@@ -159,7 +188,8 @@ fn chain_kernel_case(gpu: &mut posefuse::bp::gpu::GpuEngine, m: usize, block_fac
         .filter(|&(t, person)| !(person == 1 && t == 10))
         .map(|(frame, person)| posefuse::associate::PersonFrame { person, frame, views: Vec::new() })
         .collect();
-    let graph = Graph::build_with(&pfs, frames, m, Factors::All, joints, &[(1, 2)]);
+    // A bone between joints 0 and 1: the blocks' evidence includes its messages.
+    let graph = Graph::build_with(&pfs, frames, m, Factors::All, joints, &[(1, 2)], &[(0, 1)]);
     let n = graph.num_vars;
     let seed = 7u64;
     // Hypotheses scattered around a walk, so that the temporal factor matters.
@@ -179,8 +209,11 @@ fn chain_kernel_case(gpu: &mut posefuse::bp::gpu::GpuEngine, m: usize, block_fac
         } else {
             assert!(blocks.max_vars == block_factors + 2 && posefuse::bp::gpu::chain_steps_per_dispatch(m, blocks.max_vars) < 2 * blocks.max_vars - 1);
         }
-        let problem = Problem { graph: &graph, positions: &positions, cameras: &[], maps: &[], pfs: &[], params: &params };
+        let problem = Problem { graph: &graph, positions: &positions, cameras: &[], maps: &[], pf_frames: &[], joint_cams: &[], params: &params };
         let mut cpu = prepare_both(&problem, &unary, gpu);
+        let lengths = vec![[0.05f32, 200.0]; graph.limb.len()];
+        cpu.set_limb_lengths(&lengths).unwrap();
+        gpu.set_limb_lengths(&lengths).unwrap();
         cpu.beliefs(0..n).unwrap();
         gpu.beliefs(0..n).unwrap();
         let (c, g): (&mut dyn Engine, &mut dyn Engine) = (&mut cpu, gpu);
@@ -190,6 +223,8 @@ fn chain_kernel_case(gpu: &mut posefuse::bp::gpu::GpuEngine, m: usize, block_fac
                     e.chain(side, parity).unwrap();
                     e.beliefs(0..n).unwrap();
                     e.collision(0..graph.collision.len()).unwrap();
+                    e.beliefs(0..n).unwrap();
+                    e.limb(0..graph.limb.len()).unwrap();
                     e.beliefs(0..n).unwrap();
                 }
                 let (bc, bg) = (c.read_beliefs().unwrap(), g.read_beliefs().unwrap());
@@ -213,8 +248,8 @@ fn data_term_matches_its_cpu_twin() {
     let graph = Graph::build(&pfs, scene.frames, 24, Factors::All);
     assert!(graph.num_vars * 24 % 64 != 0 || graph.num_vars % 64 != 0);
     let cams: Vec<_> = scene.cameras.iter().map(|c| c.gpu()).collect();
-    let (maps, infos) = posefuse::pipeline::engine_inputs(&scene, &pfs).unwrap();
-    let problem = Problem { graph: &graph, positions: &positions, cameras: &cams, maps: &maps, pfs: &infos, params: &cfg.crf };
+    let inputs = posefuse::pipeline::engine_inputs(&scene, &pfs, &posefuse::evidence::joint_views(&scene, &pfs)).unwrap();
+    let problem = Problem { graph: &graph, positions: &positions, cameras: &cams, maps: &inputs.maps, pf_frames: &inputs.pf_frames, joint_cams: &inputs.joint_cams, params: &cfg.crf };
     let mut cpu = posefuse::bp::cpu::CpuEngine::new();
     cpu.prepare(&problem).unwrap();
     gpu.prepare(&problem).unwrap();
@@ -237,7 +272,7 @@ fn gpu_and_cpu_keep_the_contract_end_to_end() {
     let tol = Tolerances::default();
     let (mut seed, mut worst) = (0, 0.0f32);
     for schedule in [Schedule::Parallel, Schedule::Sweep, Schedule::Flooding] {
-        for factors in [Factors::Data, Factors::Temporal, Factors::Collision, Factors::All] {
+        for factors in [Factors::Data, Factors::Temporal, Factors::Collision, Factors::Limb, Factors::All] {
             seed += 1;
             let scene = small_scene(8, seed);
             let mut cfg = config(factors, 16);

@@ -21,12 +21,23 @@ fn all_factors_reach_95_pcp_and_beat_the_data_term() {
     assert_eq!(ea.actors.len(), 3);
 }
 
-/// Move joint `j` of actor `actor` at `frame` in every camera's heat map: erase its peak and
-/// draw one where `to` projects.
+/// Move joint `j` at `from` at `frame` in every camera's heat map and 2D detections, as a
+/// detector that got it wrong would: erase its peak and draw one of height `peak` where `to`
+/// projects, the detected keypoint moved there too (removed where `peak` is 0).
 fn move_peak(scene: &mut posefuse::Scene, frame: usize, j: usize, from: DVec3, to: DVec3, peak: f32) {
     for c in 0..scene.cameras.len() {
         let cam = scene.cameras[c].clone();
         let Some(p) = cam.project(from) else { continue };
+        let q = cam.project(to);
+        for d in scene.detections[c][frame].iter_mut() {
+            let k = d.joints[j];
+            if k[2] > 0.0 && (k[0] as f64 - p.x).hypot(k[1] as f64 - p.y) < 25.0 {
+                d.joints[j] = match q {
+                    Some(q) if peak > 0.0 => [q.x as f32, q.y as f32, peak],
+                    _ => [0.0; 3],
+                };
+            }
+        }
         let l = scene.layouts[c];
         let map = scene.maps_mut().unwrap().map_mut(frame, c, j);
         for y in 0..l.height {
@@ -107,11 +118,11 @@ fn both_schedules_converge_in_five_iterations() {
         let pos = posefuse::hypotheses::generate(&scene, &pfs, &cfg.hypotheses).unwrap();
         let graph = posefuse::crf::Graph::build(&pfs, scene.frames, 32, Factors::All);
         let cams: Vec<_> = scene.cameras.iter().map(|c| c.gpu()).collect();
-        let (maps, infos) = posefuse::pipeline::engine_inputs(&scene, &pfs).unwrap();
+        let inputs = posefuse::pipeline::engine_inputs(&scene, &pfs, &posefuse::evidence::joint_views(&scene, &pfs)).unwrap();
         for schedule in [Schedule::Sweep, Schedule::Parallel] {
             cfg.crf.schedule = schedule;
             let mut e = posefuse::bp::cpu::CpuEngine::new();
-            e.prepare(&Problem { graph: &graph, positions: &pos, cameras: &cams, maps: &maps, pfs: &infos, params: &cfg.crf }).unwrap();
+            e.prepare(&Problem { graph: &graph, positions: &pos, cameras: &cams, maps: &inputs.maps, pf_frames: &inputs.pf_frames, joint_cams: &inputs.joint_cams, params: &cfg.crf }).unwrap();
             posefuse::bp::schedule::data_term(&mut e, &graph, &posefuse::bp::schedule::chunks(scene.frames, 7), |f0, n| scene.heat_chunk(f0, n)).unwrap();
             let mut after: Vec<Vec<f32>> = Vec::new();
             posefuse::bp::schedule::belief_propagation_with(&mut e, &graph, &cfg.crf, &mut |_, e| {
@@ -178,7 +189,8 @@ fn windowed_reconstruction_matches_the_whole_clip() {
 }
 
 /// `posefuse bench`'s per-kernel timer changes no result, and what it counts is the schedule's
-/// shape: per iteration the two sides' chains, collision after each, beliefs after each call.
+/// shape: per iteration the two sides' chains, collision and limb rounds after each, beliefs
+/// after each call.
 #[test]
 fn stage_timer_changes_nothing_and_sees_the_schedule() {
     let scene = small_scene(10, 3);
@@ -189,12 +201,40 @@ fn stage_timer_changes_nothing_and_sees_the_schedule() {
     let timed = posefuse::reconstruct(&scene, &cfg, &mut timer).unwrap();
     assert_eq!(plain.poses, timed.poses);
     let calls = |stage: &str| timer.stages.iter().find(|s| s.0 == stage).map_or(0, |s| s.2);
-    let it = cfg.crf.iterations;
-    assert_eq!((calls("chain"), calls("collision"), calls("beliefs")), (2 * it, 2 * it, 1 + 4 * it));
-    assert_eq!((calls("temporal"), calls("argmax")), (0, 1));
+    let (it, rounds) = (cfg.crf.iterations, cfg.crf.limb_rounds);
+    assert_eq!((calls("chain"), calls("collision"), calls("limb")), (2 * it, 2 * it, 2 * it * rounds));
+    assert_eq!(calls("beliefs"), 1 + (4 + 2 * rounds) * it);
+    // The bones' lengths from the data term, then after each iteration but the last.
+    assert_eq!((calls("temporal"), calls("argmax"), calls("lengths")), (0, 1, it));
     // Every engine call happens inside the data term, BP and argmax stages: the timed calls
     // together take no longer than those stages.
     let kernels: f64 = timer.stages.iter().map(|s| s.1).sum();
     let stages: f64 = timed.timings.iter().filter(|t| matches!(t.0, "data_term" | "bp" | "argmax")).map(|t| t.1).sum();
     assert!(kernels > 0.0 && kernels <= stages, "engine calls {kernels} s, their stages {stages} s");
+}
+
+/// A joint no camera sees (a wrist hidden in every view for five frames) gets its position
+/// from the skeleton and temporal terms, its forearm keeps its length, and its confidence is 0.
+#[test]
+fn a_joint_no_camera_sees_keeps_its_bone_and_says_so() {
+    let mut scene = small_scene(24, 3);
+    let gt = scene.gt.clone().unwrap();
+    let hidden = 10..15;
+    for frame in hidden.clone() {
+        let truth = DVec3::from(gt.frames[frame].actors[0].joints_m[L_WRIST]);
+        move_peak(&mut scene, frame, L_WRIST, truth, truth, 0.0);
+    }
+    let rec = run_cpu(&scene, &config(Factors::All, 64));
+    for frame in hidden {
+        let g = gt.frames[frame].actors[0].joints_m.map(DVec3::from);
+        let (p, _) = matched(&scene, &rec.poses, 0, frame);
+        let pose = rec.poses.iter().find(|q| q.frame == frame && (DVec3::new(q.joints[0][0] as f64, q.joints[0][1] as f64, q.joints[0][2] as f64) - p[0]).length() < 1e-6).unwrap();
+        let forearm = (p[L_WRIST] - p[L_ELBOW]).length();
+        let truth = (g[L_WRIST] - g[L_ELBOW]).length();
+        eprintln!("frame {frame}: wrist {:.3} m off, forearm {forearm:.3} m (truth {truth:.3}), confidence {}", (p[L_WRIST] - g[L_WRIST]).length(), pose.joints[L_WRIST][3]);
+        assert_eq!(pose.joints[L_WRIST][3], 0.0, "frame {frame}: a joint no camera saw");
+        assert!((forearm - truth).abs() < 0.06, "frame {frame}: forearm {forearm:.3} m, truth {truth:.3}");
+        assert!((p[L_WRIST] - g[L_WRIST]).length() < 0.2, "frame {frame}: wrist {:.3} m off", (p[L_WRIST] - g[L_WRIST]).length());
+        assert!(pose.joints[L_ELBOW][3] > 0.0);
+    }
 }

@@ -167,9 +167,6 @@ fn shared_structs_match_naga_layouts() {
             offset_of!(MapInfo, width), offset_of!(MapInfo, height), offset_of!(MapInfo, inv_scale), offset_of!(MapInfo, offset),
             offset_of!(MapInfo, cells), offset_of!(MapInfo, _pad), offset_of!(MapInfo, _pad) + 4, offset_of!(MapInfo, _pad) + 8,
         ]),
-        (&data, "PersonFrame", size_of::<PfInfo>(), vec![
-            offset_of!(PfInfo, frame), offset_of!(PfInfo, cam_mask), offset_of!(PfInfo, n_cams), offset_of!(PfInfo, _pad),
-        ]),
     ];
     for (src, name, size, offsets) in cases {
         let (nsize, noffsets) = layout(src, name);

@@ -1,7 +1,7 @@
 //! What an engine does; the schedule (`schedule.rs`) decides when. Each method is one stage,
 //! one WGSL kernel on the GPU and its twin in `cpu/` on the CPU.
 
-use super::types::{MapInfo, PfInfo};
+use super::types::MapInfo;
 use crate::camera::GpuCamera;
 use crate::crf::{CrfParams, Graph, Side};
 use crate::error::Result;
@@ -13,7 +13,11 @@ pub struct Problem<'a> {
     pub positions: &'a [[f32; 4]],
     pub cameras: &'a [GpuCamera],
     pub maps: &'a [MapInfo],
-    pub pfs: &'a [PfInfo],
+    /// The frame of each person-frame, relative to the scene's first.
+    pub pf_frames: &'a [u32],
+    /// Per variable, the cameras whose data term counts (bit c for camera c): those whose
+    /// detection of the person holds the joint. None: a flat data term.
+    pub joint_cams: &'a [u32],
     pub params: &'a CrfParams,
 }
 
@@ -33,6 +37,11 @@ pub trait Engine {
     /// New messages of temporal factors `factors`, from the current beliefs.
     fn temporal(&mut self, factors: Range<usize>) -> Result<()>;
     fn collision(&mut self, factors: Range<usize>) -> Result<()>;
+    /// New messages of limb factors `factors`, from the current beliefs.
+    fn limb(&mut self, factors: Range<usize>) -> Result<()>;
+    /// Each limb factor's (L, coef): the person's length of the bone, metres, and the factor's
+    /// -1 / (2 sigma^2) negated (`CrfParams::limb_coef`). All 0 until set.
+    fn set_limb_lengths(&mut self, lengths: &[[f32; 2]]) -> Result<()>;
     /// New messages of the temporal blocks of `side` (`crf::Blocks`, made in `prepare`), from
     /// the current evidence, reading separator messages from half `parity` of their buffer and
     /// writing the other.

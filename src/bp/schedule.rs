@@ -37,24 +37,28 @@ pub fn belief_propagation_with(engine: &mut dyn Engine, graph: &Graph, params: &
     let all_vars = 0..graph.num_vars;
     engine.reset_messages()?;
     engine.beliefs(all_vars.clone())?;
-    let (temporal, collision) = (!graph.temporal.is_empty(), !graph.collision.is_empty());
+    let (temporal, collision, limb) = (!graph.temporal.is_empty(), !graph.collision.is_empty(), !graph.limb.is_empty());
     for it in 1..=params.iterations {
         if params.schedule == Schedule::Flooding {
-            // Both groups from the same beliefs: each factor reads only its own old messages.
+            // Every group from the same beliefs: each factor reads only its own old messages.
             if temporal {
                 engine.temporal(0..graph.temporal.len())?;
             }
             if collision {
                 engine.collision(0..graph.collision.len())?;
             }
+            if limb {
+                engine.limb(0..graph.limb.len())?;
+            }
             engine.beliefs(all_vars.clone())?;
             iteration_done(it, engine)?;
             continue;
         }
-        // Right (and unpaired) joints' chains, then the collision factors, then the left
-        // joints' chains, then collision again: each side's chains see the other side's latest
-        // collision messages. Measured: with both sides updated together the beliefs still move
-        // by 1.4e-4 between iterations 4 and 5, this way by 6e-7 (docs/DESIGN.md).
+        // Right (and unpaired) joints' chains, then the collision and limb factors, then the
+        // left joints' chains, then collision and limbs again: each side's chains see the other
+        // side's latest messages. Measured: with both sides updated together the beliefs still
+        // move by 1.4e-4 between iterations 4 and 5, this way by 6e-7 (docs/DESIGN.md). Each
+        // round of limb messages carries evidence one bone along the skeleton.
         let parity = ((it - 1) % 2) as u32;
         let sides: &[Side] = if temporal { &[Side::Right, Side::Left] } else { &[Side::Right] };
         for &side in sides {
@@ -64,6 +68,10 @@ pub fn belief_propagation_with(engine: &mut dyn Engine, graph: &Graph, params: &
             }
             if collision {
                 engine.collision(0..graph.collision.len())?;
+                engine.beliefs(all_vars.clone())?;
+            }
+            for _ in 0..if limb { params.limb_rounds } else { 0 } {
+                engine.limb(0..graph.limb.len())?;
                 engine.beliefs(all_vars.clone())?;
             }
         }

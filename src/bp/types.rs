@@ -7,18 +7,6 @@ use crate::crf::{Blocks, CrfParams, Graph};
 use bytemuck::{Pod, Zeroable};
 use std::ops::Range;
 
-/// Per person-frame, for the data term (`struct PersonFrame` in data_term.wgsl).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
-pub struct PfInfo {
-    /// Frame relative to the scene's first frame.
-    pub frame: u32,
-    /// Bit c set when camera c sees the person at this frame.
-    pub cam_mask: u32,
-    pub n_cams: u32,
-    pub _pad: u32,
-}
-
 /// One camera's heat-map geometry (`struct MapInfo` in data_term.wgsl).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
@@ -57,7 +45,8 @@ pub struct BpParams {
     pub start: u32,
     pub count: u32,
     pub m: u32,
-    /// Temporal: -coef * r^power is the log factor. Collision: log f = -softplus(coef * (centre - d)).
+    /// Temporal: -coef * r^power is the log factor. Collision: log f = -softplus(coef * (centre
+    /// - d)). Limb: the largest penalty of a factor, nats.
     pub power: u32,
     pub coef: f32,
     pub centre: f32,
@@ -126,8 +115,9 @@ fn wgsl_f32(x: f32) -> String {
 /// shader's source (`bp::gpu::shader_source`), so that each value is written once, in Rust.
 pub fn wgsl_constants() -> String {
     use crate::fastmath as fm;
-    let u32s: [(&str, u32); 6] = [
+    let u32s: [(&str, u32); 7] = [
         ("MAX_M", MAX_M as u32),
+        ("MAX_FACTORS_PER_VAR", crate::crf::MAX_FACTORS_PER_VAR as u32),
         ("WG", WG),
         ("FACTOR_STATES", (FACTOR_ROLES * MAX_M) as u32),
         ("NO_SLOT", crate::crf::NO_SLOT),
@@ -205,6 +195,18 @@ pub fn collision_params(graph: &Graph, params: &CrfParams, factors: Range<usize>
         coef: params.collision_sharpness_per_m,
         centre: params.collision_centre_m,
         slot_base: 3 * graph.temporal.len() as u32,
+        damping: params.effective_damping(),
+        ..Default::default()
+    }
+}
+
+pub fn limb_params(graph: &Graph, params: &CrfParams, factors: Range<usize>) -> BpParams {
+    BpParams {
+        start: factors.start as u32,
+        count: factors.len() as u32,
+        m: graph.m as u32,
+        coef: params.limb_cap_nats,
+        slot_base: (3 * graph.temporal.len() + 2 * graph.collision.len()) as u32,
         damping: params.effective_damping(),
         ..Default::default()
     }

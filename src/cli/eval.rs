@@ -104,7 +104,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
     }
     let mut ablation = Vec::new();
     if a.ablation {
-        for f in [Factors::Data, Factors::Temporal, Factors::Collision, Factors::All] {
+        for f in [Factors::Data, Factors::Temporal, Factors::Collision, Factors::Limb, Factors::All] {
             let mut c = cfg.clone();
             c.crf.factors = f;
             let r = if f == cfg.crf.factors { rec.clone() } else { reconstruct_shown(&scene, &c, engine.as_mut(), a.json, &format!("factors {f:?}"))? };
@@ -154,14 +154,14 @@ pub fn run(a: EvalArgs) -> Result<()> {
     println!("seconds: {}", stages.join("   "));
     if a.ablation {
         println!("Table II (mean-endpoint PCP, all parts):");
-        println!("  {:<8}{:>9}{:>14}{:>14}{:>9}", "", "Data", "Temp + Data", "Col + Data", "All");
+        println!("  {:<8}{:>9}{:>14}{:>14}{:>15}{:>9}", "", "Data", "Temp + Data", "Col + Data", "Limb + Data", "All");
         let ids: Vec<usize> = ablation[0].1.written.actors.iter().map(|x| x.id).collect();
         for (i, id) in ids.iter().enumerate() {
             let v: Vec<f64> = ablation.iter().map(|(_, sc)| sc.written.actors[i].mean_endpoint.all).collect();
-            println!("  Actor{:<3}{:>9.2}{:>14.2}{:>14.2}{:>9.2}", id + 1, v[0], v[1], v[2], v[3]);
+            println!("  Actor{:<3}{:>9.2}{:>14.2}{:>14.2}{:>15.2}{:>9.2}", id + 1, v[0], v[1], v[2], v[3], v[4]);
         }
         let v: Vec<f64> = ablation.iter().map(|(_, sc)| sc.written.mean_endpoint_average).collect();
-        println!("  {:<8}{:>9.2}{:>14.2}{:>14.2}{:>9.2}", "Average", v[0], v[1], v[2], v[3]);
+        println!("  {:<8}{:>9.2}{:>14.2}{:>14.2}{:>15.2}{:>9.2}", "Average", v[0], v[1], v[2], v[3], v[4]);
     }
     Ok(())
 }

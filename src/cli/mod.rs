@@ -132,7 +132,8 @@ impl InputArgs {
 
 #[derive(Args, Clone)]
 pub struct MethodArgs {
-    /// Which factors: data (data term only, no BP), temporal, collision (each with data), all.
+    /// Which factors: data (data term only, no BP), temporal, collision, limb (each with data),
+    /// all.
     #[arg(long, value_enum, default_value_t = Factors::All)]
     pub factors: Factors,
     /// Temporal message schedule.
@@ -169,6 +170,18 @@ pub struct MethodArgs {
     /// blocks of a chain exchange messages once an iteration.
     #[arg(long, default_value_t = 16)]
     pub block: usize,
+    /// Limb factors: sigma of a limb's length (shins, thighs, forearms, upper arms), metres.
+    #[arg(long, default_value_t = posefuse::crf::CrfParams::default().limb_sigma_m)]
+    pub limb_sigma: f32,
+    /// Limb factors: sigma of the torso and head links' lengths, metres.
+    #[arg(long, default_value_t = posefuse::crf::CrfParams::default().torso_sigma_m)]
+    pub torso_sigma: f32,
+    /// Limb factors: the most one takes off, nats (a wrong length cannot outweigh the data).
+    #[arg(long, default_value_t = posefuse::crf::CrfParams::default().limb_cap_nats)]
+    pub limb_cap: f32,
+    /// Rounds of limb messages after each collision update.
+    #[arg(long, default_value_t = posefuse::crf::CrfParams::default().limb_rounds)]
+    pub limb_rounds: usize,
     /// Floor of the data term.
     #[arg(long, default_value_t = 1e-3)]
     pub data_floor: f32,
@@ -205,6 +218,10 @@ impl MethodArgs {
         c.crf.data_floor = self.data_floor;
         c.crf.damping = self.damping;
         c.crf.block_factors = self.block;
+        c.crf.limb_sigma_m = self.limb_sigma;
+        c.crf.torso_sigma_m = self.torso_sigma;
+        c.crf.limb_rounds = self.limb_rounds;
+        c.crf.limb_cap_nats = self.limb_cap;
         c.hypotheses.m = self.hypotheses;
         c.hypotheses.seed = self.seed;
         c.association.iou_min = self.iou;

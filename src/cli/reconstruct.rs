@@ -23,6 +23,10 @@ pub struct ReconstructArgs {
     /// Folder of the exports.
     #[arg(long, default_value = "posefuse-out")]
     out_dir: PathBuf,
+    /// Write joints whose confidence is below this as gaps (null in JSON, NaN in CSV and TRC)
+    /// rather than as the priors' guess; a joint no camera saw has confidence 0.
+    #[arg(long, default_value_t = 0.0)]
+    min_confidence: f32,
     /// Write pictures of the skeletons projected onto every camera's heat maps into this
     /// folder (frame_<n>.png, the cameras side by side, one colour per person).
     #[arg(long)]
@@ -55,7 +59,8 @@ pub fn run(a: ReconstructArgs) -> Result<()> {
         super::set_threads(t)?;
     }
     let scene = a.input.open()?;
-    let cfg = a.method.config(scene.fps);
+    let mut cfg = a.method.config(scene.fps);
+    cfg.min_confidence = a.min_confidence;
     cfg.check()?;
     let mut engine = posefuse::bp::open_engine(a.backend)?;
     let rec = reconstruct_shown(&scene, &cfg, engine.as_mut(), a.json, "")?;

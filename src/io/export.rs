@@ -48,6 +48,21 @@ impl std::str::FromStr for Exports {
     }
 }
 
+/// `poses` with every joint whose confidence is below `min_confidence` made a gap: its position
+/// NaN (null in JSON, NaN in CSV and TRC), its confidence kept.
+pub fn with_gaps(poses: &[PoseFrame], min_confidence: f32) -> Vec<PoseFrame> {
+    poses
+        .iter()
+        .map(|p| {
+            let mut q = p.clone();
+            for j in q.joints.iter_mut().filter(|j| j[3] < min_confidence) {
+                j[..3].fill(f32::NAN);
+            }
+            q
+        })
+        .collect()
+}
+
 /// Per person: frame -> joints, in frame order.
 fn by_person(poses: &[PoseFrame]) -> BTreeMap<usize, BTreeMap<usize, [[f32; 4]; NUM_JOINTS]>> {
     let mut m: BTreeMap<usize, BTreeMap<usize, [[f32; 4]; NUM_JOINTS]>> = BTreeMap::new();
@@ -127,11 +142,19 @@ pub fn trc(name: &str, frames: &BTreeMap<usize, [[f32; 4]; NUM_JOINTS]>, fps: f3
 }
 
 /// Write the chosen exports into `dir`; `json_path` replaces `dir/poses.json` when given.
-/// `evidence`, when given, fills the CSV's `_error` and `_ncams` columns.
+/// `evidence`, when given, fills the CSV's `_error` and `_ncams` columns. Joints below
+/// `cfg.min_confidence` are written as gaps (`with_gaps`).
 pub fn write_all(dir: &Path, json_path: Option<&Path>, which: Exports, poses: &[PoseFrame], evidence: Option<&[Evidence]>, cfg: &crate::Config, fps: f32) -> Result<Vec<std::path::PathBuf>> {
     if !(fps > 0.0 && fps.is_finite()) {
         return Err(Error::Config(format!("the frame rate must be positive for TRC export, got {fps}")));
     }
+    let gapped;
+    let poses = if cfg.min_confidence > 0.0 {
+        gapped = with_gaps(poses, cfg.min_confidence);
+        &gapped[..]
+    } else {
+        poses
+    };
     let mut written = Vec::new();
     if which.json {
         let p = json_path.map(Path::to_path_buf).unwrap_or_else(|| dir.join("poses.json"));

@@ -6,8 +6,9 @@
 //!  "options": {...}, "people": [0, 1, ...],
 //!  "frames": [{"frame": 0, "people": [{"id": 0, "joints": [[x, y, z, confidence] x 14]}]}, ...]}
 //! ```
-//! Confidence (belief mass within 5 cm of the chosen point) is rounded to 3 decimals: engines
-//! may differ in the last bits of a float, not in what a user reads.
+//! Confidence (belief mass within 5 cm of the chosen point, scaled down for joints fewer than
+//! two cameras saw) is rounded to 3 decimals: engines may differ in the last bits of a float,
+//! not in what a user reads. A gap (a joint below `--min-confidence`) has null coordinates.
 
 use crate::body::{JOINT_NAMES, NUM_JOINTS};
 use crate::error::{Error, Result};
@@ -18,10 +19,11 @@ use std::path::Path;
 
 pub const FORMAT: &str = "posefuse.poses/1";
 
+/// A joint's position is `null` where it is a gap (`export::with_gaps`).
 #[derive(Serialize, Deserialize)]
 struct PersonOut {
     id: usize,
-    joints: Vec<(f32, f32, f32, f64)>,
+    joints: Vec<(Option<f32>, Option<f32>, Option<f32>, f64)>,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -51,7 +53,8 @@ pub fn to_string(poses: &[PoseFrame], cfg: &Config) -> String {
         if frames.last().is_none_or(|f| f.frame != p.frame) {
             frames.push(FrameOut { frame: p.frame, people: Vec::new() });
         }
-        let joints = p.joints.iter().map(|j| (j[0], j[1], j[2], round3(j[3]))).collect();
+        let at = |x: f32| x.is_finite().then_some(x);
+        let joints = p.joints.iter().map(|j| (at(j[0]), at(j[1]), at(j[2]), round3(j[3]))).collect();
         frames.last_mut().unwrap().people.push(PersonOut { id: p.person, joints });
     }
     let mut s = String::new();
@@ -85,7 +88,15 @@ pub fn read(path: &Path) -> Result<Vec<PoseFrame>> {
             if p.joints.len() != NUM_JOINTS {
                 return Err(Error::input(path.display(), format!("frame {}, person {}: {} joints, expected {NUM_JOINTS}", f.frame, p.id, p.joints.len())));
             }
-            out.push(PoseFrame { person: p.id, frame: f.frame, joints: std::array::from_fn(|j| { let (x, y, z, c) = p.joints[j]; [x, y, z, c as f32] }) });
+            let or_gap = |x: Option<f32>| x.unwrap_or(f32::NAN);
+            out.push(PoseFrame {
+                person: p.id,
+                frame: f.frame,
+                joints: std::array::from_fn(|j| {
+                    let (x, y, z, c) = p.joints[j];
+                    [or_gap(x), or_gap(y), or_gap(z), c as f32]
+                }),
+            });
         }
     }
     Ok(out)

@@ -2,12 +2,12 @@
 //! normalised; one invocation per variable.
 
 use crate::bp::types::BpParams;
-use crate::crf::NO_SLOT;
+use crate::crf::{MAX_FACTORS_PER_VAR, NO_SLOT};
 use crate::fastmath::normalise;
 use rayon::prelude::*;
 
 /// Bindings in `@binding` order: params, incoming, unary, messages, beliefs.
-pub fn belief(params: &BpParams, incoming: &[[u32; 4]], unary: &[f32], messages: &[f32], beliefs: &mut [f32]) {
+pub fn belief(params: &BpParams, incoming: &[[u32; MAX_FACTORS_PER_VAR]], unary: &[f32], messages: &[f32], beliefs: &mut [f32]) {
     let m = params.m as usize;
     let (start, count) = (params.start as usize, params.count as usize);
     beliefs[start * m..(start + count) * m].par_chunks_mut(m).enumerate().for_each(|(i, b)| {

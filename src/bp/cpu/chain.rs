@@ -24,7 +24,7 @@
 use super::simd::{F8, Lanes};
 use super::{MAX_M, Points, ternary_residual2, ternary_root, write_message};
 use crate::bp::types::BpParams;
-use crate::crf::{Blocks, NO_BLOCK, NO_SLOT};
+use crate::crf::{Blocks, MAX_FACTORS_PER_VAR, NO_BLOCK, NO_SLOT};
 use crate::fastmath::{exp_fused as exp, ln};
 use rayon::prelude::*;
 
@@ -142,7 +142,7 @@ fn marginal<const LATER: bool>(m: usize, alpha: &[f32], beta: &[f32], out: &mut 
 #[derive(Clone, Copy)]
 struct Evidence<'a> {
     unary: &'a [f32],
-    incoming: &'a [[u32; 4]],
+    incoming: &'a [[u32; MAX_FACTORS_PER_VAR]],
     messages: &'a [f32],
 }
 
@@ -262,7 +262,7 @@ pub fn separator_offset(params: &BpParams, parity: u32, block: u32, dir: u32) ->
 /// buffer on the GPU), positions, unary, incoming, messages, separators (the shader's
 /// chain_scratch is each task's own memory here). Separators are read from half
 /// `params.parity` and written to the other.
-pub fn chain(params: &BpParams, block_table: &Blocks, positions: &[[f32; 4]], unary: &[f32], incoming: &[[u32; 4]], messages: &mut [f32], separators: &mut [f32]) {
+pub fn chain(params: &BpParams, block_table: &Blocks, positions: &[[f32; 4]], unary: &[f32], incoming: &[[u32; MAX_FACTORS_PER_VAR]], messages: &mut [f32], separators: &mut [f32]) {
     let (blocks, vars) = (&block_table.blocks, &block_table.vars);
     let m = params.m as usize;
     let mm = m * m;

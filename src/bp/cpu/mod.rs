@@ -8,6 +8,7 @@ mod belief;
 mod chain;
 mod collision;
 mod data_term;
+mod limb;
 mod simd;
 mod temporal;
 
@@ -16,11 +17,12 @@ pub use belief::belief;
 pub use chain::chain;
 pub use collision::collision;
 pub use data_term::data_term;
+pub use limb::limb;
 pub use temporal::temporal;
 
 use super::engine::{Engine, Problem};
 pub use super::types::MAX_M;
-use super::types::{DataParams, MapInfo, PfInfo, chain_params, collision_params, temporal_params, var_params};
+use super::types::{DataParams, MapInfo, chain_params, collision_params, limb_params, temporal_params, var_params};
 use crate::camera::GpuCamera;
 use crate::crf::Graph;
 use crate::error::Result;
@@ -109,11 +111,13 @@ pub struct CpuEngine {
     positions: Vec<[f32; 4]>,
     cameras: Vec<GpuCamera>,
     maps: Vec<MapInfo>,
-    pfs: Vec<PfInfo>,
+    pf_frames: Vec<u32>,
+    joint_cams: Vec<u32>,
     unary: Vec<f32>,
     beliefs: Vec<f32>,
     messages: Vec<f32>,
     separators: Vec<f32>,
+    limb_lengths: Vec<[f32; 2]>,
 }
 
 impl CpuEngine {
@@ -135,13 +139,15 @@ impl Engine for CpuEngine {
         self.positions = p.positions.to_vec();
         self.cameras = p.cameras.to_vec();
         self.maps = p.maps.to_vec();
-        self.pfs = p.pfs.to_vec();
+        self.pf_frames = p.pf_frames.to_vec();
+        self.joint_cams = p.joint_cams.to_vec();
         let n = p.graph.num_vars * p.graph.m;
         // NaN until written, as on the GPU: an element no stage wrote cannot pass a comparison.
         self.unary = vec![f32::NAN; n];
         self.beliefs = vec![f32::NAN; n];
         self.messages = vec![0.0; p.graph.num_slots() * p.graph.m];
         self.separators = vec![0.0; 4 * self.blocks.blocks.len() * p.graph.m * p.graph.m];
+        self.limb_lengths = vec![[0.0; 2]; p.graph.limb.len()];
         Ok(())
     }
 
@@ -156,7 +162,7 @@ impl Engine for CpuEngine {
             floor: self.params.data_floor,
             cameras: self.cameras.len() as u32,
         };
-        data_term(&params, &self.cameras, &self.maps, &self.pfs, &self.positions, heat, &mut self.unary);
+        data_term(&params, &self.cameras, &self.maps, &self.pf_frames, &self.joint_cams, &self.positions, heat, &mut self.unary);
         Ok(())
     }
 
@@ -189,6 +195,20 @@ impl Engine for CpuEngine {
     fn collision(&mut self, factors: Range<usize>) -> Result<()> {
         let p = collision_params(&self.graph, &self.params, factors);
         collision(&p, &self.graph.collision, &self.positions, &self.beliefs, &mut self.messages);
+        Ok(())
+    }
+
+    fn limb(&mut self, factors: Range<usize>) -> Result<()> {
+        let p = limb_params(&self.graph, &self.params, factors);
+        limb(&p, &self.graph.limb, &self.limb_lengths, &self.positions, &self.beliefs, &mut self.messages);
+        Ok(())
+    }
+
+    fn set_limb_lengths(&mut self, lengths: &[[f32; 2]]) -> Result<()> {
+        if lengths.len() != self.limb_lengths.len() {
+            return Err(crate::Error::Config(format!("{} bone lengths for {} limb factors", lengths.len(), self.limb_lengths.len())));
+        }
+        self.limb_lengths.copy_from_slice(lengths);
         Ok(())
     }
 

@@ -35,10 +35,12 @@ const LAVAPIPE_LOOP_LIMIT: usize = 65535;
 /// Chain steps (`chain.wgsl`: chain_step) per dispatch for blocks of at most `vars` variables
 /// of `m` states: an invocation's loop iterations in one step are at most those of its share
 /// of the M^2 entries (two log-sum-exp passes of m / 8 iterations, the shift), of the phi
-/// rows (6 m per variable), one message (8 m) and a workgroup maximum.
+/// rows (m per message slot, and two passes: (MAX_FACTORS_PER_VAR + 2) m per variable), one
+/// message (8 m) and a workgroup maximum.
 pub fn chain_steps_per_dispatch(m: usize, vars: usize) -> usize {
     let wg = WG as usize;
-    let per_step = (m * m).div_ceil(wg) * (m / 4 + 2) + vars.div_ceil(wg) * 6 * m + 8 * m + 4 * wg;
+    let phi = vars.div_ceil(wg) * (crate::crf::MAX_FACTORS_PER_VAR + 2) * m;
+    let per_step = (m * m).div_ceil(wg) * (m / 4 + 2) + phi + 8 * m + 4 * wg;
     (LAVAPIPE_LOOP_LIMIT / 2 / per_step).max(1)
 }
 

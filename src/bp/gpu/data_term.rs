@@ -10,7 +10,7 @@ use std::ops::Range;
 pub const STAGE: Stage = Stage {
     name: "data_term",
     source: include_str!("../../../shaders/data_term.wgsl"),
-    bindings: &[uniform("params"), read("cameras"), read("maps"), read("pfs"), read("positions"), read("heat"), read_write("unary")],
+    bindings: &[uniform("params"), read("cameras"), read("maps"), read("pf_frames"), read("joint_cams"), read("positions"), read("heat"), read_write("unary")],
 };
 
 pub(super) fn run(e: &mut GpuEngine, vars: Range<usize>, chunk_first_frame: usize, heat: &[f32], frame_stride: usize) -> Result<()> {

@@ -13,6 +13,7 @@ mod belief;
 mod chain;
 mod collision;
 mod data_term;
+mod limb;
 mod temporal;
 
 pub use chain::chain_steps_per_dispatch;
@@ -65,7 +66,7 @@ pub struct Stage {
 }
 
 /// Every stage the engine runs.
-pub const STAGES: [&Stage; 6] = [&data_term::STAGE, &temporal::STAGE, &chain::STAGE, &collision::STAGE, &belief::STAGE, &argmax::STAGE];
+pub const STAGES: [&Stage; 7] = [&data_term::STAGE, &temporal::STAGE, &chain::STAGE, &collision::STAGE, &limb::STAGE, &belief::STAGE, &argmax::STAGE];
 
 /// The full source of a stage's shader, as compiled (also what the naga tests validate): the
 /// shared constants, `common.wgsl`, then the stage.
@@ -332,13 +333,16 @@ impl Engine for GpuEngine {
             Ok(vec![
                 ("cameras", storage(gpu, "cameras", bytemuck::cast_slice(p.cameras))?),
                 ("maps", storage(gpu, "heat-map layout", bytemuck::cast_slice(p.maps))?),
-                ("pfs", storage(gpu, "person-frame", bytemuck::cast_slice(p.pfs))?),
+                ("pf_frames", storage(gpu, "person-frame", bytemuck::cast_slice(p.pf_frames))?),
+                ("joint_cams", storage(gpu, "joint-camera", bytemuck::cast_slice(p.joint_cams))?),
                 ("positions", storage(gpu, "hypothesis", bytemuck::cast_slice(p.positions))?),
                 ("unary", storage(gpu, "data-term", &nans)?),
                 ("beliefs", storage(gpu, "belief", &nans)?),
                 ("messages", storage(gpu, "message", &vec![0u8; g.num_slots() * g.m * 4])?),
                 ("temporal_factors", storage(gpu, "temporal-factor", bytemuck::cast_slice(&g.temporal))?),
                 ("collision_factors", storage(gpu, "collision-factor", bytemuck::cast_slice(&g.collision))?),
+                ("limb_factors", storage(gpu, "limb-factor", bytemuck::cast_slice(&g.limb))?),
+                ("limb_lengths", storage(gpu, "bone-length", &vec![0u8; g.limb.len() * 8])?),
                 ("incoming", storage(gpu, "incoming-slot", bytemuck::cast_slice(&g.incoming))?),
             ])
         })??;
@@ -379,6 +383,15 @@ impl Engine for GpuEngine {
     fn collision(&mut self, factors: Range<usize>) -> Result<()> {
         collision::record(self, factors);
         Ok(())
+    }
+
+    fn limb(&mut self, factors: Range<usize>) -> Result<()> {
+        limb::record(self, factors);
+        Ok(())
+    }
+
+    fn set_limb_lengths(&mut self, lengths: &[[f32; 2]]) -> Result<()> {
+        limb::set_lengths(self, lengths)
     }
 
     fn chain(&mut self, side: Side, parity: u32) -> Result<()> {
