@@ -6,12 +6,13 @@
 //! factor + two terms, exp, accumulate) per factor and pass. The sweep and parallel schedules
 //! solve the temporal chains in blocks (`bp/cpu/chain.rs`): a forward and a backward pass, 2
 //! M^3 per factor and iteration; collision factors (2 messages of M^2) run twice an iteration,
-//! once after each side of the body (once without temporal factors). The flooding schedule
-//! computes each temporal factor's 3 messages from two shared inner sums (`bp/cpu/temporal.rs`):
-//! 2 M^3 evaluations too, but with one log factor and one exp per pair of them (plus the inner
-//! sums redone as log-sum-exps, 13-15% of them on `shared/bench`); it runs collision once.
-//! So, per BP run,
-//!   evaluations = iterations * (2 * M^3 * temporal factors + collision runs * 2 * M^2 * collision factors)
+//! once after each side of the body (once without temporal factors), and so do the limb
+//! factors' rounds. The flooding schedule computes each temporal factor's 3 messages from two
+//! shared inner sums (`bp/cpu/temporal.rs`): 2 M^3 evaluations too, but with one log factor and
+//! one exp per pair of them (plus the inner sums redone as log-sum-exps, 13-15% of them on
+//! `shared/bench`); it runs collision and limb once. So, per BP run,
+//!   evaluations = iterations * (2 * M^3 * temporal factors
+//!                 + 2 * M^2 * (collision runs * collision factors + limb runs * limb factors))
 //! (the chains' marginals and separators, and the flooding messages' sums over the inner sums,
 //! add M^2 per variable: under 1/M of the total).
 
@@ -38,7 +39,9 @@ pub fn ops_per_evaluation(schedule: Schedule) -> f64 {
 pub fn evaluations(graph: &Graph, params: &CrfParams) -> f64 {
     let m = graph.m as f64;
     let collision_runs = if params.schedule == Schedule::Flooding || graph.temporal.is_empty() { 1.0 } else { 2.0 };
-    params.iterations as f64 * (2.0 * m * m * m * graph.temporal.len() as f64 + collision_runs * 2.0 * m * m * graph.collision.len() as f64)
+    let limb_runs = if params.schedule == Schedule::Flooding { 1.0 } else { collision_runs * params.limb_rounds as f64 };
+    let pairwise = 2.0 * m * m * (collision_runs * graph.collision.len() as f64 + limb_runs * graph.limb.len() as f64);
+    params.iterations as f64 * (2.0 * m * m * m * graph.temporal.len() as f64 + pairwise)
 }
 
 /// The machine: CPU model and cores.

@@ -13,12 +13,12 @@ fn run(scene: &posefuse::Scene, factors: Factors) -> Vec<posefuse::PoseFrame> {
     posefuse::reconstruct(scene, &cfg, &mut posefuse::bp::cpu::CpuEngine::new()).unwrap().poses
 }
 
-/// Shelf 300-449 with default options: mean-endpoint PCP averaged over actors, measured 98.27
-/// (paper: 88.92), strict 97.49; guarded within half a point. Actor 3's head by the head rule:
-/// measured 96.15. Table II's order: the temporal and limb terms each earn their place, the
+/// Shelf 300-449 with default options: mean-endpoint PCP averaged over actors, measured 98.40
+/// (paper: 88.92), strict 97.53; guarded within half a point. Actor 3's head by the head rule:
+/// measured 97.44. Table II's order: the temporal and limb terms each earn their place, the
 /// collision term changes little. Reconstructed over 300-459 (the detections start at 300; ten
 /// frames of context after the scored ones) rather than all of 300-600 as `eval shelf` does:
-/// the same scores, in half the time.
+/// scores within 0.1 of the full run's (98.46), in half the time.
 #[test]
 fn shelf_scores_and_ablation_order() {
     let Some(dir) = common::shared("datasets/shelf") else { return };
@@ -28,8 +28,8 @@ fn shelf_scores_and_ablation_order() {
     let all = score(&gt, &run(&scene, Factors::All), range, None).written;
     let actor3 = all.actors.iter().find(|a| a.id == 2).unwrap();
     eprintln!("Shelf 300-449: mean-endpoint {:.2}, strict {:.2}, actor 3 head {:.2}", all.mean_endpoint_average, all.strict_average, actor3.mean_endpoint.head);
-    assert!((all.mean_endpoint_average - 98.27).abs() <= 0.5, "Shelf mean-endpoint PCP {}", all.mean_endpoint_average);
-    assert!((all.strict_average - 97.49).abs() <= 0.5, "Shelf strict PCP {}", all.strict_average);
+    assert!((all.mean_endpoint_average - 98.40).abs() <= 0.5, "Shelf mean-endpoint PCP {}", all.mean_endpoint_average);
+    assert!((all.strict_average - 97.53).abs() <= 0.5, "Shelf strict PCP {}", all.strict_average);
     assert!(actor3.mean_endpoint.head >= 95.0, "actor 3 head {}", actor3.mean_endpoint.head);
     let pcp = |f: Factors| score(&gt, &run(&scene, f), range, None).written.mean_endpoint_average;
     let (data_only, collision, temporal, limb) = (pcp(Factors::Data), pcp(Factors::Collision), pcp(Factors::Temporal), pcp(Factors::Limb));
@@ -106,8 +106,8 @@ fn frames_with_no_people_are_an_empty_result_not_a_panic() {
 /// frame rate read from the folder's video_info.json as the command line does. Every bone is
 /// steadier than in Pose2Sim's Butterworth-filtered output on the same input (standard
 /// deviations thigh 15/25, shank 15/13, upper arm 11/71, forearm 21/14 mm, right/left; measured
-/// here 8/8, 11/9, 9/10, 11/13: BENCHMARKS.md), with no filter: jitter 3.57 mm (Pose2Sim
-/// unfiltered 8.42, filtered 1.96); reprojection median 10.7 px at lag 0 and more at -1 and +1
+/// here 8/8, 11/10, 8/11, 14/13: BENCHMARKS.md), with no filter: jitter 3.62 mm (Pose2Sim
+/// unfiltered 8.42, filtered 1.96); reprojection median 10.9 px at lag 0 and more at -1 and +1
 /// (nothing lags).
 #[test]
 fn pose2sim_demo_is_steadier_than_pose2sim_filtered_and_does_not_lag() {

@@ -149,3 +149,29 @@ fn pcp_plot_bars_are_as_tall_as_the_scores() {
     assert_eq!(image::open(dir.join("pcp.png")).unwrap().to_rgb8(), img);
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// `--min-confidence`: joints below it are gaps in every export (null coordinates in JSON with
+/// the confidence kept, NaN in CSV and TRC), and poses.json reads back with them as NaN.
+#[test]
+fn joints_below_the_minimum_confidence_are_gaps() {
+    let scene = small_scene(6, 12);
+    let mut cfg = config(Factors::All, 16);
+    let poses = run_cpu(&scene, &cfg).poses;
+    let low = poses.iter().flat_map(|p| p.joints.iter()).filter(|j| j[3] < 0.5).count();
+    assert!(low > 0, "some joints below 0.5");
+    cfg.min_confidence = 0.5;
+    let dir = std::env::temp_dir().join(format!("posefuse-gaps-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    write_all(&dir, None, "json,csv,trc".parse().unwrap(), &poses, None, &cfg, 25.0).unwrap();
+    let back = posefuse::io::poses_json::read(&dir.join("poses.json")).unwrap();
+    let gaps: Vec<&[f32; 4]> = back.iter().flat_map(|p| p.joints.iter()).filter(|j| j[0].is_nan()).collect();
+    assert_eq!(gaps.len(), low);
+    assert!(gaps.iter().all(|j| j[1].is_nan() && j[2].is_nan() && j[3] < 0.5));
+    let json = std::fs::read_to_string(dir.join("poses.json")).unwrap();
+    assert!(json.contains("[null,null,null,"), "null coordinates");
+    let csv = std::fs::read_to_string(dir.join("poses.csv")).unwrap();
+    let nan_rows = csv.lines().skip(1).filter(|l| l.split(',').next() == Some("NaN")).count();
+    let r_ankle_low = poses.iter().filter(|p| p.joints[0][3] < 0.5).count();
+    assert_eq!(nan_rows, r_ankle_low, "r_ankle_x is NaN where its confidence is low");
+    let _ = std::fs::remove_dir_all(&dir);
+}
