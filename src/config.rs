@@ -71,6 +71,13 @@ impl Config {
         if !(0.0..=1.0).contains(&self.min_confidence) {
             return Err(Error::Config(format!("--min-confidence must be between 0 and 1, got {}", self.min_confidence)));
         }
+        let t = &self.tracking;
+        if !(t.link_gap_s >= 0.0 && t.link_gap_s <= 3600.0) {
+            return Err(Error::Config(format!("--link-gap must be between 0 and 3600 seconds, got {}", t.link_gap_s)));
+        }
+        if !(t.min_duration_s >= 0.0 && t.min_duration_s <= 3600.0) {
+            return Err(Error::Config(format!("--min-duration must be between 0 and 3600 seconds, got {}", t.min_duration_s)));
+        }
         self.crf.check()?;
         let m = self.hypotheses.m;
         if m == 0 || m % 8 != 0 || m > crate::bp::cpu::MAX_M {

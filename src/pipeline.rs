@@ -46,7 +46,7 @@ pub fn engine_inputs(scene: &Scene, pfs: &[PersonFrame], views: &JointViews) -> 
 /// nearer its centre than its neighbours' (the overlap gives the frames near a border temporal
 /// context from both sides). Identities are carried across windows by matching poses on the
 /// shared frames. A window covering the clip gives exactly the single-window result.
-/// Identities that continue one another are then joined (`identities::stitch`).
+/// Then one identity per person, ghosts left out (`identities::track`).
 pub fn reconstruct(scene: &Scene, cfg: &Config, engine: &mut dyn Engine) -> Result<Reconstruction> {
     reconstruct_with_progress(scene, cfg, engine, &mut |_| {})
 }
@@ -88,9 +88,17 @@ pub fn reconstruct_with_progress(scene: &Scene, cfg: &Config, engine: &mut dyn E
     } else {
         reconstruct_windows(scene, cfg, &spans, engine, progress)?
     };
-    if cfg.tracking.stitch_gap_frames > 0 {
-        rec.people = crate::identities::stitch(&mut rec.poses, cfg.tracking.stitch_gap_frames);
+    let clock = Instant::now();
+    let (poses, tracked) = crate::identities::track(std::mem::take(&mut rec.poses), scene.fps, scene.frames, &cfg.tracking);
+    if poses.is_empty() {
+        return Err(Error::EmptyScene(format!(
+            "{}: every one of the {} identities reconstructed is a ghost (tracking options in src/identities; --keep-ghosts keeps them)",
+            scene.name,
+            tracked.ghosts.len()
+        )));
     }
+    (rec.poses, rec.people, rec.tracking) = (poses, tracked.people, tracked);
+    rec.timings.push(("tracking", clock.elapsed().as_secs_f64()));
     Ok(rec)
 }
 
@@ -103,7 +111,7 @@ fn reconstruct_windows(scene: &Scene, cfg: &Config, spans: &[(usize, usize)], en
     let per_window = cfg.steps_per_window();
     let o = cfg.overlap();
     let (first, n) = (scene.first_frame, scene.frames);
-    let mut out = Reconstruction { poses: Vec::new(), people: 0, chosen: Vec::new(), timings: Vec::new(), backend: engine.backend() };
+    let mut out = Reconstruction { poses: Vec::new(), people: 0, chosen: Vec::new(), timings: Vec::new(), backend: engine.backend(), tracking: Default::default() };
     let windows = spans.len();
     // Poses of the previous window on the frames it shares with the next, by global id.
     let mut prev_tail: Vec<PoseFrame> = Vec::new();
@@ -349,7 +357,8 @@ impl Window {
                 }
                 crate::head::to_annotated(&mut joints);
                 let joints = joints.map(|[x, y, z, c]| [to_tenth_mm(x), to_tenth_mm(y), to_tenth_mm(z), c]);
-                PoseFrame { person: pf.person, frame: scene.first_frame + pf.frame, joints }
+                let views = std::array::from_fn(|j| self.views.count(i * NUM_JOINTS + j) as u8);
+                PoseFrame { person: pf.person, frame: scene.first_frame + pf.frame, joints, views }
             })
             .collect()
     }
@@ -366,5 +375,5 @@ fn reconstruct_window(scene: &Scene, cfg: &Config, engine: &mut dyn Engine, step
     let solved = window.solve(scene, cfg, engine, step_done, &mut |_, _| Ok(()))?;
     let people = window.pfs.iter().map(|p| p.person).max().map_or(0, |p| p + 1);
     let poses = window.poses(scene, &solved.estimate);
-    Ok(Reconstruction { poses, people, chosen: solved.chosen, timings: window.laps.laps, backend: engine.backend() })
+    Ok(Reconstruction { poses, people, chosen: solved.chosen, timings: window.laps.laps, backend: engine.backend(), tracking: Default::default() })
 }

@@ -3,9 +3,11 @@
 //! written, and the scores: PCP and MPJPE against ground truth where the scene has it, else the
 //! measures that need none (`motion`: bone lengths, jitter, reprojection error).
 
+use crate::eval::identity::IdentityEvaluation;
 use crate::eval::{Evaluation, evaluate};
+use crate::identities::Tracked;
 use crate::motion::{MIN_EVIDENCE_SCORE, Motion, Reprojection, motion, reprojection};
-use crate::poses::Reconstruction;
+use crate::poses::{PoseFrame, Reconstruction};
 use crate::scene::Scene;
 use serde::Serialize;
 use std::path::PathBuf;
@@ -14,6 +16,27 @@ use std::path::PathBuf;
 pub struct Pcp {
     pub mean_endpoint: f64,
     pub strict: f64,
+}
+
+/// One identity of the output: its frames and the first and last of them.
+#[derive(Clone, Debug, Serialize)]
+pub struct Identity {
+    pub id: usize,
+    pub frames: usize,
+    pub first_frame: usize,
+    pub last_frame: usize,
+}
+
+/// The identities of `poses`, by id.
+pub fn identities(poses: &[PoseFrame]) -> Vec<Identity> {
+    let mut by: std::collections::BTreeMap<usize, Identity> = Default::default();
+    for p in poses {
+        let e = by.entry(p.person).or_insert(Identity { id: p.person, frames: 0, first_frame: p.frame, last_frame: p.frame });
+        e.frames += 1;
+        e.first_frame = e.first_frame.min(p.frame);
+        e.last_frame = e.last_frame.max(p.frame);
+    }
+    by.into_values().collect()
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -25,7 +48,13 @@ pub struct Summary {
     pub backend: String,
     /// Against the scene's ground truth (actors averaged), when it has one.
     pub pcp: Option<Pcp>,
+    /// Identity measures against the ground truth (per actor: identities, switches, fragments).
+    pub identity: Option<IdentityEvaluation>,
     pub mpjpe_m: Option<f64>,
+    /// The identities in the output, by id.
+    pub identities: Vec<Identity>,
+    /// What tracking left out: ghosts (with reasons) and duplicate poses.
+    pub tracking: Tracked,
     /// Seconds per stage, in pipeline order.
     pub timings_s: Vec<(String, f64)>,
     pub written: Vec<PathBuf>,
@@ -48,6 +77,9 @@ impl Summary {
             backend: rec.backend.clone(),
             pcp: evaluation.as_ref().map(|e| Pcp { mean_endpoint: e.mean_endpoint_average, strict: e.strict_average }),
             mpjpe_m: evaluation.as_ref().map(|e| e.mpjpe_m),
+            identity: scene.gt.as_ref().map(|gt| crate::eval::identity::evaluate(gt, &rec.poses, None)),
+            identities: identities(&rec.poses),
+            tracking: rec.tracking.clone(),
             timings_s: rec.timings.iter().map(|(n, s)| (n.to_string(), *s)).collect(),
             written,
             motion: without_gt.then(|| motion(&rec.poses)),

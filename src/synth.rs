@@ -34,6 +34,10 @@ pub struct SynthConfig {
     pub lr_swap_rate: f64,
     /// Expected spurious peaks per (camera, frame, joint map).
     pub spurious_rate: f64,
+    /// Seconds each person spends out of every view (0: nobody leaves). Person p leaves at a
+    /// third of the clip plus p half-absences, so that one person's absence overlaps the next
+    /// one's; the ground truth has no pose for them while they are away.
+    pub away_s: f64,
 }
 
 impl Default for SynthConfig {
@@ -53,6 +57,7 @@ impl Default for SynthConfig {
             lr_ghost_rate: 0.06,
             lr_swap_rate: 0.015,
             spurious_rate: 0.08,
+            away_s: 0.0,
         }
     }
 }
@@ -303,12 +308,15 @@ pub fn generate(cfg: &SynthConfig) -> Scene {
     let seed = cfg.seed;
     let walkers: Vec<Walker> = (0..cfg.people).map(|p| Walker::new(seed, p, cfg.people)).collect();
     let cameras = ring_cameras(cfg.cameras, seed, cfg.image);
-    let poses: Vec<Vec<[DVec3; NUM_JOINTS]>> = (0..cfg.frames).map(|f| walkers.iter().map(|w| w.pose(f as f64 / cfg.fps as f64)).collect()).collect();
+    // Per frame, the people present (those away are in no view and occlude nothing).
+    let present: Vec<Vec<usize>> = (0..cfg.frames).map(|f| (0..cfg.people).filter(|&p| !cfg.away(p).contains(&f)).collect()).collect();
+    let poses: Vec<Vec<[DVec3; NUM_JOINTS]>> = present.iter().enumerate().map(|(f, ps)| ps.iter().map(|&p| walkers[p].pose(f as f64 / cfg.fps as f64)).collect()).collect();
     let gt = GroundTruth {
         frames: poses
             .iter()
+            .zip(&present)
             .enumerate()
-            .map(|(f, ps)| GtFrame { frame: f, actors: ps.iter().enumerate().map(|(id, p)| GtActor { id, joints_m: p.map(|v| v.to_array()) }).collect() })
+            .map(|(f, (ps, ids))| GtFrame { frame: f, actors: ps.iter().zip(ids).map(|(p, &id)| GtActor { id, joints_m: p.map(|v| v.to_array()) }).collect() })
             .collect(),
     };
     let keys: Vec<usize> = (0..cfg.frames).collect();
@@ -334,6 +342,16 @@ pub fn generate(cfg: &SynthConfig) -> Scene {
 }
 
 impl SynthConfig {
+    /// The frames [first, last) person `p` is away (`away_s`); empty when nobody leaves.
+    pub fn away(&self, p: usize) -> std::ops::Range<usize> {
+        if self.away_s <= 0.0 {
+            return 0..0;
+        }
+        let fps = self.fps as f64;
+        let start = (self.frames as f64 / 3.0 + p as f64 * self.away_s * fps / 2.0).round() as usize;
+        start..start + (self.away_s * fps).round() as usize
+    }
+
     pub fn check(&self) -> Result<(), crate::error::Error> {
         let bad = |m: &str| Err(crate::error::Error::Config(m.to_string()));
         if !(1..=8).contains(&self.people) {
@@ -344,6 +362,16 @@ impl SynthConfig {
         }
         if self.frames < 1 {
             return bad("--frames must be at least 1");
+        }
+        if !(self.away_s >= 0.0 && self.away_s.is_finite()) {
+            return bad("--away must be a number of seconds, 0 or more");
+        }
+        let back = self.away(self.people - 1).end;
+        if back > self.frames {
+            return Err(crate::error::Error::Config(format!(
+                "--away {} s does not fit the clip: the last person would come back at frame {back}, after its {} frames",
+                self.away_s, self.frames
+            )));
         }
         if !(self.map_scale >= 1.0) {
             return bad("the heat-map scale must be at least 1 pixel per cell");

@@ -34,6 +34,14 @@ fn reconstruct_json_summary_has_the_documented_fields() {
     assert!(v["pcp"]["mean_endpoint"].as_f64().unwrap() > 80.0);
     assert!(v["pcp"]["strict"].as_f64().is_some());
     assert!(v["timings_s"]["bp"].as_f64().is_some());
+    // Identities: each with its frames; per ground-truth actor, the identities it was given.
+    let ids = v["identities"].as_array().unwrap();
+    assert_eq!(ids.len() as u64, v["people"].as_u64().unwrap());
+    assert!(ids.iter().all(|i| i["frames"].as_u64().unwrap() >= 1 && i["first_frame"].as_u64() <= i["last_frame"].as_u64()));
+    let actors = v["identity"]["actors"].as_array().unwrap();
+    assert_eq!(actors.len(), 2);
+    assert!(actors.iter().all(|a| a["switches"].as_u64().is_some() && !a["identities"].as_array().unwrap().is_empty()));
+    assert!(v["tracking"]["ghosts"].is_array());
     let poses = std::fs::read_to_string(&out).unwrap();
     assert!(poses.contains("\"format\": \"posefuse.poses/1\"") && !poses.contains("backend") && !poses.contains("timings"));
 }
@@ -93,10 +101,12 @@ fn auto_prefers_the_cpu_engine_over_a_software_adapter() {
 /// POSEFUSE_BACKTRACE=1 adds the backtrace.
 #[test]
 fn bad_options_are_one_line_errors_not_panics() {
-    let cases: [(&[&str], &str); 3] = [
+    let cases: [(&[&str], &str); 5] = [
         (&["reconstruct", "--hypotheses", "20"], "--hypotheses"),
         (&["reconstruct", "--frames-range", "50..70", "--frames", "10"], "50..70"),
         (&["reconstruct", "--scene", "/nonexistent/dir"], "/nonexistent/dir"),
+        (&["reconstruct", "--frames", "60", "--away", "3"], "--away"),
+        (&["reconstruct", "--link-gap=-1"], "--link-gap"),
     ];
     for (bad, culprit) in cases {
         let o = posefuse(bad, &[("RUST_BACKTRACE", "1")]);

@@ -102,6 +102,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
         let title = format!("{dataset} {}-{}{evidence}: mean-endpoint PCP {:.2}", range.0, range.1, s.written.mean_endpoint_average);
         posefuse::plot::write(plot, &s.written, &title)?;
     }
+    let identity = posefuse::eval::identity::evaluate(&gt, &rec.poses, Some(range));
     let mut ablation = Vec::new();
     if a.ablation {
         for f in [Factors::Data, Factors::Temporal, Factors::Collision, Factors::Limb, Factors::All] {
@@ -125,6 +126,8 @@ pub fn run(a: EvalArgs) -> Result<()> {
             "mpjpe_m": s.written.mpjpe_m,
             "learned_head_offset": {"offsets_m": {"bottom_head": s.learned_offsets[0], "top_head": s.learned_offsets[1]}, "scores": eval_json(&s.learned)},
             "paper_convention": s.paper.as_ref().map(eval_json),
+            "identity": identity,
+            "tracking": rec.tracking,
             "timings_s": timings,
         });
         v["pcp"] = serde_json::json!({"mean_endpoint": eval_json(&s.written)["mean_endpoint"], "strict": eval_json(&s.written)["strict"]});
@@ -150,6 +153,13 @@ pub fn run(a: EvalArgs) -> Result<()> {
         println!("With the paper's convention (the detected neck and head centre raised 10 cm): mean-endpoint {:.2}, strict {:.2}", p.mean_endpoint_average, p.strict_average);
     }
     println!("MPJPE {:.1} mm   paper, Table I average: Shelf 88.92, Campus 85.15", s.written.mpjpe_m * 1000.0);
+    println!("Identities (poses matched to actors one to one under {} m mean joint distance):", posefuse::eval::identity::MATCH_M);
+    for line in posefuse::eval::identity::lines(&identity) {
+        println!("  {line}");
+    }
+    if !rec.tracking.ghosts.is_empty() {
+        println!("  tracking left out {} ghosts (--keep-ghosts keeps them)", rec.tracking.ghosts.len());
+    }
     let stages: Vec<String> = rec.timings.iter().map(|(n, t)| format!("{n} {t:.2}")).collect();
     println!("seconds: {}", stages.join("   "));
     if a.ablation {

@@ -64,11 +64,15 @@ pub struct SynthArgs {
     /// Seed of the synthetic scene (people, cameras, detector faults).
     #[arg(long, default_value_t = SynthConfig::default().seed)]
     pub scene_seed: u64,
+    /// Seconds each person spends out of every view, to check identities across a gap:
+    /// person p leaves at a third of the clip plus p half-absences (absences overlap).
+    #[arg(long, default_value_t = SynthConfig::default().away_s)]
+    pub away: f64,
 }
 
 impl SynthArgs {
     pub fn config(&self) -> SynthConfig {
-        SynthConfig { people: self.people, cameras: self.cameras, frames: self.frames, seed: self.scene_seed, ..Default::default() }
+        SynthConfig { people: self.people, cameras: self.cameras, frames: self.frames, seed: self.scene_seed, away_s: self.away, ..Default::default() }
     }
 }
 
@@ -191,10 +195,19 @@ pub struct MethodArgs {
     /// Cross-view matching: maximum mean distance between joint rays, metres.
     #[arg(long, default_value_t = 0.10)]
     pub ray_distance: f64,
-    /// Identities: an identity starting within this many frames of one that ended, near
-    /// where it ended, continues it (src/identities.rs); 0 keeps association's identities.
-    #[arg(long, default_value_t = posefuse::identities::MAX_GAP_FRAMES)]
-    pub stitch_gap: usize,
+    /// Identities: longest time (seconds) a person may be out of sight and keep their
+    /// identity, when they come back where they could be by then with the same bones
+    /// (src/identities); 0 joins no pieces across a gap.
+    #[arg(long, default_value_t = posefuse::identities::DEFAULT_LINK_GAP_S)]
+    pub link_gap: f32,
+    /// Identities: one with fewer frames than this many seconds' worth (or half the clip) is
+    /// a ghost, left out of the output.
+    #[arg(long, default_value_t = posefuse::identities::DEFAULT_MIN_DURATION_S)]
+    pub min_duration: f32,
+    /// Keep the ghosts (identities that are not a person: too short, implausible limbs, or
+    /// most joints seen by fewer than two cameras) in the output, numbered after the people.
+    #[arg(long)]
+    pub keep_ghosts: bool,
     /// Frames per temporal window: longer clips run in windows overlapping by 1/8 of this
     /// (4 to 64 frames), so memory follows the window; 0: the whole clip at once.
     #[arg(long, default_value_t = posefuse::config::DEFAULT_WINDOW)]
@@ -226,7 +239,9 @@ impl MethodArgs {
         c.hypotheses.seed = self.seed;
         c.association.iou_min = self.iou;
         c.association.ray_distance_m = self.ray_distance;
-        c.tracking.stitch_gap_frames = self.stitch_gap;
+        c.tracking.link_gap_s = self.link_gap;
+        c.tracking.min_duration_s = self.min_duration;
+        c.tracking.keep_ghosts = self.keep_ghosts;
         c.chunk_frames = self.chunk_frames;
         c.window = self.window;
         c

@@ -87,6 +87,19 @@ fn print_table(s: &Summary) {
     if let (Some(pcp), Some(mpjpe)) = (&s.pcp, s.mpjpe_m) {
         println!("  PCP mean-endpoint {:6.2} %   strict {:6.2} %   (actors averaged)   MPJPE {:.1} mm", pcp.mean_endpoint, pcp.strict, mpjpe * 1000.0);
     }
+    let ids: Vec<String> = s.identities.iter().map(|i| format!("{} ({} frames, {}..{})", i.id, i.frames, i.first_frame, i.last_frame)).collect();
+    println!("  identities: {}", ids.join(", "));
+    let t = &s.tracking;
+    if !t.ghosts.is_empty() || t.duplicate_poses > 0 {
+        let ghosts: Vec<String> = t.ghosts.iter().map(|g| format!("{}..{} ({} frames, {})", g.first_frame, g.last_frame, g.frames, g.reason)).collect();
+        let kept = if t.ghosts.iter().any(|g| g.id.is_some()) { "kept" } else { "left out; --keep-ghosts keeps them" };
+        println!("  ghosts {} ({kept}): {}   duplicate poses merged {}", t.ghosts.len(), if ghosts.is_empty() { "none".into() } else { ghosts.join(", ") }, t.duplicate_poses);
+    }
+    if let Some(e) = &s.identity {
+        for line in posefuse::eval::identity::lines(e) {
+            println!("  {line}");
+        }
+    }
     let total: f64 = s.timings_s.iter().map(|t| t.1).sum();
     let stages: Vec<String> = s.timings_s.iter().map(|(n, t)| format!("{n} {t:.3}")).collect();
     println!("  seconds: {}   total {total:.3}", stages.join("   "));

@@ -4,7 +4,8 @@
 //! ```text
 //! {"format": "posefuse.poses/1", "units": "m", "joint_names": [...14],
 //!  "options": {...}, "people": [0, 1, ...],
-//!  "frames": [{"frame": 0, "people": [{"id": 0, "joints": [[x, y, z, confidence] x 14]}]}, ...]}
+//!  "frames": [{"frame": 0, "people": [{"id": 0, "joints": [[x, y, z, confidence] x 14],
+//!                                       "views": [cameras that saw the joint x 14]}]}, ...]}
 //! ```
 //! Confidence (belief mass within 5 cm of the chosen point, scaled down for joints fewer than
 //! two cameras saw) is rounded to 3 decimals: engines may differ in the last bits of a float,
@@ -24,6 +25,9 @@ pub const FORMAT: &str = "posefuse.poses/1";
 struct PersonOut {
     id: usize,
     joints: Vec<(Option<f32>, Option<f32>, Option<f32>, f64)>,
+    /// Cameras that saw each joint (absent in files of earlier versions: read as 0).
+    #[serde(default)]
+    views: Vec<u8>,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -55,7 +59,7 @@ pub fn to_string(poses: &[PoseFrame], cfg: &Config) -> String {
         }
         let at = |x: f32| x.is_finite().then_some(x);
         let joints = p.joints.iter().map(|j| (at(j[0]), at(j[1]), at(j[2]), round3(j[3]))).collect();
-        frames.last_mut().unwrap().people.push(PersonOut { id: p.person, joints });
+        frames.last_mut().unwrap().people.push(PersonOut { id: p.person, joints, views: p.views.to_vec() });
     }
     let mut s = String::new();
     s.push_str(&format!("{{\"format\": \"{FORMAT}\", \"units\": \"m\",\n"));
@@ -85,8 +89,9 @@ pub fn read(path: &Path) -> Result<Vec<PoseFrame>> {
     let mut out = Vec::new();
     for f in file.frames {
         for p in f.people {
-            if p.joints.len() != NUM_JOINTS {
-                return Err(Error::input(path.display(), format!("frame {}, person {}: {} joints, expected {NUM_JOINTS}", f.frame, p.id, p.joints.len())));
+            if p.joints.len() != NUM_JOINTS || !(p.views.is_empty() || p.views.len() == NUM_JOINTS) {
+                let (j, v) = (p.joints.len(), p.views.len());
+                return Err(Error::input(path.display(), format!("frame {}, person {}: {j} joints and {v} view counts, expected {NUM_JOINTS}", f.frame, p.id)));
             }
             let or_gap = |x: Option<f32>| x.unwrap_or(f32::NAN);
             out.push(PoseFrame {
@@ -96,6 +101,7 @@ pub fn read(path: &Path) -> Result<Vec<PoseFrame>> {
                     let (x, y, z, c) = p.joints[j];
                     [or_gap(x), or_gap(y), or_gap(z), c as f32]
                 }),
+                views: std::array::from_fn(|j| p.views.get(j).copied().unwrap_or(0)),
             });
         }
     }

@@ -1,6 +1,9 @@
 //! Evaluation: PCP (strict and mean-endpoint, alpha = 0.5) per actor and per limb group, and
 //! MPJPE, against ground truth. Each ground-truth actor is matched, in each frame, to the
 //! estimated person with the smallest MPJPE; an actor with no estimate scores 0 on every part.
+//! Who is who is scored apart (`identity`).
+
+pub mod identity;
 
 use crate::body::{Endpoint, NUM_JOINTS, PCP_PARTS, PartGroup};
 use crate::poses::PoseFrame;
@@ -290,7 +293,7 @@ mod tests {
             frames: (0..4).map(|f| GtFrame { frame: f, actors: vec![GtActor { id: 0, joints_m: gt_pose(0.0) }, GtActor { id: 1, joints_m: gt_pose(5.0) }] }).collect(),
         };
         let poses: Vec<PoseFrame> = (0..4)
-            .map(|f| PoseFrame { person: 7, frame: f, joints: gt_pose(0.0).map(|p| [p[0] as f32, p[1] as f32, p[2] as f32, 1.0]) })
+            .map(|f| PoseFrame { person: 7, frame: f, joints: gt_pose(0.0).map(|p| [p[0] as f32, p[1] as f32, p[2] as f32, 1.0]), views: [2; NUM_JOINTS] })
             .collect();
         let e = evaluate(&gt, &poses, None, None);
         // Actor 0 is matched exactly; actor 1 is matched to the same estimate, 5 m away.

@@ -1,0 +1,165 @@
+//! Which pieces are one person: duplicates (two pieces in one place at the same frames) and
+//! continuations (a piece that starts where and as another that ended would be by then, with
+//! that person's bones).
+
+use super::piece::{BoneLength, Piece};
+use crate::skeleton::NUM_BONES;
+use std::collections::BTreeMap;
+
+/// Two pieces whose torsos are within this on most frames they share are one person (two
+/// people's torso centres are further apart than this even when they touch).
+pub const DUPLICATE_M: f64 = 0.2;
+/// Where a piece starts may be this far from where the one it continues was heading, plus
+/// `WALK_M_S` for each second between them: the error of a torso's position at the very end
+/// of a track, where the poses are the worst of it.
+pub const REACH_M: f64 = 0.3;
+/// How far a person out of sight may have gone, per second.
+pub const WALK_M_S: f64 = 1.5;
+/// The end velocities extrapolate a piece at most this long: people stop and turn.
+pub const HORIZON_S: f64 = 0.5;
+/// A piece may continue another from a frame this close to its end (seconds): where a window's
+/// identities change hands, the last frames of one piece and the first of the next can share
+/// frames, one of the two poses poor.
+pub const OVERLAP_S: f64 = 0.2;
+/// Beyond this gap (seconds) where a person reappears says little about who it is: a link
+/// needs `MIN_SHARED_BONES` bones measured on both pieces (so does one with a piece that is not
+/// a person's on most frames).
+pub const LONG_GAP_S: f64 = 1.0;
+pub const MIN_SHARED_BONES: usize = 4;
+/// Two measurements of one bone differ by more than their standard errors: the pose estimate
+/// on one stretch of frames is not that on another (other views, other motion).
+pub const BONE_FLOOR_M: f64 = 0.015;
+/// A link's bones agree when the mean over shared bones of (difference / its error)^2 is at
+/// most this (3 sigma, root mean square); within it, their sum weighs the link.
+pub const BONE_GATE: f64 = 9.0;
+
+/// The pairs of pieces (indices, lower first) that are duplicates, nearest first: on their
+/// shared frames the torso centres are within `DUPLICATE_M` on more than half.
+pub fn duplicates(pieces: &[Piece]) -> Vec<(usize, usize)> {
+    // Per frame, the pieces there with their centres.
+    let mut at: BTreeMap<usize, Vec<(usize, glam::DVec3)>> = BTreeMap::new();
+    for (i, p) in pieces.iter().enumerate() {
+        for (&f, &c) in p.frames.iter().zip(&p.centres) {
+            at.entry(f).or_default().push((i, c));
+        }
+    }
+    // (a, b) -> (shared frames, close frames, sum of distances)
+    let mut shared: BTreeMap<(usize, usize), (usize, usize, f64)> = BTreeMap::new();
+    for here in at.values() {
+        for (x, &(a, ca)) in here.iter().enumerate() {
+            for &(b, cb) in &here[x + 1..] {
+                let d = (ca - cb).length();
+                let s = shared.entry((a.min(b), a.max(b))).or_default();
+                s.0 += 1;
+                s.1 += (d < DUPLICATE_M) as usize;
+                s.2 += d;
+            }
+        }
+    }
+    let mut pairs: Vec<(f64, usize, usize)> = shared.into_iter().filter(|(_, s)| 2 * s.1 > s.0).map(|((a, b), s)| (s.2 / s.0 as f64, a, b)).collect();
+    pairs.sort_by(|x, y| x.0.total_cmp(&y.0).then((x.1, x.2).cmp(&(y.1, y.2))));
+    pairs.into_iter().map(|(_, a, b)| (a, b)).collect()
+}
+
+/// (difference / error)^2 of each bone both pieces measured, the worst one left out where
+/// `MIN_SHARED_BONES` or more were (one limb the views place badly on one stretch, a knee under
+/// a table, says nothing of who it is); and how many were shared.
+fn bone_disagreement(a: &[Option<BoneLength>; NUM_BONES], b: &[Option<BoneLength>; NUM_BONES]) -> (Vec<f64>, usize) {
+    let mut z2: Vec<f64> = a
+        .iter()
+        .zip(b)
+        .filter_map(|(x, y)| {
+            let (x, y) = (x.as_ref()?, y.as_ref()?);
+            let err2 = x.error * x.error + y.error * y.error + BONE_FLOOR_M * BONE_FLOOR_M;
+            Some((x.length - y.length).powi(2) / err2)
+        })
+        .collect();
+    let shared = z2.len();
+    if shared >= MIN_SHARED_BONES {
+        z2.sort_by(f64::total_cmp);
+        z2.pop();
+    }
+    (z2, shared)
+}
+
+/// The cost of `b` continuing `a` (b starts after a ends, within `max_gap` frames, or on a
+/// frame of a's last `OVERLAP_S`), None when it cannot: lower is likelier. Each end
+/// extrapolated at its velocity for up to `HORIZON_S` / 2 towards the middle of the gap; the two
+/// must meet within the reach, and the bones agree.
+pub fn continuation(a: &Piece, b: &Piece, fps: f64, max_gap: usize) -> Option<f64> {
+    let gap = b.first() as i64 - a.last() as i64;
+    let overlap = (OVERLAP_S * fps).round() as i64;
+    if gap > max_gap as i64 || gap < -overlap || b.first() <= a.first() || b.last() <= a.last() {
+        return None;
+    }
+    let dt = gap.max(0) as f64 / fps;
+    let half = gap as f64 / fps / 2.0;
+    let h = half.clamp(-HORIZON_S / 2.0, HORIZON_S / 2.0);
+    let d = ((a.end.pos + a.end.vel * h) - (b.start.pos - b.start.vel * h)).length();
+    let reach = REACH_M + WALK_M_S * dt;
+    let (z2, shared) = bone_disagreement(&a.bones, &b.bones);
+    let bones = z2.iter().sum::<f64>();
+    let mean = if z2.is_empty() { 0.0 } else { bones / z2.len() as f64 };
+    // Where little says who it is (a long gap, or a piece that is not a person's on most of
+    // its frames and may be a mixture), the bones must.
+    let needs_bones = dt > LONG_GAP_S || !a.is_a_person() || !b.is_a_person();
+    if d >= reach || mean > BONE_GATE || (needs_bones && shared < MIN_SHARED_BONES) {
+        return None;
+    }
+    // Negative log-likelihood: the meeting distance under a normal whose spread grows with
+    // the gap (the reach is 3 sigma), each bone under its own normal. The log term makes a short gap
+    // likelier than a long one that fits as well: without it a piece would skip the next one
+    // and continue one seconds later, whose position says almost nothing.
+    let (sigma, sigma0) = (reach / 3.0, REACH_M / 3.0);
+    Some(0.5 * (d / sigma).powi(2) + 3.0 * (sigma / sigma0).ln() + 0.5 * bones)
+}
+
+/// Links (a, b): b continues a, one to one: chosen greedily cheapest first among every pair
+/// `continuation` allows, then improved by exchanges (a1 -> b2 and a2 -> b1 in place of
+/// a1 -> b1 and a2 -> b2 where that costs less in all): two people out of sight at once come
+/// back in the order that fits both, not the one that fits the first best.
+pub fn continuations(pieces: &[Piece], fps: f64, max_gap: usize) -> Vec<(usize, usize)> {
+    let mut order: Vec<usize> = (0..pieces.len()).collect();
+    order.sort_by_key(|&i| pieces[i].first());
+    let mut cost: BTreeMap<(usize, usize), f64> = BTreeMap::new();
+    for &a in &order {
+        // Only pieces starting after a, near or after its end and within the gap: `order` is
+        // by first frame.
+        let overlap = (OVERLAP_S * fps).round() as usize;
+        let from = order.partition_point(|&i| pieces[i].first() + overlap < pieces[a].last());
+        for &b in order[from..].iter().take_while(|&&b| pieces[b].first() <= pieces[a].last() + max_gap) {
+            if let Some(c) = continuation(&pieces[a], &pieces[b], fps, max_gap) {
+                cost.insert((a, b), c);
+            }
+        }
+    }
+    let mut cands: Vec<(f64, usize, usize)> = cost.iter().map(|(&(a, b), &c)| (c, a, b)).collect();
+    cands.sort_by(|x, y| x.0.total_cmp(&y.0).then((x.1, x.2).cmp(&(y.1, y.2))));
+    // next[a] = b, prev[b] = a.
+    let (mut next, mut prev) = (vec![None; pieces.len()], vec![None; pieces.len()]);
+    for (_, a, b) in cands {
+        if next[a].is_none() && prev[b].is_none() {
+            next[a] = Some(b);
+            prev[b] = Some(a);
+        }
+    }
+    // Exchanges until none helps; each lowers the total, so this ends.
+    let mut improved = true;
+    while improved {
+        improved = false;
+        for a1 in 0..pieces.len() {
+            let Some(b1) = next[a1] else { continue };
+            let here = cost[&(a1, b1)];
+            for (&(_, b2), &c12) in cost.range((a1, 0)..(a1 + 1, 0)) {
+                let Some(a2) = prev[b2].filter(|&a2| a2 != a1) else { continue };
+                let Some(&c21) = cost.get(&(a2, b1)) else { continue };
+                if c12 + c21 < here + cost[&(a2, b2)] - 1e-9 {
+                    (next[a1], next[a2], prev[b1], prev[b2]) = (Some(b2), Some(b1), Some(a2), Some(a1));
+                    improved = true;
+                    break;
+                }
+            }
+        }
+    }
+    (0..pieces.len()).filter_map(|a| next[a].map(|b| (a, b))).collect()
+}

@@ -1,0 +1,352 @@
+//! Who is who over a whole recording. Association (paper III.A) starts a new identity
+//! whenever a 2D track breaks (a box's IoU with the previous frame's below 0.7, which joints
+//! coming and going cause in about one consecutive pair in five), people are joined across
+//! views by their rays, and each window's identities are carried into the next on the frames
+//! the two share (`carry`). What comes out is one person in many pieces, a person seen twice
+//! (views split into two groups), and the odd ghost (views of different people joined).
+//! `track` makes one identity per person of them, on the 3D poses:
+//!
+//! 1. a piece most of whose frames are not a person's (`piece::looks_like_a_person`: fewer
+//!    than half the joints seen by two cameras, or a limb no body has) is a ghost;
+//! 2. duplicates: two pieces in one place on most frames they share (`link::DUPLICATE_M`) are
+//!    one person, each frame keeping the pose more cameras saw;
+//! 3. continuations: a piece that starts where another, ended, was heading (within
+//!    `link::REACH_M` plus walking speed for the time between), with the same bones (`who`:
+//!    bone lengths agree within their errors), continues it; greedy, likeliest first, one to
+//!    one, across gaps of up to `link_gap_s`;
+//! 4. an identity shorter than `min_duration_s` (or half the clip) is a ghost.
+//!
+//! Ghosts are left out of the output and counted (`Tracked::ghosts`); `keep_ghosts` keeps
+//! them, numbered after the people. Deterministic: every choice is ordered by cost, then index.
+
+mod link;
+mod piece;
+
+use crate::body::NUM_JOINTS;
+pub use crate::poses::{Ghost, GhostReason, Tracked};
+use crate::poses::PoseFrame;
+use piece::Piece;
+use serde::{Deserialize, Serialize};
+use std::collections::{BTreeMap, BTreeSet};
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrackConfig {
+    /// Longest time (seconds) between the end of one piece and the start of another that
+    /// continues it; 0 joins none (duplicates are still merged).
+    pub link_gap_s: f32,
+    /// An identity with fewer frames than this many seconds' worth (or half the clip, if
+    /// shorter) is a ghost.
+    pub min_duration_s: f32,
+    /// Keep the ghosts in the output (numbered after the people) instead of leaving them out.
+    pub keep_ghosts: bool,
+}
+
+impl Default for TrackConfig {
+    fn default() -> Self {
+        TrackConfig { link_gap_s: DEFAULT_LINK_GAP_S, min_duration_s: DEFAULT_MIN_DURATION_S, keep_ghosts: false }
+    }
+}
+
+pub const DEFAULT_LINK_GAP_S: f32 = 10.0;
+pub const DEFAULT_MIN_DURATION_S: f32 = 1.0;
+
+fn mean_distance(a: &PoseFrame, b: &PoseFrame) -> f64 {
+    let d: f64 = (0..NUM_JOINTS).map(|j| (0..3).map(|k| ((a.joints[j][k] - b.joints[j][k]) as f64).powi(2)).sum::<f64>().sqrt()).sum();
+    d / NUM_JOINTS as f64
+}
+
+/// Global ids for the people of a new window: each takes the id of the previous window's person
+/// whose poses on the shared frames are closest (mean joint distance under 0.5 m), one to one;
+/// the others get new ids.
+pub fn carry(prev: &[PoseFrame], poses: &[PoseFrame], next_id: &mut usize) -> BTreeMap<usize, usize> {
+    let mut prev_by: BTreeMap<(usize, usize), &PoseFrame> = BTreeMap::new();
+    for p in prev {
+        prev_by.insert((p.person, p.frame), p);
+    }
+    let prev_ids: BTreeSet<usize> = prev.iter().map(|p| p.person).collect();
+    let local: BTreeSet<usize> = poses.iter().map(|p| p.person).collect();
+    let mut cands = Vec::new();
+    for &l in &local {
+        for &g in &prev_ids {
+            let (mut sum, mut n) = (0.0f64, 0usize);
+            for p in poses.iter().filter(|p| p.person == l) {
+                if let Some(q) = prev_by.get(&(g, p.frame)) {
+                    sum += mean_distance(p, q);
+                    n += 1;
+                }
+            }
+            if n > 0 && sum / (n as f64) < 0.5 {
+                cands.push((sum / n as f64, l, g));
+            }
+        }
+    }
+    cands.sort_by(|a, b| a.0.total_cmp(&b.0).then((a.1, a.2).cmp(&(b.1, b.2))));
+    let mut ids = BTreeMap::new();
+    let mut taken = BTreeSet::new();
+    for (_, l, g) in cands {
+        if !ids.contains_key(&l) && !taken.contains(&g) {
+            ids.insert(l, g);
+            taken.insert(g);
+        }
+    }
+    for l in local {
+        ids.entry(l).or_insert_with(|| {
+            *next_id += 1;
+            *next_id - 1
+        });
+    }
+    ids
+}
+
+
+
+struct UnionFind(Vec<usize>);
+
+impl UnionFind {
+    fn find(&mut self, mut x: usize) -> usize {
+        while self.0[x] != x {
+            self.0[x] = self.0[self.0[x]];
+            x = self.0[x];
+        }
+        x
+    }
+}
+
+/// Evidence of a pose, for choosing between duplicates: the cameras that saw its joints, then
+/// its confidence.
+fn evidence(p: &PoseFrame) -> (u32, f32) {
+    (p.views.iter().map(|&v| v as u32).sum(), p.joints.iter().map(|j| j[3]).sum())
+}
+
+/// Adds `idx` to one identity's pose per frame (`frames`), keeping at each frame the pose with
+/// the most evidence; returns how many poses were left out.
+fn keep_best(poses: &[PoseFrame], frames: &mut BTreeMap<usize, usize>, idx: &[usize]) -> usize {
+    let mut left_out = 0;
+    for &i in idx {
+        match frames.get(&poses[i].frame) {
+            Some(&j) => {
+                left_out += 1;
+                if evidence(&poses[i]).partial_cmp(&evidence(&poses[j])) == Some(std::cmp::Ordering::Greater) {
+                    frames.insert(poses[i].frame, i);
+                }
+            }
+            None => {
+                frames.insert(poses[i].frame, i);
+            }
+        }
+    }
+    left_out
+}
+
+/// The pieces that `links` (a, b: b continues a) chain together, one piece per chain; a
+/// continuation may share a few frames with the piece before it (`keep_best`).
+fn join(poses: &[PoseFrame], pieces: &[Piece], links: &[(usize, usize)], fps: f64, duplicate_poses: &mut usize) -> Vec<Piece> {
+    let next: BTreeMap<usize, usize> = links.iter().copied().collect();
+    let has_prev: BTreeSet<usize> = links.iter().map(|l| l.1).collect();
+    let mut out = Vec::new();
+    for head in (0..pieces.len()).filter(|k| !has_prev.contains(k)) {
+        let mut frames = BTreeMap::new();
+        let mut k = Some(head);
+        while let Some(p) = k {
+            *duplicate_poses += keep_best(poses, &mut frames, &pieces[p].poses);
+            k = next.get(&p).copied();
+        }
+        out.push(Piece::new(poses, frames.into_values().collect(), fps));
+    }
+    out
+}
+
+/// One identity per person (module doc): `poses` relabelled, people 0.. by first appearance
+/// (then the kept ghosts), sorted by (frame, person). `clip_frames` is the clip's length.
+pub fn track(poses: Vec<PoseFrame>, fps: f32, clip_frames: usize, cfg: &TrackConfig) -> (Vec<PoseFrame>, Tracked) {
+    let fps = fps as f64;
+    let mut by_id: BTreeMap<usize, Vec<usize>> = BTreeMap::new();
+    for (i, p) in poses.iter().enumerate() {
+        by_id.entry(p.person).or_default().push(i);
+    }
+    let mut ghosts: Vec<(Vec<usize>, GhostReason)> = Vec::new();
+    // Pieces that are not a person's on most frames take no part in duplicates (a mixture of
+    // two people's views is near both) but may continue a person, position and bones fitting.
+    let (mut pieces, mut odd) = (Vec::new(), Vec::new());
+    for idx in by_id.into_values() {
+        let piece = Piece::new(&poses, idx, fps);
+        if piece.is_a_person() { pieces.push(piece) } else { odd.push(piece) }
+    }
+
+    // Duplicates: one piece per group, each frame's pose the best-seen of the group's.
+    let mut uf = UnionFind((0..pieces.len()).collect());
+    for (a, b) in link::duplicates(&pieces) {
+        let (ra, rb) = (uf.find(a), uf.find(b));
+        if ra != rb {
+            uf.0[ra.max(rb)] = ra.min(rb);
+        }
+    }
+    let mut groups: BTreeMap<usize, BTreeMap<usize, usize>> = BTreeMap::new();
+    let mut duplicate_poses = 0;
+    for (k, piece) in pieces.iter().enumerate() {
+        let frames = groups.entry(uf.find(k)).or_default();
+        duplicate_poses += keep_best(&poses, frames, &piece.poses);
+    }
+    let mut pieces: Vec<Piece> = groups.into_values().map(|f| Piece::new(&poses, f.into_values().collect(), fps)).collect();
+    pieces.append(&mut odd);
+
+    // Continuations: short gaps first, so that a person back after seconds is one piece with
+    // bones measured over all of it, not many short ones, when the long gaps are decided.
+    let max_gap = (cfg.link_gap_s as f64 * fps).round() as usize;
+    let short_gap = max_gap.min((link::LONG_GAP_S * fps).round() as usize);
+    let mut pieces = pieces;
+    for gap in [short_gap, max_gap] {
+        if gap == 0 {
+            continue;
+        }
+        pieces = join(&poses, &pieces, &link::continuations(&pieces, fps, gap), fps, &mut duplicate_poses);
+    }
+    let min_frames = ((cfg.min_duration_s as f64 * fps).round() as usize).min(clip_frames / 2).max(1);
+    let mut people: Vec<Vec<usize>> = Vec::new();
+    for piece in pieces {
+        if !piece.is_a_person() {
+            ghosts.push((piece.poses, GhostReason::NotAPerson));
+        } else if piece.len() < min_frames {
+            ghosts.push((piece.poses, GhostReason::TooShort));
+        } else {
+            people.push(piece.poses);
+        }
+    }
+
+    // Numbering: people by first frame, then the ghosts by first frame.
+    let first = |idx: &Vec<usize>| idx.iter().map(|&i| (poses[i].frame, poses[i].person)).min().unwrap();
+    people.sort_by_key(first);
+    ghosts.sort_by_key(|g| first(&g.0));
+    let mut id_of: Vec<Option<usize>> = vec![None; poses.len()];
+    for (id, idx) in people.iter().enumerate() {
+        for &i in idx {
+            id_of[i] = Some(id);
+        }
+    }
+    let mut report = Vec::new();
+    for (k, (idx, reason)) in ghosts.iter().enumerate() {
+        let id = cfg.keep_ghosts.then_some(people.len() + k);
+        for &i in idx {
+            id_of[i] = id;
+        }
+        let frames: BTreeSet<usize> = idx.iter().map(|&i| poses[i].frame).collect();
+        report.push(Ghost { id, first_frame: *frames.first().unwrap(), last_frame: *frames.last().unwrap(), frames: frames.len(), reason: *reason });
+    }
+    let mut out: Vec<PoseFrame> = Vec::with_capacity(poses.len());
+    for (mut p, id) in poses.into_iter().zip(id_of) {
+        if let Some(person) = id {
+            p.person = person;
+            out.push(p);
+        }
+    }
+    out.sort_by_key(|p| (p.frame, p.person));
+    (out, Tracked { people: people.len(), ghosts: report, duplicate_poses })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synth::{SynthConfig, generate};
+
+    /// The ground truth of a synthetic clip as poses (every joint seen by `views` cameras), one
+    /// identity per actor.
+    fn truth(frames: usize, people: usize) -> Vec<PoseFrame> {
+        let scene = generate(&SynthConfig { people, frames, cameras: 2, ..Default::default() });
+        let mut out = Vec::new();
+        for f in &scene.gt.unwrap().frames {
+            for a in &f.actors {
+                let joints = a.joints_m.map(|p| [p[0] as f32, p[1] as f32, p[2] as f32, 0.9]);
+                out.push(PoseFrame { person: a.id, frame: f.frame, joints, views: [3; NUM_JOINTS] });
+            }
+        }
+        out
+    }
+
+    fn relabel(poses: &mut [PoseFrame], person: usize, frames: std::ops::Range<usize>, to: usize) {
+        for p in poses.iter_mut().filter(|p| p.person == person && frames.contains(&p.frame)) {
+            p.person = to;
+        }
+    }
+
+    #[test]
+    fn pieces_are_joined_duplicates_merged_and_ghosts_counted() {
+        let mut poses = truth(200, 2);
+        // Person 0 in three pieces, the last after a 1 s gap; person 1 in two.
+        relabel(&mut poses, 0, 60..120, 10);
+        relabel(&mut poses, 0, 120..200, 11);
+        poses.retain(|p| !(p.person == 11 && p.frame < 145));
+        relabel(&mut poses, 1, 90..200, 12);
+        // A duplicate of person 1 on frames 20-60, seen by fewer cameras, 5 cm off.
+        let dup: Vec<PoseFrame> = poses.iter().filter(|p| p.person == 1 && (20..60).contains(&p.frame)).map(|p| {
+            let mut q = p.clone();
+            q.person = 13;
+            q.views = [2; NUM_JOINTS];
+            q.joints.iter_mut().for_each(|j| j[0] += 0.05);
+            q
+        }).collect();
+        poses.extend(dup);
+        // A short piece far from both (too short), and a mixture with a 1.2 m forearm.
+        for f in 100..110 {
+            let mut q = poses.iter().find(|p| p.frame == f && p.person == 10).cloned().unwrap();
+            q.person = 14;
+            q.joints.iter_mut().for_each(|j| j[1] += 4.0);
+            poses.push(q.clone());
+            q.person = 15;
+            q.joints.iter_mut().for_each(|j| j[1] += 4.0);
+            q.joints[crate::body::R_WRIST][2] += 1.2;
+            poses.push(q);
+        }
+        let n = poses.len();
+        let (out, t) = track(poses.clone(), 25.0, 200, &TrackConfig::default());
+        assert_eq!(t.people, 2);
+        assert_eq!(t.duplicate_poses, 40);
+        let reasons: Vec<GhostReason> = t.ghosts.iter().map(|g| g.reason).collect();
+        assert_eq!(reasons, vec![GhostReason::TooShort, GhostReason::NotAPerson]);
+        assert_eq!(out.len(), n - 40 - 20);
+        // Each person's poses under one id, the better-seen of each duplicate kept.
+        for p in &out {
+            assert!(p.views[0] == 3);
+        }
+        let ids = |id: usize| out.iter().filter(|p| p.person == id).count();
+        assert_eq!((ids(0), ids(1)), (200 - 25, 200));
+
+        // Kept, the ghosts are numbered after the people, by first frame.
+        let keep = TrackConfig { keep_ghosts: true, ..Default::default() };
+        let (out, t) = track(poses, 25.0, 200, &keep);
+        assert_eq!(t.ghosts.iter().map(|g| g.id).collect::<Vec<_>>(), vec![Some(2), Some(3)]);
+        assert_eq!(out.len(), n - 40);
+    }
+
+    #[test]
+    fn someone_else_after_a_long_gap_is_a_new_identity() {
+        // Person 0 until frame 100; from frame 150 on, at the place person 0 left, someone a
+        // fifth smaller (person 0 scaled about the right hip): position allows the link, the
+        // bones do not. (Statures 5% apart pass the gate: same-person pieces of real
+        // recordings disagree by up to 2.2 mean z^2; the cost then decides among candidates.)
+        let poses = truth(100, 1);
+        let mut later: Vec<PoseFrame> = truth(250, 1).into_iter().filter(|p| p.frame >= 150).collect();
+        let anchor = poses.last().unwrap().joints[crate::body::R_HIP];
+        for p in &mut later {
+            p.person = 1;
+            let base = p.joints[crate::body::R_HIP];
+            for j in p.joints.iter_mut() {
+                for k in 0..3 {
+                    j[k] = anchor[k] + (j[k] - base[k]) * 0.8;
+                }
+            }
+        }
+        let same: Vec<PoseFrame> = later.iter().map(|p| {
+            let mut q = p.clone();
+            let base = q.joints[crate::body::R_HIP];
+            for j in q.joints.iter_mut() {
+                for k in 0..3 {
+                    j[k] = base[k] + (j[k] - base[k]) / 0.8;
+                }
+            }
+            q
+        }).collect();
+        let joined = |later: &[PoseFrame]| track(poses.iter().chain(later).cloned().collect(), 25.0, 250, &TrackConfig::default()).1.people;
+        assert_eq!(joined(&later), 2);
+        assert_eq!(joined(&same), 1);
+    }
+}
