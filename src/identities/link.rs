@@ -9,6 +9,10 @@ use std::collections::BTreeMap;
 /// Two pieces whose torsos are within this on most frames they share are one person (two
 /// people's torso centres are further apart than this even when they touch).
 pub const DUPLICATE_M: f64 = 0.2;
+/// Pieces shorter than this (seconds) are minor: they take no part in continuations, whose
+/// chains they could break (a stray frame taking a chain's one next piece), and are put into
+/// a gap of a chain afterwards where they fit (`fill`).
+pub const MAJOR_S: f64 = 0.5;
 /// Where a piece starts may be this far from where the one it continues was heading, plus
 /// `WALK_M_S` for each second between them: the error of a torso's position at the very end
 /// of a track, where the poses are the worst of it.
@@ -162,4 +166,30 @@ pub fn continuations(pieces: &[Piece], fps: f64, max_gap: usize) -> Vec<(usize, 
         }
     }
     (0..pieces.len()).filter_map(|a| next[a].map(|b| (a, b))).collect()
+}
+
+/// The chain (index into `chains`, each its torso centre by frame) whose gap the short piece
+/// `m` fits best: it has no pose on m's frames, and its nearest pose next to m (before or after,
+/// within `max_gap` frames) is within reach of m's end there. None when none fits. Only the
+/// nearest side is judged: pieces are put in in frame order, so the chain's poses on the far
+/// side may be seconds away, across other short pieces not yet in.
+pub fn fill(chains: &[BTreeMap<usize, glam::DVec3>], m: &Piece, fps: f64, max_gap: usize) -> Option<usize> {
+    let mut best: Option<(f64, usize)> = None;
+    for (k, c) in chains.iter().enumerate() {
+        if c.range(m.first()..=m.last()).next().is_some() {
+            continue;
+        }
+        let before = c.range(..m.first()).next_back().map(|(&f, &x)| (m.first() - f, (m.centres[0] - x).length()));
+        let after = c.range(m.last() + 1..).next().map(|(&f, &x)| (f - m.last(), (x - m.centres[m.len() - 1]).length()));
+        let Some((gap, d)) = before.into_iter().chain(after).min_by(|a, b| a.0.cmp(&b.0).then(a.1.total_cmp(&b.1))) else { continue };
+        let reach = REACH_M + WALK_M_S * gap as f64 / fps;
+        if gap > max_gap || d >= reach {
+            continue;
+        }
+        let cost = (d / reach).powi(2);
+        if best.is_none_or(|b| cost < b.0) {
+            best = Some((cost, k));
+        }
+    }
+    best.map(|b| b.1)
 }

@@ -190,18 +190,53 @@ pub fn track(poses: Vec<PoseFrame>, fps: f32, clip_frames: usize, cfg: &TrackCon
     let mut pieces: Vec<Piece> = groups.into_values().map(|f| Piece::new(&poses, f.into_values().collect(), fps)).collect();
     pieces.append(&mut odd);
 
-    // Continuations: short gaps first, so that a person back after seconds is one piece with
-    // bones measured over all of it, not many short ones, when the long gaps are decided.
+    // Continuations among the major pieces, short gaps first, so that a person back after
+    // seconds is one piece with bones measured over all of it, not many short ones, when the
+    // long gaps are decided; then the minor pieces into the gaps they fit.
     let max_gap = (cfg.link_gap_s as f64 * fps).round() as usize;
     let short_gap = max_gap.min((link::LONG_GAP_S * fps).round() as usize);
-    let mut pieces = pieces;
+    let min_frames = ((cfg.min_duration_s as f64 * fps).round() as usize).min(clip_frames / 2).max(1);
+    let major = ((link::MAJOR_S * fps).round() as usize).clamp(2, min_frames.max(2));
+    let (mut pieces, minor): (Vec<Piece>, Vec<Piece>) = pieces.into_iter().partition(|p| p.len() >= major);
     for gap in [short_gap, max_gap] {
         if gap == 0 {
             continue;
         }
         pieces = join(&poses, &pieces, &link::continuations(&pieces, fps, gap), fps, &mut duplicate_poses);
     }
-    let min_frames = ((cfg.min_duration_s as f64 * fps).round() as usize).min(clip_frames / 2).max(1);
+    // Pieces still shorter than an identity may go into a gap of a long one.
+    let (mut pieces, short): (Vec<Piece>, Vec<Piece>) = pieces.into_iter().partition(|p| p.len() >= min_frames);
+    let chains = pieces.len();
+    let mut centres: Vec<BTreeMap<usize, glam::DVec3>> = pieces.iter().map(|p| p.frames.iter().copied().zip(p.centres.iter().copied()).collect()).collect();
+    let mut into: Vec<Vec<usize>> = vec![Vec::new(); chains];
+    let mut rest: Vec<Piece> = short.into_iter().chain(minor).collect();
+    rest.sort_by_key(|p| (p.first(), p.last()));
+    // In frame order, and again while any went in: a piece before a chain's start is judged
+    // against the chain's first pose, which the short pieces between may still have to bring
+    // closer.
+    loop {
+        let mut left = Vec::new();
+        let before = rest.len();
+        for m in rest {
+            match (max_gap > 0 && m.is_a_person()).then(|| link::fill(&centres, &m, fps, short_gap)).flatten() {
+                Some(k) => {
+                    centres[k].extend(m.frames.iter().copied().zip(m.centres.iter().copied()));
+                    into[k].extend(m.poses);
+                }
+                None => left.push(m),
+            }
+        }
+        rest = left;
+        if rest.len() == before {
+            break;
+        }
+    }
+    pieces.append(&mut rest);
+    for (k, extra) in into.into_iter().enumerate().filter(|(_, e)| !e.is_empty()) {
+        let mut frames = BTreeMap::new();
+        duplicate_poses += keep_best(&poses, &mut frames, &pieces[k].poses) + keep_best(&poses, &mut frames, &extra);
+        pieces[k] = Piece::new(&poses, frames.into_values().collect(), fps);
+    }
     let mut people: Vec<Vec<usize>> = Vec::new();
     for piece in pieces {
         if !piece.is_a_person() {
