@@ -4,17 +4,21 @@
 //! views by their rays, and each window's identities are carried into the next on the frames
 //! the two share (`carry`). What comes out is one person in many pieces, a person seen twice
 //! (views split into two groups), and the odd ghost (views of different people joined).
-//! `track` makes one identity per person of them, on the 3D poses:
+//! `track` makes one identity per person of them, on the 3D poses (docs/DESIGN.md has the
+//! figures):
 //!
-//! 1. a piece most of whose frames are not a person's (`piece::looks_like_a_person`: fewer
-//!    than half the joints seen by two cameras, or a limb no body has) is a ghost;
+//! 1. a piece most of whose frames are not a person's (`piece::looks_like_a_person`) takes no
+//!    part in duplicates and continues someone only where its bones say so;
 //! 2. duplicates: two pieces in one place on most frames they share (`link::DUPLICATE_M`) are
 //!    one person, each frame keeping the pose more cameras saw;
-//! 3. continuations: a piece that starts where another, ended, was heading (within
-//!    `link::REACH_M` plus walking speed for the time between), with the same bones (`who`:
-//!    bone lengths agree within their errors), continues it; greedy, likeliest first, one to
-//!    one, across gaps of up to `link_gap_s`;
-//! 4. an identity shorter than `min_duration_s` (or half the clip) is a ghost.
+//! 3. continuations among pieces of `link::MAJOR_S` or more: a piece that starts where another
+//!    one, ended, was heading, with the same bones, continues it (`link::continuation`, a
+//!    negative log-likelihood; greedy, then exchanges), gaps up to `link::LONG_GAP_S` first,
+//!    then up to `link_gap_s`;
+//! 4. the pieces still shorter than an identity go into a chain's gap where they fit
+//!    (`link::fill`);
+//! 5. an identity not a person's on most frames, or shorter than `min_duration_s` (or half the
+//!    clip), is a ghost.
 //!
 //! Ghosts are left out of the output and counted (`Tracked::ghosts`); `keep_ghosts` keeps
 //! them, numbered after the people. Deterministic: every choice is ordered by cost, then index.
