@@ -1,6 +1,6 @@
-//! Which pieces are one person: duplicates (two pieces in one place at the same frames) and
+//! Which pieces are one person: duplicates (two pieces in one place at the same frames),
 //! continuations (a piece that starts where and as another that ended would be by then, with
-//! that person's bones).
+//! that person's bones) and the chain gap a short piece fits (`fill`).
 
 use super::piece::{BoneLength, Piece};
 use crate::skeleton::NUM_BONES;
