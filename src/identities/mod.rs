@@ -7,6 +7,7 @@
 //! `track` makes one identity per person of them, on the 3D poses (docs/DESIGN.md has the
 //! figures):
 //!
+//! 0. an identity is split where its torso jumps further than a person moves (`split_at_jumps`);
 //! 1. a piece most of whose frames are not a person's (`piece::looks_like_a_person`) takes no
 //!    part in duplicates and continues someone only where its bones say so;
 //! 2. duplicates: two pieces in one place on most frames they share (`link::DUPLICATE_M`) are
@@ -160,6 +161,26 @@ fn join(poses: &[PoseFrame], pieces: &[Piece], links: &[(usize, usize)], fps: f6
     out
 }
 
+/// One identity's poses (`idx`) split where its torso moves further from one of its frames to
+/// the next than a person can (`link::REACH_M` plus `piece::MAX_SPEED_M_S` for the time
+/// between): the association has put two people in one identity there, and the halves are
+/// tracked apart.
+fn split_at_jumps(poses: &[PoseFrame], mut idx: Vec<usize>, fps: f64) -> Vec<Vec<usize>> {
+    idx.sort_by_key(|&i| poses[i].frame);
+    let mut out = vec![Vec::new()];
+    for (k, &i) in idx.iter().enumerate() {
+        if k > 0 {
+            let j = idx[k - 1];
+            let dt = (poses[i].frame - poses[j].frame) as f64 / fps;
+            if (piece::centre(&poses[i]) - piece::centre(&poses[j])).length() > link::REACH_M + piece::MAX_SPEED_M_S * dt {
+                out.push(Vec::new());
+            }
+        }
+        out.last_mut().unwrap().push(i);
+    }
+    out
+}
+
 /// One identity per person (module doc): `poses` relabelled, people 0.. by first appearance
 /// (then the kept ghosts), sorted by (frame, person). `clip_frames` is the clip's length.
 pub fn track(poses: Vec<PoseFrame>, fps: f32, clip_frames: usize, cfg: &TrackConfig) -> (Vec<PoseFrame>, Tracked) {
@@ -172,7 +193,7 @@ pub fn track(poses: Vec<PoseFrame>, fps: f32, clip_frames: usize, cfg: &TrackCon
     // Pieces that are not a person's on most frames take no part in duplicates (a mixture of
     // two people's views is near both) but may continue a person, position and bones fitting.
     let (mut pieces, mut odd) = (Vec::new(), Vec::new());
-    for idx in by_id.into_values() {
+    for idx in by_id.into_values().flat_map(|idx| split_at_jumps(&poses, idx, fps)) {
         let piece = Piece::new(&poses, idx, fps);
         if piece.is_a_person() { pieces.push(piece) } else { odd.push(piece) }
     }
