@@ -36,6 +36,11 @@ pub const BONE_FLOOR_M: f64 = 0.015;
 /// A link's bones agree when the mean over shared bones of (difference / its error)^2 is at
 /// most this (3 sigma, root mean square); within it, their sum weighs the link.
 pub const BONE_GATE: f64 = 9.0;
+/// What an unlinked end costs, against a link's cost (`continuation`): above any link the
+/// gates allow at the default link gap (at most about 75): every link is worth making, and a
+/// set of links with one fewer wins only where it costs this much less. Measured on the hour
+/// clip: 6 identities, where 25 (a costly link rather left unmade) gave 11.
+pub const LINK_REWARD: f64 = 100.0;
 
 /// The pairs of pieces (indices, lower first) that are duplicates, nearest first: on their
 /// shared frames the torso centres are within `DUPLICATE_M` on more than half.
@@ -118,10 +123,10 @@ pub fn continuation(a: &Piece, b: &Piece, fps: f64, max_gap: usize) -> Option<f6
     Some(0.5 * (d / sigma).powi(2) + 3.0 * (sigma / sigma0).ln() + 0.5 * bones)
 }
 
-/// Links (a, b): b continues a, one to one: chosen greedily cheapest first among every pair
-/// `continuation` allows, then improved by exchanges (a1 -> b2 and a2 -> b1 in place of
-/// a1 -> b1 and a2 -> b2 where that costs less in all): two people out of sight at once come
-/// back in the order that fits both, not the one that fits the first best.
+/// Links (a, b): b continues a, one to one, the set of least total cost less `LINK_REWARD`
+/// per link among every pair `continuation` allows (`matching::min_cost_links`, exact): two
+/// people out of sight at once come back in the order that fits both, and a cheap link that
+/// would leave two pieces with nothing (A -> C taken from A -> B -> C) is not made.
 pub fn continuations(pieces: &[Piece], fps: f64, max_gap: usize) -> Vec<(usize, usize)> {
     let mut order: Vec<usize> = (0..pieces.len()).collect();
     order.sort_by_key(|&i| pieces[i].first());
@@ -137,35 +142,8 @@ pub fn continuations(pieces: &[Piece], fps: f64, max_gap: usize) -> Vec<(usize, 
             }
         }
     }
-    let mut cands: Vec<(f64, usize, usize)> = cost.iter().map(|(&(a, b), &c)| (c, a, b)).collect();
-    cands.sort_by(|x, y| x.0.total_cmp(&y.0).then((x.1, x.2).cmp(&(y.1, y.2))));
-    // next[a] = b, prev[b] = a.
-    let (mut next, mut prev) = (vec![None; pieces.len()], vec![None; pieces.len()]);
-    for (_, a, b) in cands {
-        if next[a].is_none() && prev[b].is_none() {
-            next[a] = Some(b);
-            prev[b] = Some(a);
-        }
-    }
-    // Exchanges until none helps; each lowers the total, so this ends.
-    let mut improved = true;
-    while improved {
-        improved = false;
-        for a1 in 0..pieces.len() {
-            let Some(b1) = next[a1] else { continue };
-            let here = cost[&(a1, b1)];
-            for (&(_, b2), &c12) in cost.range((a1, 0)..(a1 + 1, 0)) {
-                let Some(a2) = prev[b2].filter(|&a2| a2 != a1) else { continue };
-                let Some(&c21) = cost.get(&(a2, b1)) else { continue };
-                if c12 + c21 < here + cost[&(a2, b2)] - 1e-9 {
-                    (next[a1], next[a2], prev[b1], prev[b2]) = (Some(b2), Some(b1), Some(a2), Some(a1));
-                    improved = true;
-                    break;
-                }
-            }
-        }
-    }
-    (0..pieces.len()).filter_map(|a| next[a].map(|b| (a, b))).collect()
+    let edges: Vec<(usize, usize, f64)> = cost.iter().map(|(&(a, b), &c)| (a, b, c)).collect();
+    super::matching::min_cost_links(pieces.len(), &edges, LINK_REWARD)
 }
 
 /// The chain (index into `chains`, each its torso centre by frame) whose gap the short piece

@@ -14,8 +14,8 @@
 //!    one person, each frame keeping the pose more cameras saw;
 //! 3. continuations among pieces of `link::MAJOR_S` or more: a piece that starts where another
 //!    one, ended, was heading, with the same bones, continues it (`link::continuation`, a
-//!    negative log-likelihood; greedy, then exchanges), gaps up to `link::LONG_GAP_S` first,
-//!    then up to `link_gap_s`;
+//!    negative log-likelihood; the set of links of least total cost, `matching`), gaps up to
+//!    `link::LONG_GAP_S` first, then up to `link_gap_s`;
 //! 4. the pieces still shorter than an identity go into a chain's gap where they fit
 //!    (`link::fill`);
 //! 5. an identity not a person's on most frames, or shorter than `min_duration_s` (or half the
@@ -25,6 +25,7 @@
 //! them, numbered after the people. Deterministic: every choice is ordered by cost, then index.
 
 mod link;
+mod matching;
 mod piece;
 
 use crate::body::NUM_JOINTS;
