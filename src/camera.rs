@@ -26,6 +26,49 @@ pub struct Camera {
     pub translation: [f64; 3],
 }
 
+/// The largest image side a calibration may give (pixels): beyond any camera's, and the heat
+/// maps of a larger one would not fit in memory.
+pub const MAX_IMAGE_PX: u32 = 32768;
+/// Two cameras whose centres are closer than this (metres) are one camera listed twice.
+pub const SAME_PLACE_M: f64 = 0.01;
+/// A camera this many times farther from its nearest other camera than the median camera is
+/// from its own is in other units than the rest (millimetres among metres: a thousand).
+pub const FAR_FROM_RIG: f64 = 100.0;
+
+/// What is wrong with `cameras` as a rig, naming the camera: two at one place (the same
+/// camera twice: no depth from their views), or one far out of scale with the others (its
+/// translation in other units). Cameras are each valid (`Camera::problem`).
+pub fn rig_problem(cameras: &[Camera]) -> Option<String> {
+    let centres: Vec<DVec3> = cameras.iter().map(Camera::centre).collect();
+    for (i, a) in centres.iter().enumerate() {
+        for (j, b) in centres.iter().enumerate().skip(i + 1) {
+            if (*a - *b).length() < SAME_PLACE_M {
+                return Some(format!(
+                    "cameras {} and {} stand at one place ({:.1} mm apart): the same camera twice, or a calibration copied; a rig needs cameras at different places",
+                    cameras[i].name,
+                    cameras[j].name,
+                    (*a - *b).length() * 1000.0
+                ));
+            }
+        }
+    }
+    // Each camera's distance to its nearest other camera: a camera in millimetres among ones
+    // in metres stands a thousand times further from all of them.
+    if cameras.len() >= 3 {
+        let nearest: Vec<f64> = (0..centres.len()).map(|i| (0..centres.len()).filter(|&j| j != i).map(|j| (centres[i] - centres[j]).length()).fold(f64::INFINITY, f64::min)).collect();
+        let mut sorted = nearest.clone();
+        sorted.sort_by(f64::total_cmp);
+        let median = sorted[sorted.len() / 2];
+        if let Some(k) = (0..cameras.len()).max_by(|&a, &b| nearest[a].total_cmp(&nearest[b])).filter(|&k| nearest[k] > FAR_FROM_RIG * median) {
+            return Some(format!(
+                "camera {} stands {:.1} m from the nearest other camera, the cameras {median:.2} m from theirs (median): is its translation in other units (millimetres)?",
+                cameras[k].name, nearest[k]
+            ));
+        }
+    }
+    None
+}
+
 /// A ray in world coordinates with a unit direction.
 #[derive(Clone, Copy, Debug)]
 pub struct Ray {
@@ -45,8 +88,8 @@ impl Camera {
         if !(self.fx > 0.0 && self.fy > 0.0) {
             return Some(format!("focal lengths must be positive, got fx {} fy {}", self.fx, self.fy));
         }
-        if self.width == 0 || self.height == 0 {
-            return Some(format!("image size {} x {}", self.width, self.height));
+        if self.width == 0 || self.height == 0 || self.width > MAX_IMAGE_PX || self.height > MAX_IMAGE_PX {
+            return Some(format!("image size {} x {}: each side must be 1 to {MAX_IMAGE_PX} px", self.width, self.height));
         }
         let (w, h) = (self.width as f64, self.height as f64);
         if self.cx < -w || self.cx > 2.0 * w || self.cy < -h || self.cy > 2.0 * h {

@@ -109,8 +109,10 @@ impl Default for CrfParams {
 impl CrfParams {
     pub fn check(&self) -> Result<(), Error> {
         let bad = |m: String| Err(Error::Config(m));
-        if !(self.temporal_sigma_m > 0.0 && self.temporal_sigma_m.is_finite()) {
-            return bad(format!("--temporal-sigma must be a positive number of metres, got {}", self.temporal_sigma_m));
+        // Below a millimetre the factor is sharper than any spacing of hypotheses (at 1e-19 m
+        // its coefficient overflows f32); beyond 10 m it says nothing.
+        if !(self.temporal_sigma_m.is_finite() && (0.001..=10.0).contains(&self.temporal_sigma_m)) {
+            return bad(format!("--temporal-sigma must be between 0.001 and 10 metres, got {}", self.temporal_sigma_m));
         }
         if !matches!(self.temporal_power, 1 | 2) {
             return bad(format!("--temporal-power must be 1 or 2, got {}", self.temporal_power));

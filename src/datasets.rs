@@ -130,20 +130,23 @@ pub const VIDEO_SIGMA_PX: f32 = 12.0;
 /// are the file's people mapped to the 14-joint model, and each joint's heat map holds every
 /// person's keypoint of that joint.
 pub fn keypoint_scene(calib: &Path, detections: &Path, fps: f32, map_scale: f32, sigma_px: f32) -> Result<Scene> {
-    keypoint_scene_with_heatmaps(calib, detections, None, fps, map_scale, sigma_px)
+    keypoint_scene_with_heatmaps(calib, detections, None, fps, map_scale, sigma_px, None)
 }
 
 /// `keypoint_scene`, with the data term on OpenPose's own heat-map PNGs from `heatmaps` (see
-/// `io/openpose_heatmaps.rs`) instead of Gaussians rendered at the keypoints.
-pub fn keypoint_scene_with_heatmaps(calib: &Path, detections: &Path, heatmaps: Option<&Path>, fps: f32, map_scale: f32, sigma_px: f32) -> Result<Scene> {
+/// `io/openpose_heatmaps.rs`) instead of Gaussians rendered at the keypoints, on the absolute
+/// frames `frames` (inclusive) when given: files outside them are not read.
+pub fn keypoint_scene_with_heatmaps(calib: &Path, detections: &Path, heatmaps: Option<&Path>, fps: f32, map_scale: f32, sigma_px: f32, frames: Option<(usize, usize)>) -> Result<Scene> {
     let cameras = crate::io::calibration::read(calib, None)?;
-    let kp = crate::io::openpose_json::read_folder(detections)?;
+    let kp = crate::io::openpose_json::read_folder(detections, frames)?;
     if kp.people.len() != cameras.len() {
         return Err(Error::input(
             detections.display(),
             format!("{} camera folders, but {} has {} cameras", kp.people.len(), calib.display(), cameras.len()),
         ));
     }
+    // Camera c of the scene is camera folder c.
+    let cameras: Vec<crate::camera::Camera> = crate::io::match_cameras(&kp.camera_folders, &cameras, detections).into_iter().map(|i| cameras[i].clone()).collect();
     let frames = kp.people[0].len();
     let mut detections_out = vec![Vec::with_capacity(frames); cameras.len()];
     let mut peaks = vec![vec![vec![Vec::new(); NUM_JOINTS]; cameras.len()]; frames];

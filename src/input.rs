@@ -5,6 +5,7 @@
 use crate::error::{Error, Result};
 use crate::scene::Scene;
 use crate::synth::SynthConfig;
+use crate::io::outputs::InputPaths;
 use std::path::{Path, PathBuf};
 
 /// A keypoint recording: calibration, keypoint folder, and how to render its evidence.
@@ -49,6 +50,40 @@ pub fn keypoint_fps(given: Option<f32>, detections: &Path) -> Result<f32> {
     })
 }
 
+impl Input {
+    /// What the input reads, which no output may overwrite (`io::outputs`).
+    pub fn paths(&self) -> InputPaths {
+        match self {
+            Input::Synthetic(_) => InputPaths::default(),
+            // A scene folder is read by name: its files are protected, but a result may be
+            // written beside them (and rewritten: what posefuse wrote there is its own).
+            Input::Folder(dir) => {
+                let ours = crate::io::outputs::written_by_posefuse(dir);
+                let mut files = Vec::new();
+                let mut stack = vec![dir.clone()];
+                while let Some(d) = stack.pop() {
+                    for e in std::fs::read_dir(&d).into_iter().flatten().flatten() {
+                        match e.file_type() {
+                            Ok(t) if t.is_dir() && d == *dir => stack.push(e.path()),
+                            Ok(t) if t.is_file() && !(d == *dir && ours.contains(&e.file_name().to_string_lossy().into_owned())) => files.push(e.path()),
+                            _ => {}
+                        }
+                    }
+                }
+                InputPaths { files, folders: Vec::new() }
+            }
+            Input::Keypoints(k) => {
+                let mut files = vec![k.calib.clone()];
+                // EasyMocap's calibration is a pair of files.
+                if k.calib.file_name().is_some_and(|n| n == "intri.yml" || n == "extri.yml") {
+                    files.extend(["intri.yml", "extri.yml"].map(|n| k.calib.with_file_name(n)));
+                }
+                InputPaths { files, folders: [Some(k.detections.clone()), k.heatmaps.clone()].into_iter().flatten().collect() }
+            }
+        }
+    }
+}
+
 /// The scene of `input`, restricted to the absolute frames `frames` (inclusive) when given.
 pub fn open(input: &Input, frames: Option<(usize, usize)>) -> Result<Scene> {
     let scene = match input {
@@ -60,7 +95,7 @@ pub fn open(input: &Input, frames: Option<(usize, usize)>) -> Result<Scene> {
         Input::Folder(dir) => crate::io::scene_dir::read(dir)?,
         Input::Keypoints(k) => {
             let fps = keypoint_fps(k.fps, &k.detections)?;
-            crate::datasets::keypoint_scene_with_heatmaps(&k.calib, &k.detections, k.heatmaps.as_deref(), fps, k.map_scale, k.peak_sigma_px)?
+            crate::datasets::keypoint_scene_with_heatmaps(&k.calib, &k.detections, k.heatmaps.as_deref(), fps, k.map_scale, k.peak_sigma_px, frames)?
         }
     };
     match frames {

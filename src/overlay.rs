@@ -13,6 +13,7 @@
 use crate::body::{BONES, LR_PAIRS, NUM_JOINTS};
 use crate::error::{Error, Result};
 use crate::poses::PoseFrame;
+use crate::io::outputs::Outputs;
 use crate::scene::Scene;
 use glam::DVec3;
 use image::{Rgb, RgbImage};
@@ -56,18 +57,23 @@ const VIEW_HEIGHT: u32 = 480;
 const PALETTE: [[u8; 3]; 8] =
     [[230, 25, 75], [60, 180, 75], [255, 225, 25], [0, 130, 200], [245, 130, 48], [145, 30, 180], [70, 240, 240], [240, 50, 230]];
 
-/// Writes `frame_<n>.png` for every `every`-th frame of the scene that has a pose; returns the
-/// files written.
-pub fn write(dir: &Path, scene: &Scene, poses: &[PoseFrame], every: usize, images: Option<&Frames>) -> Result<Vec<PathBuf>> {
+/// `--overlay-every`'s check, made before the run.
+pub fn check_every(every: usize) -> Result<()> {
     if every == 0 {
         return Err(Error::Config("--overlay-every must be at least 1".into()));
     }
+    Ok(())
+}
+
+/// Stages `frame_<n>.png` in `dir` for every `every`-th frame of the scene that has a pose
+/// (`outputs::Outputs`: in place at its commit); returns how many.
+pub fn write(out: &mut Outputs, dir: &Path, scene: &Scene, poses: &[PoseFrame], every: usize, images: Option<&Frames>) -> Result<usize> {
+    check_every(every)?;
     let mut by_frame: BTreeMap<usize, Vec<&PoseFrame>> = BTreeMap::new();
     for p in poses {
         by_frame.entry(p.frame).or_default().push(p);
     }
-    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-    let mut written = Vec::new();
+    let mut written = 0;
     for (&frame, people) in by_frame.iter().filter(|(f, _)| (**f - scene.first_frame) % every == 0) {
         let backgrounds: Vec<Option<image::RgbImage>> = (0..scene.cameras.len())
             .map(|c| {
@@ -79,10 +85,10 @@ pub fn write(dir: &Path, scene: &Scene, poses: &[PoseFrame], every: usize, image
             .collect::<Result<_>>()?;
         let picture = render(scene, frame, people, &backgrounds)?;
         let path = dir.join(format!("frame_{frame:06}.png"));
-        let tmp = dir.join(format!("frame_{frame:06}.tmp-posefuse.png"));
-        picture.save(&tmp).map_err(|e| Error::input(tmp.display(), format!("writing PNG: {e}")))?;
-        std::fs::rename(&tmp, &path).map_err(|e| Error::io(&path, e))?;
-        written.push(path);
+        let mut png = std::io::Cursor::new(Vec::new());
+        picture.write_to(&mut png, image::ImageFormat::Png).map_err(|e| Error::input(path.display(), format!("encoding PNG: {e}")))?;
+        out.stage(&path, png.get_ref())?;
+        written += 1;
     }
     Ok(written)
 }

@@ -8,6 +8,10 @@ use crate::heatmap::{HeatMaps, MapLayout};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
+/// Frame numbers at or above this are refused: no recording has that many frames (a day at 1000
+/// fps is 8.6e7), and a number near the integer limit would wrap.
+pub const MAX_FRAME_NUMBER: usize = 1 << 40;
+
 /// One detected 2D person: per joint (x px, y px, score); score 0 means not detected.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Detection2D {
@@ -61,8 +65,6 @@ pub trait MapFiles: Send + Sync + std::fmt::Debug {
     fn chunk(&self, first_frame: usize, start: usize, n: usize, layouts: &[MapLayout]) -> Result<HeatMaps, Error>;
     /// Frames [start, start + n) as files of their own.
     fn select(&self, start: usize, n: usize) -> Arc<dyn MapFiles>;
-    /// Frames (relative) whose file is missing for some camera, as (frame, camera).
-    fn missing(&self) -> Vec<(usize, usize)>;
 }
 
 /// Where a scene's heat maps come from.
@@ -134,7 +136,7 @@ impl Scene {
         }
     }
 
-    /// Check the parts against each other; `source` names where the scene came from, for the
+    /// Check the parts against each other and each camera (`Camera::problem`, `rig_problem`); `source` names where the scene came from, for the
     /// message.
     pub fn validate(&self, source: &str) -> Result<(), Error> {
         let bad = |msg: String| Err(Error::input(source, msg));
@@ -143,6 +145,17 @@ impl Scene {
         }
         if self.frames == 0 {
             return bad("the scene has no frames".into());
+        }
+        if self.first_frame.checked_add(self.frames).is_none_or(|end| end > MAX_FRAME_NUMBER) {
+            return bad(format!("frames {} + {}: frame numbers must stay below {MAX_FRAME_NUMBER}", self.first_frame, self.frames));
+        }
+        for c in &self.cameras {
+            if let Some(problem) = c.problem() {
+                return bad(format!("camera {}: {problem}", c.name));
+            }
+        }
+        if let Some(problem) = crate::camera::rig_problem(&self.cameras) {
+            return bad(problem);
         }
         if self.layouts.len() != self.cameras.len() {
             return bad(format!("the calibration has {} cameras but the heat maps have {}", self.cameras.len(), self.layouts.len()));

@@ -58,6 +58,12 @@ fn synth_then_reconstruct_scene_equals_the_in_memory_scene() {
     let o = posefuse(&["reconstruct", "--scene", dir.to_str().unwrap(), "--hypotheses", "16", "--backend", "cpu", "--out", b.to_str().unwrap()], &[]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+    // A result may go beside the scene's files, never over one.
+    let scene_json = dir.join("scene.json");
+    let before = std::fs::read(&scene_json).unwrap();
+    let o = posefuse(&["reconstruct", "--scene", dir.to_str().unwrap(), "--backend", "cpu", "--out", scene_json.to_str().unwrap()], &[]);
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("is the input"));
+    assert_eq!(std::fs::read(&scene_json).unwrap(), before);
 }
 
 #[test]

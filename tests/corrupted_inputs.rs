@@ -131,11 +131,11 @@ fn keypoint_and_pose_readers_survive_corruption() {
         }
     }
     let det = dir.join("det");
-    survive(&frame_file(1, 1), &openpose(1, 1), |_| posefuse::io::openpose_json::read_folder(&det), |k| assert_eq!(k.people.len(), scene.cameras.len()));
+    survive(&frame_file(1, 1), &openpose(1, 1), |_| posefuse::io::openpose_json::read_folder(&det, None), |k| assert_eq!(k.people.len(), scene.cameras.len()));
     let mmpose = r#"[{"keypoints": [[1.5, 2.5], [3.0, 4.0], [5, 6], [7, 8], [9, 10], [11, 12], [13, 14], [15, 16], [17, 18], [19, 20], [21, 22], [23, 24], [25, 26], [27, 28], [29, 30], [31, 32], [33, 34]], "keypoint_scores": [0.9, 0.8, 0.7, 0.6, 0.5, 0.4, 0.3, 0.9, 0.8, 0.7, 0.6, 0.5, 0.4, 0.3, 0.9, 0.8, 0.7], "bbox": [[0, 0, 40, 40]]}]"#;
     let mm = tmp("mmpose");
     std::fs::create_dir_all(mm.join("a_json")).unwrap();
-    survive(&mm.join("a_json/x_0.json"), mmpose, |_| posefuse::io::openpose_json::read_folder(&mm), |_| {});
+    survive(&mm.join("a_json/x_0.json"), mmpose, |_| posefuse::io::openpose_json::read_folder(&mm, None), |_| {});
 
     let cfg = config(Factors::Data, 16);
     let poses = run_cpu(&scene, &cfg).poses;

@@ -5,6 +5,24 @@ mod common;
 use common::*;
 use posefuse::crf::Factors;
 use posefuse::io::export::{Exports, write_all};
+use posefuse::io::outputs::{InputPaths, Outputs};
+use std::path::{Path, PathBuf};
+
+/// The exports `which` of `poses` into `dir`, committed: the files written.
+fn export(dir: &Path, which: &str, poses: &[posefuse::PoseFrame], evidence: Option<&[posefuse::io::export::Evidence]>, cfg: &posefuse::Config) -> Vec<PathBuf> {
+    let mut out = Outputs::new(&Default::default());
+    out.own(dir).unwrap();
+    write_all(&mut out, dir, None, which.parse().unwrap(), poses, evidence, cfg, 25.0).unwrap();
+    out.commit().unwrap()
+}
+
+/// Overlay pictures of every `every`-th frame into `dir`, committed.
+fn overlay(dir: &Path, scene: &posefuse::Scene, poses: &[posefuse::PoseFrame], every: usize, images: Option<&posefuse::overlay::Frames>) -> posefuse::Result<Vec<PathBuf>> {
+    let mut out = Outputs::new(&Default::default());
+    out.own(dir)?;
+    posefuse::overlay::write(&mut out, dir, scene, poses, every, images)?;
+    out.commit()
+}
 
 #[test]
 fn csv_and_trc_hold_the_poses_with_gaps_as_nan() {
@@ -15,9 +33,8 @@ fn csv_and_trc_hold_the_poses_with_gaps_as_nan() {
     poses.retain(|p| !(p.person == 0 && p.frame == 4));
     let dir = std::env::temp_dir().join(format!("posefuse-export-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let which: Exports = "json,csv,trc".parse().unwrap();
     let evidence = posefuse::motion::joint_evidence(&scene, &poses, 0.3);
-    let written = write_all(&dir, None, which, &poses, Some(&evidence), &cfg, 25.0).unwrap();
+    let written = export(&dir, "json,csv,trc", &poses, Some(&evidence), &cfg);
     let people: std::collections::BTreeSet<usize> = poses.iter().map(|p| p.person).collect();
     assert_eq!(written.len(), 2 + people.len());
 
@@ -78,7 +95,7 @@ fn overlays_draw_each_skeleton_on_its_heat() {
     let poses = run_cpu(&scene, &cfg).poses;
     let dir = std::env::temp_dir().join(format!("posefuse-overlay-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let written = posefuse::overlay::write(&dir, &scene, &poses, 4, None).unwrap();
+    let written = overlay(&dir, &scene, &poses, 4, None).unwrap();
     let names: Vec<String> = written.iter().map(|p| p.file_name().unwrap().to_string_lossy().into_owned()).collect();
     assert_eq!(names, ["frame_000000.png", "frame_000004.png"]);
     let frame0: Vec<&posefuse::PoseFrame> = poses.iter().filter(|p| p.frame == 0).collect();
@@ -107,7 +124,7 @@ fn overlays_draw_each_skeleton_on_its_heat() {
         }
     }
     assert!(near / n_near as f64 > 2.0 * all / n_all as f64, "grey next to skeletons {} vs everywhere {}", near / n_near as f64, all / n_all as f64);
-    assert!(posefuse::overlay::write(&dir, &scene, &poses, 0, None).is_err());
+    assert!(overlay(&dir, &scene, &poses, 0, None).is_err());
     // On the user's frames: a camera's own image shows through where no skeleton is drawn.
     let frames = dir.join("frames");
     for c in 0..scene.cameras.len() {
@@ -117,7 +134,7 @@ fn overlays_draw_each_skeleton_on_its_heat() {
         image::RgbImage::from_pixel(cam.width, cam.height, shade).save(frames.join(format!("cam{c}/{:06}.png", 1))).unwrap();
     }
     let images = posefuse::overlay::Frames::scan(&frames, scene.cameras.len(), 1).unwrap();
-    let on_frames = posefuse::overlay::write(&dir.join("on-frames"), &scene, &poses, 4, Some(&images)).unwrap();
+    let on_frames = overlay(&dir.join("on-frames"), &scene, &poses, 4, Some(&images)).unwrap();
     let pic = image::open(&on_frames[0]).unwrap().to_rgb8();
     let dimmed = image::Rgb([24u8, 120, 60]);
     assert!(pic.pixels().filter(|p| **p == dimmed).count() > 1000, "camera 0's frame, dimmed, is the background");
@@ -162,7 +179,7 @@ fn joints_below_the_minimum_confidence_are_gaps() {
     cfg.min_confidence = 0.5;
     let dir = std::env::temp_dir().join(format!("posefuse-gaps-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    write_all(&dir, None, "json,csv,trc".parse().unwrap(), &poses, None, &cfg, 25.0).unwrap();
+    export(&dir, "json,csv,trc", &poses, None, &cfg);
     let back = posefuse::io::poses_json::read(&dir.join("poses.json")).unwrap();
     let gaps: Vec<&[f32; 4]> = back.iter().flat_map(|p| p.joints.iter()).filter(|j| j[0].is_nan()).collect();
     assert_eq!(gaps.len(), low);
@@ -174,4 +191,63 @@ fn joints_below_the_minimum_confidence_are_gaps() {
     let r_ankle_low = poses.iter().filter(|p| p.joints[0][3] < 0.5).count();
     assert_eq!(nan_rows, r_ankle_low, "r_ankle_x is NaN where its confidence is low");
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A run's files land together or not at all; what an earlier run wrote and this one does not
+/// is removed, and nothing else in the folder is touched.
+#[test]
+fn outputs_are_one_transaction() {
+    let scene = small_scene(6, 8);
+    let cfg = config(Factors::Data, 16);
+    let poses = run_cpu(&scene, &cfg).poses;
+    let people: std::collections::BTreeSet<usize> = poses.iter().map(|p| p.person).collect();
+    assert!(people.len() >= 2);
+    let dir = std::env::temp_dir().join(format!("posefuse-transaction-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let mine = ["notes.txt", "poses.tmp-posefuse", "person_9.trc"];
+    for name in mine {
+        std::fs::write(dir.join(name), "the user's").unwrap();
+    }
+    export(&dir, "json,csv,trc", &poses, None, &cfg);
+    let first_json = std::fs::read(dir.join("poses.json")).unwrap();
+
+    // A run that fails after staging leaves the folder as it was, without temporary files.
+    let listing = |d: &Path| -> Vec<String> {
+        let mut v: Vec<String> = std::fs::read_dir(d).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+        v.sort();
+        v
+    };
+    let before = listing(&dir);
+    {
+        let mut out = Outputs::new(&Default::default());
+        let fewer: Vec<posefuse::PoseFrame> = poses.iter().filter(|p| p.person == 0).cloned().collect();
+        write_all(&mut out, &dir, None, "json,trc".parse().unwrap(), &fewer, None, &cfg, 25.0).unwrap();
+        // Dropped without commit: the run failed after staging.
+    }
+    assert_eq!(listing(&dir), before);
+    assert_eq!(std::fs::read(dir.join("poses.json")).unwrap(), first_json);
+
+    // One person and only JSON and TRC: the CSV and the other people's TRC files go, the
+    // user's files stay.
+    let one: Vec<posefuse::PoseFrame> = poses.iter().filter(|p| p.person == 0).cloned().collect();
+    export(&dir, "json,trc", &one, None, &cfg);
+    let mut expect: Vec<String> = [".posefuse-written", "person_0.trc", "poses.json"].iter().chain(&mine).map(|s| s.to_string()).collect();
+    expect.sort();
+    assert_eq!(listing(&dir), expect);
+    for name in mine {
+        assert_eq!(std::fs::read_to_string(dir.join(name)).unwrap(), "the user's");
+    }
+
+    // An output that is an input, or inside an input folder, is refused before anything runs.
+    let input = dir.join("notes.txt");
+    let out = Outputs::new(&InputPaths { files: vec![input.clone()], folders: Vec::new() });
+    let e = out.check(&input, false).unwrap_err().to_string();
+    assert!(e.contains("notes.txt") && e.contains("is the input"), "{e}");
+    let out = Outputs::new(&InputPaths { files: Vec::new(), folders: vec![dir.clone()] });
+    let e = out.check(&dir.join("sub/poses.json"), false).unwrap_err().to_string();
+    assert!(e.contains("inside the input"), "{e}");
+    let e = Outputs::new(&Default::default()).check(&dir.join("notes.txt"), true).unwrap_err().to_string();
+    assert!(e.contains("an existing file"), "{e}");
+    std::fs::remove_dir_all(&dir).unwrap();
 }

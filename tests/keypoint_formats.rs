@@ -314,7 +314,7 @@ fn openpose_heatmap_pngs_feed_the_data_term() {
             img.save(dir.join(format!("cam{:02}_{f:012}_pose_heatmaps.png", c + 1))).unwrap();
         }
     }
-    let s = posefuse::datasets::keypoint_scene_with_heatmaps(&calib, &det, Some(&root.join("heat")), 25.0, 4.0, 6.0).unwrap();
+    let s = posefuse::datasets::keypoint_scene_with_heatmaps(&calib, &det, Some(&root.join("heat")), 25.0, 4.0, 6.0, None).unwrap();
     let heat = s.heat_chunk(0, s.frames).unwrap();
     for c in 0..scene.cameras.len() {
         assert_eq!((heat.layouts[c].width, heat.layouts[c].height), (scene.layouts[c].width, scene.layouts[c].height));
@@ -334,7 +334,7 @@ fn openpose_heatmap_pngs_feed_the_data_term() {
     assert!(from_png.mpjpe_m <= in_memory.mpjpe_m + 0.005);
     // One PNG of another size, then a camera whose PNGs hold no whole number of maps of its
     // aspect: refused when the folder is read, naming the file.
-    let read = || posefuse::datasets::keypoint_scene_with_heatmaps(&calib, &det, Some(&root.join("heat")), 25.0, 4.0, 6.0).err().expect("an error").to_string();
+    let read = || posefuse::datasets::keypoint_scene_with_heatmaps(&calib, &det, Some(&root.join("heat")), 25.0, 4.0, 6.0, None).err().expect("an error").to_string();
     let frame = |f: usize| root.join(format!("heat/cam01/cam01_{f:012}_pose_heatmaps.png"));
     image::GrayImage::new(101, 7).save(frame(2)).unwrap();
     let err = read();

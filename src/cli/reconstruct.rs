@@ -4,6 +4,7 @@ use super::{InputArgs, MethodArgs, reconstruct_shown};
 use anyhow::Result;
 use clap::Args;
 use posefuse::bp::Backend;
+use posefuse::io::outputs::Outputs;
 use posefuse::report::Summary;
 use std::path::PathBuf;
 
@@ -58,18 +59,40 @@ pub fn run(a: ReconstructArgs) -> Result<()> {
     if let Some(t) = a.threads {
         super::set_threads(t)?;
     }
+    // Every output path is checked before anything is computed, and the files are renamed
+    // into place together at the end (io::outputs): a run that fails leaves the old ones.
+    let mut inputs = a.input.input().paths();
+    inputs.folders.extend(a.overlay_images.clone());
+    let mut outputs = Outputs::new(&inputs);
+    outputs.own(&a.out_dir)?;
+    if a.export.json {
+        outputs.check(&a.out.clone().unwrap_or_else(|| a.out_dir.join("poses.json")), false)?;
+    }
+    if a.export.csv {
+        outputs.check(&a.out_dir.join("poses.csv"), false)?;
+    }
+    if let Some(dir) = &a.overlay {
+        outputs.own(dir)?;
+        posefuse::overlay::check_every(a.overlay_every)?;
+    }
     let scene = a.input.open()?;
     let mut cfg = a.method.config(scene.fps);
     cfg.min_confidence = a.min_confidence;
     cfg.check()?;
+    let images = a.overlay_images.as_deref().map(|d| posefuse::overlay::Frames::scan(d, scene.cameras.len(), a.overlay_image_start)).transpose()?;
     let mut engine = posefuse::bp::open_engine(a.backend)?;
     let rec = reconstruct_shown(&scene, &cfg, engine.as_mut(), a.json, "")?;
     let evidence = a.export.csv.then(|| posefuse::motion::joint_evidence(&scene, &rec.poses, posefuse::motion::MIN_EVIDENCE_SCORE));
-    let mut written = posefuse::io::export::write_all(&a.out_dir, a.out.as_deref(), a.export, &rec.poses, evidence.as_deref(), &cfg, scene.fps)?;
+    posefuse::io::export::write_all(&mut outputs, &a.out_dir, a.out.as_deref(), a.export, &rec.poses, evidence.as_deref(), &cfg, scene.fps)?;
+    let mut pictures = 0;
     if let Some(dir) = &a.overlay {
-        let images = a.overlay_images.as_deref().map(|d| posefuse::overlay::Frames::scan(d, scene.cameras.len(), a.overlay_image_start)).transpose()?;
-        let pictures = posefuse::overlay::write(dir, &scene, &rec.poses, a.overlay_every, images.as_ref())?;
-        log::info!("{} overlay pictures in {}", pictures.len(), dir.display());
+        pictures = posefuse::overlay::write(&mut outputs, dir, &scene, &rec.poses, a.overlay_every, images.as_ref())?;
+    }
+    let mut written = outputs.commit()?;
+    if let Some(dir) = &a.overlay {
+        // The pictures, staged last, are listed as their folder.
+        written.truncate(written.len() - pictures);
+        log::info!("{pictures} overlay pictures in {}", dir.display());
         written.push(dir.clone());
     }
     let summary = Summary::new(&scene, &rec, written);

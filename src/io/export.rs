@@ -17,6 +17,7 @@
 use crate::body::{JOINT_NAMES, NUM_JOINTS};
 use crate::error::{Error, Result};
 use crate::poses::PoseFrame;
+use super::outputs::Outputs;
 use std::collections::BTreeMap;
 use std::fmt::Write;
 use std::path::Path;
@@ -141,10 +142,11 @@ pub fn trc(name: &str, frames: &BTreeMap<usize, [[f32; 4]; NUM_JOINTS]>, fps: f3
     s
 }
 
-/// Write the chosen exports into `dir`; `json_path` replaces `dir/poses.json` when given.
-/// `evidence`, when given, fills the CSV's `_error` and `_ncams` columns. Joints below
-/// `cfg.min_confidence` are written as gaps (`with_gaps`).
-pub fn write_all(dir: &Path, json_path: Option<&Path>, which: Exports, poses: &[PoseFrame], evidence: Option<&[Evidence]>, cfg: &crate::Config, fps: f32) -> Result<Vec<std::path::PathBuf>> {
+/// Stage the chosen exports into `dir` (`outputs::Outputs`, renamed into place at its
+/// commit); `json_path` replaces `dir/poses.json` when given. `evidence`, when given, fills
+/// the CSV's `_error` and `_ncams` columns. Joints below `cfg.min_confidence` are written as
+/// gaps (`with_gaps`).
+pub fn write_all(out: &mut Outputs, dir: &Path, json_path: Option<&Path>, which: Exports, poses: &[PoseFrame], evidence: Option<&[Evidence]>, cfg: &crate::Config, fps: f32) -> Result<()> {
     if !(fps > 0.0 && fps.is_finite()) {
         return Err(Error::Config(format!("the frame rate must be positive for TRC export, got {fps}")));
     }
@@ -155,27 +157,21 @@ pub fn write_all(dir: &Path, json_path: Option<&Path>, which: Exports, poses: &[
     } else {
         poses
     };
-    let mut written = Vec::new();
     if which.json {
         let p = json_path.map(Path::to_path_buf).unwrap_or_else(|| dir.join("poses.json"));
-        super::poses_json::write(&p, poses, cfg)?;
-        written.push(p);
+        out.stage(&p, super::poses_json::to_string(poses, cfg).as_bytes())?;
     }
     if which.csv {
-        let p = dir.join("poses.csv");
         if evidence.is_some_and(|e| e.len() != poses.len()) {
             return Err(Error::Config(format!("{} evidence rows for {} poses", evidence.unwrap().len(), poses.len())));
         }
-        super::write_file(&p, csv(poses, evidence).as_bytes())?;
-        written.push(p);
+        out.stage(&dir.join("poses.csv"), csv(poses, evidence).as_bytes())?;
     }
     if which.trc {
         for (person, frames) in by_person(poses) {
             let name = format!("person_{person}.trc");
-            let p = dir.join(&name);
-            super::write_file(&p, trc(&name, &frames, fps).as_bytes())?;
-            written.push(p);
+            out.stage(&dir.join(&name), trc(&name, &frames, fps).as_bytes())?;
         }
     }
-    Ok(written)
+    Ok(())
 }

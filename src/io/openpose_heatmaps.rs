@@ -46,14 +46,23 @@ fn channel_counts(layout: Layout) -> Vec<u32> {
     vec![parts, parts + 1, parts + pafs, parts + 1 + pafs]
 }
 
+/// A heat-map PNG with more pixels than this is refused before it is decoded (a network's
+/// output of 19 maps side by side at 368 x 368 px is 2.6e6).
+pub const MAX_PNG_PIXELS: u64 = 1 << 28;
+
 pub fn scan(dir: &Path, cameras: &[Camera], layout: Layout, first_frame: usize, frames: usize) -> Result<HeatmapPngs> {
     let counts = channel_counts(layout);
     if counts.is_empty() {
         return Err(Error::input(dir.display(), format!("OpenPose heat maps go with BODY_25 or COCO-18 keypoints, not {layout:?}")));
     }
-    let folders = super::camera_folders(dir, |_| true)?;
-    if folders.len() != cameras.len() {
-        return Err(Error::input(dir.display(), format!("{} camera folders of heat maps, but the calibration has {} cameras", folders.len(), cameras.len())));
+    let found = super::camera_folders(dir, |_| true)?;
+    if found.len() != cameras.len() {
+        return Err(Error::input(dir.display(), format!("{} camera folders of heat maps, but the calibration has {} cameras", found.len(), cameras.len())));
+    }
+    // folders[c]: camera c's.
+    let mut folders = found.clone();
+    for (k, c) in super::match_cameras(&found, cameras, dir).into_iter().enumerate() {
+        folders[c] = found[k].clone();
     }
     let mut files = vec![vec![None; cameras.len()]; frames];
     let mut geometry = Vec::new();
@@ -73,6 +82,9 @@ pub fn scan(dir: &Path, cameras: &[Camera], layout: Layout, first_frame: usize, 
         let mut sizes = Vec::new();
         for path in files.iter().filter_map(|per| per[c].as_ref()) {
             let size = image::image_dimensions(path).map_err(|e| Error::input(path.display(), format!("not a readable PNG: {e}")))?;
+            if size.0 as u64 * size.1 as u64 > MAX_PNG_PIXELS {
+                return Err(Error::input(path.display(), format!("{} x {} px: more than {MAX_PNG_PIXELS} pixels, no network's heat maps", size.0, size.1)));
+            }
             sizes.push((path, size));
         }
         let Some(&(png, (w, h))) = sizes.first() else {
@@ -89,6 +101,10 @@ pub fn scan(dir: &Path, cameras: &[Camera], layout: Layout, first_frame: usize, 
         })?;
         geometry.push((n, w / n, h));
         layouts.push(MapLayout { width: w / n, height: h, scale: cam.height as f32 / h as f32 });
+    }
+    let missing = files.iter().flatten().filter(|f| f.is_none()).count();
+    if missing > 0 {
+        log::warn!("{}: {missing} (camera, frame) heat-map PNGs missing, read as maps with nothing on them", dir.display());
     }
     let (neck_or_shoulders, _, ears, _, _) = layout.head_sources();
     let limbs = layout.limb_sources();
@@ -130,17 +146,5 @@ impl crate::scene::MapFiles for HeatmapPngs {
 
     fn select(&self, start: usize, n: usize) -> std::sync::Arc<dyn crate::scene::MapFiles> {
         std::sync::Arc::new(HeatmapPngs { files: self.files[start..start + n].to_vec(), ..self.clone() })
-    }
-
-    fn missing(&self) -> Vec<(usize, usize)> {
-        let mut out = Vec::new();
-        for (f, per) in self.files.iter().enumerate() {
-            for (c, file) in per.iter().enumerate() {
-                if file.is_none() {
-                    out.push((f, c));
-                }
-            }
-        }
-        out
     }
 }

@@ -139,23 +139,56 @@ pub struct Keypoints {
 }
 
 
-pub fn read_folder(dir: &Path) -> Result<Keypoints> {
+/// Frame numbers may run at most this many times the frames that have files (plus
+/// `SPAN_SLACK`): a stray file numbered by a timestamp would otherwise make every frame from
+/// the first to it a frame of the scene.
+pub const MAX_SPAN_PER_FRAME: usize = 4;
+pub const SPAN_SLACK: usize = 1000;
+
+/// The keypoint files of `dir`'s camera folders, restricted to `frames` (absolute, inclusive)
+/// when given, before any is read.
+pub fn read_folder(dir: &Path, frames: Option<(usize, usize)>) -> Result<Keypoints> {
     let bad = |p: &Path, m: String| Error::input(p.display(), m);
     let cams = super::camera_folders(dir, |name| name.contains("json"))?;
     if cams.is_empty() {
         return Err(bad(dir, "no camera folders (sub-folders whose name contains \"json\")".into()));
     }
-    let mut layout = None;
-    let mut per_cam: Vec<std::collections::BTreeMap<usize, Vec<Vec<[f32; 3]>>>> = Vec::new();
+    // Listing first: (frame, file) per camera, so that frame numbers are checked before
+    // anything is allocated for them.
+    let mut listed: Vec<std::collections::BTreeMap<usize, PathBuf>> = Vec::new();
+    let mut not_files = 0;
     for cdir in &cams {
-        let mut frames = std::collections::BTreeMap::new();
+        let mut files = std::collections::BTreeMap::new();
         for e in std::fs::read_dir(cdir).map_err(|e| Error::io(cdir, e))?.flatten() {
             let p = e.path();
             let name = e.file_name().to_string_lossy().to_string();
             if !name.ends_with(".json") {
                 continue;
             }
+            // A FIFO or socket would block the read forever; a directory cannot be read.
+            if !std::fs::metadata(&p).is_ok_and(|m| m.is_file()) {
+                not_files += 1;
+                continue;
+            }
             let f = last_number(&name).ok_or_else(|| bad(&p, "no frame number in the file name".into()))?;
+            if frames.is_some_and(|(a, b)| f < a || f > b) {
+                continue;
+            }
+            if let Some(other) = files.insert(f, p.clone()) {
+                return Err(bad(cdir, format!("two files for frame {f}: {} and {}", other.display(), p.display())));
+            }
+        }
+        listed.push(files);
+    }
+    if not_files > 0 {
+        log::warn!("{dir}: {not_files} .json entries that are not regular files (a folder, a pipe) left out", dir = dir.display());
+    }
+    check_span(dir, &listed)?;
+    let mut layout = None;
+    let mut per_cam: Vec<std::collections::BTreeMap<usize, Vec<Vec<[f32; 3]>>>> = Vec::new();
+    for files in listed {
+        let mut frames = std::collections::BTreeMap::new();
+        for (f, p) in files {
             let text = std::fs::read_to_string(&p).map_err(|e| Error::io(&p, e))?;
             let found = parse_frame(&text).map_err(|m| bad(&p, m))?;
             let mut people = Vec::new();
@@ -171,9 +204,7 @@ pub fn read_folder(dir: &Path) -> Result<Keypoints> {
                 }
                 people.push(v.chunks_exact(3).map(|c| [c[0], c[1], c[2].clamp(0.0, 1.0)]).collect());
             }
-            if frames.insert(f, people).is_some() {
-                return Err(bad(cdir, format!("two files for frame {f}")));
-            }
+            frames.insert(f, people);
         }
         per_cam.push(frames);
     }
@@ -196,4 +227,25 @@ pub fn read_folder(dir: &Path) -> Result<Keypoints> {
         })
         .collect();
     Ok(Keypoints { camera_folders: cams, layout, first_frame: first, people, missing })
+}
+
+/// The listed frames span no more than `MAX_SPAN_PER_FRAME` times the frames with files (plus
+/// `SPAN_SLACK`); otherwise the file furthest from the median frame is named.
+fn check_span(dir: &Path, listed: &[std::collections::BTreeMap<usize, PathBuf>]) -> Result<()> {
+    let all: std::collections::BTreeMap<usize, &PathBuf> = listed.iter().flat_map(|m| m.iter().map(|(&f, p)| (f, p))).collect();
+    let (Some((&first, _)), Some((&last, _))) = (all.first_key_value(), all.last_key_value()) else {
+        return Err(Error::input(dir.display(), "no keypoint files (<name><frame number>.json) in the camera folders, or none in --frames-range".to_string()));
+    };
+    if last - first < MAX_SPAN_PER_FRAME * all.len() + SPAN_SLACK {
+        return Ok(());
+    }
+    let median = *all.keys().nth(all.len() / 2).unwrap();
+    let (&far, path) = if median - first > last - median { all.first_key_value().unwrap() } else { all.last_key_value().unwrap() };
+    Err(Error::input(
+        path.display(),
+        format!(
+            "frame {far} is far from the other files' frames (median {median}; {} frames with files between {first} and {last}): remove the file or choose the frames with --frames-range",
+            all.len()
+        ),
+    ))
 }

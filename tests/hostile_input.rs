@@ -1,0 +1,199 @@
+//! The binary on careless and hostile input, one case per class: a generated keypoint
+//! recording (a synthetic scene's detections as BODY_25 OpenPose JSON and its cameras as a
+//! Calib.toml), each case a fresh copy with one thing wrong. Every case asserts the exit
+//! code, that the message names the culprit, that no input file changed, and that the output
+//! folder holds either all of the earlier run's files or all of the new run's.
+
+mod common;
+
+use common::*;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+/// BODY_25 keypoint of joints 0..11 of the 14-joint model, then the neck and the ears.
+const LIMBS: [usize; 12] = [11, 10, 9, 12, 13, 14, 4, 3, 2, 5, 6, 7];
+
+/// A recording: `root/Calib.toml`, `root/pose/<camera>_json/<camera>_<frame>_keypoints.json`.
+fn recording(root: &Path) {
+    let scene = small_scene(6, 5);
+    std::fs::create_dir_all(root).unwrap();
+    std::fs::write(root.join("Calib.toml"), posefuse::io::calib_toml::to_string(&scene.cameras)).unwrap();
+    for (c, per_frame) in scene.detections.iter().enumerate() {
+        let name = &scene.cameras[c].name;
+        let dir = root.join(format!("pose/{name}_json"));
+        std::fs::create_dir_all(&dir).unwrap();
+        for (t, dets) in per_frame.iter().enumerate() {
+            let people: Vec<serde_json::Value> = dets
+                .iter()
+                .map(|d| {
+                    let mut kp = vec![[0.0f32; 3]; 25];
+                    for (j, &s) in LIMBS.iter().enumerate() {
+                        kp[s] = d.joints[j];
+                    }
+                    kp[1] = d.joints[posefuse::body::NECK];
+                    kp[17] = d.joints[posefuse::body::HEAD_TOP];
+                    kp[18] = d.joints[posefuse::body::HEAD_TOP];
+                    serde_json::json!({ "pose_keypoints_2d": kp.concat() })
+                })
+                .collect();
+            std::fs::write(dir.join(format!("{name}_{t:012}_keypoints.json")), serde_json::json!({ "people": people }).to_string()).unwrap();
+        }
+    }
+}
+
+/// Every regular file under `dir` with its bytes.
+fn snapshot(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
+    let mut out = BTreeMap::new();
+    let Ok(entries) = std::fs::read_dir(dir) else { return out };
+    for e in entries.flatten() {
+        let p = e.path();
+        let t = e.file_type().unwrap();
+        if t.is_dir() {
+            out.extend(snapshot(&p));
+        } else if t.is_file() {
+            out.insert(p.clone(), std::fs::read(&p).unwrap());
+        }
+    }
+    out
+}
+
+struct Case {
+    name: &'static str,
+    /// Changes the fresh recording at the given root.
+    setup: fn(&Path),
+    args: &'static [&'static str],
+    /// Expected exit status, and what the message must name (in stderr).
+    code: i32,
+    culprit: &'static str,
+}
+
+const CASES: &[Case] = &[
+    // Input limits before allocating.
+    Case { name: "timestamp-named file", setup: |r| copy(r, "pose/cam0_json/cam0_000000000003_keypoints.json", "pose/cam0_json/cam0_20240101120000_keypoints.json"), args: &[], code: 1, culprit: "cam0_20240101120000_keypoints.json" },
+    Case { name: "stray file outside the range", setup: |r| copy(r, "pose/cam0_json/cam0_000000000003_keypoints.json", "pose/cam0_json/cam0_000002000000_keypoints.json"), args: &["--frames-range", "0..5"], code: 0, culprit: "" },
+    Case { name: "a FIFO among the files", setup: |r| fifo(&r.join("pose/cam0_json/cam0_000000000009_keypoints.json")), args: &[], code: 0, culprit: "" },
+    Case { name: "too many threads", setup: |_| {}, args: &["--threads", "100000"], code: 1, culprit: "--threads" },
+    Case { name: "sigma far too small", setup: |_| {}, args: &["--temporal-sigma", "1e-20"], code: 1, culprit: "--temporal-sigma" },
+    Case { name: "a billion-pixel image", setup: |r| huge_image(r), args: &[], code: 1, culprit: "image size" },
+    // Outputs.
+    Case { name: "--out is the calibration", setup: |_| {}, args: &["--out", "Calib.toml"], code: 1, culprit: "Calib.toml" },
+    Case { name: "--out is a keypoint file", setup: |_| {}, args: &["--out", "pose/cam1_json/cam1_000000000001_keypoints.json"], code: 1, culprit: "cam1_000000000001_keypoints.json" },
+    Case { name: "--out-dir is a file", setup: |r| std::fs::write(r.join("afile"), "x").unwrap(), args: &["--out-dir", "afile"], code: 1, culprit: "afile" },
+    Case { name: "poses.csv is a folder", setup: |r| std::fs::create_dir_all(r.join("out/poses.csv")).unwrap(), args: &["--export", "json,csv"], code: 1, culprit: "poses.csv" },
+    // Rigs.
+    Case { name: "every camera the same", setup: |r| same_cameras(r), args: &[], code: 1, culprit: "stand at one place" },
+    Case { name: "one camera in millimetres", setup: |r| millimetres(r), args: &[], code: 1, culprit: "other units" },
+];
+
+/// A named pipe, which a reader would wait on forever.
+fn fifo(path: &Path) {
+    let ok = Command::new("mkfifo").arg(path).status().is_ok_and(|s| s.success());
+    assert!(ok, "mkfifo {}", path.display());
+}
+
+fn copy(root: &Path, from: &str, to: &str) {
+    std::fs::copy(root.join(from), root.join(to)).unwrap();
+}
+
+/// The first camera's image a billion pixels wide.
+fn huge_image(root: &Path) {
+    let mut cams = small_scene(6, 5).cameras;
+    cams[0].width = 1_000_000_000;
+    std::fs::write(root.join("Calib.toml"), posefuse::io::calib_toml::to_string(&cams)).unwrap();
+}
+
+/// Every camera of Calib.toml the first one, under its own name.
+fn same_cameras(root: &Path) {
+    let scene = small_scene(6, 5);
+    let one: Vec<posefuse::camera::Camera> = scene.cameras.iter().map(|c| posefuse::camera::Camera { name: c.name.clone(), ..scene.cameras[0].clone() }).collect();
+    std::fs::write(root.join("Calib.toml"), posefuse::io::calib_toml::to_string(&one)).unwrap();
+}
+
+/// The last camera's translation in millimetres, the others in metres.
+fn millimetres(root: &Path) {
+    let mut cams = small_scene(6, 5).cameras;
+    let last = cams.last_mut().unwrap();
+    last.translation = last.translation.map(|t| t * 1000.0);
+    std::fs::write(root.join("Calib.toml"), posefuse::io::calib_toml::to_string(&cams)).unwrap();
+}
+
+fn posefuse(root: &Path, args: &[&str]) -> std::process::Output {
+    let mut all = vec!["reconstruct", "--calib", "Calib.toml", "--detections", "pose", "--hypotheses", "16", "--backend", "cpu", "--fps", "25"];
+    if !args.contains(&"--out-dir") {
+        all.extend(["--out-dir", "out"]);
+    }
+    all.extend_from_slice(args);
+    Command::new(env!("CARGO_BIN_EXE_posefuse")).args(&all).current_dir(root).env("NODEVICE_SELECT", "1").env("RUST_BACKTRACE", "1").output().unwrap()
+}
+
+#[test]
+fn each_class_of_bad_input_is_one_clear_line_and_changes_no_file() {
+    let base = std::env::temp_dir().join(format!("posefuse-hostile-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&base);
+    let mut failures = Vec::new();
+    for (k, case) in CASES.iter().enumerate() {
+        let root = base.join(format!("case{k}"));
+        recording(&root);
+        // An earlier good run's output, with a user's own file beside it.
+        let o = posefuse(&root, &["--export", "json,trc"]);
+        assert!(o.status.success(), "{}: the earlier run failed: {}", case.name, String::from_utf8_lossy(&o.stderr));
+        std::fs::write(root.join("out/poses.tmp-posefuse"), "the user's").unwrap();
+        (case.setup)(&root);
+        let before = snapshot(&root);
+        let o = posefuse(&root, case.args);
+        let err = String::from_utf8_lossy(&o.stderr).into_owned();
+        let after = snapshot(&root);
+        let code = o.status.code().unwrap_or(-1);
+        let outside_changed: Vec<&PathBuf> = before.keys().filter(|p| !p.starts_with(root.join("out")) && after.get(*p) != before.get(*p)).collect();
+        let out_now: BTreeMap<&PathBuf, &Vec<u8>> = after.iter().filter(|(p, _)| p.starts_with(root.join("out"))).collect();
+        let out_then: BTreeMap<&PathBuf, &Vec<u8>> = before.iter().filter(|(p, _)| p.starts_with(root.join("out"))).collect();
+        let mut wrong = Vec::new();
+        if code != case.code {
+            wrong.push(format!("exit {code}, expected {}", case.code));
+        }
+        if case.code != 0 && !(err.starts_with("posefuse: error:") && err.contains(case.culprit) && err.lines().count() == 1) {
+            wrong.push(format!("message {err:?} is not one line naming {:?}", case.culprit));
+        }
+        if !outside_changed.is_empty() {
+            wrong.push(format!("inputs changed: {outside_changed:?}"));
+        }
+        if case.code != 0 && out_now != out_then {
+            wrong.push("a failed run changed the output folder".into());
+        }
+        if after.get(&root.join("out/poses.tmp-posefuse")).map(|b| &b[..]) != Some(b"the user's") {
+            wrong.push("the user's file in the output folder changed".into());
+        }
+        if !wrong.is_empty() {
+            failures.push(format!("{}: {}", case.name, wrong.join("; ")));
+        }
+    }
+    std::fs::remove_dir_all(&base).unwrap();
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+/// A new run with fewer outputs removes what the earlier one wrote and this one does not, and
+/// nothing else; camera folders whose names match no calibration camera are matched by
+/// position with a warning that says so.
+#[test]
+fn a_rerun_replaces_its_own_files_and_names_a_positional_match() {
+    let root = std::env::temp_dir().join(format!("posefuse-hostile-rerun-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    recording(&root);
+    assert!(posefuse(&root, &["--export", "json,csv,trc"]).status.success());
+    let trc: Vec<PathBuf> = snapshot(&root.join("out")).into_keys().filter(|p| p.extension().is_some_and(|e| e == "trc")).collect();
+    assert!(trc.len() >= 2, "{trc:?}");
+    std::fs::write(root.join("out/person_77.trc"), "the user's").unwrap();
+    let o = posefuse(&root, &["--export", "json"]);
+    assert!(o.status.success());
+    let left: Vec<String> = snapshot(&root.join("out")).into_keys().map(|p| p.file_name().unwrap().to_string_lossy().into_owned()).collect();
+    assert_eq!(left, [".posefuse-written", "person_77.trc", "poses.json"]);
+
+    for (c, name) in ["front", "back", "left"].iter().enumerate() {
+        std::fs::rename(root.join(format!("pose/cam{c}_json")), root.join(format!("pose/{name}_json"))).unwrap();
+    }
+    let o = posefuse(&root, &[]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success() && err.contains("by position") && err.contains("front_json"), "{err}");
+    std::fs::remove_dir_all(&root).unwrap();
+}
