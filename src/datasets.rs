@@ -151,6 +151,17 @@ pub fn keypoint_scene_with_heatmaps(calib: &Path, detections: &Path, heatmaps: O
     let mut detections_out = vec![Vec::with_capacity(frames); cameras.len()];
     let mut peaks = vec![vec![vec![Vec::new(); NUM_JOINTS]; cameras.len()]; frames];
     for (c, per_cam) in kp.people.iter().enumerate() {
+        // Keypoints far outside the image say the calibration's image size (or the folder's
+        // camera) is not this camera's.
+        let (w, h) = (cameras[c].width as f32, cameras[c].height as f32);
+        let outside = per_cam.iter().flatten().flatten().filter(|k| k[2] > 0.0 && (k[0] < -0.5 * w || k[0] > 1.5 * w || k[1] < -0.5 * h || k[1] > 1.5 * h)).count();
+        if outside > 0 {
+            log::warn!(
+                "{}: {outside} keypoints lie far outside camera {}'s {w} x {h} image: is the calibration's image size this camera's?",
+                kp.camera_folders[c].display(),
+                cameras[c].name
+            );
+        }
         for (f, people) in per_cam.iter().enumerate() {
             let mut dets = Vec::new();
             for person in people {

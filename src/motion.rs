@@ -96,6 +96,25 @@ pub struct Reprojection {
     pub count: usize,
 }
 
+impl Reprojection {
+    /// The camera whose median error is more than `SUSPECT_FACTOR` times the median of the
+    /// others' (and over `SUSPECT_MIN_PX`), with the two medians: a calibration in other
+    /// units, a camera facing another way, or a folder that is another camera's.
+    pub fn suspect_camera(&self) -> Option<(usize, f64, f64)> {
+        let per = &self.per_camera_median_px;
+        let (c, worst) = per.iter().copied().enumerate().filter(|e| e.1.is_finite()).max_by(|a, b| a.1.total_cmp(&b.1))?;
+        let mut others: Vec<f64> = per.iter().copied().enumerate().filter(|&(k, e)| k != c && e.is_finite()).map(|e| e.1).collect();
+        if others.is_empty() {
+            return None;
+        }
+        let rest = median(&mut others);
+        (worst > SUSPECT_FACTOR * rest && worst > SUSPECT_MIN_PX).then_some((c, worst, rest))
+    }
+}
+
+pub const SUSPECT_FACTOR: f64 = 5.0;
+pub const SUSPECT_MIN_PX: f64 = 30.0;
+
 /// In camera `c`: the 2D person (of frame index `f`) nearest to `pose` projected, by mean
 /// distance over its limb joints (0..11) detected with a score of at least `min_score`, and
 /// the distance (px) of each of the 14 joints that it detected so.

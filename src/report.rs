@@ -69,6 +69,13 @@ impl Summary {
     pub fn new(scene: &Scene, rec: &Reconstruction, written: Vec<PathBuf>) -> Summary {
         let evaluation = scene.gt.as_ref().map(|gt| evaluate(gt, &rec.poses, None, None));
         let without_gt = evaluation.is_none();
+        let reprojection = without_gt.then(|| reprojection(scene, &rec.poses, MIN_EVIDENCE_SCORE, 0));
+        if let Some((c, worst, rest)) = reprojection.as_ref().and_then(Reprojection::suspect_camera) {
+            log::warn!(
+                "camera {}: reprojection median {worst:.0} px, the other cameras {rest:.0} px: check its calibration (units, orientation) and that its keypoint folder is its own",
+                scene.cameras[c].name
+            );
+        }
         Summary {
             scene: scene.name.clone(),
             frames: scene.frames,
@@ -83,7 +90,7 @@ impl Summary {
             timings_s: rec.timings.iter().map(|(n, s)| (n.to_string(), *s)).collect(),
             written,
             motion: without_gt.then(|| motion(&rec.poses)),
-            reprojection: without_gt.then(|| reprojection(scene, &rec.poses, MIN_EVIDENCE_SCORE, 0)),
+            reprojection,
             evaluation,
         }
     }

@@ -121,6 +121,10 @@ fn bad_options_are_one_line_errors_not_panics() {
         assert!(err.starts_with("posefuse: error:") && err.contains(culprit), "{bad:?}: {err}");
         assert_eq!(err.lines().count(), 1, "{bad:?}: {err}");
     }
+    // A WGPU_BACKEND that names no backend is named, not taken as "no adapter".
+    let o = posefuse(&["reconstruct", "--frames", "8", "--backend", "gpu"], &[("WGPU_BACKEND", "bogus")]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("WGPU_BACKEND=\"bogus\""), "{err}");
     let o = posefuse(cases[2].0, &[("POSEFUSE_BACKTRACE", "1")]);
     assert!(String::from_utf8_lossy(&o.stderr).lines().count() > 1);
 }

@@ -63,7 +63,8 @@ struct Case {
     /// Changes the fresh recording at the given root.
     setup: fn(&Path),
     args: &'static [&'static str],
-    /// Expected exit status, and what the message must name (in stderr).
+    /// Expected exit status, and what the message (the error, or a warning where the run
+    /// goes on) must name.
     code: i32,
     culprit: &'static str,
 }
@@ -72,7 +73,8 @@ const CASES: &[Case] = &[
     // Input limits before allocating.
     Case { name: "timestamp-named file", setup: |r| copy(r, "pose/cam0_json/cam0_000000000003_keypoints.json", "pose/cam0_json/cam0_20240101120000_keypoints.json"), args: &[], code: 1, culprit: "cam0_20240101120000_keypoints.json" },
     Case { name: "stray file outside the range", setup: |r| copy(r, "pose/cam0_json/cam0_000000000003_keypoints.json", "pose/cam0_json/cam0_000002000000_keypoints.json"), args: &["--frames-range", "0..5"], code: 0, culprit: "" },
-    Case { name: "a FIFO among the files", setup: |r| fifo(&r.join("pose/cam0_json/cam0_000000000009_keypoints.json")), args: &[], code: 0, culprit: "" },
+    Case { name: "keypoints far outside the image", setup: |r| shrink_image(r), args: &[], code: 0, culprit: "far outside camera cam2" },
+    Case { name: "a FIFO among the files", setup: |r| fifo(&r.join("pose/cam0_json/cam0_000000000009_keypoints.json")), args: &[], code: 0, culprit: "not regular files" },
     Case { name: "too many threads", setup: |_| {}, args: &["--threads", "100000"], code: 1, culprit: "--threads" },
     Case { name: "sigma far too small", setup: |_| {}, args: &["--temporal-sigma", "1e-20"], code: 1, culprit: "--temporal-sigma" },
     Case { name: "a billion-pixel image", setup: |r| huge_image(r), args: &[], code: 1, culprit: "image size" },
@@ -94,6 +96,14 @@ fn fifo(path: &Path) {
 
 fn copy(root: &Path, from: &str, to: &str) {
     std::fs::copy(root.join(from), root.join(to)).unwrap();
+}
+
+/// The last camera's image a tenth of its size: its keypoints fall far outside it.
+fn shrink_image(root: &Path) {
+    let mut cams = small_scene(6, 5).cameras;
+    let last = cams.last_mut().unwrap();
+    (last.width, last.height, last.cx, last.cy) = (last.width / 10, last.height / 10, last.cx / 10.0, last.cy / 10.0);
+    std::fs::write(root.join("Calib.toml"), posefuse::io::calib_toml::to_string(&cams)).unwrap();
 }
 
 /// The first camera's image a billion pixels wide.
@@ -154,6 +164,9 @@ fn each_class_of_bad_input_is_one_clear_line_and_changes_no_file() {
         }
         if case.code != 0 && !(err.starts_with("posefuse: error:") && err.contains(case.culprit) && err.lines().count() == 1) {
             wrong.push(format!("message {err:?} is not one line naming {:?}", case.culprit));
+        }
+        if case.code == 0 && !err.contains(case.culprit) {
+            wrong.push(format!("no warning naming {:?} in {err:?}", case.culprit));
         }
         if !outside_changed.is_empty() {
             wrong.push(format!("inputs changed: {outside_changed:?}"));

@@ -60,8 +60,21 @@ fn rank(t: wgpu::DeviceType, low_power: bool) -> u32 {
     }
 }
 
+/// The backends `WGPU_BACKEND` names (comma-separated), else the primary ones; a value that
+/// names none (wgpu ignores unknown names) is an error naming the variable.
+fn env_backends() -> Result<wgpu::Backends> {
+    match wgpu::Backends::from_env() {
+        Some(b) if b.is_empty() => Err(Error::Config(format!(
+            "WGPU_BACKEND={:?} names no wgpu backend: use vulkan, metal, dx12 or gl (comma-separated), or unset it",
+            std::env::var("WGPU_BACKEND").unwrap_or_default()
+        ))),
+        Some(b) => Ok(b),
+        None => Ok(wgpu::Backends::PRIMARY),
+    }
+}
+
 fn choose(list: &[wgpu::Adapter]) -> Result<usize> {
-    let backends = wgpu::Backends::from_env().unwrap_or(wgpu::Backends::PRIMARY);
+    let backends = env_backends()?;
     let low_power = std::env::var("WGPU_POWER_PREF").is_ok_and(|v| v.eq_ignore_ascii_case("low"));
     let name = std::env::var("WGPU_ADAPTER_NAME").ok().map(|s| s.to_lowercase());
     let candidates: Vec<(usize, &wgpu::Adapter)> = list
