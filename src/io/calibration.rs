@@ -18,9 +18,12 @@ pub const MM_IF_FARTHER: f64 = 50.0;
 /// Read cameras from `path`; `image_size` is used where the format does not hold it.
 pub fn read(path: &Path, image_size: Option<(u32, u32)>) -> Result<Vec<Camera>> {
     let cameras = read_format(path, image_size)?;
+    // EasyMocap's pair: the intrinsics are in one file, the pose in the other.
+    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
+    let source = if name == "intri.yml" || name == "extri.yml" { format!("{} (intrinsics) and extri.yml (rotation, translation)", path.with_file_name("intri.yml").display()) } else { path.display().to_string() };
     for c in &cameras {
         if let Some(problem) = c.problem() {
-            return Err(Error::input(path.display(), format!("camera {}: {problem}", c.name)));
+            return Err(Error::input(&source, format!("camera {}: {problem}", c.name)));
         }
     }
     Ok(cameras)
