@@ -72,7 +72,7 @@ impl Summary {
         let reprojection = without_gt.then(|| reprojection(scene, &rec.poses, MIN_EVIDENCE_SCORE, 0));
         if let Some((c, worst, rest)) = reprojection.as_ref().and_then(Reprojection::suspect_camera) {
             log::warn!(
-                "camera {}: reprojection median {worst:.0} px, the other cameras {rest:.0} px: check its calibration (units, orientation) and that its keypoint folder is its own",
+                "camera {}: reprojection median {worst:.0} px, the other cameras {rest:.0} px: its detections disagree with the others' (check its calibration's units and orientation, that its keypoint folder is its own, and the detector's output on it)",
                 scene.cameras[c].name
             );
         }
