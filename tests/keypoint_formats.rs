@@ -344,4 +344,38 @@ fn openpose_heatmap_pngs_feed_the_data_term() {
     }
     let err = read();
     assert!(err.contains("pose_heatmaps.png") && err.contains("maps side by side"), "{err}");
+    // A header that claims 888,900 x 20,000 px: refused from the header, before any decoding
+    // would allocate for it.
+    std::fs::write(frame(1), png_header_only(888_900, 20_000)).unwrap();
+    let err = read();
+    assert!(err.contains("cam01_000000000001_pose_heatmaps.png") && err.contains("888900 x 20000 px"), "{err}");
+}
+
+/// A PNG header (8-bit grey, `w` x `h`) with no pixels in its data, CRCs right.
+fn png_header_only(w: u32, h: u32) -> Vec<u8> {
+    let crc = |bytes: &[u8]| {
+        let mut c = 0xffff_ffffu32;
+        for &b in bytes {
+            c ^= b as u32;
+            for _ in 0..8 {
+                c = if c & 1 != 0 { 0xedb8_8320 ^ (c >> 1) } else { c >> 1 };
+            }
+        }
+        !c
+    };
+    let mut ihdr = b"IHDR".to_vec();
+    ihdr.extend(w.to_be_bytes());
+    ihdr.extend(h.to_be_bytes());
+    ihdr.extend([8, 0, 0, 0, 0]);
+    let mut png = b"\x89PNG\r\n\x1a\n".to_vec();
+    png.extend(13u32.to_be_bytes());
+    png.extend(&ihdr);
+    png.extend(crc(&ihdr).to_be_bytes());
+    // An IDAT of an empty zlib stream (the decoder reads the header up to the first IDAT).
+    for chunk in [&b"IDAT\x78\x9c\x03\x00\x00\x00\x00\x01"[..], b"IEND"] {
+        png.extend((chunk.len() as u32 - 4).to_be_bytes());
+        png.extend(chunk);
+        png.extend(crc(chunk).to_be_bytes());
+    }
+    png
 }
