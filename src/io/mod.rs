@@ -56,8 +56,8 @@ pub(crate) fn camera_folders(dir: &Path, keep: impl Fn(&str) -> bool) -> Result<
 
 /// For each camera folder, the index of its camera in `cameras`: by name where every folder's
 /// name, without "json" and separators, is one camera's (`front_json` -> `front`); else by the
-/// numbers in the names where each folder's last number is one camera's (`cam_10_json` ->
-/// `camera10`, compared as numbers); else by position, with a warning saying so.
+/// numbers in the names where each folder's last number is one camera's (`cam_10_json` and
+/// `camera10`: numbers compared as numbers); else by position, with a warning saying so.
 pub(crate) fn match_cameras(folders: &[std::path::PathBuf], cameras: &[crate::camera::Camera], what: &Path) -> Vec<usize> {
     let stem = |s: &str| s.to_lowercase().replace("json", "").replace(['_', '-', '.', ' '], "");
     let names: Vec<String> = folders.iter().map(|f| f.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default()).collect();

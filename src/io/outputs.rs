@@ -1,12 +1,14 @@
 //! A run's output files as one transaction. Every path is checked before the reconstruction
-//! starts (`check`: not an input, not inside an input folder, not a folder, a folder that can
-//! hold it); each file is written to a hidden temporary name beside its target as it is made
-//! (`stage`), and only when all are made are they renamed into place together (`commit`).
-//! A run that fails on the way changes nothing: its temporary files are removed.
+//! starts (`check`: not an input, not inside an input folder, a file where a file goes and a
+//! folder where a folder goes); each file is written to a hidden temporary name beside its
+//! target as it is made (`stage`), and only when all are made are they renamed into place
+//! together (`commit`). A run that fails on the way changes nothing: its temporary files are
+//! removed.
 //!
-//! What a run wrote into a folder is listed in that folder's `MANIFEST`; the next run into the
-//! folder removes the files of that list it does not write again (the `person_3.trc` of a run
-//! with more people), and no other file: a user's own files are never touched.
+//! What a run wrote into its output folders (`own`: `--out-dir`, `--overlay`) is listed in each
+//! folder's `MANIFEST`; the next run into the folder removes the files of that list it does not
+//! write again (the `person_3.trc` of a run with more people), and no other file: a user's own
+//! files are never touched.
 
 use crate::error::{Error, Result};
 use std::collections::{BTreeMap, BTreeSet};
