@@ -42,3 +42,34 @@ pub fn joint_views(scene: &Scene, pfs: &[PersonFrame]) -> JointViews {
         .unzip();
     JointViews { cameras, points }
 }
+
+/// A view of a joint whose map holds less than this (of a peak's 1) around the detection is
+/// left out: maps the network (or a user's file) left empty there say nothing of the joint, and
+/// counted as a view they would give a guess the confidence of a seen joint.
+pub const EMPTY_MAP: f32 = 0.05;
+
+/// For maps that are evidence of their own (decoded files, a scene folder's maps; not those
+/// rendered from the same keypoints), drops from `views` each view whose map of the joint is
+/// below `EMPTY_MAP` within a cell of the detection. `heat` holds frames from `f0`; `pfs` and
+/// `first` (the index of `pfs[0]`) the person-frames it covers. Adds to `dropped` and `seen`
+/// (per camera) the views dropped and looked at.
+pub fn drop_empty_views(views: &mut JointViews, scene: &Scene, pfs: &[PersonFrame], first: usize, heat: &crate::heatmap::HeatMaps, f0: usize, dropped: &mut [usize], seen: &mut [usize]) {
+    let min_score = crate::motion::MIN_EVIDENCE_SCORE;
+    for (i, pf) in pfs.iter().enumerate() {
+        for j in 0..NUM_JOINTS {
+            let v = (first + i) * NUM_JOINTS + j;
+            for (c, d) in pf.views_with(scene, j, min_score) {
+                let l = heat.layouts[c];
+                let map = heat.map(pf.frame - f0, c, j);
+                let (x, y) = ((d.joints[j][0] / l.scale).floor() as i64, (d.joints[j][1] / l.scale).floor() as i64);
+                let near = (-1..=1).flat_map(|dy| (-1..=1).map(move |dx| (x + dx, y + dy)));
+                let most = near.filter(|&(u, w)| u >= 0 && w >= 0 && u < l.width as i64 && w < l.height as i64).map(|(u, w)| map[(w * l.width as i64 + u) as usize]).fold(0.0f32, f32::max);
+                seen[c] += 1;
+                if most < EMPTY_MAP {
+                    views.cameras[v] &= !(1 << c);
+                    dropped[c] += 1;
+                }
+            }
+        }
+    }
+}

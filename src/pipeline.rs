@@ -236,20 +236,33 @@ impl Window {
         let chunks = schedule::chunks(scene.frames, chunk);
         let pf_range = |f0: usize, f1: usize| graph.frame_vars[f0] / NUM_JOINTS..graph.frame_vars[f1] / NUM_JOINTS;
         let mut positions = vec![[0.0f32; 4]; pfs.len() * NUM_JOINTS * m];
-        let views = crate::evidence::joint_views(scene, &pfs);
+        let mut views = crate::evidence::joint_views(scene, &pfs);
         let predicted = hypotheses::predict(scene, &pfs, &views);
         let mut kept = None;
+        let (mut dropped, mut seen) = (vec![0; scene.cameras.len()], vec![0; scene.cameras.len()]);
         for &(f0, f1) in &chunks {
             let r = pf_range(f0, f1);
             if r.is_empty() {
                 continue;
             }
             let heat = scene.heat_chunk(f0, f1 - f0)?;
+            if !matches!(scene.evidence, crate::scene::Evidence::Keypoints(_)) {
+                crate::evidence::drop_empty_views(&mut views, scene, &pfs[r.clone()], r.start, &heat, f0, &mut dropped, &mut seen);
+            }
             let vars = r.start * NUM_JOINTS..r.end * NUM_JOINTS;
             hypotheses::generate_into(scene, &heat, &pfs[r.clone()], &views.cameras[vars.clone()], &predicted[vars.clone()], &cfg.hypotheses, &mut positions[vars.start * m..vars.end * m]);
             if chunks.len() == 1 {
                 kept = Some(heat);
             }
+        }
+        for (c, (&d, &n)) in dropped.iter().zip(&seen).enumerate().filter(|(_, (d, _))| **d > 0) {
+            log::warn!(
+                "camera {}: {d} of {n} detected joints have an empty heat map there (below {}), left out of the data term; frames {}..{}",
+                scene.cameras[c].name,
+                crate::evidence::EMPTY_MAP,
+                scene.first_frame,
+                scene.first_frame + scene.frames - 1
+            );
         }
         laps.lap("hypotheses");
         Ok(Some(Window { pfs, views, graph, positions, chunks, kept, laps }))

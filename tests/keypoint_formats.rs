@@ -287,33 +287,7 @@ fn openpose_heatmap_pngs_feed_the_data_term() {
     let (root, calib) = with_calibration("heatmap-pngs", &scene);
     let det = root.join("json");
     write_detections(&det, &scene, &FORMATS[0]);
-    let body25 = &FORMATS[0];
-    for c in 0..scene.cameras.len() {
-        let l = scene.layouts[c];
-        let dir = root.join(format!("heat/cam{:02}", c + 1));
-        std::fs::create_dir_all(&dir).unwrap();
-        for f in 0..scene.frames {
-            let mut img = image::GrayImage::new(26 * l.width, l.height);
-            let mut part_of = vec![None; 26];
-            for (j, &p) in body25.limbs.iter().enumerate() {
-                part_of[p] = Some(j);
-            }
-            part_of[1] = Some(posefuse::body::NECK);
-            part_of[17] = Some(HEAD_TOP);
-            part_of[18] = Some(HEAD_TOP);
-            for (p, joint) in part_of.iter().enumerate() {
-                let Some(j) = joint else { continue };
-                let map = scene.maps().unwrap().map(f, c, *j);
-                for y in 0..l.height {
-                    for x in 0..l.width {
-                        let v = (map[(y * l.width + x) as usize].clamp(0.0, 1.0) * 255.0).round() as u8;
-                        img.put_pixel(p as u32 * l.width + x, y, image::Luma([v]));
-                    }
-                }
-            }
-            img.save(dir.join(format!("cam{:02}_{f:012}_pose_heatmaps.png", c + 1))).unwrap();
-        }
-    }
+    write_heat_pngs(&root, &scene, None);
     let s = posefuse::datasets::keypoint_scene_with_heatmaps(&calib, &det, Some(&root.join("heat")), 25.0, 4.0, 6.0, None).unwrap();
     let heat = s.heat_chunk(0, s.frames).unwrap();
     for c in 0..scene.cameras.len() {
@@ -349,6 +323,62 @@ fn openpose_heatmap_pngs_feed_the_data_term() {
     std::fs::write(frame(1), png_header_only(888_900, 20_000)).unwrap();
     let err = read();
     assert!(err.contains("cam01_000000000001_pose_heatmaps.png") && err.contains("888900 x 20000 px"), "{err}");
+}
+
+/// The scene's maps as OpenPose BODY_25 heat-map PNGs in `root/heat/camNN`; camera `blank`'s
+/// all zero.
+fn write_heat_pngs(root: &Path, scene: &posefuse::Scene, blank: Option<usize>) {
+    let body25 = &FORMATS[0];
+    for c in 0..scene.cameras.len() {
+        let l = scene.layouts[c];
+        let dir = root.join(format!("heat/cam{:02}", c + 1));
+        std::fs::create_dir_all(&dir).unwrap();
+        for f in 0..scene.frames {
+            let mut img = image::GrayImage::new(26 * l.width, l.height);
+            let mut part_of = vec![None; 26];
+            for (j, &p) in body25.limbs.iter().enumerate() {
+                part_of[p] = Some(j);
+            }
+            part_of[1] = Some(posefuse::body::NECK);
+            part_of[17] = Some(HEAD_TOP);
+            part_of[18] = Some(HEAD_TOP);
+            for (p, joint) in part_of.iter().enumerate() {
+                let Some(j) = joint else { continue };
+                let map = scene.maps().unwrap().map(f, c, *j);
+                for y in 0..l.height {
+                    for x in 0..l.width {
+                        let v = if blank == Some(c) { 0 } else { (map[(y * l.width + x) as usize].clamp(0.0, 1.0) * 255.0).round() as u8 };
+                        img.put_pixel(p as u32 * l.width + x, y, image::Luma([v]));
+                    }
+                }
+            }
+            img.save(dir.join(format!("cam{:02}_{f:012}_pose_heatmaps.png", c + 1))).unwrap();
+        }
+    }
+}
+
+/// A camera whose heat maps are empty where its keypoints are does not count as a view: the
+/// joints lose its confidence, and its maps are left out of their data term.
+#[test]
+fn empty_heat_maps_are_not_views() {
+    let scene = small_scene(6, 3);
+    let (root, calib) = with_calibration("empty-heatmaps", &scene);
+    let det = root.join("json");
+    write_detections(&det, &scene, &FORMATS[0]);
+    let cfg = config(Factors::All, 16);
+    let views_and_confidence = |blank: Option<usize>| {
+        write_heat_pngs(&root, &scene, blank);
+        let s = posefuse::datasets::keypoint_scene_with_heatmaps(&calib, &det, Some(&root.join("heat")), 25.0, 4.0, 6.0, None).unwrap();
+        let poses = run_cpu(&s, &cfg).poses;
+        let most = poses.iter().flat_map(|p| p.views).max().unwrap();
+        let confidence = poses.iter().flat_map(|p| p.joints.iter().map(|j| j[3] as f64)).sum::<f64>() / (14 * poses.len()) as f64;
+        (most, confidence)
+    };
+    let (all_views, all_conf) = views_and_confidence(None);
+    let (blank_views, blank_conf) = views_and_confidence(Some(0));
+    assert_eq!(all_views as usize, scene.cameras.len());
+    assert!(blank_views as usize <= scene.cameras.len() - 1, "{blank_views} views with camera 0's maps empty");
+    assert!(blank_conf < all_conf, "confidence {blank_conf:.3} with camera 0 empty, {all_conf:.3} with it");
 }
 
 /// A PNG header (8-bit grey, `w` x `h`) with no pixels in its data, CRCs right.
