@@ -40,7 +40,37 @@ pub fn joint_views(scene: &Scene, pfs: &[PersonFrame]) -> JointViews {
             })
         })
         .unzip();
-    JointViews { cameras, points }
+    let views = JointViews { cameras, points };
+    warn_cameras_seeing_nothing(scene, &views);
+    views
+}
+
+/// A camera in front of which (and inside whose image) almost none of the points the views
+/// triangulate lie, while the other cameras see most of them, faces away from the scene or
+/// stands elsewhere (a camera-to-world pose read as world-to-camera, an axis flipped, another
+/// rig's camera): said once, naming it. Its detections then join no one (the association
+/// matches rays), so this is the hint before the reprojection error.
+fn warn_cameras_seeing_nothing(scene: &Scene, views: &JointViews) {
+    let points: Vec<DVec3> = views.points.iter().flatten().copied().step_by(7).collect();
+    if points.len() < 10 || scene.cameras.len() < 3 {
+        return;
+    }
+    let seen: Vec<f64> = scene
+        .cameras
+        .iter()
+        .map(|cam| points.iter().filter(|&&x| cam.project(x).is_some_and(|p| p.x >= 0.0 && p.y >= 0.0 && p.x < cam.width as f64 && p.y < cam.height as f64)).count() as f64 / points.len() as f64)
+        .collect();
+    for (c, &f) in seen.iter().enumerate() {
+        let others = seen.iter().enumerate().filter(|&(k, _)| k != c).map(|(_, &s)| s).fold(f64::INFINITY, f64::min);
+        if f < 0.1 && others >= 0.5 {
+            log::warn!(
+                "camera {}: {:.0}% of the points the other cameras triangulate lie in front of it and inside its image (the others see {:.0}% or more): is its pose inverted (camera-to-world read as world-to-camera), an axis flipped, or another rig's?",
+                scene.cameras[c].name,
+                100.0 * f,
+                100.0 * others
+            );
+        }
+    }
 }
 
 /// A view of a joint whose map holds less than this (of a peak's 1) around the detection is

@@ -73,6 +73,7 @@ const CASES: &[Case] = &[
     // Input limits before allocating.
     Case { name: "timestamp-named file", setup: |r| copy(r, "pose/cam0_json/cam0_000000000003_keypoints.json", "pose/cam0_json/cam0_20240101120000_keypoints.json"), args: &[], code: 1, culprit: "cam0_20240101120000_keypoints.json" },
     Case { name: "stray file outside the range", setup: |r| copy(r, "pose/cam0_json/cam0_000000000003_keypoints.json", "pose/cam0_json/cam0_000002000000_keypoints.json"), args: &["--frames-range", "0..5"], code: 0, culprit: "" },
+    Case { name: "a camera's pose inverted", setup: |r| inverted_pose(r), args: &[], code: 0, culprit: "lie in front of it and inside its image" },
     Case { name: "keypoints far outside the image", setup: |r| shrink_image(r), args: &[], code: 0, culprit: "far outside camera cam2" },
     Case { name: "a FIFO among the files", setup: |r| fifo(&r.join("pose/cam0_json/cam0_000000000009_keypoints.json")), args: &[], code: 0, culprit: "not regular files" },
     Case { name: "too many threads", setup: |_| {}, args: &["--threads", "100000"], code: 1, culprit: "--threads" },
@@ -96,6 +97,19 @@ fn fifo(path: &Path) {
 
 fn copy(root: &Path, from: &str, to: &str) {
     std::fs::copy(root.join(from), root.join(to)).unwrap();
+}
+
+/// The last camera's pose written camera-to-world (R^T and its centre), the others
+/// world-to-camera.
+fn inverted_pose(root: &Path) {
+    let mut cams = small_scene(6, 5).cameras;
+    let last = cams.last_mut().unwrap();
+    // The stored rows as columns: R^T, whose rows are R's columns.
+    let rt = glam::DMat3::from_cols_array_2d(&last.rotation);
+    let centre = last.centre();
+    last.rotation = [rt.row(0).to_array(), rt.row(1).to_array(), rt.row(2).to_array()];
+    last.translation = centre.to_array();
+    std::fs::write(root.join("Calib.toml"), posefuse::io::calib_toml::to_string(&cams)).unwrap();
 }
 
 /// The last camera's image a tenth of its size: its keypoints fall far outside it.
