@@ -71,6 +71,13 @@ fn eval_json(e: &posefuse::eval::Evaluation) -> serde_json::Value {
 }
 
 pub fn run(a: EvalArgs) -> Result<()> {
+    // No output may be one of the files read (checked before the run).
+    let mut inputs = posefuse::input::Input::Folder(a.data.clone()).paths();
+    inputs.files.extend(a.calib.iter().chain(&a.gt).cloned());
+    let outputs = posefuse::io::outputs::Outputs::new(&inputs);
+    for p in a.out.iter().chain(&a.plot) {
+        outputs.check(p, false)?;
+    }
     let scene = match a.dataset {
         Dataset::Shelf => posefuse::datasets::shelf(&a.data, a.calib.as_deref(), a.gt.as_deref())?,
         Dataset::Campus if !a.simulate => anyhow::bail!(
