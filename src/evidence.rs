@@ -58,7 +58,7 @@ fn warn_cameras_seeing_nothing(scene: &Scene, views: &JointViews) {
     let seen: Vec<f64> = scene
         .cameras
         .iter()
-        .map(|cam| points.iter().filter(|&&x| cam.project(x).is_some_and(|p| p.x >= 0.0 && p.y >= 0.0 && p.x < cam.width as f64 && p.y < cam.height as f64)).count() as f64 / points.len() as f64)
+        .map(|cam| points.iter().filter(|&&x| cam.project(x).is_some_and(|p| cam.in_image(p))).count() as f64 / points.len() as f64)
         .collect();
     for (c, &f) in seen.iter().enumerate() {
         let others = seen.iter().enumerate().filter(|&(k, _)| k != c).map(|(_, &s)| s).fold(f64::INFINITY, f64::min);

@@ -99,47 +99,53 @@ fn copy(root: &Path, from: &str, to: &str) {
     std::fs::copy(root.join(from), root.join(to)).unwrap();
 }
 
+/// The recording's Calib.toml rewritten with its cameras changed by `edit`.
+fn calibrate(root: &Path, edit: impl FnOnce(&mut Vec<posefuse::camera::Camera>)) {
+    let mut cams = small_scene(6, 5).cameras;
+    edit(&mut cams);
+    std::fs::write(root.join("Calib.toml"), posefuse::io::calib_toml::to_string(&cams)).unwrap();
+}
+
 /// The last camera's pose written camera-to-world (R^T and its centre), the others
 /// world-to-camera.
 fn inverted_pose(root: &Path) {
-    let mut cams = small_scene(6, 5).cameras;
-    let last = cams.last_mut().unwrap();
-    // The stored rows as columns: R^T, whose rows are R's columns.
-    let rt = glam::DMat3::from_cols_array_2d(&last.rotation);
-    let centre = last.centre();
-    last.rotation = [rt.row(0).to_array(), rt.row(1).to_array(), rt.row(2).to_array()];
-    last.translation = centre.to_array();
-    std::fs::write(root.join("Calib.toml"), posefuse::io::calib_toml::to_string(&cams)).unwrap();
+    calibrate(root, |cams| {
+        let last = cams.last_mut().unwrap();
+        // The stored rows as columns: R^T, whose rows are R's columns.
+        let rt = glam::DMat3::from_cols_array_2d(&last.rotation);
+        let centre = last.centre();
+        last.rotation = [rt.row(0).to_array(), rt.row(1).to_array(), rt.row(2).to_array()];
+        last.translation = centre.to_array();
+    });
 }
 
 /// The last camera's image a tenth of its size: its keypoints fall far outside it.
 fn shrink_image(root: &Path) {
-    let mut cams = small_scene(6, 5).cameras;
-    let last = cams.last_mut().unwrap();
-    (last.width, last.height, last.cx, last.cy) = (last.width / 10, last.height / 10, last.cx / 10.0, last.cy / 10.0);
-    std::fs::write(root.join("Calib.toml"), posefuse::io::calib_toml::to_string(&cams)).unwrap();
+    calibrate(root, |cams| {
+        let last = cams.last_mut().unwrap();
+        (last.width, last.height, last.cx, last.cy) = (last.width / 10, last.height / 10, last.cx / 10.0, last.cy / 10.0);
+    });
 }
 
 /// The first camera's image a billion pixels wide.
 fn huge_image(root: &Path) {
-    let mut cams = small_scene(6, 5).cameras;
-    cams[0].width = 1_000_000_000;
-    std::fs::write(root.join("Calib.toml"), posefuse::io::calib_toml::to_string(&cams)).unwrap();
+    calibrate(root, |cams| cams[0].width = 1_000_000_000);
 }
 
-/// Every camera of Calib.toml the first one, under its own name.
+/// Every camera the first one, under its own name.
 fn same_cameras(root: &Path) {
-    let scene = small_scene(6, 5);
-    let one: Vec<posefuse::camera::Camera> = scene.cameras.iter().map(|c| posefuse::camera::Camera { name: c.name.clone(), ..scene.cameras[0].clone() }).collect();
-    std::fs::write(root.join("Calib.toml"), posefuse::io::calib_toml::to_string(&one)).unwrap();
+    calibrate(root, |cams| {
+        let first = cams[0].clone();
+        cams.iter_mut().for_each(|c| *c = posefuse::camera::Camera { name: c.name.clone(), ..first.clone() });
+    });
 }
 
 /// The last camera's translation in millimetres, the others in metres.
 fn millimetres(root: &Path) {
-    let mut cams = small_scene(6, 5).cameras;
-    let last = cams.last_mut().unwrap();
-    last.translation = last.translation.map(|t| t * 1000.0);
-    std::fs::write(root.join("Calib.toml"), posefuse::io::calib_toml::to_string(&cams)).unwrap();
+    calibrate(root, |cams| {
+        let last = cams.last_mut().unwrap();
+        last.translation = last.translation.map(|t| t * 1000.0);
+    });
 }
 
 fn posefuse(root: &Path, args: &[&str]) -> std::process::Output {

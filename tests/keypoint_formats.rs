@@ -210,6 +210,16 @@ fn with_calibration(name: &str, scene: &posefuse::Scene) -> (PathBuf, PathBuf) {
     (root, calib)
 }
 
+/// A recording of `frames` frames of a small scene in `name`: the scene, the folder, its
+/// Calib.toml and its detections in format `f` (`json/`).
+fn recording(name: &str, frames: usize, f: &Format) -> (posefuse::Scene, PathBuf, PathBuf, PathBuf) {
+    let scene = small_scene(frames, 3);
+    let (root, calib) = with_calibration(name, &scene);
+    let det = root.join("json");
+    write_detections(&det, &scene, f);
+    (scene, root, calib, det)
+}
+
 #[test]
 fn every_keypoint_format_reads_back_to_the_same_reconstruction() {
     let scene = small_scene(6, 3);
@@ -247,10 +257,7 @@ fn every_keypoint_format_reads_back_to_the_same_reconstruction() {
 
 #[test]
 fn malformed_keypoint_files_name_the_file_and_the_person() {
-    let scene = small_scene(3, 3);
-    let (root, calib) = with_calibration("keypoint-bad", &scene);
-    let dir = root.join("det");
-    write_detections(&dir, &scene, &FORMATS[3]);
+    let (_, _, calib, dir) = recording("keypoint-bad", 3, &FORMATS[3]);
     let file = dir.join("cam02_json/cam02_000000000001_keypoints.json");
     let good = std::fs::read_to_string(&file).unwrap();
     let cases = [
@@ -283,10 +290,7 @@ fn malformed_keypoint_files_name_the_file_and_the_person() {
 /// reconstruction on them is as good as on the in-memory scene.
 #[test]
 fn openpose_heatmap_pngs_feed_the_data_term() {
-    let scene = small_scene(6, 3);
-    let (root, calib) = with_calibration("heatmap-pngs", &scene);
-    let det = root.join("json");
-    write_detections(&det, &scene, &FORMATS[0]);
+    let (scene, root, calib, det) = recording("heatmap-pngs", 6, &FORMATS[0]);
     write_heat_pngs(&root, &scene, None);
     let s = posefuse::datasets::keypoint_scene_with_heatmaps(&calib, &det, Some(&root.join("heat")), 25.0, 4.0, 6.0, None).unwrap();
     let heat = s.heat_chunk(0, s.frames).unwrap();
@@ -361,10 +365,7 @@ fn write_heat_pngs(root: &Path, scene: &posefuse::Scene, blank: Option<usize>) {
 /// joints lose its confidence, and its maps are left out of their data term.
 #[test]
 fn empty_heat_maps_are_not_views() {
-    let scene = small_scene(6, 3);
-    let (root, calib) = with_calibration("empty-heatmaps", &scene);
-    let det = root.join("json");
-    write_detections(&det, &scene, &FORMATS[0]);
+    let (scene, root, calib, det) = recording("empty-heatmaps", 6, &FORMATS[0]);
     let cfg = config(Factors::All, 16);
     let views_and_confidence = |blank: Option<usize>| {
         write_heat_pngs(&root, &scene, blank);

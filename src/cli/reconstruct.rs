@@ -65,11 +65,9 @@ pub fn run(a: ReconstructArgs) -> Result<()> {
     inputs.folders.extend(a.overlay_images.clone());
     let mut outputs = Outputs::new(&inputs);
     outputs.own(&a.out_dir)?;
-    if a.export.json {
-        outputs.check(&a.out.clone().unwrap_or_else(|| a.out_dir.join("poses.json")), false)?;
-    }
-    if a.export.csv {
-        outputs.check(&a.out_dir.join("poses.csv"), false)?;
+    let (json, csv) = posefuse::io::export::fixed_paths(&a.out_dir, a.out.as_deref(), a.export);
+    for p in json.iter().chain(&csv) {
+        outputs.check(p, false)?;
     }
     if let Some(dir) = &a.overlay {
         outputs.own(dir)?;

@@ -142,6 +142,13 @@ pub fn trc(name: &str, frames: &BTreeMap<usize, [[f32; 4]; NUM_JOINTS]>, fps: f3
     s
 }
 
+/// The paths of the exports whose names do not depend on the poses (poses.json, or
+/// `json_path`; poses.csv), where chosen: what a run checks before it starts.
+pub fn fixed_paths(dir: &Path, json_path: Option<&Path>, which: Exports) -> (Option<std::path::PathBuf>, Option<std::path::PathBuf>) {
+    let json = which.json.then(|| json_path.map(Path::to_path_buf).unwrap_or_else(|| dir.join("poses.json")));
+    (json, which.csv.then(|| dir.join("poses.csv")))
+}
+
 /// Stage the chosen exports into `dir` (`outputs::Outputs`, renamed into place at its
 /// commit); `json_path` replaces `dir/poses.json` when given. `evidence`, when given, fills
 /// the CSV's `_error` and `_ncams` columns. Joints below `cfg.min_confidence` are written as
@@ -157,15 +164,15 @@ pub fn write_all(out: &mut Outputs, dir: &Path, json_path: Option<&Path>, which:
     } else {
         poses
     };
-    if which.json {
-        let p = json_path.map(Path::to_path_buf).unwrap_or_else(|| dir.join("poses.json"));
+    let (json, csv_path) = fixed_paths(dir, json_path, which);
+    if let Some(p) = json {
         out.stage(&p, super::poses_json::to_string(poses, cfg).as_bytes())?;
     }
-    if which.csv {
+    if let Some(p) = csv_path {
         if evidence.is_some_and(|e| e.len() != poses.len()) {
             return Err(Error::Config(format!("{} evidence rows for {} poses", evidence.unwrap().len(), poses.len())));
         }
-        out.stage(&dir.join("poses.csv"), csv(poses, evidence).as_bytes())?;
+        out.stage(&p, csv(poses, evidence).as_bytes())?;
     }
     if which.trc {
         for (person, frames) in by_person(poses) {
