@@ -6,12 +6,18 @@ against poses.json.
   augmentation and OpenSim steps read .trc files with.
 - CSV: Anipose's `compute_angles` (anipose/compute_angles.py), which finds the body parts by
   their `_error` columns, reads `_x/_y/_z` and `fnum`, and computes joint angles.
+- C3D: the `c3d` package's Reader (PyPI c3d), every marker of every frame, gaps as invalid.
+- BVH: the `bvh` package's parser (PyPI bvh) and forward kinematics here (channels Z X Y,
+  R = Rz Rx Ry): every bone's direction as poses.json has it (within 0.5 deg), every joint
+  within what the bones' constant lengths allow (the sum of their length differences from
+  the file's along the chain from the hips, + 1 mm); the residual is printed.
 
 Both packages import heavy dependencies (OpenCV, aniposelib, ...) at module level, so the
 functions are taken from the installed packages' source files and run with numpy and pandas.
-Setup (PyPI):  pip install numpy pandas && pip install --no-deps pose2sim==0.10.49 anipose==1.1.24
-Usage:         python3 scripts/check_exports.py posefuse-out      (after --export json,csv,trc)
-Exit status 0 when every file reads back to poses.json's values (TRC: X = x, Y = z, Z = -y).
+Setup (PyPI):  pip install numpy pandas c3d==0.6.0 bvh==0.3 && pip install --no-deps pose2sim==0.10.49 anipose==1.1.24
+Usage:         python3 scripts/check_exports.py posefuse-out [UP]  (after --export json,csv,trc,c3d,bvh)
+UP is the world's up that the run printed (+z, -y, ...; default +z). Exit status 0 when every
+file reads back to poses.json's values (TRC, C3D, BVH y up: for +z X = x, Y = z, Z = -y).
 """
 import ast
 import glob
@@ -38,7 +44,134 @@ def functions_from(package, module, names):
     return ns
 
 
-def main(out_dir):
+# World -> y-up coordinates for each up axis, as posefuse's up.rs turns them (shortest arc
+# onto +Y; -y a half turn about x).
+Y_UP = {
+    "+x": lambda p: (-p[1], p[0], p[2]),
+    "-x": lambda p: (p[1], -p[0], p[2]),
+    "+y": lambda p: (p[0], p[1], p[2]),
+    "-y": lambda p: (p[0], -p[1], -p[2]),
+    "+z": lambda p: (p[0], p[2], -p[1]),
+    "-z": lambda p: (p[0], -p[2], p[1]),
+}
+
+# BVH joint -> poses.json joint (Hips is the hip centre; Spine and the collars have no length).
+BVH_JOINTS = {
+    "RightUpLeg": "r_hip", "RightLeg": "r_knee", "RightFoot": "r_ankle",
+    "LeftUpLeg": "l_hip", "LeftLeg": "l_knee", "LeftFoot": "l_ankle",
+    "Neck": "bottom_head", "Head": "top_head",
+    "RightArm": "r_shoulder", "RightForeArm": "r_elbow", "RightHand": "r_wrist",
+    "LeftArm": "l_shoulder", "LeftForeArm": "l_elbow", "LeftHand": "l_wrist",
+}
+
+
+def rot(axis, deg):
+    c, s = math.cos(math.radians(deg)), math.sin(math.radians(deg))
+    return {"X": np.array([[1, 0, 0], [0, c, -s], [0, s, c]]),
+            "Y": np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]]),
+            "Z": np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])}[axis]
+
+
+def bvh_positions(mocap, names):
+    """Per frame, each joint's world position by forward kinematics of the parsed file."""
+    parents = {n: (mocap.joint_parent(n).name if mocap.joint_parent(n) is not None else None) for n in names}
+    offsets = {n: np.array(mocap.joint_offset(n), dtype=float) for n in names}
+    channels = {n: mocap.joint_channels(n) for n in names}
+    out = []
+    for f in range(mocap.nframes):
+        pos, glob = {}, {}
+        for n in names:  # parents come first in the file
+            values = mocap.frame_joint_channels(f, n, channels[n])
+            r = np.eye(3)
+            t = np.zeros(3)
+            for ch, v in zip(channels[n], values):
+                if ch.endswith("rotation"):
+                    r = r @ rot(ch[0], float(v))
+                else:
+                    t["XYZ".index(ch[0])] = float(v)
+            p = parents[n]
+            if p is None:
+                pos[n], glob[n] = t + offsets[n], r
+            else:
+                pos[n], glob[n] = pos[p] + glob[p] @ offsets[n], glob[p] @ r
+        out.append(pos)
+    return out, parents, offsets
+
+
+def check_bvh(path, person_frames, names, y_up):
+    from bvh import Bvh
+    mocap = Bvh(open(path).read())
+    joints = mocap.get_joints_names()
+    fk, parents, offsets = bvh_positions(mocap, joints)
+    first = min(person_frames)
+    index = {n: k for k, n in enumerate(names)}
+    errors, worst_dir, ok = [], 0.0, mocap.nframes == max(person_frames) - first + 1
+    for i, pos in enumerate(fk):
+        j = person_frames.get(first + i)
+        if j is None:
+            continue
+        want = {}
+        for b, n in BVH_JOINTS.items():
+            if j[index[n]] is not None:
+                want[b] = np.array(y_up(j[index[n]][:3]), dtype=float)
+        if "RightUpLeg" in want and "LeftUpLeg" in want:
+            want["Hips"] = (want["RightUpLeg"] + want["LeftUpLeg"]) / 2
+            want["Spine"] = want["Hips"]
+        if "Neck" in want:
+            want["RightCollar"] = want["LeftCollar"] = want["Neck"]
+        for b in joints:
+            p = parents[b]
+            if p is None or b not in want or p not in want or np.linalg.norm(offsets[b]) == 0:
+                continue
+            # The bone's direction, and how far its length differs from the file's.
+            got_d, want_d = pos[b] - pos[p], want[b] - want[p]
+            if np.linalg.norm(want_d) > 1e-6:
+                cos = np.dot(got_d, want_d) / np.linalg.norm(got_d) / np.linalg.norm(want_d)
+                worst_dir = max(worst_dir, math.degrees(math.acos(min(1.0, max(-1.0, cos)))))
+        for b in BVH_JOINTS:
+            if b not in want:
+                continue
+            # What constant lengths allow: the length differences along the chain from the hips.
+            allowed, c = 0.0, b
+            while parents[c] is not None:
+                p = parents[c]
+                if c in want and p in want:
+                    allowed += abs(np.linalg.norm(want[c] - want[p]) - np.linalg.norm(offsets[c]))
+                c = p
+            e = np.linalg.norm(pos[b] - want[b])
+            errors.append(e)
+            ok &= e <= allowed + 1e-3
+    ok &= worst_dir < 0.5
+    errors.sort()
+    print(f"{path}: bvh parser + forward kinematics: {len(joints)} joints, {mocap.nframes} frames, bone directions within {worst_dir:.3f} deg, "
+          f"joints {1000 * errors[len(errors) // 2]:.1f} mm (median) / {1000 * errors[-1]:.1f} mm (max) from poses.json, "
+          f"{'within' if ok else 'BEYOND'} what constant bone lengths allow")
+    return ok
+
+
+def check_c3d(path, person_frames, names, y_up):
+    import c3d
+    with open(path, "rb") as h:
+        reader = c3d.Reader(h)
+        labels = [l.strip() for l in reader.point_labels]
+        first = min(person_frames)
+        ok = labels == names and reader.frame_count == max(person_frames) - first + 1
+        n = 0
+        for i, (_, points, _) in enumerate(reader.read_frames()):
+            n += 1
+            j = person_frames.get(first + i)
+            for k in range(len(names)):
+                if j is None or j[k] is None:
+                    ok &= points[k, 3] == -1
+                else:
+                    ok &= points[k, 3] >= 0 and np.allclose(points[k, :3], y_up(j[k][:3]), atol=1e-6)
+        ok &= n == reader.frame_count
+    print(f"{path}: c3d Reader: {len(labels)} markers, {n} frames at {reader.point_rate:.2f} fps, values {'match' if ok else 'DIFFER'}")
+    return ok
+
+
+def main(out_dir, up="+z"):
+    y_up = Y_UP[up]
     poses = json.load(open(os.path.join(out_dir, "poses.json")))
     names = poses["joint_names"]
     by = {}
@@ -58,7 +191,7 @@ def main(out_dir):
         for i in range(len(data)):
             j = by[person].get(first + i)
             row = data.iloc[i].to_numpy(dtype=float)
-            want = [math.nan] * 42 if j is None else [v for k in j for v in (k[0], k[2], -k[1])]
+            want = [math.nan] * 42 if j is None else [v for k in j for v in (y_up(k[:3]) if k is not None else (math.nan,) * 3)]
             if not np.allclose(row, want, atol=1e-6, equal_nan=True):
                 ok = False
         print(f"{path}: Pose2Sim read_trc: {len(markers)} markers, {len(data)} frames, values {'match' if ok else 'DIFFER'}")
@@ -90,10 +223,16 @@ def main(out_dir):
             print(f"{csv}: Anipose compute_angles, person {person}: {len(got)} frames, knee_r median {got['knee_r'].median():.1f} deg")
         print(f"{csv}: values {'match' if ok else 'DIFFER'} poses.json")
         failures += not ok
-    if not trcs and not os.path.exists(csv):
-        sys.exit(f"no exports in {out_dir}: run posefuse reconstruct --export json,csv,trc")
+    c3ds = sorted(glob.glob(os.path.join(out_dir, "person_*.c3d")))
+    bvhs = sorted(glob.glob(os.path.join(out_dir, "person_*.bvh")))
+    for path in c3ds:
+        failures += not check_c3d(path, by[int(os.path.basename(path)[7:-4])], names, y_up)
+    for path in bvhs:
+        failures += not check_bvh(path, by[int(os.path.basename(path)[7:-4])], names, y_up)
+    if not (trcs or c3ds or bvhs or os.path.exists(csv)):
+        sys.exit(f"no exports in {out_dir}: run posefuse reconstruct --export json,csv,trc,c3d,bvh")
     sys.exit(1 if failures else 0)
 
 
 if __name__ == "__main__":
-    main(sys.argv[1] if len(sys.argv) > 1 else "posefuse-out")
+    main(sys.argv[1] if len(sys.argv) > 1 else "posefuse-out", sys.argv[2] if len(sys.argv) > 2 else "+z")

@@ -73,12 +73,14 @@ impl Input {
                 InputPaths { files, folders: Vec::new() }
             }
             Input::Keypoints(k) => {
-                let mut files = vec![k.calib.clone()];
+                // A calibration folder (Panoptic's one file per camera) is read by listing it.
+                let calib_dir = k.calib.is_dir().then(|| k.calib.clone());
+                let mut files: Vec<PathBuf> = calib_dir.is_none().then(|| k.calib.clone()).into_iter().collect();
                 // EasyMocap's calibration is a pair of files.
                 if k.calib.file_name().is_some_and(|n| n == "intri.yml" || n == "extri.yml") {
                     files.extend(["intri.yml", "extri.yml"].map(|n| k.calib.with_file_name(n)));
                 }
-                InputPaths { files, folders: [Some(k.detections.clone()), k.heatmaps.clone()].into_iter().flatten().collect() }
+                InputPaths { files, folders: [Some(k.detections.clone()), k.heatmaps.clone(), calib_dir].into_iter().flatten().collect() }
             }
         }
     }

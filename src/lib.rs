@@ -33,6 +33,7 @@ pub mod rng;
 pub mod scene;
 pub mod skeleton;
 pub mod synth;
+pub mod up;
 pub mod verify;
 
 pub use error::{Error, Result};

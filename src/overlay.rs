@@ -54,7 +54,8 @@ impl Frames {
 
 /// Height of one camera's view in the picture, pixels.
 const VIEW_HEIGHT: u32 = 480;
-const PALETTE: [[u8; 3]; 8] =
+/// One colour per person (by id), also the viewer's.
+pub(crate) const PALETTE: [[u8; 3]; 8] =
     [[230, 25, 75], [60, 180, 75], [255, 225, 25], [0, 130, 200], [245, 130, 48], [145, 30, 180], [70, 240, 240], [240, 50, 230]];
 
 /// `--overlay-every`'s check, made before the run.

@@ -61,6 +61,8 @@ pub struct Summary {
     /// Without ground truth: bones and jitter per person, and the reprojection error.
     pub motion: Option<Vec<Motion>>,
     pub reprojection: Option<Reprojection>,
+    /// The world's up, as the y-up exports took it.
+    pub up: Option<crate::up::Up>,
     #[serde(skip)]
     pub evaluation: Option<Evaluation>,
 }
@@ -91,6 +93,7 @@ impl Summary {
             written,
             motion: without_gt.then(|| motion(&rec.poses)),
             reprojection,
+            up: None,
             evaluation,
         }
     }

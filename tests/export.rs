@@ -4,15 +4,21 @@ mod common;
 
 use common::*;
 use posefuse::crf::Factors;
-use posefuse::io::export::{Exports, write_all};
+use posefuse::io::export::{Exports, Reconstructed, write_all};
 use posefuse::io::outputs::{InputPaths, Outputs};
 use std::path::{Path, PathBuf};
+
+/// What the exports of `poses` are made of: a z-up world (the synthetic scenes'), 25 fps.
+fn reconstructed<'a>(poses: &'a [posefuse::PoseFrame], evidence: Option<&'a [posefuse::io::export::Evidence]>, cfg: &'a posefuse::Config) -> Reconstructed<'a> {
+    static Z_UP: std::sync::LazyLock<posefuse::up::Up> = std::sync::LazyLock::new(|| posefuse::up::Up::given(glam::DVec3::Z));
+    Reconstructed { poses, evidence, cfg, fps: 25.0, up: &Z_UP, cameras: &[] }
+}
 
 /// The exports `which` of `poses` into `dir`, committed: the files written.
 fn export(dir: &Path, which: &str, poses: &[posefuse::PoseFrame], evidence: Option<&[posefuse::io::export::Evidence]>, cfg: &posefuse::Config) -> Vec<PathBuf> {
     let mut out = Outputs::new(&Default::default());
     out.own(dir).unwrap();
-    write_all(&mut out, dir, None, which.parse().unwrap(), poses, evidence, cfg, 25.0).unwrap();
+    write_all(&mut out, dir, None, which.parse().unwrap(), &reconstructed(poses, evidence, cfg)).unwrap();
     out.commit().unwrap()
 }
 
@@ -222,7 +228,7 @@ fn outputs_are_one_transaction() {
     {
         let mut out = Outputs::new(&Default::default());
         let fewer: Vec<posefuse::PoseFrame> = poses.iter().filter(|p| p.person == 0).cloned().collect();
-        write_all(&mut out, &dir, None, "json,trc".parse().unwrap(), &fewer, None, &cfg, 25.0).unwrap();
+        write_all(&mut out, &dir, None, "json,trc".parse().unwrap(), &reconstructed(&fewer, None, &cfg)).unwrap();
         // Dropped without commit: the run failed after staging.
     }
     assert_eq!(listing(&dir), before);
@@ -250,4 +256,37 @@ fn outputs_are_one_transaction() {
     let e = Outputs::new(&Default::default()).check(&dir.join("notes.txt"), true).unwrap_err().to_string();
     assert!(e.contains("an existing file"), "{e}");
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// BVH: on the synthetic ground truth, whose bones keep their lengths, the file's joints are
+/// the poses' (forward kinematics in `io::bvh`, checked against it by parsing the text here:
+/// offsets, channels, frames); on a reconstruction, every bone's direction is kept and the
+/// residual is what the lengths' variation leaves.
+#[test]
+fn bvh_gives_back_the_joints_its_bones_allow() {
+    let scene = small_scene(30, 4);
+    let gt = scene.gt.as_ref().unwrap();
+    let z_up = posefuse::up::Up::given(glam::DVec3::Z);
+    let m = z_up.to_y_up();
+    let track: posefuse::io::bvh::Track = gt.frames.iter().filter_map(|f| f.actors.iter().find(|a| a.id == 0).map(|a| {
+        (f.frame, a.joints_m.map(|p| {
+            let q = z_up.y_up(&m, [p[0] as f32, p[1] as f32, p[2] as f32]);
+            [q[0], q[1], q[2], 1.0]
+        }))
+    })).collect();
+    let (text, r) = posefuse::io::bvh::write(&track, scene.fps).unwrap();
+    assert!(r.max_m < 1e-3, "ground truth with constant bones: {r:?}");
+    // The text: the hierarchy's 18 nodes, one motion line per frame with 6 + 17 x 3 values.
+    let motion = text.split("MOTION\n").nth(1).unwrap();
+    let mut lines = motion.lines();
+    assert_eq!(lines.next().unwrap(), format!("Frames: {}", track.len()));
+    assert!(lines.next().unwrap().starts_with("Frame Time: 0.04"));
+    assert!(lines.all(|l| l.split(' ').filter(|v| v.parse::<f64>().is_ok_and(f64::is_finite)).count() == 6 + 17 * 3));
+    assert_eq!(text.matches("CHANNELS").count(), 18);
+
+    let cfg = config(Factors::All, 16);
+    let rec = run_cpu(&scene, &cfg);
+    let frames: posefuse::io::bvh::Track = rec.poses.iter().filter(|p| p.person == 0).map(|p| (p.frame, p.joints)).collect();
+    let (_, r) = posefuse::io::bvh::write(&frames, scene.fps).unwrap();
+    assert!(r.median_m < 0.03 && r.max_m < 0.3, "{r:?}");
 }

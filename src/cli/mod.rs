@@ -84,7 +84,8 @@ pub struct InputArgs {
     #[arg(long, conflicts_with = "detections")]
     pub scene: Option<PathBuf>,
     /// A calibration (VoxelPose .json, Anipose/Pose2Sim .toml, Qualisys .qca.txt, EasyMocap
-    /// intri.yml / extri.yml), with --detections.
+    /// intri.yml / extri.yml, CMU Panoptic .json or a folder of camera*_calibration.json),
+    /// with --detections.
     #[arg(long, requires = "detections")]
     pub calib: Option<PathBuf>,
     /// A keypoint folder: one sub-folder per camera, one file per frame (OpenPose JSON with

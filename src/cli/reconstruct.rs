@@ -17,10 +17,16 @@ pub struct ReconstructArgs {
     /// Where to write poses.json (default: in --out-dir).
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Which files to write into --out-dir: any of json, csv (Anipose columns), trc (one
-    /// OpenSim file per person); formats in src/io/export.rs.
+    /// Which files to write into --out-dir, comma-separated: json (poses.json), csv (Anipose's
+    /// columns), trc (OpenSim markers, one file per person), c3d (C3D markers, per person),
+    /// bvh (a skeleton with rotations, per person: Blender, MotionBuilder, Unity), html
+    /// (viewer.html: plays the reconstruction in a browser). Formats in src/io/export.rs.
     #[arg(long, default_value = "json")]
     export: posefuse::io::export::Exports,
+    /// The world's up axis, for the exports written y up (trc, c3d, bvh, html): auto (the
+    /// floor's normal from the feet, else the torsos' axis), or x, y, z, -x, -y, -z.
+    #[arg(long, default_value = "auto")]
+    up: posefuse::up::UpChoice,
     /// Folder of the exports.
     #[arg(long, default_value = "posefuse-out")]
     out_dir: PathBuf,
@@ -65,8 +71,7 @@ pub fn run(a: ReconstructArgs) -> Result<()> {
     inputs.folders.extend(a.overlay_images.clone());
     let mut outputs = Outputs::new(&inputs);
     outputs.own(&a.out_dir)?;
-    let (json, csv) = posefuse::io::export::fixed_paths(&a.out_dir, a.out.as_deref(), a.export);
-    for p in json.iter().chain(&csv) {
+    for p in &posefuse::io::export::fixed_paths(&a.out_dir, a.out.as_deref(), a.export) {
         outputs.check(p, false)?;
     }
     if let Some(dir) = &a.overlay {
@@ -81,7 +86,16 @@ pub fn run(a: ReconstructArgs) -> Result<()> {
     let mut engine = posefuse::bp::open_engine(a.backend)?;
     let rec = reconstruct_shown(&scene, &cfg, engine.as_mut(), a.json, "")?;
     let evidence = a.export.csv.then(|| posefuse::motion::joint_evidence(&scene, &rec.poses, posefuse::motion::MIN_EVIDENCE_SCORE));
-    posefuse::io::export::write_all(&mut outputs, &a.out_dir, a.out.as_deref(), a.export, &rec.poses, evidence.as_deref(), &cfg, scene.fps)?;
+    let up = posefuse::up::resolve(a.up, &rec.poses)?;
+    let what = posefuse::io::export::Reconstructed { poses: &rec.poses, evidence: evidence.as_deref(), cfg: &cfg, fps: scene.fps, up: &up, cameras: &scene.cameras };
+    let residuals = posefuse::io::export::write_all(&mut outputs, &a.out_dir, a.out.as_deref(), a.export, &what)?;
+    for (person, r) in residuals {
+        log::info!(
+            "person_{person}.bvh: joints {:.1} mm (median), {:.1} mm (max) from poses.json: its bones are held at their median lengths",
+            r.median_m * 1000.0,
+            r.max_m * 1000.0
+        );
+    }
     let mut pictures = 0;
     if let Some(dir) = &a.overlay {
         pictures = posefuse::overlay::write(&mut outputs, dir, &scene, &rec.poses, a.overlay_every, images.as_ref())?;
@@ -93,7 +107,8 @@ pub fn run(a: ReconstructArgs) -> Result<()> {
         log::info!("{pictures} overlay pictures in {}", dir.display());
         written.push(dir.clone());
     }
-    let summary = Summary::new(&scene, &rec, written);
+    let mut summary = Summary::new(&scene, &rec, written);
+    summary.up = Some(up);
     if a.json {
         println!("{}", summary.to_json());
     } else {
@@ -124,6 +139,9 @@ fn print_table(s: &Summary) {
     let total: f64 = s.timings_s.iter().map(|t| t.1).sum();
     let stages: Vec<String> = s.timings_s.iter().map(|(n, t)| format!("{n} {t:.3}")).collect();
     println!("  seconds: {}   total {total:.3}", stages.join("   "));
+    if let Some(up) = &s.up {
+        println!("  up: {up}");
+    }
     let names: Vec<String> = s.written.iter().map(|p| p.display().to_string()).collect();
     println!("  written: {}", names.join(", "));
     if let (Some(people), Some(reproj)) = (&s.motion, &s.reprojection) {

@@ -1,6 +1,8 @@
 //! Calibration files, the format detected from the file name: the VoxelPose JSON layout
 //! (Campus, Shelf; millimetres), Anipose / Pose2Sim `Calib.toml`, Qualisys `.qca.txt`
-//! (millimetres, 1/64-pixel intrinsics) and EasyMocap's `intri.yml` + `extri.yml`.
+//! (millimetres, 1/64-pixel intrinsics), EasyMocap's `intri.yml` + `extri.yml` and CMU
+//! Panoptic's JSON (centimetres; a folder of `camera*_calibration.json` or the sequence's
+//! `calibration_<seq>.json`).
 //!
 //! Units: VoxelPose and Qualisys fix millimetres. Calib.toml and the yml files are in whatever
 //! unit the calibration board was measured in: Pose2Sim writes metres, Anipose the board's unit
@@ -30,6 +32,9 @@ pub fn read(path: &Path, image_size: Option<(u32, u32)>) -> Result<Vec<Camera>> 
 }
 
 fn read_format(path: &Path, image_size: Option<(u32, u32)>) -> Result<Vec<Camera>> {
+    if path.is_dir() {
+        return super::panoptic::read(&super::panoptic::files_in(path)?);
+    }
     let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
     if name.ends_with(".qca.txt") {
         return super::qualisys::read(path);
@@ -38,9 +43,10 @@ fn read_format(path: &Path, image_size: Option<(u32, u32)>) -> Result<Vec<Camera
         return super::opencv_yml::read(path).map(|c| to_metres(path, c));
     }
     match path.extension().and_then(|e| e.to_str()) {
+        Some("json") if super::panoptic::is_panoptic(&super::read_json(path)?) => super::panoptic::read(&[path.to_path_buf()]),
         Some("json") => super::voxelpose::read(path, image_size),
         Some("toml") => super::calib_toml::read(path).map(|c| to_metres(path, c)),
-        _ => Err(Error::input(path.display(), "unknown calibration format (supported: VoxelPose .json, Anipose/Pose2Sim .toml, Qualisys .qca.txt, EasyMocap intri.yml / extri.yml)")),
+        _ => Err(Error::input(path.display(), "unknown calibration format (supported: VoxelPose .json, Anipose/Pose2Sim .toml, Qualisys .qca.txt, EasyMocap intri.yml / extri.yml, CMU Panoptic .json or a folder of them)")),
     }
 }
 

@@ -1,6 +1,7 @@
-//! Exports of a reconstruction for the tools users take it to next.
+//! Exports of a reconstruction for the tools users take it to next (`--export`, any of):
 //!
-//! - `poses.csv`, Anipose's columns: `<joint>_x, <joint>_y, <joint>_z, <joint>_error,
+//! - `json`: `poses.json` (src/io/poses_json.rs), world coordinates as the calibration has them.
+//! - `csv`: `poses.csv`, Anipose's columns: `<joint>_x, <joint>_y, <joint>_z, <joint>_error,
 //!   <joint>_ncams, <joint>_score` for the 14 joints, then `person`, `frame` and `fnum` (Anipose's
 //!   name for the frame). Metres, world frame; `_error` is the joint's mean reprojection error
 //!   (px) over the `_ncams` views that detected it, `_score` its confidence. Anipose's own
@@ -9,14 +10,22 @@
 //!   frame in between where the person was not reconstructed is a row of `NaN` (what pandas
 //!   and Anipose take as missing). Without the 2D evidence at hand, `_error` and `_ncams` are
 //!   `NaN`.
-//! - `person_<id>.trc`, OpenSim's marker format (PathFileType 4), one per person: 14 markers
-//!   named like the joints, metres, rotated from the world's z-up to OpenSim's y-up
-//!   (X = x, Y = z, Z = -y). Frames from the person's first to last; gaps are `NaN` markers,
-//!   which OpenSim treats as missing.
+//! - `trc`: `person_<id>.trc`, OpenSim's marker format (PathFileType 4), one per person: 14
+//!   markers named like the joints, metres, y up (`up::Up::to_y_up`: for a z-up world X = x,
+//!   Y = z, Z = -y). Frames from the person's first to last; gaps are `NaN` markers, which
+//!   OpenSim treats as missing.
+//! - `c3d`: `person_<id>.c3d` (src/io/c3d.rs), the same markers and frame, gaps as invalid
+//!   markers.
+//! - `bvh`: `person_<id>.bvh` (src/io/bvh.rs), a skeleton with the person's bone lengths and
+//!   rotations per frame, y up.
+//! - `html`: `viewer.html` (src/io/viewer.rs), a page that plays the reconstruction.
 
 use crate::body::{JOINT_NAMES, NUM_JOINTS};
+use crate::camera::Camera;
 use crate::error::{Error, Result};
 use crate::poses::PoseFrame;
+use crate::up::Up;
+use glam::DMat3;
 use super::outputs::Outputs;
 use std::collections::BTreeMap;
 use std::fmt::Write;
@@ -28,7 +37,13 @@ pub struct Exports {
     pub json: bool,
     pub csv: bool,
     pub trc: bool,
+    pub c3d: bool,
+    pub bvh: bool,
+    pub html: bool,
 }
+
+/// The names `--export` takes, in the order the docs list them.
+pub const NAMES: &str = "json, csv, trc, c3d, bvh, html";
 
 impl std::str::FromStr for Exports {
     type Err = String;
@@ -39,11 +54,14 @@ impl std::str::FromStr for Exports {
                 "json" => e.json = true,
                 "csv" => e.csv = true,
                 "trc" => e.trc = true,
-                other => return Err(format!("unknown export {other:?}: choose from json, csv, trc")),
+                "c3d" => e.c3d = true,
+                "bvh" => e.bvh = true,
+                "html" => e.html = true,
+                other => return Err(format!("unknown export {other:?}: choose from {NAMES}")),
             }
         }
         if e == Exports::default() {
-            return Err("--export needs at least one of json, csv, trc".into());
+            return Err(format!("--export needs at least one of {NAMES}"));
         }
         Ok(e)
     }
@@ -110,7 +128,16 @@ pub fn csv(poses: &[PoseFrame], evidence: Option<&[Evidence]>) -> String {
     s
 }
 
-/// The TRC file of one person; frames numbered from 1 at the person's first frame.
+/// A person's frames with the joints in the y-up frame `m` (`Up::to_y_up`).
+fn y_up(frames: &BTreeMap<usize, [[f32; 4]; NUM_JOINTS]>, up: &Up, m: &DMat3) -> BTreeMap<usize, [[f32; 4]; NUM_JOINTS]> {
+    frames.iter().map(|(&f, j)| (f, j.map(|v| {
+        let p = up.y_up(m, [v[0], v[1], v[2]]);
+        [p[0], p[1], p[2], v[3]]
+    }))).collect()
+}
+
+/// The TRC file of one person, joints already y up; frames numbered from 1 at the person's
+/// first frame.
 pub fn trc(name: &str, frames: &BTreeMap<usize, [[f32; 4]; NUM_JOINTS]>, fps: f32) -> String {
     let (first, last) = (*frames.keys().next().unwrap(), *frames.keys().last().unwrap());
     let n = last - first + 1;
@@ -132,7 +159,7 @@ pub fn trc(name: &str, frames: &BTreeMap<usize, [[f32; 4]; NUM_JOINTS]>, fps: f3
         match frames.get(&f) {
             Some(j) => {
                 for v in j {
-                    let _ = write!(s, "\t{}\t{}\t{}", v[0], v[2], -v[1]);
+                    let _ = write!(s, "\t{}\t{}\t{}", v[0], v[1], v[2]);
                 }
             }
             None => s.push_str(&"\tNaN".repeat(3 * NUM_JOINTS)),
@@ -142,43 +169,80 @@ pub fn trc(name: &str, frames: &BTreeMap<usize, [[f32; 4]; NUM_JOINTS]>, fps: f3
     s
 }
 
+/// `dir/poses.json`, or `json_path` where given.
+fn json_file(dir: &Path, json_path: Option<&Path>) -> std::path::PathBuf {
+    json_path.map(Path::to_path_buf).unwrap_or_else(|| dir.join("poses.json"))
+}
+
 /// The paths of the exports whose names do not depend on the poses (poses.json, or
-/// `json_path`; poses.csv), where chosen: what a run checks before it starts.
-pub fn fixed_paths(dir: &Path, json_path: Option<&Path>, which: Exports) -> (Option<std::path::PathBuf>, Option<std::path::PathBuf>) {
-    let json = which.json.then(|| json_path.map(Path::to_path_buf).unwrap_or_else(|| dir.join("poses.json")));
-    (json, which.csv.then(|| dir.join("poses.csv")))
+/// `json_path`; poses.csv; viewer.html), where chosen: what a run checks before it starts.
+pub fn fixed_paths(dir: &Path, json_path: Option<&Path>, which: Exports) -> Vec<std::path::PathBuf> {
+    let json = which.json.then(|| json_file(dir, json_path));
+    json.into_iter().chain(which.csv.then(|| dir.join("poses.csv"))).chain(which.html.then(|| dir.join("viewer.html"))).collect()
+}
+
+/// What the exports are made of.
+pub struct Reconstructed<'a> {
+    pub poses: &'a [PoseFrame],
+    /// Fills the CSV's `_error` and `_ncams` columns when given (one per pose).
+    pub evidence: Option<&'a [Evidence]>,
+    pub cfg: &'a crate::Config,
+    pub fps: f32,
+    /// The world's up (`up::resolve`): TRC, C3D, BVH and the viewer are written y up.
+    pub up: &'a Up,
+    /// Drawn by the viewer.
+    pub cameras: &'a [Camera],
 }
 
 /// Stage the chosen exports into `dir` (`outputs::Outputs`, renamed into place at its
-/// commit); `json_path` replaces `dir/poses.json` when given. `evidence`, when given, fills
-/// the CSV's `_error` and `_ncams` columns. Joints below `cfg.min_confidence` are written as
-/// gaps (`with_gaps`).
-pub fn write_all(out: &mut Outputs, dir: &Path, json_path: Option<&Path>, which: Exports, poses: &[PoseFrame], evidence: Option<&[Evidence]>, cfg: &crate::Config, fps: f32) -> Result<()> {
+/// commit); `json_path` replaces `dir/poses.json` when given. Joints below
+/// `cfg.min_confidence` are written as gaps (`with_gaps`). Returns each BVH's residual
+/// (person, how far its joints are from the poses').
+pub fn write_all(out: &mut Outputs, dir: &Path, json_path: Option<&Path>, which: Exports, r: &Reconstructed) -> Result<Vec<(usize, super::bvh::Residual)>> {
+    let fps = r.fps;
     if !(fps > 0.0 && fps.is_finite()) {
-        return Err(Error::Config(format!("the frame rate must be positive for TRC export, got {fps}")));
+        return Err(Error::Config(format!("the frame rate must be positive for the exports, got {fps}")));
     }
     let gapped;
-    let poses = if cfg.min_confidence > 0.0 {
-        gapped = with_gaps(poses, cfg.min_confidence);
+    let poses = if r.cfg.min_confidence > 0.0 {
+        gapped = with_gaps(r.poses, r.cfg.min_confidence);
         &gapped[..]
     } else {
-        poses
+        r.poses
     };
-    let (json, csv_path) = fixed_paths(dir, json_path, which);
-    if let Some(p) = json {
-        out.stage(&p, super::poses_json::to_string(poses, cfg).as_bytes())?;
+    if which.json {
+        out.stage(&json_file(dir, json_path), super::poses_json::to_string(poses, r.cfg).as_bytes())?;
     }
-    if let Some(p) = csv_path {
-        if evidence.is_some_and(|e| e.len() != poses.len()) {
-            return Err(Error::Config(format!("{} evidence rows for {} poses", evidence.unwrap().len(), poses.len())));
+    if which.csv {
+        let p = dir.join("poses.csv");
+        if let Some(e) = r.evidence.filter(|e| e.len() != poses.len()) {
+            return Err(Error::Config(format!("{} evidence rows for {} poses", e.len(), poses.len())));
         }
-        out.stage(&p, csv(poses, evidence).as_bytes())?;
+        out.stage(&p, csv(poses, r.evidence).as_bytes())?;
     }
-    if which.trc {
+    let m = r.up.to_y_up();
+    let mut residuals = Vec::new();
+    if which.trc || which.c3d || which.bvh {
+        let views: BTreeMap<(usize, usize), [u8; NUM_JOINTS]> = poses.iter().map(|p| ((p.person, p.frame), p.views)).collect();
         for (person, frames) in by_person(poses) {
-            let name = format!("person_{person}.trc");
-            out.stage(&dir.join(&name), trc(&name, &frames, fps).as_bytes())?;
+            let frames = y_up(&frames, r.up, &m);
+            if which.trc {
+                let name = format!("person_{person}.trc");
+                out.stage(&dir.join(&name), trc(&name, &frames, fps).as_bytes())?;
+            }
+            if which.c3d {
+                let track: super::c3d::Track = frames.iter().map(|(&f, j)| (f, (*j, views[&(person, f)]))).collect();
+                out.stage(&dir.join(format!("person_{person}.c3d")), &super::c3d::write(&format!("person_{person}"), &track, fps)?)?;
+            }
+            if which.bvh {
+                let (text, residual) = super::bvh::write(&frames, fps)?;
+                out.stage(&dir.join(format!("person_{person}.bvh")), text.as_bytes())?;
+                residuals.push((person, residual));
+            }
         }
     }
-    Ok(())
+    if which.html {
+        out.stage(&dir.join("viewer.html"), super::viewer::html(poses, r.cameras, fps, r.up).as_bytes())?;
+    }
+    Ok(residuals)
 }

@@ -1,17 +1,21 @@
 //! Readers and writers, one file per format.
 
 pub mod bench_instance;
+pub mod bvh;
 pub mod calib_toml;
+pub mod c3d;
 pub mod calibration;
 pub mod export;
 pub mod frame_rate;
 pub mod opencv_yml;
 pub mod outputs;
+pub mod panoptic;
 pub mod openpose_heatmaps;
 pub mod openpose_json;
 pub mod poses_json;
 pub mod qualisys;
 pub mod scene_dir;
+pub mod viewer;
 pub mod voxelpose;
 pub mod body25_peaks;
 
