@@ -16,7 +16,8 @@ Both packages import heavy dependencies (OpenCV, aniposelib, ...) at module leve
 functions are taken from the installed packages' source files and run with numpy and pandas.
 Setup (PyPI):  pip install numpy pandas c3d==0.6.0 bvh==0.3 && pip install --no-deps pose2sim==0.10.49 anipose==1.1.24
 Usage:         python3 scripts/check_exports.py posefuse-out [UP]  (after --export json,csv,trc,c3d,bvh)
-UP is the world's up that the run printed (+z, -y, ...; default +z). Exit status 0 when every
+UP is the world's up that the run printed (+z, -y, ...); default: the "up" of a summary.json
+in the folder (`posefuse reconstruct --json > DIR/summary.json`), else +z. Exit status 0 when every
 file reads back to poses.json's values (TRC, C3D, BVH y up: for +z X = x, Y = z, Z = -y).
 """
 import ast
@@ -44,16 +45,22 @@ def functions_from(package, module, names):
     return ns
 
 
-# World -> y-up coordinates for each up axis, as posefuse's up.rs turns them (shortest arc
-# onto +Y; -y a half turn about x).
-Y_UP = {
-    "+x": lambda p: (-p[1], p[0], p[2]),
-    "-x": lambda p: (p[1], -p[0], p[2]),
-    "+y": lambda p: (p[0], p[1], p[2]),
-    "-y": lambda p: (p[0], -p[1], -p[2]),
-    "+z": lambda p: (p[0], p[2], -p[1]),
-    "-z": lambda p: (p[0], -p[2], p[1]),
-}
+AXES = {"+x": (1, 0, 0), "-x": (-1, 0, 0), "+y": (0, 1, 0), "-y": (0, -1, 0), "+z": (0, 0, 1), "-z": (0, 0, -1)}
+
+
+def y_up_of(axis):
+    """World -> y-up coordinates, as posefuse's up.rs turns them: the shortest arc from the
+    world's up onto +Y (z up: X = x, Y = z, Z = -y), for -y a half turn about x."""
+    a = np.array(axis, dtype=float) / np.linalg.norm(axis)
+    if a[1] < -1 + 1e-12:
+        r = np.diag([1.0, -1.0, -1.0])
+    else:
+        v, c = np.cross(a, [0.0, 1.0, 0.0]), a[1]
+        k = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+        r = np.eye(3) + k + k @ k / (1 + c)
+    r = np.round(r) if np.allclose(r, np.round(r), atol=1e-9) else r
+    return lambda p: tuple(r @ np.array(p, dtype=float))
+
 
 # BVH joint -> poses.json joint (Hips is the hip centre; Spine and the collars have no length).
 BVH_JOINTS = {
@@ -170,8 +177,10 @@ def check_c3d(path, person_frames, names, y_up):
     return ok
 
 
-def main(out_dir, up="+z"):
-    y_up = Y_UP[up]
+def main(out_dir, up=None):
+    summary = os.path.join(out_dir, "summary.json")
+    axis = AXES[up] if up else (json.load(open(summary))["up"]["axis"] if os.path.exists(summary) else AXES["+z"])
+    y_up = y_up_of(axis)
     poses = json.load(open(os.path.join(out_dir, "poses.json")))
     names = poses["joint_names"]
     by = {}
@@ -235,4 +244,4 @@ def main(out_dir, up="+z"):
 
 
 if __name__ == "__main__":
-    main(sys.argv[1] if len(sys.argv) > 1 else "posefuse-out", sys.argv[2] if len(sys.argv) > 2 else "+z")
+    main(sys.argv[1] if len(sys.argv) > 1 else "posefuse-out", sys.argv[2] if len(sys.argv) > 2 else None)

@@ -6,9 +6,10 @@
 //! Detected (`--up auto`) from the reconstruction: the floor's normal from the feet (a plane
 //! fitted to the ankles where they spread over the floor), oriented towards the torsos; where
 //! the feet do not span a plane (one person standing still, legs hidden) the torsos' median
-//! axis (hip centre to shoulder centre: people stand). Within `SNAP_DEG` of a world axis the
-//! axis itself is taken, so an axis-aligned world is exported with its coordinates permuted,
-//! not rotated by a fraction of a degree.
+//! axis (hip centre to shoulder centre: people stand, though they lean: one who bends over a
+//! table tilts it by 20-40 degrees). Within `SNAP_DEG` of a world axis (`SNAP_TORSO_DEG` for the
+//! torsos' axis) the axis itself is taken, so an axis-aligned world is exported with its
+//! coordinates permuted, not rotated by a few degrees.
 
 use crate::body::{L_ANKLE, L_HIP, L_SHOULDER, R_ANKLE, R_HIP, R_SHOULDER};
 use crate::error::{Error, Result};
@@ -16,11 +17,16 @@ use crate::poses::PoseFrame;
 use glam::{DMat3, DQuat, DVec3};
 use serde::Serialize;
 
-/// A detected up within this angle of a world axis is that axis.
+/// A floor normal within this angle of a world axis is that axis.
 pub const SNAP_DEG: f64 = 10.0;
+/// The torsos' axis within this angle of a world axis is that axis (the Pose2Sim demo's one
+/// person, bending forward, gives 24 degrees off its world's z).
+pub const SNAP_TORSO_DEG: f64 = 30.0;
 /// The feet span a floor when their spread (std) along the plane's second direction is at
 /// least this (metres) and the normal's at most `FLAT_RATIO` of it.
-pub const MIN_FLOOR_SPREAD_M: f64 = 0.3;
+/// (One person stepping in place spreads their ankles by 0.23 m, too little to fit a floor
+/// to: the Pose2Sim demo's plane is 18 degrees off; people walking about spread them metres.)
+pub const MIN_FLOOR_SPREAD_M: f64 = 0.5;
 pub const FLAT_RATIO: f64 = 0.25;
 /// A floor normal more than this from the torsos' axis is not the floor (the feet of one
 /// walk along a line, a staircase): the torsos' axis is taken.
@@ -59,7 +65,7 @@ impl std::str::FromStr for UpChoice {
 pub struct Up {
     /// Unit vector in world coordinates.
     pub axis: [f64; 3],
-    /// "+z", "-y", ... or "tilted" when no world axis is within `SNAP_DEG`.
+    /// "+z", "-y", ... or "tilted" when no world axis is near enough (`SNAP_DEG`).
     pub name: String,
     /// "given", "floor" (the feet) or "torso".
     pub from: &'static str,
@@ -106,9 +112,9 @@ impl std::fmt::Display for Up {
     }
 }
 
-/// "+x" ... "-z" for a unit vector within `SNAP_DEG` of that axis.
+/// "+x" ... "-z" for a world axis (None for any other direction).
 fn axis_name(v: DVec3) -> Option<String> {
-    nearest_axis(v).filter(|(_, deg)| *deg <= SNAP_DEG).map(|(a, _)| {
+    nearest_axis(v).filter(|(_, deg)| *deg < 1e-9).map(|(a, _)| {
         let (i, s) = (0..3).map(|i| (i, a[i])).find(|(_, x)| *x != 0.0).unwrap();
         format!("{}{}", if s > 0.0 { '+' } else { '-' }, ['x', 'y', 'z'][i])
     })
@@ -124,7 +130,13 @@ fn nearest_axis(v: DVec3) -> Option<(DVec3, f64)> {
 pub fn resolve(choice: UpChoice, poses: &[PoseFrame]) -> Result<Up> {
     match choice {
         UpChoice::Axis(a) => Ok(Up::given(a)),
-        UpChoice::Auto => detect(poses).ok_or_else(|| Error::Config("cannot tell which way is up: no pose has confident hips and shoulders; pass --up (x, y, z, -x, -y or -z)".into())),
+        UpChoice::Auto => {
+            let up = detect(poses).ok_or_else(|| Error::Config("cannot tell which way is up: no pose has confident hips and shoulders; pass --up (x, y, z, -x, -y or -z)".into()))?;
+            if up.name == "tilted" {
+                log::warn!("up: {up}; the y-up exports are rotated to it. Pass --up (x, y, z, -x, -y or -z) if the world is axis-aligned");
+            }
+            Ok(up)
+        }
     }
 }
 
@@ -161,8 +173,9 @@ pub fn detect(poses: &[PoseFrame]) -> Option<Up> {
         None => (torso_axis, "torso"),
     };
     let (axis, deg) = nearest_axis(dir)?;
-    Some(match deg <= SNAP_DEG {
-        true => Up { axis: axis.into(), name: axis_name(axis).unwrap(), from, off_axis_deg: deg },
+    let snap = if from == "floor" { SNAP_DEG } else { SNAP_TORSO_DEG };
+    Some(match deg <= snap {
+        true => Up { axis: axis.into(), name: axis_name(axis).expect("a world axis"), from, off_axis_deg: deg },
         false => Up { axis: dir.into(), name: "tilted".into(), from, off_axis_deg: deg },
     })
 }
@@ -253,7 +266,7 @@ mod tests {
 
     fn walking(up: DVec3) -> Vec<PoseFrame> {
         let (a, b) = (up.any_orthonormal_pair().0, up.any_orthonormal_pair().1);
-        (0..40).map(|f| standing(a * (f as f64 * 0.1).sin() * 2.0 + b * (f as f64 * 0.17).cos() * 1.5, up, f)).collect()
+        (0..40).map(|f| standing(a * (f as f64 * 0.37).sin() * 2.0 + b * (f as f64 * 0.23).cos() * 1.5, up, f)).collect()
     }
 
     #[test]
@@ -282,9 +295,16 @@ mod tests {
         let u = detect(&walking(tilted)).unwrap();
         assert_eq!((u.name.as_str(), u.from), ("tilted", "floor"));
         assert!((DVec3::from(u.axis) - tilted).length() < 1e-6);
-        let still: Vec<PoseFrame> = (0..40).map(|f| standing(DVec3::ZERO, DVec3::Z, f)).collect();
-        let u = detect(&still).unwrap();
+        // Standing still and bending forward (shoulders 25 cm ahead of the hips: 27 degrees).
+        let bent: Vec<PoseFrame> = (0..40).map(|f| {
+            let mut p = standing(DVec3::ZERO, DVec3::Z, f);
+            p.joints[R_SHOULDER][1] += 0.25;
+            p.joints[L_SHOULDER][1] += 0.25;
+            p
+        }).collect();
+        let u = detect(&bent).unwrap();
         assert_eq!((u.name.as_str(), u.from), ("+z", "torso"));
+        assert!((u.off_axis_deg - 26.57).abs() < 0.1, "{}", u.off_axis_deg);
     }
 
     #[test]
@@ -296,5 +316,16 @@ mod tests {
         let mut p = standing(DVec3::ZERO, DVec3::Z, 0);
         p.joints[R_HIP][3] = 0.0;
         assert!(resolve(UpChoice::Auto, &[p]).is_err());
+    }
+}
+#[cfg(test)]
+mod eigen_tests {
+    #[test]
+    fn the_least_eigenvector_of_a_rotated_diagonal_is_its_rotated_axis() {
+        let r = glam::DMat3::from_euler(glam::EulerRot::XYZ, 0.3, -0.7, 1.1);
+        let m = r * glam::DMat3::from_diagonal(glam::DVec3::new(4.0, 1.0, 0.01)) * r.transpose();
+        let (v, e) = super::symmetric_eigen(m);
+        assert!((v[0] - 0.01).abs() < 1e-9 && (v[2] - 4.0).abs() < 1e-9);
+        assert!(e[0].dot(r.col(2)).abs() > 1.0 - 1e-9);
     }
 }

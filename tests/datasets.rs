@@ -231,3 +231,52 @@ fn dataset_calibrations_survive_every_calibration_format() {
         }
     }
 }
+
+/// CMU Panoptic's own calibration (a folder of camera*_calibration.json, centimetres, or one
+/// file of it, or the sequence's calibration_<seq>.json of which only the HD cameras are
+/// read) gives the cameras of the dataset's Calib.toml (metres): the same projections of
+/// points around the table; broken files name the file and camera.
+#[test]
+fn panoptic_calibration_reads_as_its_calib_toml() {
+    let Some(dir) = common::shared("datasets/panoptic-pizza1/calibration") else { return };
+    let folder = posefuse::io::calibration::read(&dir, None).unwrap();
+    let toml = posefuse::io::calibration::read(&dir.join("Calib.toml"), None).unwrap();
+    let one = posefuse::io::calibration::read(&dir.join("camera03_calibration.json"), None).unwrap();
+    assert_eq!((folder.len(), one.len(), one[0].name.as_str()), (5, 1, "00_03"));
+    let mut seen = 0;
+    for (a, b) in folder.iter().zip(&toml) {
+        assert_eq!((a.width, a.height), (b.width, b.height));
+        for i in 0..125 {
+            // Panoptic's world is y-down, centimetres: around the table, 0.5-1.7 m above the floor.
+            let p = glam::DVec3::new(-1.0 + 0.5 * (i % 5) as f64, -1.7 + 0.3 * (i / 5 % 5) as f64, -1.0 + 0.5 * (i / 25) as f64);
+            if let (Some(u), Some(v)) = (a.project(p).filter(|u| a.in_image(*u)), b.project(p)) {
+                assert!((u - v).length() < 0.05, "{}: {p}: {u} vs {v}", a.name);
+                seen += 1;
+            }
+        }
+    }
+    assert!(seen > 300, "only {seen} points in view");
+
+    // The sequence file: all cameras under `cameras`, VGA panels among them.
+    let t = std::env::temp_dir().join(format!("posefuse-panoptic-{}", std::process::id()));
+    std::fs::create_dir_all(&t).unwrap();
+    let cams: Vec<serde_json::Value> = (0..5).map(|k| serde_json::from_str(&std::fs::read_to_string(dir.join(format!("camera0{k}_calibration.json"))).unwrap()).unwrap()).collect();
+    let mut vga = cams[1].clone();
+    vga["name"] = "01_01".into();
+    vga["type"] = "vga".into();
+    let seq = t.join("calibration_pizza1.json");
+    std::fs::write(&seq, serde_json::json!({"calibDataSource": "test", "cameras": [vga, cams[0], cams[1], cams[2], cams[3], cams[4]]}).to_string()).unwrap();
+    let from_seq = posefuse::io::calibration::read(&t, None).unwrap();
+    assert_eq!(from_seq.iter().map(|c| c.name.as_str()).collect::<Vec<_>>(), ["00_00", "00_01", "00_02", "00_03", "00_04"]);
+    assert_eq!(from_seq, folder);
+    let bad = t.join("camera00_calibration.json");
+    let broken = [("distCoef", serde_json::json!([0.1, 0.2, 0.3])), ("R", serde_json::json!([[1, 0, 0], [0, 1, 0], [0, 0, -1]])), ("resolution", serde_json::json!([1920.5, 1080]))];
+    for (key, value) in broken {
+        let mut c = cams[0].clone();
+        c[key] = value;
+        std::fs::write(&bad, c.to_string()).unwrap();
+        let err = posefuse::io::calibration::read(&bad, None).unwrap_err().to_string();
+        assert!(err.contains("camera00_calibration.json") && err.contains("00_00"), "{key}: {err}");
+    }
+    std::fs::remove_dir_all(&t).unwrap();
+}
