@@ -179,7 +179,8 @@ def check_c3d(path, person_frames, names, y_up):
 
 def main(out_dir, up=None):
     summary = os.path.join(out_dir, "summary.json")
-    axis = AXES[up] if up else (json.load(open(summary))["up"]["axis"] if os.path.exists(summary) else AXES["+z"])
+    written = json.load(open(summary)).get("up") if os.path.exists(summary) else None
+    axis = AXES[up] if up else (written["axis"] if written else AXES["+z"])
     y_up = y_up_of(axis)
     poses = json.load(open(os.path.join(out_dir, "poses.json")))
     names = poses["joint_names"]

@@ -61,7 +61,7 @@ pub struct Summary {
     /// Without ground truth: bones and jitter per person, and the reprojection error.
     pub motion: Option<Vec<Motion>>,
     pub reprojection: Option<Reprojection>,
-    /// The world's up, as the y-up exports took it.
+    /// The world's up, as the y-up exports took it (None when none was written).
     pub up: Option<crate::up::Up>,
     #[serde(skip)]
     pub evaluation: Option<Evaluation>,

@@ -12,7 +12,6 @@
 //! coordinates permuted, not rotated by a few degrees.
 
 use crate::body::{L_ANKLE, L_HIP, L_SHOULDER, R_ANKLE, R_HIP, R_SHOULDER};
-use crate::error::{Error, Result};
 use crate::poses::PoseFrame;
 use glam::{DMat3, DQuat, DVec3};
 use serde::Serialize;
@@ -67,7 +66,7 @@ pub struct Up {
     pub axis: [f64; 3],
     /// "+z", "-y", ... or "tilted" when no world axis is near enough (`SNAP_DEG`).
     pub name: String,
-    /// "given", "floor" (the feet) or "torso".
+    /// "given", "floor" (the feet), "torso", or "assumed" (+z: nothing to detect it from).
     pub from: &'static str,
     /// Angle between the detected direction and `axis` (0 when given), degrees.
     pub off_axis_deg: f64,
@@ -106,6 +105,7 @@ impl std::fmt::Display for Up {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self.from {
             "given" => write!(f, "{} (given)", self.name),
+            "assumed" => write!(f, "{} (assumed: no pose to detect it from)", self.name),
             "floor" => write!(f, "{} (the floor's normal from the feet, {:.1} deg off the axis)", self.name, self.off_axis_deg),
             _ => write!(f, "{} (the torsos' axis, {:.1} deg off the axis)", self.name, self.off_axis_deg),
         }
@@ -125,18 +125,24 @@ fn nearest_axis(v: DVec3) -> Option<(DVec3, f64)> {
     axes.into_iter().map(|a| (a, v.angle_between(a).to_degrees())).min_by(|a, b| a.1.total_cmp(&b.1))
 }
 
-/// `--up` resolved on `poses`: given, or detected (module doc). Errors when detection has
-/// nothing to go on (no pose with hips and shoulders).
-pub fn resolve(choice: UpChoice, poses: &[PoseFrame]) -> Result<Up> {
+/// `--up` resolved on `poses`: given, or detected (module doc). With nothing to detect it from
+/// (no pose with confident hips and shoulders) it is +z, warned: the run's other outputs are
+/// not lost for it.
+pub fn resolve(choice: UpChoice, poses: &[PoseFrame]) -> Up {
     match choice {
-        UpChoice::Axis(a) => Ok(Up::given(a)),
-        UpChoice::Auto => {
-            let up = detect(poses).ok_or_else(|| Error::Config("cannot tell which way is up: no pose has confident hips and shoulders; pass --up (x, y, z, -x, -y or -z)".into()))?;
-            if up.name == "tilted" {
-                log::warn!("up: {up}; the y-up exports are rotated to it. Pass --up (x, y, z, -x, -y or -z) if the world is axis-aligned");
+        UpChoice::Axis(a) => Up::given(a),
+        UpChoice::Auto => match detect(poses) {
+            Some(up) => {
+                if up.name == "tilted" {
+                    log::warn!("up: {up}; the y-up exports are rotated to it. Pass --up (x, y, z, -x, -y or -z) if the world is axis-aligned");
+                }
+                up
             }
-            Ok(up)
-        }
+            None => {
+                log::warn!("cannot tell which way is up: no pose has confident hips and shoulders; the y-up exports take +z. Pass --up (x, y, z, -x, -y or -z)");
+                Up { from: "assumed", ..Up::given(DVec3::Z) }
+            }
+        },
     }
 }
 
@@ -308,14 +314,15 @@ mod tests {
     }
 
     #[test]
-    fn up_is_parsed_and_nothing_to_go_on_is_an_error() {
+    fn up_is_parsed_and_nothing_to_go_on_is_assumed_z() {
         assert_eq!("-y".parse::<UpChoice>(), Ok(UpChoice::Axis(-DVec3::Y)));
         assert_eq!("z".parse::<UpChoice>(), Ok(UpChoice::Axis(DVec3::Z)));
         assert_eq!("auto".parse::<UpChoice>(), Ok(UpChoice::Auto));
         assert!("up".parse::<UpChoice>().is_err());
         let mut p = standing(DVec3::ZERO, DVec3::Z, 0);
         p.joints[R_HIP][3] = 0.0;
-        assert!(resolve(UpChoice::Auto, &[p]).is_err());
+        let u = resolve(UpChoice::Auto, &[p]);
+        assert_eq!((u.name.as_str(), u.from), ("+z", "assumed"));
     }
 }
 #[cfg(test)]

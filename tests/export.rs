@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 /// What the exports of `poses` are made of: a z-up world (the synthetic scenes'), 25 fps.
 fn reconstructed<'a>(poses: &'a [posefuse::PoseFrame], evidence: Option<&'a [posefuse::io::export::Evidence]>, cfg: &'a posefuse::Config) -> Reconstructed<'a> {
     static Z_UP: std::sync::LazyLock<posefuse::up::Up> = std::sync::LazyLock::new(|| posefuse::up::Up::given(glam::DVec3::Z));
-    Reconstructed { poses, evidence, cfg, fps: 25.0, up: &Z_UP, cameras: &[] }
+    Reconstructed { poses, evidence, cfg, fps: 25.0, up: Some(&Z_UP), cameras: &[] }
 }
 
 /// The exports `which` of `poses` into `dir`, committed: the files written.

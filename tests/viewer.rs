@@ -48,11 +48,11 @@ fn the_viewer_plays_in_headless_chromium() {
     let rec = run_cpu(&scene, &cfg);
     let dir = std::env::temp_dir().join(format!("posefuse-viewer-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let up = posefuse::up::resolve(Default::default(), &rec.poses).unwrap();
+    let up = posefuse::up::resolve(Default::default(), &rec.poses);
     assert_eq!(up.name, "+z", "the synthetic world is z up");
     let mut out = Outputs::new(&Default::default());
     out.own(&dir).unwrap();
-    let what = Reconstructed { poses: &rec.poses, evidence: None, cfg: &cfg, fps: scene.fps, up: &up, cameras: &scene.cameras };
+    let what = Reconstructed { poses: &rec.poses, evidence: None, cfg: &cfg, fps: scene.fps, up: Some(&up), cameras: &scene.cameras };
     write_all(&mut out, &dir, None, "html".parse().unwrap(), &what).unwrap();
     out.commit().unwrap();
     let page = dir.join("viewer.html");

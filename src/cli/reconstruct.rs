@@ -86,8 +86,9 @@ pub fn run(a: ReconstructArgs) -> Result<()> {
     let mut engine = posefuse::bp::open_engine(a.backend)?;
     let rec = reconstruct_shown(&scene, &cfg, engine.as_mut(), a.json, "")?;
     let evidence = a.export.csv.then(|| posefuse::motion::joint_evidence(&scene, &rec.poses, posefuse::motion::MIN_EVIDENCE_SCORE));
-    let up = posefuse::up::resolve(a.up, &rec.poses)?;
-    let what = posefuse::io::export::Reconstructed { poses: &rec.poses, evidence: evidence.as_deref(), cfg: &cfg, fps: scene.fps, up: &up, cameras: &scene.cameras };
+    // Only the y-up exports need to know which way is up.
+    let up = a.export.need_up().then(|| posefuse::up::resolve(a.up, &rec.poses));
+    let what = posefuse::io::export::Reconstructed { poses: &rec.poses, evidence: evidence.as_deref(), cfg: &cfg, fps: scene.fps, up: up.as_ref(), cameras: &scene.cameras };
     let residuals = posefuse::io::export::write_all(&mut outputs, &a.out_dir, a.out.as_deref(), a.export, &what)?;
     for (person, r) in residuals {
         log::info!(
@@ -108,7 +109,7 @@ pub fn run(a: ReconstructArgs) -> Result<()> {
         written.push(dir.clone());
     }
     let mut summary = Summary::new(&scene, &rec, written);
-    summary.up = Some(up);
+    summary.up = up;
     if a.json {
         println!("{}", summary.to_json());
     } else {

@@ -42,6 +42,13 @@ pub struct Exports {
     pub html: bool,
 }
 
+impl Exports {
+    /// Does any chosen export need the world's up (the y-up ones)?
+    pub fn need_up(&self) -> bool {
+        self.trc || self.c3d || self.bvh || self.html
+    }
+}
+
 /// The names `--export` takes, in the order the docs list them.
 pub const NAMES: &str = "json, csv, trc, c3d, bvh, html";
 
@@ -188,8 +195,9 @@ pub struct Reconstructed<'a> {
     pub evidence: Option<&'a [Evidence]>,
     pub cfg: &'a crate::Config,
     pub fps: f32,
-    /// The world's up (`up::resolve`): TRC, C3D, BVH and the viewer are written y up.
-    pub up: &'a Up,
+    /// The world's up (`up::resolve`): TRC, C3D, BVH and the viewer are written y up. Needed
+    /// only for them (`Exports::need_up`).
+    pub up: Option<&'a Up>,
     /// Drawn by the viewer.
     pub cameras: &'a [Camera],
 }
@@ -220,12 +228,16 @@ pub fn write_all(out: &mut Outputs, dir: &Path, json_path: Option<&Path>, which:
         }
         out.stage(&p, csv(poses, r.evidence).as_bytes())?;
     }
-    let m = r.up.to_y_up();
     let mut residuals = Vec::new();
+    if !which.need_up() {
+        return Ok(residuals);
+    }
+    let up = r.up.ok_or_else(|| Error::Config("the y-up exports (trc, c3d, bvh, html) need the world's up".into()))?;
+    let m = up.to_y_up();
     if which.trc || which.c3d || which.bvh {
         let views: BTreeMap<(usize, usize), [u8; NUM_JOINTS]> = poses.iter().map(|p| ((p.person, p.frame), p.views)).collect();
         for (person, frames) in by_person(poses) {
-            let frames = y_up(&frames, r.up, &m);
+            let frames = y_up(&frames, up, &m);
             if which.trc {
                 let name = format!("person_{person}.trc");
                 out.stage(&dir.join(&name), trc(&name, &frames, fps).as_bytes())?;
@@ -242,7 +254,7 @@ pub fn write_all(out: &mut Outputs, dir: &Path, json_path: Option<&Path>, which:
         }
     }
     if which.html {
-        out.stage(&dir.join("viewer.html"), super::viewer::html(poses, r.cameras, fps, r.up).as_bytes())?;
+        out.stage(&dir.join("viewer.html"), super::viewer::html(poses, r.cameras, fps, up).as_bytes())?;
     }
     Ok(residuals)
 }
