@@ -7,6 +7,8 @@ against poses.json.
 - CSV: Anipose's `compute_angles` (anipose/compute_angles.py), which finds the body parts by
   their `_error` columns, reads `_x/_y/_z` and `fnum`, and computes joint angles.
 - C3D: the `c3d` package's Reader (PyPI c3d), every marker of every frame, gaps as invalid.
+- viewer.html: headless Chromium (`chromium` on the PATH, or $POSEFUSE_CHROMIUM) loads it at
+  its last frame: the page finishes with no script error and shows that frame.
 - BVH: the `bvh` package's parser (PyPI bvh) and forward kinematics here (channels Z X Y,
   R = Rz Rx Ry): every bone's direction as poses.json has it (within 0.5 deg), every joint
   within what the bones' constant lengths allow (the sum of their length differences from
@@ -177,6 +179,24 @@ def check_c3d(path, person_frames, names, y_up):
     return ok
 
 
+def check_viewer(path, last_frame):
+    import shutil
+    import subprocess
+    import tempfile
+    browser = os.environ.get("POSEFUSE_CHROMIUM") or shutil.which("chromium") or shutil.which("chromium-browser")
+    if browser is None:
+        print(f"{path}: no Chromium to load it with (install chromium or set POSEFUSE_CHROMIUM)")
+        return False
+    with tempfile.TemporaryDirectory() as profile:
+        # Off the network: a closed machine refuses Chromium's background connections.
+        flags = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
+                 "--disable-component-update", "--disable-sync", f"--user-data-dir={profile}", "--virtual-time-budget=5000", "--dump-dom"]
+        dom = subprocess.run([browser, *flags, f"file://{os.path.abspath(path)}#index=999999999"], capture_output=True, text=True, timeout=120).stdout
+    ok = 'data-status="ok"' in dom and "data-error" not in dom and f'data-frame="{last_frame}"' in dom
+    print(f"{path}: headless Chromium: {'loads, no script error, shows the last frame' if ok else 'FAILED'}")
+    return ok
+
+
 def main(out_dir, up=None):
     summary = os.path.join(out_dir, "summary.json")
     written = json.load(open(summary)).get("up") if os.path.exists(summary) else None
@@ -239,7 +259,10 @@ def main(out_dir, up=None):
         failures += not check_c3d(path, by[int(os.path.basename(path)[7:-4])], names, y_up)
     for path in bvhs:
         failures += not check_bvh(path, by[int(os.path.basename(path)[7:-4])], names, y_up)
-    if not (trcs or c3ds or bvhs or os.path.exists(csv)):
+    viewer = os.path.join(out_dir, "viewer.html")
+    if os.path.exists(viewer):
+        failures += not check_viewer(viewer, max(fr["frame"] for fr in poses["frames"]))
+    if not (trcs or c3ds or bvhs or os.path.exists(csv) or os.path.exists(viewer)):
         sys.exit(f"no exports in {out_dir}: run posefuse reconstruct --export json,csv,trc,c3d,bvh")
     sys.exit(1 if failures else 0)
 
