@@ -4,6 +4,7 @@
 //! CRF (data, temporal, collision) -> sum-product BP on the GPU or CPU -> 3D poses.
 
 pub mod assemble;
+pub mod batch;
 pub mod associate;
 pub mod bench;
 pub mod body;

@@ -26,6 +26,8 @@ struct Cli {
 enum Command {
     /// Reconstruct 3D poses (the built-in synthetic scene unless an input is given).
     Reconstruct(cli::reconstruct::ReconstructArgs),
+    /// Reconstruct the recordings of a manifest, or a cluster job's shard of them.
+    Batch(cli::batch::BatchArgs),
     /// Run the CPU and GPU engines on the same input and check that they agree.
     Verify(cli::verify::VerifyArgs),
     /// List the GPU adapters wgpu sees and which one posefuse would use.
@@ -86,6 +88,7 @@ fn init_logging(quiet: bool) {
 fn run(cli: Cli) -> Result<bool> {
     match cli.command {
         Command::Reconstruct(a) => cli::reconstruct::run(a)?,
+        Command::Batch(a) => return cli::batch::run(a),
         Command::Verify(a) => return cli::verify::run(a),
         Command::Info => info()?,
         Command::Bench(a) => cli::bench::run(a)?,

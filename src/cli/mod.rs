@@ -1,5 +1,6 @@
 //! The options shared by several commands, and the progress bar.
 
+pub mod batch;
 pub mod bench;
 pub mod eval;
 pub mod reconstruct;

@@ -65,6 +65,18 @@ pub fn run(a: ReconstructArgs) -> Result<()> {
     if let Some(t) = a.threads {
         super::set_threads(t)?;
     }
+    let json = a.json;
+    let summary = reconstruct(a)?;
+    if json {
+        println!("{}", summary.to_json());
+    } else {
+        print_table(&summary);
+    }
+    Ok(())
+}
+
+/// The run `a` asks for, its files written: its summary.
+pub fn reconstruct(a: ReconstructArgs) -> Result<Summary> {
     // Every output path is checked before anything is computed, and the files are renamed
     // into place together at the end (io::outputs): a run that fails leaves the old ones.
     let mut inputs = a.input.input().paths();
@@ -110,12 +122,7 @@ pub fn run(a: ReconstructArgs) -> Result<()> {
     }
     let mut summary = Summary::new(&scene, &rec, written);
     summary.up = up;
-    if a.json {
-        println!("{}", summary.to_json());
-    } else {
-        print_table(&summary);
-    }
-    Ok(())
+    Ok(summary)
 }
 
 fn print_table(s: &Summary) {

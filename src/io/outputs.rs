@@ -127,6 +127,7 @@ impl Outputs {
             }
         }
         for (dir, names) in &by_folder {
+            remove_dead_runs_temporaries(dir);
             let list = dir.join(MANIFEST);
             for old in written_by_posefuse(dir).iter().filter(|n| !names.contains(*n) && !n.contains(['/', '\\'])) {
                 let p = dir.join(old);
@@ -138,6 +139,28 @@ impl Outputs {
             super::write_file(&list, text.as_bytes())?;
         }
         Ok(staged.into_iter().map(|s| s.1).collect())
+    }
+}
+
+/// The pid in a temporary name of `super::temporary_name` (`.poses.json.posefuse-123.tmp`).
+fn temporary_pid(name: &str) -> Option<u32> {
+    let rest = name.strip_prefix('.')?.strip_suffix(".tmp")?;
+    rest.rsplit_once(".posefuse-")?.1.parse().ok()
+}
+
+/// Removes from `dir` the temporary files of runs that were killed (their process is gone), so
+/// a rerun after a killed job leaves the folder clean. Only where a process can be looked up
+/// (Linux's /proc); elsewhere they stay, hidden.
+fn remove_dead_runs_temporaries(dir: &Path) {
+    if !Path::new("/proc/self").exists() {
+        return;
+    }
+    for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        if let Some(pid) = temporary_pid(&name).filter(|&p| p != std::process::id() && !Path::new(&format!("/proc/{p}")).exists()) {
+            log::info!("{}: removed a temporary file of a run that did not finish (process {pid})", e.path().display());
+            let _ = std::fs::remove_file(e.path());
+        }
     }
 }
 

@@ -1,0 +1,212 @@
+//! Many recordings in one job, or across a cluster's job array: the manifest, which entries a
+//! shard runs, and when an entry's outputs are already there.
+//!
+//! A manifest (TOML) lists recordings, each with its output folder and its input (`scene`, or
+//! `calib` + `detections`), plus `reconstruct` options shared by all (`options`) or its own:
+//!
+//! ```toml
+//! options = ["--export", "json,csv", "--hypotheses", "32"]
+//!
+//! [[recording]]
+//! name = "take1"                 # default: the output folder's name
+//! calib = "take1/Calib.toml"     # paths relative to the manifest's folder
+//! detections = "take1/pose"
+//! out_dir = "out/take1"
+//! options = ["--fps", "29.97"]
+//! ```
+//!
+//! Shard `i` of `n` runs entry k when k mod n == i. posefuse starts no scheduler: the index
+//! and count come from `--shard I/N`, else from a Slurm job array (`SLURM_ARRAY_TASK_ID` minus
+//! `SLURM_ARRAY_TASK_MIN`, and `SLURM_ARRAY_TASK_COUNT`), else a Kubernetes Indexed Job
+//! (`JOB_COMPLETION_INDEX`, with the count given as `--shard-count`), else 0 of 1.
+
+use crate::error::{Error, Result};
+use serde::Deserialize;
+use std::path::{Path, PathBuf};
+
+/// Each entry's record in its output folder: the options it ran with and its summary.
+pub const RECORD: &str = "posefuse-batch.json";
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ManifestFile {
+    #[serde(default)]
+    options: Vec<String>,
+    #[serde(default)]
+    recording: Vec<EntryFile>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct EntryFile {
+    name: Option<String>,
+    out_dir: PathBuf,
+    scene: Option<PathBuf>,
+    calib: Option<PathBuf>,
+    detections: Option<PathBuf>,
+    heatmaps: Option<PathBuf>,
+    #[serde(default)]
+    options: Vec<String>,
+}
+
+/// One recording of a manifest, its paths resolved against the manifest's folder.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Entry {
+    pub index: usize,
+    pub name: String,
+    pub out_dir: PathBuf,
+    /// `reconstruct`'s command line for it (without the program name): the shared options,
+    /// the entry's own, its input and `--out-dir`.
+    pub args: Vec<String>,
+}
+
+impl Entry {
+    /// What decides whether existing outputs are this entry's: its arguments and the version
+    /// of posefuse (FNV-1a, 64 bits, hex).
+    pub fn options_hash(&self) -> String {
+        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        for part in std::iter::once(env!("CARGO_PKG_VERSION")).chain(self.args.iter().map(String::as_str)) {
+            for b in part.bytes().chain([0]) {
+                h ^= b as u64;
+                h = h.wrapping_mul(0x0100_0000_01b3);
+            }
+        }
+        format!("{h:016x}")
+    }
+}
+
+/// The entries of the manifest at `path`, in order.
+pub fn read_manifest(path: &Path) -> Result<Vec<Entry>> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let m: ManifestFile = toml::from_str(&text).map_err(|e| Error::input(path.display(), format!("invalid manifest: {e}")))?;
+    if m.recording.is_empty() {
+        return Err(Error::input(path.display(), "no [[recording]] entries"));
+    }
+    // Absolute, so that a record's paths name the same files from any working folder.
+    let base = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let base = std::path::absolute(base).map_err(|e| Error::io(base, e))?;
+    let at = |p: &Path| base.join(p).to_string_lossy().into_owned();
+    let mut out = Vec::new();
+    let mut dirs = std::collections::BTreeMap::new();
+    for (index, e) in m.recording.into_iter().enumerate() {
+        let name = e.name.clone().unwrap_or_else(|| e.out_dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| format!("entry {index}")));
+        let bad = |msg: &str| Err(Error::input(path.display(), format!("recording {index} ({name}): {msg}")));
+        let mut args: Vec<String> = m.options.iter().chain(&e.options).cloned().collect();
+        if let Some(flag) = args.iter().find(|a| ["--out-dir", "--out", "--scene", "--calib", "--detections", "--heatmaps", "--threads"].contains(&a.split('=').next().unwrap_or(""))) {
+            return bad(&format!("{flag} is not an option here: give inputs and out_dir as the entry's keys, --threads to batch"));
+        }
+        match (&e.scene, &e.calib, &e.detections) {
+            (Some(s), None, None) => args.extend(["--scene".into(), at(s)]),
+            (None, Some(c), Some(d)) => args.extend(["--calib".into(), at(c), "--detections".into(), at(d)]),
+            _ => return bad("give either scene, or calib and detections"),
+        }
+        if let Some(h) = &e.heatmaps {
+            args.extend(["--heatmaps".into(), at(h)]);
+        }
+        let out_dir = base.join(&e.out_dir);
+        if let Some(other) = dirs.insert(out_dir.clone(), index) {
+            return bad(&format!("out_dir {} is recording {other}'s too", e.out_dir.display()));
+        }
+        args.extend(["--out-dir".into(), out_dir.to_string_lossy().into_owned()]);
+        out.push(Entry { index, name, out_dir, args });
+    }
+    Ok(out)
+}
+
+/// Which shard this process is: (index, count).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Shard {
+    pub index: usize,
+    pub count: usize,
+    /// Where it came from: "--shard", "slurm", "kubernetes" or "single".
+    pub from: &'static str,
+}
+
+impl Shard {
+    pub fn runs(&self, entry: &Entry) -> bool {
+        entry.index % self.count == self.index
+    }
+}
+
+/// "I/N".
+pub fn parse_shard(s: &str) -> std::result::Result<(usize, usize), String> {
+    let (i, n) = s.split_once('/').ok_or_else(|| format!("{s:?} is not a shard like 0/4"))?;
+    let (i, n): (usize, usize) = (i.trim().parse().map_err(|_| format!("{s:?}: the index is not a number"))?, n.trim().parse().map_err(|_| format!("{s:?}: the count is not a number"))?);
+    if n == 0 || i >= n {
+        return Err(format!("{s:?}: the index must be below the count (0/{n} .. {}/{n})", n.saturating_sub(1)));
+    }
+    Ok((i, n))
+}
+
+/// The shard from `--shard`, else the environment `env` (a scheduler's variables; module doc).
+pub fn shard(given: Option<(usize, usize)>, shard_count: Option<usize>, env: &dyn Fn(&str) -> Option<String>) -> Result<Shard> {
+    if let Some((index, count)) = given {
+        return Ok(Shard { index, count, from: "--shard" });
+    }
+    let num = |var: &str| -> Result<Option<usize>> {
+        env(var).map(|v| v.trim().parse::<usize>().map_err(|_| Error::Config(format!("{var}={v:?} is not a number")))).transpose()
+    };
+    if let Some(id) = num("SLURM_ARRAY_TASK_ID")? {
+        let min = num("SLURM_ARRAY_TASK_MIN")?.unwrap_or(0);
+        let count = num("SLURM_ARRAY_TASK_COUNT")?.or(shard_count).ok_or_else(|| Error::Config("SLURM_ARRAY_TASK_ID is set but not SLURM_ARRAY_TASK_COUNT: give --shard-count".into()))?;
+        let index = id.checked_sub(min).filter(|&i| i < count).ok_or_else(|| Error::Config(format!("SLURM_ARRAY_TASK_ID {id} (min {min}) is not one of {count} tasks")))?;
+        return Ok(Shard { index, count, from: "slurm" });
+    }
+    if let Some(index) = num("JOB_COMPLETION_INDEX")? {
+        let count = shard_count.ok_or_else(|| Error::Config("JOB_COMPLETION_INDEX is set (a Kubernetes Indexed Job): give the job's completions as --shard-count".into()))?;
+        if index >= count {
+            return Err(Error::Config(format!("JOB_COMPLETION_INDEX {index} is not below --shard-count {count}")));
+        }
+        return Ok(Shard { index, count, from: "kubernetes" });
+    }
+    Ok(Shard { index: 0, count: shard_count.unwrap_or(1).max(1), from: "single" })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shards_come_from_the_flag_then_slurm_then_kubernetes() {
+        let none = |_: &str| None;
+        assert_eq!(shard(Some((1, 3)), None, &none).unwrap(), Shard { index: 1, count: 3, from: "--shard" });
+        assert_eq!(shard(None, None, &none).unwrap(), Shard { index: 0, count: 1, from: "single" });
+        let slurm = |v: &str| match v {
+            "SLURM_ARRAY_TASK_ID" => Some("5".into()),
+            "SLURM_ARRAY_TASK_MIN" => Some("1".into()),
+            "SLURM_ARRAY_TASK_COUNT" => Some("8".into()),
+            _ => None,
+        };
+        assert_eq!(shard(None, None, &slurm).unwrap(), Shard { index: 4, count: 8, from: "slurm" });
+        let k8s = |v: &str| (v == "JOB_COMPLETION_INDEX").then(|| "2".to_string());
+        assert_eq!(shard(None, Some(4), &k8s).unwrap(), Shard { index: 2, count: 4, from: "kubernetes" });
+        assert!(shard(None, None, &k8s).unwrap_err().to_string().contains("--shard-count"));
+        assert!(shard(None, Some(2), &k8s).is_err());
+        assert!(parse_shard("2/2").is_err() && parse_shard("0/0").is_err() && parse_shard("1-2").is_err());
+        assert_eq!(parse_shard("1/2"), Ok((1, 2)));
+    }
+
+    #[test]
+    fn manifests_resolve_paths_and_refuse_what_would_collide() {
+        let dir = std::env::temp_dir().join(format!("posefuse-manifest-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let m = dir.join("m.toml");
+        std::fs::write(&m, "options = [\"--export\", \"json,csv\"]\n[[recording]]\nscene = \"a\"\nout_dir = \"out/a\"\n[[recording]]\nname = \"b\"\ncalib = \"b/Calib.toml\"\ndetections = \"b/pose\"\nout_dir = \"out/b\"\noptions = [\"--fps\", \"30\"]\n").unwrap();
+        let e = read_manifest(&m).unwrap();
+        assert_eq!(e[0].name, "a");
+        assert_eq!(e[1].args, ["--export", "json,csv", "--fps", "30", "--calib", &dir.join("b/Calib.toml").to_string_lossy(), "--detections", &dir.join("b/pose").to_string_lossy(), "--out-dir", &dir.join("out/b").to_string_lossy()]);
+        assert_ne!(e[0].options_hash(), e[1].options_hash());
+        for (body, says) in [
+            ("[[recording]]\nscene = \"a\"\nout_dir = \"o\"\n[[recording]]\nscene = \"b\"\nout_dir = \"o\"\n", "recording 0's too"),
+            ("[[recording]]\nout_dir = \"o\"\n", "give either scene, or calib and detections"),
+            ("[[recording]]\nscene = \"a\"\nout_dir = \"o\"\noptions = [\"--out-dir\", \"x\"]\n", "--out-dir is not an option here"),
+            ("[[recording]]\nscene = \"a\"\nout_dir = \"o\"\ncolour = 1\n", "unknown field"),
+            ("options = []\n", "no [[recording]]"),
+        ] {
+            std::fs::write(&m, body).unwrap();
+            let err = read_manifest(&m).unwrap_err().to_string();
+            assert!(err.contains("m.toml") && err.contains(says), "{err}");
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}

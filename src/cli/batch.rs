@@ -1,0 +1,114 @@
+//! `posefuse batch`: the recordings of a manifest (`posefuse::batch`), this shard's share,
+//! one after the other; an entry whose outputs exist with the same options is skipped, a
+//! failed one reported while the rest go on. Each entry's `reconstruct` writes its files as one
+//! transaction (a killed job leaves the old files or none), then its record
+//! (`posefuse-batch.json`: options hash, arguments, summary, seconds, shard), the last file
+//! written: an entry without a record is not done.
+
+use anyhow::Result;
+use clap::{Args, Parser};
+use posefuse::batch::{Entry, RECORD, Shard};
+use serde_json::{Value, json};
+use std::path::PathBuf;
+
+#[derive(Args)]
+pub struct BatchArgs {
+    /// The manifest (TOML: [[recording]] entries; see src/batch.rs).
+    #[arg(long)]
+    manifest: PathBuf,
+    /// This process's shard "I/N": it runs entry k when k mod N == I. Default: from Slurm's
+    /// SLURM_ARRAY_TASK_ID / _MIN / _COUNT, or Kubernetes' JOB_COMPLETION_INDEX with
+    /// --shard-count, else every entry.
+    #[arg(long, value_parser = posefuse::batch::parse_shard)]
+    shard: Option<(usize, usize)>,
+    /// The number of shards where the scheduler does not say (a Kubernetes Indexed Job's
+    /// completions).
+    #[arg(long)]
+    shard_count: Option<usize>,
+    /// Run the entries again even where their outputs exist with the same options.
+    #[arg(long)]
+    force: bool,
+    /// Worker threads of the CPU engine (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Print the batch's summary as one JSON object on stdout.
+    #[arg(long)]
+    json: bool,
+}
+
+/// An entry's command line, parsed as `reconstruct` parses its own.
+#[derive(Parser)]
+#[command(name = "reconstruct")]
+struct EntryArgs {
+    #[command(flatten)]
+    args: super::reconstruct::ReconstructArgs,
+}
+
+/// The record of an earlier run of `entry` with the same options whose files all exist.
+fn done_before(entry: &Entry) -> Option<Value> {
+    let record: Value = serde_json::from_str(&std::fs::read_to_string(entry.out_dir.join(RECORD)).ok()?).ok()?;
+    let same = record["options_hash"] == entry.options_hash();
+    let files = record["summary"]["written"].as_array()?;
+    (same && files.iter().all(|f| f.as_str().is_some_and(|p| std::path::Path::new(p).exists()))).then_some(record)
+}
+
+fn run_entry(entry: &Entry, shard: &Shard) -> Result<Value> {
+    let parsed = EntryArgs::try_parse_from(std::iter::once("reconstruct".to_string()).chain(entry.args.iter().cloned())).map_err(|e| anyhow::anyhow!("its options: {}", e.render().to_string().trim()))?;
+    let start = std::time::Instant::now();
+    let summary = super::reconstruct::reconstruct(parsed.args)?;
+    let record = json!({
+        "name": entry.name,
+        "index": entry.index,
+        "options_hash": entry.options_hash(),
+        "args": entry.args,
+        "shard": format!("{}/{}", shard.index, shard.count),
+        "seconds": start.elapsed().as_secs_f64(),
+        "summary": summary.to_json(),
+    });
+    posefuse::io::write_file(&entry.out_dir.join(RECORD), serde_json::to_string_pretty(&record)?.as_bytes())?;
+    Ok(record)
+}
+
+/// Runs the batch; false when an entry failed.
+pub fn run(a: BatchArgs) -> Result<bool> {
+    if let Some(t) = a.threads {
+        super::set_threads(t)?;
+    }
+    let entries = posefuse::batch::read_manifest(&a.manifest)?;
+    let shard = posefuse::batch::shard(a.shard, a.shard_count, &|v| std::env::var(v).ok())?;
+    let mine: Vec<&Entry> = entries.iter().filter(|e| shard.runs(e)).collect();
+    log::info!("{}: shard {}/{} ({}): {} of {} entries", a.manifest.display(), shard.index, shard.count, shard.from, mine.len(), entries.len());
+    let mut results = Vec::new();
+    let (mut done, mut skipped, mut failed) = (0, 0, 0);
+    for (k, entry) in mine.iter().enumerate() {
+        let what = format!("[{}/{}] {} (entry {})", k + 1, mine.len(), entry.name, entry.index);
+        if let Some(record) = done_before(entry).filter(|_| !a.force) {
+            log::info!("{what}: skipped, its outputs exist with the same options ({})", entry.out_dir.join(RECORD).display());
+            skipped += 1;
+            results.push(json!({"name": entry.name, "index": entry.index, "status": "skipped", "record": record}));
+            continue;
+        }
+        match run_entry(entry, &shard) {
+            Ok(record) => {
+                log::info!("{what}: done in {:.1} s, {} people over {} frames, into {}", record["seconds"].as_f64().unwrap_or(0.0), record["summary"]["people"], record["summary"]["frames"], entry.out_dir.display());
+                done += 1;
+                results.push(json!({"name": entry.name, "index": entry.index, "status": "done", "record": record}));
+            }
+            Err(e) => {
+                log::error!("{what}: failed: {e:#}");
+                failed += 1;
+                results.push(json!({"name": entry.name, "index": entry.index, "status": "failed", "error": format!("{e:#}")}));
+            }
+        }
+    }
+    if a.json {
+        let s = json!({"manifest": a.manifest, "shard": {"index": shard.index, "count": shard.count, "from": shard.from}, "done": done, "skipped": skipped, "failed": failed, "entries": results});
+        println!("{s}");
+    } else {
+        println!("posefuse batch: {} shard {}/{} ({}): {done} done, {skipped} skipped, {failed} failed of {} entries", a.manifest.display(), shard.index, shard.count, shard.from, mine.len());
+        for r in results.iter().filter(|r| r["status"] == "failed") {
+            println!("  failed: {} (entry {}): {}", r["name"].as_str().unwrap_or(""), r["index"], r["error"].as_str().unwrap_or(""));
+        }
+    }
+    Ok(failed == 0)
+}
