@@ -24,6 +24,7 @@ pub mod hypotheses;
 pub mod identities;
 pub mod input;
 pub mod io;
+pub mod live;
 pub mod motion;
 pub mod overlay;
 pub mod pipeline;

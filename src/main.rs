@@ -28,6 +28,8 @@ enum Command {
     Reconstruct(cli::reconstruct::ReconstructArgs),
     /// Reconstruct the recordings of a manifest, or a cluster job's shard of them.
     Batch(cli::batch::BatchArgs),
+    /// Follow a keypoint folder while a detector writes it; append each frame's poses when final.
+    Live(cli::live::LiveArgs),
     /// Run the CPU and GPU engines on the same input and check that they agree.
     Verify(cli::verify::VerifyArgs),
     /// List the GPU adapters wgpu sees and which one posefuse would use.
@@ -89,6 +91,7 @@ fn run(cli: Cli) -> Result<bool> {
     match cli.command {
         Command::Reconstruct(a) => cli::reconstruct::run(a)?,
         Command::Batch(a) => return cli::batch::run(a),
+        Command::Live(a) => cli::live::run(a)?,
         Command::Verify(a) => return cli::verify::run(a),
         Command::Info => info()?,
         Command::Bench(a) => cli::bench::run(a)?,

@@ -3,6 +3,7 @@
 pub mod batch;
 pub mod bench;
 pub mod eval;
+pub mod live;
 pub mod reconstruct;
 pub mod verify;
 

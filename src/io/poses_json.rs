@@ -46,6 +46,44 @@ fn round3(x: f32) -> f64 {
     (x as f64 * 1000.0).round() / 1000.0
 }
 
+fn person_out(p: &PoseFrame) -> PersonOut {
+    let at = |x: f32| x.is_finite().then_some(x);
+    let joints = p.joints.iter().map(|j| (at(j[0]), at(j[1]), at(j[2]), round3(j[3]))).collect();
+    PersonOut { id: p.person, joints, views: p.views.to_vec() }
+}
+
+/// A person of a frame line back as a pose; what is wrong with it otherwise.
+fn pose_of(frame: usize, p: PersonOut) -> std::result::Result<PoseFrame, String> {
+    if p.joints.len() != NUM_JOINTS || !(p.views.is_empty() || p.views.len() == NUM_JOINTS) {
+        return Err(format!("frame {frame}, person {}: {} joints and {} view counts, expected {NUM_JOINTS}", p.id, p.joints.len(), p.views.len()));
+    }
+    let or_gap = |x: Option<f32>| x.unwrap_or(f32::NAN);
+    Ok(PoseFrame {
+        person: p.id,
+        frame,
+        joints: std::array::from_fn(|j| {
+            let (x, y, z, c) = p.joints[j];
+            [or_gap(x), or_gap(y), or_gap(z), c as f32]
+        }),
+        views: std::array::from_fn(|j| p.views.get(j).copied().unwrap_or(0)),
+    })
+}
+
+/// One frame as a line of poses.json's `frames` list, without the comma: what `live`
+/// appends to `poses.jsonl` (`poses` are that frame's, any order).
+pub fn frame_line(frame: usize, poses: &[&PoseFrame]) -> String {
+    let mut people: Vec<&&PoseFrame> = poses.iter().collect();
+    people.sort_by_key(|p| p.person);
+    serde_json::to_string(&FrameOut { frame, people: people.into_iter().map(|p| person_out(p)).collect() }).expect("a frame serialises")
+}
+
+/// A `frame_line` back: its frame and poses.
+pub fn parse_frame_line(line: &str) -> std::result::Result<(usize, Vec<PoseFrame>), String> {
+    let f: FrameOut = serde_json::from_str(line).map_err(|e| format!("not a frame line: {e}"))?;
+    let frame = f.frame;
+    Ok((frame, f.people.into_iter().map(|p| pose_of(frame, p)).collect::<std::result::Result<_, _>>()?))
+}
+
 pub fn to_string(poses: &[PoseFrame], cfg: &Config) -> String {
     let mut people: Vec<usize> = poses.iter().map(|p| p.person).collect();
     people.sort();
@@ -57,9 +95,7 @@ pub fn to_string(poses: &[PoseFrame], cfg: &Config) -> String {
         if frames.last().is_none_or(|f| f.frame != p.frame) {
             frames.push(FrameOut { frame: p.frame, people: Vec::new() });
         }
-        let at = |x: f32| x.is_finite().then_some(x);
-        let joints = p.joints.iter().map(|j| (at(j[0]), at(j[1]), at(j[2]), round3(j[3]))).collect();
-        frames.last_mut().unwrap().people.push(PersonOut { id: p.person, joints, views: p.views.to_vec() });
+        frames.last_mut().unwrap().people.push(person_out(p));
     }
     let mut s = String::new();
     s.push_str(&format!("{{\"format\": \"{FORMAT}\", \"units\": \"m\",\n"));
@@ -89,20 +125,7 @@ pub fn read(path: &Path) -> Result<Vec<PoseFrame>> {
     let mut out = Vec::new();
     for f in file.frames {
         for p in f.people {
-            if p.joints.len() != NUM_JOINTS || !(p.views.is_empty() || p.views.len() == NUM_JOINTS) {
-                let (j, v) = (p.joints.len(), p.views.len());
-                return Err(Error::input(path.display(), format!("frame {}, person {}: {j} joints and {v} view counts, expected {NUM_JOINTS}", f.frame, p.id)));
-            }
-            let or_gap = |x: Option<f32>| x.unwrap_or(f32::NAN);
-            out.push(PoseFrame {
-                person: p.id,
-                frame: f.frame,
-                joints: std::array::from_fn(|j| {
-                    let (x, y, z, c) = p.joints[j];
-                    [or_gap(x), or_gap(y), or_gap(z), c as f32]
-                }),
-                views: std::array::from_fn(|j| p.views.get(j).copied().unwrap_or(0)),
-            });
+            out.push(pose_of(f.frame, p).map_err(|e| Error::input(path.display(), e))?);
         }
     }
     Ok(out)

@@ -1,0 +1,191 @@
+//! `posefuse live`: follow a keypoint folder while a detector writes it, and append each frame's
+//! poses to `poses.jsonl` as soon as they are final: `--latency` frames behind the newest frame
+//! every camera has delivered (`posefuse::live::Arrivals`). Each step reconstructs a sliding
+//! window: `--context` frames already written (their identities carry over, as between the
+//! batch pipeline's windows), the frames that become final, and the newer ones as look-ahead.
+//! At the end (`--until`, `--idle`, Ctrl-C) every frame that has arrived is final and written.
+//! Rerun on the same `--out-dir`, it resumes after the last frame written.
+//!
+//! Unlike `reconstruct`, tracking here cannot wait for a person's whole track: short tracks
+//! are kept (a person who has just walked in is written at once); skeletons that are not a
+//! person are still left out.
+
+use super::MethodArgs;
+use anyhow::{Context, Result};
+use clap::Args;
+use posefuse::PoseFrame;
+use posefuse::bp::Backend;
+use posefuse::input::{Input, Keypoints};
+use std::io::Write;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+#[derive(Args)]
+pub struct LiveArgs {
+    /// The calibration (any format `reconstruct --calib` reads).
+    #[arg(long)]
+    calib: PathBuf,
+    /// The keypoint folder the detector writes (one sub-folder per camera, one file per frame).
+    #[arg(long)]
+    detections: PathBuf,
+    /// Frames per second (default: from the folder's metadata, else 25).
+    #[arg(long)]
+    fps: Option<f32>,
+    /// Where poses.jsonl goes: one line per frame, as poses.json's `frames` lines.
+    #[arg(long, default_value = "posefuse-live")]
+    out_dir: PathBuf,
+    /// Frames a frame waits behind the newest complete one before its poses are final (the
+    /// temporal prior's look-ahead). Default: half a second of frames.
+    #[arg(long)]
+    latency: Option<usize>,
+    /// Frames already written that each step reconstructs again, for the temporal prior and
+    /// the identities.
+    #[arg(long, default_value_t = 16)]
+    context: usize,
+    /// Seconds a frame waits for a camera's file before it is processed without it.
+    #[arg(long, default_value_t = 2.0)]
+    camera_timeout: f64,
+    /// Stop once this frame is written.
+    #[arg(long)]
+    until: Option<usize>,
+    /// Stop after this many seconds without a new file.
+    #[arg(long, default_value_t = 10.0)]
+    idle: f64,
+    /// Worker threads of the CPU engine (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Which engine runs the data term and BP (as reconstruct's --backend).
+    #[arg(long, value_enum, default_value_t = Backend::Auto)]
+    backend: Backend,
+    /// Print the summary on exit as one JSON object on stdout.
+    #[arg(long)]
+    json: bool,
+    #[command(flatten)]
+    method: MethodArgs,
+}
+
+/// The frames `poses.jsonl` already holds: (last frame, its last `context` frames' poses, the
+/// next free id). A last line cut short (a killed run) is removed.
+fn resume(path: &std::path::Path, context: usize) -> Result<(Option<usize>, Vec<PoseFrame>, usize)> {
+    let Ok(text) = std::fs::read_to_string(path) else { return Ok((None, Vec::new(), 0)) };
+    let whole = text.rfind('\n').map_or(0, |i| i + 1);
+    if whole < text.len() {
+        log::warn!("{}: its last line was cut short (a run that was stopped); removed", path.display());
+        std::fs::OpenOptions::new().write(true).open(path)?.set_len(whole as u64)?;
+    }
+    let mut frames = Vec::new();
+    for (n, line) in text[..whole].lines().enumerate() {
+        frames.push(posefuse::io::poses_json::parse_frame_line(line).map_err(|e| anyhow::anyhow!("{}: line {}: {e}", path.display(), n + 1))?);
+    }
+    let next_id = frames.iter().flat_map(|f| f.1.iter().map(|p| p.person + 1)).max().unwrap_or(0);
+    let last = frames.last().map(|f| f.0);
+    let tail = frames[frames.len().saturating_sub(context)..].iter().flat_map(|f| f.1.clone()).collect();
+    Ok((last, tail, next_id))
+}
+
+fn percentile(sorted: &[f64], q: f64) -> f64 {
+    sorted.get(((sorted.len() as f64 - 1.0) * q).round() as usize).copied().unwrap_or(f64::NAN)
+}
+
+pub fn run(a: LiveArgs) -> Result<()> {
+    if let Some(t) = a.threads {
+        super::set_threads(t)?;
+    }
+    let stop = Arc::new(AtomicBool::new(false));
+    let flag = stop.clone();
+    ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst)).context("installing the Ctrl-C handler")?;
+    let fps = posefuse::input::keypoint_fps(a.fps, &a.detections)?;
+    let latency = a.latency.unwrap_or((fps / 2.0).round() as usize);
+    let mut cfg = a.method.config(fps);
+    // Tracks are written as they grow: none is too short to be a person yet.
+    cfg.tracking.min_duration_s = 0.0;
+    cfg.check()?;
+    let input = Input::Keypoints(Keypoints { calib: a.calib.clone(), detections: a.detections.clone(), heatmaps: None, fps: Some(fps), map_scale: posefuse::datasets::VIDEO_MAP_SCALE, peak_sigma_px: posefuse::datasets::VIDEO_SIGMA_PX });
+    let mut outputs = posefuse::io::outputs::Outputs::new(&input.paths());
+    outputs.own(&a.out_dir)?;
+    std::fs::create_dir_all(&a.out_dir)?;
+    let path = a.out_dir.join("poses.jsonl");
+    outputs.check(&path, false)?;
+    let (mut last, mut tail, mut next_id) = resume(&path, a.context)?;
+    if let Some(l) = last {
+        log::info!("{}: resuming after frame {l}", path.display());
+    }
+    let mut file = std::fs::OpenOptions::new().create(true).append(true).open(&path).with_context(|| format!("opening {}", path.display()))?;
+    let mut engine = posefuse::bp::open_engine(a.backend)?;
+
+    let start = last.map_or(0, |l| l + 1);
+    let mut arrivals = loop {
+        match posefuse::live::Arrivals::new(&a.detections, start) {
+            Ok(r) => break r,
+            Err(e) if stop.load(Ordering::SeqCst) => return Err(e.into()),
+            Err(_) => std::thread::sleep(Duration::from_millis(100)),
+        }
+    };
+    let timeout = Duration::from_secs_f64(a.camera_timeout);
+    let (mut lags, mut written, mut steps) = (Vec::new(), 0usize, 0usize);
+    let mut last_news = Instant::now();
+    loop {
+        let now = Instant::now();
+        if arrivals.poll(now) {
+            last_news = now;
+        }
+        let ready = arrivals.ready(now, timeout);
+        let ended = stop.load(Ordering::SeqCst) || last_news.elapsed().as_secs_f64() >= a.idle || a.until.is_some_and(|u| ready.last().is_some_and(|r| r.0 >= u));
+        // Final: all but the newest `latency` ready frames; at the end all of them.
+        let keep = if ended { ready.len() } else { ready.len().saturating_sub(latency) };
+        let mut finals: Vec<(usize, Instant)> = ready[..keep].to_vec();
+        if let Some(u) = a.until {
+            finals.retain(|f| f.0 <= u);
+        }
+        if let (Some(&(first_final, _)), Some(&(last_final, _)), Some(&(newest, _))) = (finals.first(), finals.last(), ready.last()) {
+            let from = tail.iter().map(|p| p.frame).min().unwrap_or(first_final).min(first_final);
+            let to = if a.until.is_some() { newest.min(a.until.unwrap()) } else { newest };
+            // Notices of the reader and the pipeline are said at the first step, not every step.
+            let level = log::max_level();
+            if steps > 0 {
+                log::set_max_level(log::LevelFilter::Error);
+            }
+            let result = posefuse::input::open(&input, Some((from, to))).and_then(|scene| posefuse::reconstruct(&scene, &cfg, engine.as_mut()));
+            log::set_max_level(level);
+            steps += 1;
+            let poses = match result {
+                Ok(r) => r.poses,
+                Err(posefuse::Error::EmptyScene(_)) => Vec::new(),
+                Err(e) => return Err(e.into()),
+            };
+            let ids = posefuse::identities::carry(&tail, &poses, &mut next_id);
+            let global: Vec<PoseFrame> = poses.into_iter().map(|p| PoseFrame { person: ids[&p.person], ..p }).collect();
+            for &(f, arrived) in &finals {
+                let of_frame: Vec<&PoseFrame> = global.iter().filter(|p| p.frame == f).collect();
+                writeln!(file, "{}", posefuse::io::poses_json::frame_line(f, &of_frame))?;
+                file.flush()?;
+                lags.push(arrived.elapsed().as_secs_f64());
+                written += 1;
+            }
+            last = Some(last_final);
+            // The next step's context: the last `context` frames written.
+            let mut recent: Vec<usize> = tail.iter().map(|p| p.frame).chain(finals.iter().map(|f| f.0)).collect();
+            recent.sort();
+            recent.dedup();
+            let keep_from = recent[recent.len().saturating_sub(a.context.max(1))];
+            tail = global.into_iter().filter(|p| p.frame >= keep_from && p.frame <= last_final).collect();
+            arrivals.drop_before(last_final + 1);
+        }
+        if ended {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    file.sync_all()?;
+    lags.sort_by(f64::total_cmp);
+    let (median, p99) = (percentile(&lags, 0.5), percentile(&lags, 0.99));
+    if a.json {
+        println!("{}", serde_json::json!({"written_frames": written, "last_frame": last, "steps": steps, "latency_frames": latency, "lag_s": {"median": median, "p99": p99}, "out": path}));
+    } else {
+        println!("posefuse live: {written} frames written to {} in {steps} steps (last frame {}), latency {latency} frames", path.display(), last.map_or("none".into(), |l| l.to_string()));
+        println!("  lag from a frame's last file to its poses line: median {:.3} s, p99 {:.3} s", median, p99);
+    }
+    Ok(())
+}

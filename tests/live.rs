@@ -1,0 +1,100 @@
+//! `posefuse live` on a recording replayed into a folder as a detector would write it: the real
+//! Pose2Sim demo's keypoints (4 cameras), copied frame by frame by a writer thread, one camera
+//! dropping five frames. Every frame is written once, in order, near the batch result; a rerun
+//! resumes after the last frame written.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+const BIN: &str = env!("CARGO_BIN_EXE_posefuse");
+
+/// Copies frames `frames` of every camera of `src` into `dst`, `per_s` frames a second; camera
+/// `drop.0`'s files of frames in `drop.1` are never written.
+fn replay(src: &Path, dst: &Path, frames: std::ops::Range<usize>, per_s: f64, drop: (&'static str, std::ops::Range<usize>)) -> std::thread::JoinHandle<()> {
+    let (src, dst) = (src.to_path_buf(), dst.to_path_buf());
+    std::thread::spawn(move || {
+        for f in frames {
+            for cam in ["cam01_json", "cam02_json", "cam03_json", "cam04_json"] {
+                std::fs::create_dir_all(dst.join(cam)).unwrap();
+                if cam == drop.0 && drop.1.contains(&f) {
+                    continue;
+                }
+                let name = format!("{}_{f:012}_keypoints.json", &cam[..5]);
+                std::fs::copy(src.join(cam).join(&name), dst.join(cam).join(&name)).unwrap();
+            }
+            std::thread::sleep(std::time::Duration::from_secs_f64(1.0 / per_s));
+        }
+    })
+}
+
+fn live(calib: &Path, pose: &Path, out: &Path, until: usize) -> (String, String) {
+    let o = Command::new(BIN)
+        .args(["live", "--calib", calib.to_str().unwrap(), "--detections", pose.to_str().unwrap(), "--out-dir", out.to_str().unwrap()])
+        .args(["--fps", "60", "--hypotheses", "16", "--camera-timeout", "0.5", "--idle", "30", "--until", &until.to_string(), "--json"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    (String::from_utf8_lossy(&o.stdout).into_owned(), String::from_utf8_lossy(&o.stderr).into_owned())
+}
+
+/// Per frame of `lines` (poses.jsonl), each person's mean joint distance to the nearest person
+/// of `batch` at that frame.
+fn distances(lines: &str, batch: &[posefuse::PoseFrame]) -> Vec<f64> {
+    let mut d = Vec::new();
+    for line in lines.lines() {
+        let (frame, poses) = posefuse::io::poses_json::parse_frame_line(line).unwrap();
+        for p in &poses {
+            let near = batch.iter().filter(|q| q.frame == frame).map(|q| (0..14).map(|j| (0..3).map(|k| ((p.joints[j][k] - q.joints[j][k]) as f64).powi(2)).sum::<f64>().sqrt()).sum::<f64>() / 14.0).fold(f64::INFINITY, f64::min);
+            d.push(near);
+        }
+    }
+    d.sort_by(f64::total_cmp);
+    d
+}
+
+#[test]
+fn live_writes_every_frame_once_near_the_batch_result_and_resumes() {
+    let Some(demo) = common::shared("datasets/pose2sim-demo") else { return };
+    let dir: PathBuf = std::env::temp_dir().join(format!("posefuse-live-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let (pose, out) = (dir.join("pose"), dir.join("out"));
+    let calib = demo.join("calibration/Calib_qualisys.toml");
+    for cam in ["cam01_json", "cam02_json", "cam03_json", "cam04_json"] {
+        std::fs::create_dir_all(pose.join(cam)).unwrap();
+    }
+    let writer = replay(&demo.join("pose"), &pose, 0..60, 30.0, ("cam04_json", 20..25));
+    let (summary, log) = live(&calib, &pose, &out, 59);
+    writer.join().unwrap();
+    let s: serde_json::Value = serde_json::from_str(&summary).unwrap();
+    assert_eq!((s["written_frames"].as_u64(), s["last_frame"].as_u64()), (Some(60), Some(59)));
+    assert!(s["lag_s"]["median"].as_f64().unwrap() >= 0.0 && s["lag_s"]["p99"].as_f64().unwrap() >= s["lag_s"]["median"].as_f64().unwrap());
+    assert_eq!(log.matches("cam04_json: no file for frame").count(), 1, "the missing camera is said once: {log}");
+    let text = std::fs::read_to_string(out.join("poses.jsonl")).unwrap();
+    let frames: Vec<usize> = text.lines().map(|l| posefuse::io::poses_json::parse_frame_line(l).unwrap().0).collect();
+    assert_eq!(frames, (0..60).collect::<Vec<_>>());
+
+    // Near what reconstruct makes of the same 60 frames at once (the window differs: live sees
+    // a few frames ahead, batch all of them).
+    let o = Command::new(BIN).args(["--quiet", "reconstruct", "--calib", calib.to_str().unwrap(), "--detections", pose.to_str().unwrap(), "--fps", "60", "--hypotheses", "16", "--out-dir", dir.join("batch").to_str().unwrap()]).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let batch = posefuse::io::poses_json::read(&dir.join("batch/poses.json")).unwrap();
+    let d = distances(&text, &batch);
+    let (median, p95) = (d[d.len() / 2], d[d.len() * 95 / 100]);
+    assert!(d.len() >= 60 && median < 0.01 && p95 < 0.03, "live vs batch: median {median} m, p95 {p95} m over {} poses", d.len());
+
+    // Rerun on the same output: resumes after frame 59, writes the rest once.
+    let writer = replay(&demo.join("pose"), &pose, 60..80, 60.0, ("", 0..0));
+    let (summary, log) = live(&calib, &pose, &out, 79);
+    writer.join().unwrap();
+    assert!(log.contains("resuming after frame 59"), "{log}");
+    let s: serde_json::Value = serde_json::from_str(&summary).unwrap();
+    assert_eq!(s["written_frames"].as_u64(), Some(20));
+    let text = std::fs::read_to_string(out.join("poses.jsonl")).unwrap();
+    let frames: Vec<usize> = text.lines().map(|l| posefuse::io::poses_json::parse_frame_line(l).unwrap().0).collect();
+    assert_eq!(frames, (0..80).collect::<Vec<_>>());
+    let ids: std::collections::BTreeSet<usize> = text.lines().flat_map(|l| posefuse::io::poses_json::parse_frame_line(l).unwrap().1.into_iter().map(|p| p.person)).collect();
+    assert_eq!(ids.len(), 1, "one person, one identity across the restart: {ids:?}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
