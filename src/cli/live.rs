@@ -147,6 +147,7 @@ pub fn run(a: LiveArgs) -> Result<()> {
             if steps > 0 {
                 log::set_max_level(log::LevelFilter::Error);
             }
+            let step_clock = Instant::now();
             let result = posefuse::input::open(&input, Some((from, to))).and_then(|scene| posefuse::reconstruct(&scene, &cfg, engine.as_mut()));
             log::set_max_level(level);
             steps += 1;
@@ -155,6 +156,7 @@ pub fn run(a: LiveArgs) -> Result<()> {
                 Err(posefuse::Error::EmptyScene(_)) => Vec::new(),
                 Err(e) => return Err(e.into()),
             };
+            log::debug!("step {steps}: frames {from}..{to} reconstructed in {:.2} s, {first_final}..{last_final} final", step_clock.elapsed().as_secs_f64());
             let ids = posefuse::identities::carry(&tail, &poses, &mut next_id);
             let global: Vec<PoseFrame> = poses.into_iter().map(|p| PoseFrame { person: ids[&p.person], ..p }).collect();
             for &(f, arrived) in &finals {
