@@ -112,6 +112,12 @@ pub fn run(a: LiveArgs) -> Result<()> {
     if let Some(l) = last {
         log::info!("{}: resuming after frame {l}", path.display());
     }
+    if let (Some(u), Some(l)) = (a.until, last) {
+        if l >= u {
+            println!("posefuse live: {} already holds frame {u} (--until): nothing to do", path.display());
+            return Ok(());
+        }
+    }
     let mut file = std::fs::OpenOptions::new().create(true).append(true).open(&path).with_context(|| format!("opening {}", path.display()))?;
     let mut engine = posefuse::bp::open_engine(a.backend)?;
 
