@@ -98,3 +98,75 @@ fn live_writes_every_frame_once_near_the_batch_result_and_resumes() {
     assert_eq!(ids.len(), 1, "one person, one identity across the restart: {ids:?}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// Shelf 300-449's PAF-assembled people written as per-frame OpenPose BODY_25 JSON (limbs at
+/// their keypoints, the neck at 1, the head centre at the nose, which the reader takes as the
+/// head where ears and eyes are absent), so batch and live read the same 2D people.
+fn write_shelf_json(scene: &posefuse::Scene, dir: &Path) {
+    let limbs = posefuse::io::openpose_json::Layout::Body25.limb_sources();
+    for (c, per_frame) in scene.detections.iter().enumerate() {
+        for (f, people) in per_frame.iter().enumerate() {
+            let cam = dir.join(format!("cam{c}_json"));
+            std::fs::create_dir_all(&cam).unwrap();
+            let people: Vec<serde_json::Value> = people.iter().map(|d| {
+                let mut k = vec![0.0f32; 75];
+                let mut put = |i: usize, j: [f32; 3]| k[3 * i..3 * i + 3].copy_from_slice(&j);
+                for (j, &s) in limbs.iter().enumerate() {
+                    put(s, d.joints[j]);
+                }
+                put(1, d.joints[posefuse::body::NECK]);
+                put(0, d.joints[posefuse::body::HEAD_TOP]);
+                serde_json::json!({"pose_keypoints_2d": k})
+            }).collect();
+            let name = format!("cam{c}_{:012}_keypoints.json", scene.first_frame + f);
+            std::fs::write(cam.join(name), serde_json::json!({"people": people}).to_string()).unwrap();
+        }
+    }
+}
+
+#[test]
+fn live_on_shelf_scores_within_a_point_of_batch() {
+    let Some(shelf) = common::shared("datasets/shelf") else { return };
+    let scene = posefuse::datasets::shelf(&shelf, None, None).unwrap().select_frames(300, 449).unwrap();
+    let dir: PathBuf = std::env::temp_dir().join(format!("posefuse-live-shelf-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let all = dir.join("all");
+    write_shelf_json(&scene, &all);
+    let calib = shelf.join("calibration_shelf.json");
+    let gt = scene.gt.as_ref().unwrap();
+    let o = Command::new(BIN).args(["--quiet", "reconstruct", "--calib", calib.to_str().unwrap(), "--detections", all.to_str().unwrap(), "--fps", "25", "--out-dir", dir.join("batch").to_str().unwrap()]).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let batch = posefuse::io::poses_json::read(&dir.join("batch/poses.json")).unwrap();
+    let batch_pcp = posefuse::eval::evaluate(gt, &batch, Some((300, 449)), None).mean_endpoint_average;
+
+    // The same files replayed at 25 fps into the folder live follows.
+    let pose = dir.join("pose");
+    let writer = {
+        let (all, pose) = (all.clone(), pose.clone());
+        std::thread::spawn(move || {
+            for f in 300..450 {
+                for c in 0..5 {
+                    let (from, to) = (all.join(format!("cam{c}_json")), pose.join(format!("cam{c}_json")));
+                    std::fs::create_dir_all(&to).unwrap();
+                    let name = format!("cam{c}_{f:012}_keypoints.json");
+                    std::fs::copy(from.join(&name), to.join(&name)).unwrap();
+                }
+                std::thread::sleep(std::time::Duration::from_millis(40));
+            }
+        })
+    };
+    std::fs::create_dir_all(&pose).unwrap();
+    for c in 0..5 {
+        std::fs::create_dir_all(pose.join(format!("cam{c}_json"))).unwrap();
+    }
+    let o = Command::new(BIN).args(["--quiet", "live", "--calib", calib.to_str().unwrap(), "--detections", pose.to_str().unwrap(), "--fps", "25", "--until", "449", "--idle", "60", "--out-dir", dir.join("live").to_str().unwrap()]).output().unwrap();
+    writer.join().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = std::fs::read_to_string(dir.join("live/poses.jsonl")).unwrap();
+    let live: Vec<posefuse::PoseFrame> = text.lines().flat_map(|l| posefuse::io::poses_json::parse_frame_line(l).unwrap().1).collect();
+    assert_eq!(text.lines().count(), 150);
+    let live_pcp = posefuse::eval::evaluate(gt, &live, Some((300, 449)), None).mean_endpoint_average;
+    eprintln!("Shelf 300-449 mean-endpoint PCP: batch {batch_pcp:.2}, live {live_pcp:.2}; {}", String::from_utf8_lossy(&o.stdout).trim());
+    assert!((live_pcp - batch_pcp).abs() <= 1.0 && batch_pcp > 95.0, "batch {batch_pcp:.2}, live {live_pcp:.2}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
