@@ -32,7 +32,7 @@ fn replay(src: &Path, dst: &Path, frames: std::ops::Range<usize>, per_s: f64, dr
 fn live(calib: &Path, pose: &Path, out: &Path, until: usize) -> (String, String) {
     let o = Command::new(BIN)
         .args(["live", "--calib", calib.to_str().unwrap(), "--detections", pose.to_str().unwrap(), "--out-dir", out.to_str().unwrap()])
-        .args(["--fps", "60", "--hypotheses", "16", "--camera-timeout", "0.5", "--idle", "30", "--until", &until.to_string(), "--json"])
+        .args(["--fps", "60", "--hypotheses", "16", "--camera-timeout", "0.5", "--idle", "30", "--until", &until.to_string(), "--json", "--csv"])
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -94,6 +94,15 @@ fn live_writes_every_frame_once_near_the_batch_result_and_resumes() {
     let text = std::fs::read_to_string(out.join("poses.jsonl")).unwrap();
     let frames: Vec<usize> = text.lines().map(|l| posefuse::io::poses_json::parse_frame_line(l).unwrap().0).collect();
     assert_eq!(frames, (0..80).collect::<Vec<_>>());
+    // The CSV holds the same rows, once each, under one header.
+    let csv = std::fs::read_to_string(out.join("poses.csv")).unwrap();
+    assert_eq!(csv.matches("r_ankle_x").count(), 1);
+    let rows: Vec<(usize, usize)> = csv.lines().skip(1).map(|l| {
+        let f: Vec<&str> = l.split(',').collect();
+        (f[f.len() - 2].parse().unwrap(), f[f.len() - 3].parse().unwrap())
+    }).collect();
+    let lines: Vec<(usize, usize)> = text.lines().flat_map(|l| posefuse::io::poses_json::parse_frame_line(l).unwrap().1.into_iter().map(|p| (p.frame, p.person))).collect();
+    assert_eq!(rows, lines);
     let ids: std::collections::BTreeSet<usize> = text.lines().flat_map(|l| posefuse::io::poses_json::parse_frame_line(l).unwrap().1.into_iter().map(|p| p.person)).collect();
     assert_eq!(ids.len(), 1, "one person, one identity across the restart: {ids:?}");
     std::fs::remove_dir_all(&dir).unwrap();

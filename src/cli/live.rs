@@ -53,6 +53,10 @@ pub struct LiveArgs {
     /// Stop after this many seconds without a new file.
     #[arg(long, default_value_t = 10.0)]
     idle: f64,
+    /// Also append poses.csv (Anipose's columns, as reconstruct's csv export; one row per
+    /// person and frame as it is written, `_error` and `_ncams` NaN).
+    #[arg(long)]
+    csv: bool,
     /// Worker threads of the CPU engine (default: all cores).
     #[arg(long)]
     threads: Option<usize>,
@@ -83,6 +87,26 @@ fn resume(path: &std::path::Path, context: usize) -> Result<(Option<usize>, Vec<
     let last = frames.last().map(|f| f.0);
     let tail = frames[frames.len().saturating_sub(context)..].iter().flat_map(|f| f.1.clone()).collect();
     Ok((last, tail, next_id))
+}
+
+/// poses.csv for appending: its header written when new; rows after frame `last` (what a
+/// stopped run wrote beyond poses.jsonl's last line) and a cut last row removed.
+fn open_csv(path: &std::path::Path, last: Option<usize>) -> Result<std::fs::File> {
+    let header = posefuse::io::export::csv_header();
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    let whole = &text[..text.rfind('\n').map_or(0, |i| i + 1)];
+    let mut keep = String::from(&header);
+    for line in whole.lines().skip(1).filter(|_| text.starts_with(&header)) {
+        let frame = line.rsplit(',').nth(1).and_then(|f| f.parse::<usize>().ok());
+        if frame.is_some_and(|f| last.is_some_and(|l| f <= l)) {
+            keep.push_str(line);
+            keep.push('\n');
+        }
+    }
+    if keep != text {
+        posefuse::io::write_file(path, keep.as_bytes())?;
+    }
+    Ok(std::fs::OpenOptions::new().append(true).open(path)?)
 }
 
 fn percentile(sorted: &[f64], q: f64) -> f64 {
@@ -119,6 +143,10 @@ pub fn run(a: LiveArgs) -> Result<()> {
         }
     }
     let mut file = std::fs::OpenOptions::new().create(true).append(true).open(&path).with_context(|| format!("opening {}", path.display()))?;
+    let mut csv = match a.csv {
+        true => Some(open_csv(&a.out_dir.join("poses.csv"), last)?),
+        false => None,
+    };
     let mut engine = posefuse::bp::open_engine(a.backend)?;
 
     let start = last.map_or(0, |l| l + 1);
@@ -169,6 +197,12 @@ pub fn run(a: LiveArgs) -> Result<()> {
                 let of_frame: Vec<&PoseFrame> = global.iter().filter(|p| p.frame == f).collect();
                 writeln!(file, "{}", posefuse::io::poses_json::frame_line(f, &of_frame))?;
                 file.flush()?;
+                if let Some(csv) = csv.as_mut() {
+                    for p in &of_frame {
+                        csv.write_all(posefuse::io::export::csv_row(p.person, p.frame, Some(&p.joints), None).as_bytes())?;
+                    }
+                    csv.flush()?;
+                }
                 lags.push(arrived.elapsed().as_secs_f64());
                 written += 1;
             }

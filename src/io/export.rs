@@ -102,12 +102,38 @@ fn by_person(poses: &[PoseFrame]) -> BTreeMap<usize, BTreeMap<usize, [[f32; 4]; 
 /// `motion::joint_evidence` gives them.
 pub type Evidence = [(f32, u32); NUM_JOINTS];
 
-pub fn csv(poses: &[PoseFrame], evidence: Option<&[Evidence]>) -> String {
+/// The CSV's header line (with its newline).
+pub fn csv_header() -> String {
     let mut s = String::new();
     for name in JOINT_NAMES {
         let _ = write!(s, "{name}_x,{name}_y,{name}_z,{name}_error,{name}_ncams,{name}_score,");
     }
     s.push_str("person,frame,fnum\n");
+    s
+}
+
+/// One CSV row (with its newline): `joints` None is a gap row of `NaN`.
+pub fn csv_row(person: usize, frame: usize, joints: Option<&[[f32; 4]; NUM_JOINTS]>, evidence: Option<&Evidence>) -> String {
+    let mut s = String::new();
+    match joints {
+        Some(j) => {
+            for (k, v) in j.iter().enumerate() {
+                let (err, n) = match evidence {
+                    Some(e) if e[k].1 > 0 => (format!("{:.2}", e[k].0), e[k].1.to_string()),
+                    Some(_) => ("NaN".to_string(), "0".to_string()),
+                    None => ("NaN".to_string(), "NaN".to_string()),
+                };
+                let _ = write!(s, "{},{},{},{err},{n},{},", v[0], v[1], v[2], (v[3] as f64 * 1000.0).round() / 1000.0);
+            }
+        }
+        None => s.push_str(&"NaN,".repeat(6 * NUM_JOINTS)),
+    }
+    let _ = writeln!(s, "{person},{frame},{frame}");
+    s
+}
+
+pub fn csv(poses: &[PoseFrame], evidence: Option<&[Evidence]>) -> String {
+    let mut s = csv_header();
     let mut at: BTreeMap<(usize, usize), usize> = BTreeMap::new();
     for (i, p) in poses.iter().enumerate() {
         at.insert((p.person, p.frame), i);
@@ -115,21 +141,8 @@ pub fn csv(poses: &[PoseFrame], evidence: Option<&[Evidence]>) -> String {
     for (person, frames) in by_person(poses) {
         let (first, last) = (*frames.keys().next().unwrap(), *frames.keys().last().unwrap());
         for f in first..=last {
-            match frames.get(&f) {
-                Some(j) => {
-                    let ev = evidence.map(|e| e[at[&(person, f)]]);
-                    for (k, v) in j.iter().enumerate() {
-                        let (err, n) = match ev {
-                            Some(e) if e[k].1 > 0 => (format!("{:.2}", e[k].0), e[k].1.to_string()),
-                            Some(_) => ("NaN".to_string(), "0".to_string()),
-                            None => ("NaN".to_string(), "NaN".to_string()),
-                        };
-                        let _ = write!(s, "{},{},{},{err},{n},{},", v[0], v[1], v[2], (v[3] as f64 * 1000.0).round() / 1000.0);
-                    }
-                }
-                None => s.push_str(&"NaN,".repeat(6 * NUM_JOINTS)),
-            }
-            let _ = writeln!(s, "{person},{f},{f}");
+            let ev = evidence.and_then(|e| at.get(&(person, f)).map(|&i| &e[i]));
+            s.push_str(&csv_row(person, f, frames.get(&f), ev));
         }
     }
     s
