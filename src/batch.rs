@@ -1,8 +1,9 @@
 //! Many recordings in one job, or across a cluster's job array: the manifest, which entries a
 //! shard runs, and when an entry's outputs are already there.
 //!
-//! A manifest (TOML) lists recordings, each with its output folder and its input (`scene`, or
-//! `calib` + `detections`), plus `reconstruct` options shared by all (`options`) or its own:
+//! A manifest lists recordings, each with its output folder and its input (`scene`, or
+//! `calib` + `detections`), plus `reconstruct` options shared by all (`options`) or its own.
+//! As TOML:
 //!
 //! ```toml
 //! options = ["--export", "json,csv", "--hypotheses", "32"]
@@ -14,6 +15,18 @@
 //! out_dir = "out/take1"
 //! options = ["--fps", "29.97"]
 //! ```
+//!
+//! or as CSV (a file named `*.csv`): a header row naming the same keys as columns, in any
+//! order, one row per recording; empty cells are absent keys, and `options` is split at
+//! whitespace (paths have columns of their own):
+//!
+//! ```text
+//! name,calib,detections,out_dir,options
+//! take1,take1/Calib.toml,take1/pose,out/take1,--fps 29.97
+//! ```
+//!
+//! Options given to `posefuse batch` after `--` are shared by every entry, after the
+//! manifest's own shared ones.
 //!
 //! Shard `i` of `n` runs entry k when k mod n == i. posefuse starts no scheduler: the index
 //! and count come from `--shard I/N`, else from a Slurm job array (`SLURM_ARRAY_TASK_ID` minus
@@ -49,6 +62,31 @@ struct EntryFile {
     options: Vec<String>,
 }
 
+/// A CSV manifest's row: `EntryFile` with the options in one cell.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CsvRow {
+    name: Option<String>,
+    out_dir: Option<PathBuf>,
+    scene: Option<PathBuf>,
+    calib: Option<PathBuf>,
+    detections: Option<PathBuf>,
+    heatmaps: Option<PathBuf>,
+    options: Option<String>,
+}
+
+fn read_csv(path: &Path, text: &str) -> Result<ManifestFile> {
+    let mut recording = Vec::new();
+    for (k, row) in csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(text.as_bytes()).deserialize::<CsvRow>().enumerate() {
+        let row = row.map_err(|e| Error::input(path.display(), format!("invalid manifest: {e}")))?;
+        // Rows count from 1 after the header, as a spreadsheet shows them.
+        let out_dir = row.out_dir.ok_or_else(|| Error::input(path.display(), format!("row {} (recording {k}): no out_dir", k + 2)))?;
+        let options = row.options.map(|o| o.split_whitespace().map(String::from).collect()).unwrap_or_default();
+        recording.push(EntryFile { name: row.name, out_dir, scene: row.scene, calib: row.calib, detections: row.detections, heatmaps: row.heatmaps, options });
+    }
+    Ok(ManifestFile { options: Vec::new(), recording })
+}
+
 /// One recording of a manifest, its paths resolved against the manifest's folder.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Entry {
@@ -75,13 +113,20 @@ impl Entry {
     }
 }
 
-/// The entries of the manifest at `path`, in order.
-pub fn read_manifest(path: &Path) -> Result<Vec<Entry>> {
+/// The entries of the manifest at `path` (CSV when named `*.csv`, else TOML), in order, each
+/// with the options `shared` after the manifest's shared options.
+pub fn read_manifest(path: &Path, shared: &[String]) -> Result<Vec<Entry>> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-    let m: ManifestFile = toml::from_str(&text).map_err(|e| Error::input(path.display(), format!("invalid manifest: {e}")))?;
+    let is_csv = path.extension().is_some_and(|x| x.eq_ignore_ascii_case("csv"));
+    let mut m = if is_csv {
+        read_csv(path, &text)?
+    } else {
+        toml::from_str::<ManifestFile>(&text).map_err(|e| Error::input(path.display(), format!("invalid manifest: {e}")))?
+    };
     if m.recording.is_empty() {
-        return Err(Error::input(path.display(), "no [[recording]] entries"));
+        return Err(Error::input(path.display(), if is_csv { "no rows after the header" } else { "no [[recording]] entries" }));
     }
+    m.options.extend_from_slice(shared);
     // Absolute, so that a record's paths name the same files from any working folder.
     let base = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
     let base = std::path::absolute(base).map_err(|e| Error::io(base, e))?;
@@ -192,7 +237,7 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let m = dir.join("m.toml");
         std::fs::write(&m, "options = [\"--export\", \"json,csv\"]\n[[recording]]\nscene = \"a\"\nout_dir = \"out/a\"\n[[recording]]\nname = \"b\"\ncalib = \"b/Calib.toml\"\ndetections = \"b/pose\"\nout_dir = \"out/b\"\noptions = [\"--fps\", \"30\"]\n").unwrap();
-        let e = read_manifest(&m).unwrap();
+        let e = read_manifest(&m, &[]).unwrap();
         assert_eq!(e[0].name, "a");
         assert_eq!(e[1].args, ["--export", "json,csv", "--fps", "30", "--calib", &dir.join("b/Calib.toml").to_string_lossy(), "--detections", &dir.join("b/pose").to_string_lossy(), "--out-dir", &dir.join("out/b").to_string_lossy()]);
         assert_ne!(e[0].options_hash(), e[1].options_hash());
@@ -204,8 +249,23 @@ mod tests {
             ("options = []\n", "no [[recording]]"),
         ] {
             std::fs::write(&m, body).unwrap();
-            let err = read_manifest(&m).unwrap_err().to_string();
+            let err = read_manifest(&m, &[]).unwrap_err().to_string();
             assert!(err.contains("m.toml") && err.contains(says), "{err}");
+        }
+        // The same entries as CSV, columns in another order, shared options from the command line.
+        let c = dir.join("m.csv");
+        std::fs::write(&c, "out_dir,name,scene,calib,detections,options\nout/a,,a,,,\nout/b, b ,,b/Calib.toml,b/pose,--fps   30\n").unwrap();
+        let shared = ["--export".to_string(), "json,csv".to_string()];
+        assert_eq!(read_manifest(&c, &shared).unwrap(), e);
+        for (body, says) in [
+            ("out_dir,scene\n", "no rows after the header"),
+            ("name,scene\nx,a\n", "row 2 (recording 0): no out_dir"),
+            ("out_dir,scene,colour\no,a,red\n", "unknown field"),
+            ("out_dir,scene\no,a,extra\n", "invalid manifest"),
+        ] {
+            std::fs::write(&c, body).unwrap();
+            let err = read_manifest(&c, &[]).unwrap_err().to_string();
+            assert!(err.contains("m.csv") && err.contains(says), "{err}");
         }
         std::fs::remove_dir_all(&dir).unwrap();
     }

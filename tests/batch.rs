@@ -1,6 +1,6 @@
 //! `posefuse batch` as a cluster runs it: shard processes at once over a manifest of
-//! synthetic recordings (`posefuse synth`), a broken entry among them, a rerun, a scheduler's
-//! environment, and a shard killed in the middle of an entry.
+//! synthetic recordings (`posefuse synth`), a broken entry among them, a rerun (also from the
+//! CSV form of the manifest), a scheduler's environment, and a shard killed in the middle of an entry.
 
 use serde_json::Value;
 use std::path::{Path, PathBuf};
@@ -83,6 +83,13 @@ fn shards_at_once_run_every_entry_once_and_a_broken_one_fails_alone() {
     let again = posefuse(&["batch", "--manifest", manifest, "--json"], &[]).output().unwrap();
     let s = json_of(&again);
     assert_eq!((s["done"].as_u64(), s["skipped"].as_u64(), s["failed"].as_u64()), (Some(0), Some(4), Some(1)));
+    // The same recordings as a CSV manifest, the shared options after `--`: the same entries.
+    let csv = dir.join("manifest.csv");
+    std::fs::write(&csv, (0..4).fold("scene,out_dir\n".to_string(), |t, k| t + &format!("s{k},out/s{k}\n"))).unwrap();
+    let as_csv = posefuse(&["batch", "--manifest", csv.to_str().unwrap(), "--json", "--", "--export", "json,csv", "--hypotheses", "16"], &[]).output().unwrap();
+    let s = json_of(&as_csv);
+    assert!(as_csv.status.success());
+    assert_eq!((s["done"].as_u64(), s["skipped"].as_u64()), (Some(0), Some(4)));
     // A Slurm array task 2 of tasks 1..2 is shard 1 of 2; a changed option reruns an entry.
     std::fs::write(&m, std::fs::read_to_string(&m).unwrap().replace("\"16\"]", "\"16\", \"--iterations\", \"3\"]")).unwrap();
     let slurm = posefuse(&["batch", "--manifest", manifest, "--json"], &[("SLURM_ARRAY_TASK_ID", "2"), ("SLURM_ARRAY_TASK_MIN", "1"), ("SLURM_ARRAY_TASK_COUNT", "2")]).output().unwrap();

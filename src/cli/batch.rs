@@ -13,7 +13,8 @@ use std::path::PathBuf;
 
 #[derive(Args)]
 pub struct BatchArgs {
-    /// The manifest (TOML: [[recording]] entries; see src/batch.rs).
+    /// The manifest: TOML ([[recording]] entries) or CSV (`*.csv`, a header row and a row per
+    /// recording); docs/cluster.md shows both.
     #[arg(long)]
     manifest: PathBuf,
     /// This process's shard "I/N": it runs entry k when k mod N == I. Default: from Slurm's
@@ -34,6 +35,9 @@ pub struct BatchArgs {
     /// Print the batch's summary as one JSON object on stdout.
     #[arg(long)]
     json: bool,
+    /// `reconstruct` options for every entry, after `--` (e.g. `-- --export json,csv`).
+    #[arg(last = true, allow_hyphen_values = true)]
+    shared: Vec<String>,
 }
 
 /// An entry's command line, parsed as `reconstruct` parses its own.
@@ -74,7 +78,7 @@ pub fn run(a: BatchArgs) -> Result<bool> {
     if let Some(t) = a.threads {
         super::set_threads(t)?;
     }
-    let entries = posefuse::batch::read_manifest(&a.manifest)?;
+    let entries = posefuse::batch::read_manifest(&a.manifest, &a.shared)?;
     let shard = posefuse::batch::shard(a.shard, a.shard_count, &|v| std::env::var(v).ok())?;
     let mine: Vec<&Entry> = entries.iter().filter(|e| shard.runs(e)).collect();
     log::info!("{}: shard {}/{} ({}): {} of {} entries", a.manifest.display(), shard.index, shard.count, shard.from, mine.len(), entries.len());
