@@ -134,9 +134,10 @@ pub fn keypoint_scene(calib: &Path, detections: &Path, fps: f32, map_scale: f32,
 }
 
 /// `keypoint_scene`, with the data term on OpenPose's own heat-map PNGs from `heatmaps` (see
-/// `io/openpose_heatmaps.rs`) instead of Gaussians rendered at the keypoints, on the absolute
+/// `io/openpose_heatmaps.rs`; with `true`, the maps as they are, else their modes) instead of
+/// Gaussians rendered at the keypoints, on the absolute
 /// frames `frames` (inclusive) when given: files outside them are not read.
-pub fn keypoint_scene_with_heatmaps(calib: &Path, detections: &Path, heatmaps: Option<&Path>, fps: f32, map_scale: f32, sigma_px: f32, frames: Option<(usize, usize)>) -> Result<Scene> {
+pub fn keypoint_scene_with_heatmaps(calib: &Path, detections: &Path, heatmaps: Option<(&Path, bool)>, fps: f32, map_scale: f32, sigma_px: f32, frames: Option<(usize, usize)>) -> Result<Scene> {
     let cameras = crate::io::calibration::read(calib, None)?;
     let kp = crate::io::openpose_json::read_folder(detections, frames)?;
     if kp.people.len() != cameras.len() {
@@ -184,8 +185,9 @@ pub fn keypoint_scene_with_heatmaps(calib: &Path, detections: &Path, heatmaps: O
     }
     let layouts = cameras.iter().map(|c| MapLayout::for_image(c.width, c.height, map_scale)).collect();
     let (layouts, evidence) = match heatmaps {
-        Some(dir) => {
-            let pngs = crate::io::openpose_heatmaps::scan(dir, &cameras, kp.layout, kp.first_frame, frames)?;
+        Some((dir, raw)) => {
+            let people = (0..frames).map(|f| detections_out.iter().map(|per_cam| per_cam[f].clone()).collect()).collect();
+            let pngs = crate::io::openpose_heatmaps::scan(dir, &cameras, kp.layout, kp.first_frame, people, sigma_px, !raw)?;
             (pngs.layouts.clone(), Evidence::Files(std::sync::Arc::new(pngs)))
         }
         None => (layouts, Evidence::Keypoints(Peaks { sigma_px, peaks })),

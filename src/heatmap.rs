@@ -122,6 +122,80 @@ impl HeatMaps {
     }
 }
 
+/// A network's map's peaks below this are not modes (tf-pose's and OpenPose's own peak
+/// threshold is 0.1 for the part maps).
+pub const MIN_MODE: f32 = 0.1;
+
+/// The modes of one map: (x, y image pixels, height), strongest first. A mode is a cell at
+/// least `MIN_MODE` that no neighbour exceeds (on a plateau the first in raster order), with no
+/// stronger mode within `min_apart_px`; it is placed between cells by a least-squares parabola
+/// through the logarithms of the cells up to `fit_cells` on each side along x and along y
+/// (a Gaussian's log is one), which averages out the 8-bit rounding of a wide peak: on the
+/// tf-pose demo's maps 0.33 px from the keypoints the network's float maps give (median), where
+/// the parabola through the three cells around the maximum is 1.04 px off.
+pub fn modes(map: &[f32], layout: MapLayout, min_apart_px: f32, fit_cells: i64) -> Vec<[f32; 3]> {
+    let (w, h) = (layout.width as i64, layout.height as i64);
+    let at = |x: i64, y: i64| if x < 0 || y < 0 || x >= w || y >= h { 0.0 } else { map[(y * w + x) as usize] };
+    let mut found: Vec<(f32, i64, i64)> = Vec::new();
+    for y in 0..h {
+        for x in 0..w {
+            let v = at(x, y);
+            if v < MIN_MODE {
+                continue;
+            }
+            let peak = (-1..=1).all(|dy: i64| (-1..=1).all(|dx: i64| {
+                let n = at(x + dx, y + dy);
+                let earlier = dy < 0 || (dy == 0 && dx < 0);
+                (dx == 0 && dy == 0) || n < v || (n == v && !earlier)
+            }));
+            if peak {
+                found.push((v, x, y));
+            }
+        }
+    }
+    found.sort_by(|a, b| b.0.total_cmp(&a.0).then((a.2, a.1).cmp(&(b.2, b.1))));
+    let s = layout.scale;
+    // Offset (cells) of the vertex of the least-squares parabola through (k, ln v(k)).
+    let vertex = |v: &dyn Fn(i64) -> f32| -> f32 {
+        let (mut n, mut sx, mut sx2, mut sx3, mut sx4, mut sy, mut sxy, mut sx2y) = (0.0f64, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+        for k in -fit_cells..=fit_cells {
+            let val = v(k);
+            if val <= 0.0 {
+                continue;
+            }
+            let (x, y) = (k as f64, (val as f64).ln());
+            n += 1.0;
+            sx += x;
+            sx2 += x * x;
+            sx3 += x * x * x;
+            sx4 += x * x * x * x;
+            sy += y;
+            sxy += x * y;
+            sx2y += x * x * y;
+        }
+        // Normal equations of y = a x^2 + b x + c, by Cramer's rule.
+        let det3 = |m: [[f64; 3]; 3]| m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0]) + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0]);
+        let m = [[sx4, sx3, sx2], [sx3, sx2, sx], [sx2, sx, n]];
+        let d = det3(m);
+        if n < 3.0 || d.abs() < 1e-12 {
+            return 0.0;
+        }
+        let a = det3([[sx2y, sx3, sx2], [sxy, sx2, sx], [sy, sx, n]]) / d;
+        let b = det3([[sx4, sx2y, sx2], [sx3, sxy, sx], [sx2, sy, n]]) / d;
+        if a < 0.0 { (-b / (2.0 * a)).clamp(-1.0, 1.0) as f32 } else { 0.0 }
+    };
+    let mut out: Vec<[f32; 3]> = Vec::new();
+    for (v, x, y) in found {
+        let dx = vertex(&|k| at(x + k, y));
+        let dy = vertex(&|k| at(x, y + k));
+        let p = [(x as f32 + 0.5 + dx) * s, (y as f32 + 0.5 + dy) * s];
+        if out.iter().all(|o| (o[0] - p[0]).powi(2) + (o[1] - p[1]).powi(2) >= min_apart_px * min_apart_px) {
+            out.push([p[0], p[1], v]);
+        }
+    }
+    out
+}
+
 /// Bilinear sample of one map at image pixel (u, v), 0 outside; operation for operation
 /// `sample_map` in `shaders/data_term.wgsl`.
 #[inline]
@@ -251,6 +325,27 @@ mod tests {
             let err = ((pmf.mode[0] - p[0] as f64).powi(2) + (pmf.mode[1] - p[1] as f64).powi(2)).sqrt();
             assert!(err < 0.05, "peak {i} at {p:?}: mode {:?}", pmf.mode);
         }
+    }
+
+    /// A wide peak rounded to 8 bits (a network's PNG) is placed within 0.5 px by the fit over
+    /// +-3 cells; a second peak is a second mode, a peak nearer than `min_apart_px` or below
+    /// `MIN_MODE` none.
+    #[test]
+    fn modes_of_wide_rounded_peaks() {
+        let l = MapLayout::for_image(400, 300, 5.0);
+        let mut h = HeatMaps::zeros(0, 1, 1, vec![l]);
+        let (a, b) = ([101.3, 147.8], [288.6, 90.2]);
+        h.splat(0, 0, 0, a, 0.6, 45.0);
+        h.splat(0, 0, 0, b, 0.35, 45.0);
+        h.splat(0, 0, 0, [330.0, 250.0], 0.08, 45.0);
+        let map: Vec<f32> = h.map(0, 0, 0).iter().map(|v| (v * 255.0).round() / 255.0).collect();
+        let m = modes(&map, l, 24.0, 3);
+        assert_eq!(m.len(), 2, "{m:?}");
+        for (got, want, height) in [(m[0], a, 0.6), (m[1], b, 0.35)] {
+            let err = ((got[0] - want[0]).powi(2) + (got[1] - want[1]).powi(2)).sqrt();
+            assert!(err < 0.5 && (got[2] - height).abs() < 0.01, "{got:?} for a peak of {height} at {want:?}");
+        }
+        assert_eq!(modes(&map, l, 250.0, 3).len(), 1);
     }
 
     #[test]

@@ -219,6 +219,15 @@ pub fn generate_into(scene: &Scene, heat: &HeatMaps, pfs: &[PersonFrame], seen: 
                                 let u = |w: u64| rng::uniform(cfg.seed, &key(w));
                                 let layout: MapLayout = heat.layouts[cam];
                                 let px = match pmf {
+                                    // The view's own detection where it holds the joint: the
+                                    // peak its detector gave this person, where the region's
+                                    // strongest cell can be another person's (a bystander
+                                    // behind, an occluder's limb).
+                                    Some(_) if k == 0 && attempt == 0 && detected[*vi] => {
+                                        let (c, det) = pf.views[*vi];
+                                        let kp = scene.detections[c][f][det].joints[j];
+                                        [kp[0] as f64, kp[1] as f64]
+                                    }
                                     Some(p) if k == 0 && attempt == 0 => p.mode,
                                     // Stratified: the subset's n - 1 draws from a camera
                                     // take one slice of its CDF each, the slices dealt to the

@@ -15,6 +15,9 @@ pub struct Keypoints {
     pub detections: PathBuf,
     /// OpenPose's heat-map PNGs of the same run, used instead of Gaussians at the keypoints.
     pub heatmaps: Option<PathBuf>,
+    /// Those maps as they are, instead of their modes drawn at the keypoints' width
+    /// (`io::openpose_heatmaps`).
+    pub raw_heatmaps: bool,
     /// Frames per second; `None`: from the recording's metadata, else 25 (with a notice).
     pub fps: Option<f32>,
     /// Image pixels per heat-map cell, and the Gaussian radius of a rendered keypoint.
@@ -97,7 +100,7 @@ pub fn open(input: &Input, frames: Option<(usize, usize)>) -> Result<Scene> {
         Input::Folder(dir) => crate::io::scene_dir::read(dir)?,
         Input::Keypoints(k) => {
             let fps = keypoint_fps(k.fps, &k.detections)?;
-            crate::datasets::keypoint_scene_with_heatmaps(&k.calib, &k.detections, k.heatmaps.as_deref(), fps, k.map_scale, k.peak_sigma_px, frames)?
+            crate::datasets::keypoint_scene_with_heatmaps(&k.calib, &k.detections, k.heatmaps.as_deref().map(|h| (h, k.raw_heatmaps)), fps, k.map_scale, k.peak_sigma_px, frames)?
         }
     };
     match frames {

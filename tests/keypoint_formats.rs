@@ -286,18 +286,20 @@ fn malformed_keypoint_files_name_the_file_and_the_person() {
 
 /// OpenPose `--write_heatmaps` PNGs next to the `--write_json` folder of the same run: the
 /// synthetic scene's own heat maps written as BODY_25 part maps (plus background) side by
-/// side, 8-bit. Read back, every joint's map is the original quantised to 1/255, and the
-/// reconstruction on them is as good as on the in-memory scene.
+/// side, 8-bit. Read back raw, every part's map is the original quantised to 1/255 (top_head
+/// is the head rule's keypoint, not a part); the reconstruction on them, raw or as their
+/// modes, is as good as on the in-memory scene.
 #[test]
 fn openpose_heatmap_pngs_feed_the_data_term() {
     let (scene, root, calib, det) = recording("heatmap-pngs", 6, &FORMATS[0]);
     write_heat_pngs(&root, &scene, None);
-    let s = posefuse::datasets::keypoint_scene_with_heatmaps(&calib, &det, Some(&root.join("heat")), 25.0, 4.0, 6.0, None).unwrap();
+    let open = |raw: bool| posefuse::datasets::keypoint_scene_with_heatmaps(&calib, &det, Some((&root.join("heat"), raw)), 25.0, 4.0, 6.0, None).unwrap();
+    let s = open(true);
     let heat = s.heat_chunk(0, s.frames).unwrap();
     for c in 0..scene.cameras.len() {
         assert_eq!((heat.layouts[c].width, heat.layouts[c].height), (scene.layouts[c].width, scene.layouts[c].height));
         for f in 0..scene.frames {
-            for j in 0..14 {
+            for j in (0..14).filter(|&j| j != HEAD_TOP) {
                 let (a, b) = (heat.map(f, c, j), scene.maps().unwrap().map(f, c, j));
                 assert!(a.iter().zip(b).all(|(x, y)| (x - (y.clamp(0.0, 1.0) * 255.0).round() / 255.0).abs() < 1e-6), "camera {c}, frame {f}, joint {j}");
             }
@@ -305,14 +307,16 @@ fn openpose_heatmap_pngs_feed_the_data_term() {
     }
     let cfg = config(Factors::All, 16);
     let gt = scene.gt.as_ref().unwrap();
-    let from_png = posefuse::eval::evaluate(gt, &run_cpu(&s, &cfg).poses, None, None);
     let in_memory = posefuse::eval::evaluate(gt, &run_cpu(&scene, &cfg).poses, None, None);
-    eprintln!("PCP {:.2} vs {:.2}, MPJPE {:.1} vs {:.1} mm", from_png.mean_endpoint_average, in_memory.mean_endpoint_average, from_png.mpjpe_m * 1e3, in_memory.mpjpe_m * 1e3);
-    assert!(from_png.mean_endpoint_average >= in_memory.mean_endpoint_average - 2.0);
-    assert!(from_png.mpjpe_m <= in_memory.mpjpe_m + 0.005);
+    for (what, s) in [("raw", s), ("modes", open(false))] {
+        let from_png = posefuse::eval::evaluate(gt, &run_cpu(&s, &cfg).poses, None, None);
+        eprintln!("{what}: PCP {:.2} vs {:.2}, MPJPE {:.1} vs {:.1} mm", from_png.mean_endpoint_average, in_memory.mean_endpoint_average, from_png.mpjpe_m * 1e3, in_memory.mpjpe_m * 1e3);
+        assert!(from_png.mean_endpoint_average >= in_memory.mean_endpoint_average - 2.0, "{what}");
+        assert!(from_png.mpjpe_m <= in_memory.mpjpe_m + 0.005, "{what}");
+    }
     // One PNG of another size, then a camera whose PNGs hold no whole number of maps of its
     // aspect: refused when the folder is read, naming the file.
-    let read = || posefuse::datasets::keypoint_scene_with_heatmaps(&calib, &det, Some(&root.join("heat")), 25.0, 4.0, 6.0, None).err().expect("an error").to_string();
+    let read = || posefuse::datasets::keypoint_scene_with_heatmaps(&calib, &det, Some((&root.join("heat"), false)), 25.0, 4.0, 6.0, None).err().expect("an error").to_string();
     let frame = |f: usize| root.join(format!("heat/cam01/cam01_{f:012}_pose_heatmaps.png"));
     image::GrayImage::new(101, 7).save(frame(2)).unwrap();
     let err = read();
@@ -369,7 +373,7 @@ fn empty_heat_maps_are_not_views() {
     let cfg = config(Factors::All, 16);
     let views_and_confidence = |blank: Option<usize>| {
         write_heat_pngs(&root, &scene, blank);
-        let s = posefuse::datasets::keypoint_scene_with_heatmaps(&calib, &det, Some(&root.join("heat")), 25.0, 4.0, 6.0, None).unwrap();
+        let s = posefuse::datasets::keypoint_scene_with_heatmaps(&calib, &det, Some((&root.join("heat"), false)), 25.0, 4.0, 6.0, None).unwrap();
         let poses = run_cpu(&s, &cfg).poses;
         let most = poses.iter().flat_map(|p| p.views).max().unwrap();
         let confidence = poses.iter().flat_map(|p| p.joints.iter().map(|j| j[3] as f64)).sum::<f64>() / (14 * poses.len()) as f64;

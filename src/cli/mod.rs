@@ -98,6 +98,10 @@ pub struct InputArgs {
     /// camera), used as the data term's evidence instead of Gaussians at the keypoints.
     #[arg(long, requires = "detections")]
     pub heatmaps: Option<PathBuf>,
+    /// With --heatmaps: the maps' values as they are, instead of each map's modes drawn again
+    /// as Gaussians of --peak-sigma (the default; docs/DESIGN.md has both measured).
+    #[arg(long, requires = "heatmaps")]
+    pub raw_heatmaps: bool,
     /// Frame rate of a keypoint recording, frames per second (the temporal prior and the TRC
     /// timestamps follow it). Default: from a video_info.json or a Pose2Sim Config.toml in
     /// the detections folder or its parent, else 25 (with a notice).
@@ -123,6 +127,7 @@ impl InputArgs {
                 calib: calib.clone(),
                 detections: detections.clone(),
                 heatmaps: self.heatmaps.clone(),
+                raw_heatmaps: self.raw_heatmaps,
                 fps: self.fps,
                 map_scale: self.map_scale,
                 peak_sigma_px: self.peak_sigma,
