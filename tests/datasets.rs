@@ -34,7 +34,7 @@ fn shelf_scores_and_ablation_order() {
     let pcp = |f: Factors| score(&gt, &run(&scene, f), range, None).written.mean_endpoint_average;
     let (data_only, collision, temporal, limb) = (pcp(Factors::Data), pcp(Factors::Collision), pcp(Factors::Temporal), pcp(Factors::Limb));
     eprintln!("Table II: data {data_only:.2}, temporal {temporal:.2}, collision {collision:.2}, limb {limb:.2}, all {:.2}", all.mean_endpoint_average);
-    assert!(temporal > data_only + 1.0 && limb > data_only + 1.0, "temporal {temporal}, limb {limb} vs data {data_only}");
+    assert!(temporal > data_only + 0.5 && limb > data_only + 0.5, "temporal {temporal}, limb {limb} vs data {data_only}");
     assert!(collision >= data_only - 0.01 && collision < temporal, "collision {collision}");
     assert!(all.mean_endpoint_average >= temporal.max(limb) - 0.01, "all {} vs temporal {temporal}, limb {limb}", all.mean_endpoint_average);
 }

@@ -1,7 +1,8 @@
-//! `posefuse live` on a recording replayed into a folder as a detector would write it: the real
-//! Pose2Sim demo's keypoints (4 cameras), copied frame by frame by a writer thread, one camera
-//! dropping five frames. Every frame is written once, in order, near the batch result; a rerun
-//! resumes after the last frame written.
+//! `posefuse live` on recordings replayed into a folder as a detector would write them, frame
+//! by frame by a writer thread at their frame rates: the real Pose2Sim demo's keypoints (4
+//! cameras, one dropping five frames), Shelf 300-449 and CMU Panoptic 600-689 (5 HD cameras,
+//! 5 people). Every frame is written once, in order, near or as good as the batch result; a
+//! rerun resumes after the last frame written.
 
 mod common;
 
@@ -10,21 +11,35 @@ use std::process::Command;
 
 const BIN: &str = env!("CARGO_BIN_EXE_posefuse");
 
-/// Copies frames `frames` of every camera of `src` into `dst`, `per_s` frames a second; camera
-/// `drop.0`'s files of frames in `drop.1` are never written.
+/// The camera folders (`<camera>_json`) of a keypoint folder, sorted.
+fn camera_folders(src: &Path) -> Vec<String> {
+    let mut cams: Vec<String> = std::fs::read_dir(src).unwrap().flatten().map(|e| e.file_name().to_string_lossy().into_owned()).filter(|n| n.ends_with("_json")).collect();
+    cams.sort();
+    cams
+}
+
+/// Copies frames `frames` of every camera of `src` (`<camera>_json/<camera>_<frame>_keypoints.json`)
+/// into `dst`, `per_s` frames a second; camera `drop.0`'s files of frames in `drop.1` are never
+/// written.
 fn replay(src: &Path, dst: &Path, frames: std::ops::Range<usize>, per_s: f64, drop: (&'static str, std::ops::Range<usize>)) -> std::thread::JoinHandle<()> {
     let (src, dst) = (src.to_path_buf(), dst.to_path_buf());
+    let cams = camera_folders(&src);
+    for cam in &cams {
+        std::fs::create_dir_all(dst.join(cam)).unwrap();
+    }
     std::thread::spawn(move || {
-        for f in frames {
-            for cam in ["cam01_json", "cam02_json", "cam03_json", "cam04_json"] {
-                std::fs::create_dir_all(dst.join(cam)).unwrap();
+        let start = std::time::Instant::now();
+        for (k, f) in frames.enumerate() {
+            for cam in &cams {
                 if cam == drop.0 && drop.1.contains(&f) {
                     continue;
                 }
-                let name = format!("{}_{f:012}_keypoints.json", &cam[..5]);
+                let name = format!("{}_{f:012}_keypoints.json", cam.trim_end_matches("_json"));
                 std::fs::copy(src.join(cam).join(&name), dst.join(cam).join(&name)).unwrap();
             }
-            std::thread::sleep(std::time::Duration::from_secs_f64(1.0 / per_s));
+            // On a schedule, so that slow copies do not slow the frame rate down.
+            let next = std::time::Duration::from_secs_f64((k + 1) as f64 / per_s);
+            std::thread::sleep(next.saturating_sub(start.elapsed()));
         }
     })
 }
@@ -61,9 +76,6 @@ fn live_writes_every_frame_once_near_the_batch_result_and_resumes() {
     let _ = std::fs::remove_dir_all(&dir);
     let (pose, out) = (dir.join("pose"), dir.join("out"));
     let calib = demo.join("calibration/Calib_qualisys.toml");
-    for cam in ["cam01_json", "cam02_json", "cam03_json", "cam04_json"] {
-        std::fs::create_dir_all(pose.join(cam)).unwrap();
-    }
     let writer = replay(&demo.join("pose"), &pose, 0..60, 30.0, ("cam04_json", 20..25));
     let (summary, log) = live(&calib, &pose, &out, 59);
     writer.join().unwrap();
@@ -150,24 +162,7 @@ fn live_on_shelf_scores_within_a_point_of_batch() {
 
     // The same files replayed at 25 fps into the folder live follows.
     let pose = dir.join("pose");
-    let writer = {
-        let (all, pose) = (all.clone(), pose.clone());
-        std::thread::spawn(move || {
-            for f in 300..450 {
-                for c in 0..5 {
-                    let (from, to) = (all.join(format!("cam{c}_json")), pose.join(format!("cam{c}_json")));
-                    std::fs::create_dir_all(&to).unwrap();
-                    let name = format!("cam{c}_{f:012}_keypoints.json");
-                    std::fs::copy(from.join(&name), to.join(&name)).unwrap();
-                }
-                std::thread::sleep(std::time::Duration::from_millis(40));
-            }
-        })
-    };
-    std::fs::create_dir_all(&pose).unwrap();
-    for c in 0..5 {
-        std::fs::create_dir_all(pose.join(format!("cam{c}_json"))).unwrap();
-    }
+    let writer = replay(&all, &pose, 300..450, 25.0, ("", 0..0));
     let o = Command::new(BIN).args(["--quiet", "live", "--calib", calib.to_str().unwrap(), "--detections", pose.to_str().unwrap(), "--fps", "25", "--until", "449", "--idle", "60", "--out-dir", dir.join("live").to_str().unwrap()]).output().unwrap();
     writer.join().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -177,5 +172,41 @@ fn live_on_shelf_scores_within_a_point_of_batch() {
     let live_pcp = posefuse::eval::evaluate(gt, &live, Some((300, 449)), None).mean_endpoint_average;
     eprintln!("Shelf 300-449 mean-endpoint PCP: batch {batch_pcp:.2}, live {live_pcp:.2}; {}", String::from_utf8_lossy(&o.stdout).trim());
     assert!((live_pcp - batch_pcp).abs() <= 1.0 && batch_pcp > 95.0, "batch {batch_pcp:.2}, live {live_pcp:.2}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// CMU Panoptic 600-689 replayed at its 29.97 fps (5 HD cameras, real OpenPose BODY_25, five
+/// people at a table): every frame written once, in order, each frame holding the people that
+/// `reconstruct` finds on the same files (within one), five identities as batch has; the lag
+/// reported. This machine does not keep up with 5 people at 29.97 fps (measured on a 2-core
+/// VM: lag 18 s at the default 64 hypotheses), so it runs at 16.
+#[test]
+fn live_on_panoptic_follows_five_people() {
+    let Some(pizza) = common::shared("datasets/panoptic-pizza1") else { return };
+    let dir: PathBuf = std::env::temp_dir().join(format!("posefuse-live-panoptic-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let (pose, calib) = (dir.join("pose"), pizza.join("calibration/Calib.toml"));
+    let writer = replay(&pizza.join("pose"), &pose, 600..690, 29.97, ("", 0..0));
+    let o = Command::new(BIN)
+        .args(["--quiet", "live", "--calib", calib.to_str().unwrap(), "--detections", pose.to_str().unwrap(), "--out-dir", dir.join("live").to_str().unwrap()])
+        .args(["--fps", "29.97", "--hypotheses", "16", "--idle", "60", "--until", "689", "--json"])
+        .output()
+        .unwrap();
+    writer.join().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!((s["written_frames"].as_u64(), s["last_frame"].as_u64()), (Some(90), Some(689)));
+    let text = std::fs::read_to_string(dir.join("live/poses.jsonl")).unwrap();
+    let live: Vec<(usize, Vec<posefuse::PoseFrame>)> = text.lines().map(|l| posefuse::io::poses_json::parse_frame_line(l).unwrap()).collect();
+    assert_eq!(live.iter().map(|f| f.0).collect::<Vec<_>>(), (600..690).collect::<Vec<_>>());
+    let o = Command::new(BIN).args(["--quiet", "reconstruct", "--calib", calib.to_str().unwrap(), "--detections", pose.to_str().unwrap(), "--fps", "29.97", "--hypotheses", "16", "--out-dir", dir.join("batch").to_str().unwrap()]).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let batch = posefuse::io::poses_json::read(&dir.join("batch/poses.json")).unwrap();
+    let ids = |poses: &mut dyn Iterator<Item = &posefuse::PoseFrame>| poses.map(|p| p.person).collect::<std::collections::BTreeSet<_>>().len();
+    let off = live.iter().filter(|(f, poses)| poses.len().abs_diff(batch.iter().filter(|p| p.frame == *f).count()) > 1).count();
+    eprintln!("Panoptic 600-689 live: {} identities (batch {}), {off} frames more than one person off batch; {}", ids(&mut live.iter().flat_map(|f| &f.1)), ids(&mut batch.iter()), String::from_utf8_lossy(&o.stdout).trim());
+    assert_eq!(off, 0);
+    assert_eq!(ids(&mut live.iter().flat_map(|f| &f.1)), ids(&mut batch.iter()));
+    assert!(s["lag_s"]["p99"].as_f64().unwrap() >= s["lag_s"]["median"].as_f64().unwrap());
     std::fs::remove_dir_all(&dir).unwrap();
 }
