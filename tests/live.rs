@@ -204,7 +204,7 @@ fn live_on_panoptic_follows_five_people() {
     let batch = posefuse::io::poses_json::read(&dir.join("batch/poses.json")).unwrap();
     let ids = |poses: &mut dyn Iterator<Item = &posefuse::PoseFrame>| poses.map(|p| p.person).collect::<std::collections::BTreeSet<_>>().len();
     let off = live.iter().filter(|(f, poses)| poses.len().abs_diff(batch.iter().filter(|p| p.frame == *f).count()) > 1).count();
-    eprintln!("Panoptic 600-689 live: {} identities (batch {}), {off} frames more than one person off batch; {}", ids(&mut live.iter().flat_map(|f| &f.1)), ids(&mut batch.iter()), String::from_utf8_lossy(&o.stdout).trim());
+    eprintln!("Panoptic 600-689 live: {} identities (batch {}), {off} frames more than one person off batch; lag {}", ids(&mut live.iter().flat_map(|f| &f.1)), ids(&mut batch.iter()), s["lag_s"]);
     assert_eq!(off, 0);
     assert_eq!(ids(&mut live.iter().flat_map(|f| &f.1)), ids(&mut batch.iter()));
     assert!(s["lag_s"]["p99"].as_f64().unwrap() >= s["lag_s"]["median"].as_f64().unwrap());

@@ -37,7 +37,8 @@ pub struct LiveArgs {
     #[arg(long, default_value = "posefuse-live")]
     out_dir: PathBuf,
     /// Frames a frame waits behind the newest complete one before its poses are final (the
-    /// temporal prior's look-ahead). Default: half a second of frames.
+    /// temporal prior's look-ahead). Default: half a second of frames, where more look-ahead
+    /// stops bringing the poses closer to `reconstruct`'s (measured: README).
     #[arg(long)]
     latency: Option<usize>,
     /// Frames already written that each step reconstructs again, for the temporal prior and
