@@ -105,19 +105,23 @@ impl HeatMaps {
     /// OpenPose's confidence maps.
     pub fn splat(&mut self, frame: usize, cam: usize, joint: usize, p: [f32; 2], peak: f32, sigma_px: f32) {
         let l = self.layouts[cam];
-        let map = self.map_mut(frame, cam, joint);
-        let (cx, cy) = (p[0] / l.scale - 0.5, p[1] / l.scale - 0.5);
-        let s = sigma_px / l.scale;
-        let reach = (3.0 * s).ceil() as i64 + 1;
-        let inv = 1.0 / (2.0 * s * s);
-        let (ix, iy) = (cx.round() as i64, cy.round() as i64);
-        for y in (iy - reach).max(0)..(iy + reach + 1).min(l.height as i64) {
-            for x in (ix - reach).max(0)..(ix + reach + 1).min(l.width as i64) {
-                let d2 = (x as f32 - cx).powi(2) + (y as f32 - cy).powi(2);
-                let v = peak * (-d2 * inv).exp();
-                let cell = &mut map[y as usize * l.width as usize + x as usize];
-                *cell = cell.max(v);
-            }
+        splat(self.map_mut(frame, cam, joint), l, p, peak, sigma_px);
+    }
+}
+
+/// `HeatMaps::splat` into one map of layout `l`.
+pub fn splat(map: &mut [f32], l: MapLayout, p: [f32; 2], peak: f32, sigma_px: f32) {
+    let (cx, cy) = (p[0] / l.scale - 0.5, p[1] / l.scale - 0.5);
+    let s = sigma_px / l.scale;
+    let reach = (3.0 * s).ceil() as i64 + 1;
+    let inv = 1.0 / (2.0 * s * s);
+    let (ix, iy) = (cx.round() as i64, cy.round() as i64);
+    for y in (iy - reach).max(0)..(iy + reach + 1).min(l.height as i64) {
+        for x in (ix - reach).max(0)..(ix + reach + 1).min(l.width as i64) {
+            let d2 = (x as f32 - cx).powi(2) + (y as f32 - cy).powi(2);
+            let v = peak * (-d2 * inv).exp();
+            let cell = &mut map[y as usize * l.width as usize + x as usize];
+            *cell = cell.max(v);
         }
     }
 }

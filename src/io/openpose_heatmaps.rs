@@ -161,8 +161,12 @@ fn near_a_person(people: &[Detection2D], m: &[f32; 3]) -> bool {
 impl crate::scene::MapFiles for HeatmapPngs {
     /// A missing PNG leaves that camera's maps at 0 (no evidence).
     fn chunk(&self, first_frame: usize, start: usize, n: usize, layouts: &[MapLayout]) -> Result<HeatMaps> {
+        use rayon::prelude::*;
         let mut h = HeatMaps::zeros(first_frame + start, n, NUM_JOINTS, layouts.to_vec());
-        for f in 0..n {
+        let offsets: Vec<Vec<usize>> = (0..layouts.len()).map(|c| (0..NUM_JOINTS).map(|j| h.offset_in_frame(c, j)).collect()).collect();
+        let stride = h.frame_stride();
+        // Frames decode in parallel, each into its own block of maps.
+        h.data.par_chunks_mut(stride).enumerate().try_for_each(|(f, block)| -> Result<()> {
             for (c, file) in self.files[start + f].iter().enumerate() {
                 let Some(path) = file else { continue };
                 let img = image::open(path).map_err(|e| Error::input(path.display(), format!("not a readable PNG: {e}")))?.to_luma8();
@@ -170,33 +174,38 @@ impl crate::scene::MapFiles for HeatmapPngs {
                 if img.width() != count * w || img.height() != hh {
                     return Err(Error::input(path.display(), format!("{} x {} px, but camera {c}'s first heat-map PNG is {} x {hh}", img.width(), img.height(), count * w)));
                 }
-                let value = |part: usize, x: u32, y: u32| img.get_pixel(part as u32 * w + x, y).0[0] as f32 / 255.0;
-                let mut raw = vec![0.0f32; (w * hh) as usize];
+                let (l, cells) = (layouts[c], (w * hh) as usize);
+                let (pixels, row) = (img.as_raw(), (count * w) as usize);
+                let mut raw = vec![0.0f32; cells];
                 let people = &self.people[start + f][c];
                 let mut blank = true;
                 for j in (0..NUM_JOINTS).filter(|&j| j != crate::body::HEAD_TOP) {
-                    for y in 0..hh {
-                        for x in 0..w {
-                            raw[(y * w + x) as usize] = value(self.parts[j], x, y);
+                    let x0 = self.parts[j] * w as usize;
+                    for y in 0..hh as usize {
+                        for (x, v) in raw[y * w as usize..(y + 1) * w as usize].iter_mut().enumerate() {
+                            *v = pixels[y * row + x0 + x] as f32 / 255.0;
                         }
                     }
                     blank &= raw.iter().all(|&v| v < crate::evidence::EMPTY_MAP);
+                    let map = &mut block[offsets[c][j]..offsets[c][j] + cells];
                     if self.modes {
-                        for m in crate::heatmap::modes(&raw, layouts[c], 2.0 * self.sigma_px, 3).iter().filter(|m| near_a_person(people, m)) {
-                            h.splat(f, c, j, [m[0], m[1]], m[2], self.sigma_px);
+                        for m in crate::heatmap::modes(&raw, l, 2.0 * self.sigma_px, 3).iter().filter(|m| near_a_person(people, m)) {
+                            crate::heatmap::splat(map, l, [m[0], m[1]], m[2], self.sigma_px);
                         }
                     } else {
-                        h.map_mut(f, c, j).copy_from_slice(&raw);
+                        map.copy_from_slice(&raw);
                     }
                 }
                 // A PNG that holds nothing (the network saw no one) holds no head either, though
                 // the JSON may say otherwise: the view does not count (`evidence::drop_empty_views`).
                 let head = crate::body::HEAD_TOP;
+                let map = &mut block[offsets[c][head]..offsets[c][head] + cells];
                 for k in people.iter().map(|d| d.joints[head]).filter(|k| k[2] > 0.0 && !blank) {
-                    h.splat(f, c, head, [k[0], k[1]], k[2], self.sigma_px);
+                    crate::heatmap::splat(map, l, [k[0], k[1]], k[2], self.sigma_px);
                 }
             }
-        }
+            Ok(())
+        })?;
         Ok(h)
     }
 
