@@ -186,8 +186,9 @@ pub fn keypoint_scene_with_heatmaps(calib: &Path, detections: &Path, heatmaps: O
     let layouts = cameras.iter().map(|c| MapLayout::for_image(c.width, c.height, map_scale)).collect();
     let (layouts, evidence) = match heatmaps {
         Some((dir, raw)) => {
-            let people = (0..frames).map(|f| detections_out.iter().map(|per_cam| per_cam[f].clone()).collect()).collect();
-            let pngs = crate::io::openpose_heatmaps::scan(dir, &cameras, kp.layout, kp.first_frame, people, sigma_px, !raw)?;
+            let heads = (0..frames).map(|f| peaks[f].iter().map(|joints| joints[crate::body::HEAD_TOP].clone()).collect()).collect();
+            let people = (0..frames).map(|f| kp.people.iter().map(|per_cam| per_cam[f].clone()).collect()).collect();
+            let pngs = crate::io::openpose_heatmaps::scan(dir, &cameras, kp.layout, kp.first_frame, crate::io::openpose_heatmaps::People { heads, keypoints: people }, sigma_px, !raw)?;
             (pngs.layouts.clone(), Evidence::Files(std::sync::Arc::new(pngs)))
         }
         None => (layouts, Evidence::Keypoints(Peaks { sigma_px, peaks })),
