@@ -18,7 +18,7 @@ fn run(scene: &posefuse::Scene, factors: Factors) -> Vec<posefuse::PoseFrame> {
 /// measured 97.44. Table II's order: the temporal and limb terms each earn their place, the
 /// collision term changes little. Reconstructed over 300-459 (the detections start at 300; ten
 /// frames of context after the scored ones) rather than all of 300-600 as `eval shelf` does:
-/// scores within 0.1 of the full run's (98.46), in half the time.
+/// 98.46, within 0.1 of the full run's 98.40, in half the time.
 #[test]
 fn shelf_scores_and_ablation_order() {
     let Some(dir) = common::shared("datasets/shelf") else { return };
