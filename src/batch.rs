@@ -79,7 +79,7 @@ fn read_csv(path: &Path, text: &str) -> Result<ManifestFile> {
     let mut recording = Vec::new();
     for (k, row) in csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(text.as_bytes()).deserialize::<CsvRow>().enumerate() {
         let row = row.map_err(|e| Error::input(path.display(), format!("invalid manifest: {e}")))?;
-        // Rows count from 1 after the header, as a spreadsheet shows them.
+        // Row numbers as a spreadsheet shows them: the header is row 1.
         let out_dir = row.out_dir.ok_or_else(|| Error::input(path.display(), format!("row {} (recording {k}): no out_dir", k + 2)))?;
         let options = row.options.map(|o| o.split_whitespace().map(String::from).collect()).unwrap_or_default();
         recording.push(EntryFile { name: row.name, out_dir, scene: row.scene, calib: row.calib, detections: row.detections, heatmaps: row.heatmaps, options });

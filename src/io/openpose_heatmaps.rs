@@ -224,7 +224,16 @@ impl crate::scene::MapFiles for HeatmapPngs {
     }
 
     fn select(&self, start: usize, n: usize) -> std::sync::Arc<dyn crate::scene::MapFiles> {
-        std::sync::Arc::new(HeatmapPngs { files: self.files[start..start + n].to_vec(), people: self.people.frames(start, n), ..self.clone() })
+        // Field by field: `..self.clone()` would copy every frame's people first.
+        std::sync::Arc::new(HeatmapPngs {
+            files: self.files[start..start + n].to_vec(),
+            parts: self.parts,
+            people: self.people.frames(start, n),
+            geometry: self.geometry.clone(),
+            layouts: self.layouts.clone(),
+            sigma_px: self.sigma_px,
+            modes: self.modes,
+        })
     }
 }
 
