@@ -9,6 +9,7 @@ mod chain;
 mod collision;
 mod data_term;
 mod limb;
+mod pairwise;
 mod simd;
 mod temporal;
 
