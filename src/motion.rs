@@ -42,7 +42,8 @@ pub struct Motion {
     pub jitter_mm: f64,
 }
 
-fn median(v: &mut [f64]) -> f64 {
+/// The upper median (sorts `v`); NaN when empty.
+pub(crate) fn median(v: &mut [f64]) -> f64 {
     v.sort_by(f64::total_cmp);
     if v.is_empty() { f64::NAN } else { v[v.len() / 2] }
 }

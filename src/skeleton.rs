@@ -94,7 +94,8 @@ pub const PRIOR_BAND: f64 = 1.35;
 /// The stature of a person with no well-measured bone, metres.
 pub const STATURE_M: f64 = 1.70;
 
-fn median(v: &mut [f64]) -> Option<f64> {
+/// The upper median (sorts `v`); None when empty.
+pub(crate) fn median(v: &mut [f64]) -> Option<f64> {
     if v.is_empty() {
         return None;
     }

@@ -11,6 +11,7 @@
 //! torsos' axis) the axis itself is taken, so an axis-aligned world is exported with its
 //! coordinates permuted, not rotated by a few degrees.
 
+use crate::motion::median;
 use crate::body::{L_ANKLE, L_HIP, L_SHOULDER, R_ANKLE, R_HIP, R_SHOULDER};
 use crate::poses::PoseFrame;
 use glam::{DMat3, DQuat, DVec3};
@@ -184,11 +185,6 @@ pub fn detect(poses: &[PoseFrame]) -> Option<Up> {
         true => Up { axis: axis.into(), name: axis_name(axis).expect("a world axis"), from, off_axis_deg: deg },
         false => Up { axis: dir.into(), name: "tilted".into(), from, off_axis_deg: deg },
     })
-}
-
-fn median(v: &mut [f64]) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
 }
 
 /// The normal of the plane the points lie on, where they span one (`MIN_FLOOR_SPREAD_M`,

@@ -176,7 +176,7 @@ pub fn run(a: LiveArgs) -> Result<()> {
         }
         if let (Some(&(first_final, _)), Some(&(last_final, _)), Some(&(newest, _))) = (finals.first(), finals.last(), ready.last()) {
             let from = tail.iter().map(|p| p.frame).min().unwrap_or(first_final).min(first_final);
-            let to = if a.until.is_some() { newest.min(a.until.unwrap()) } else { newest };
+            let to = a.until.map_or(newest, |u| newest.min(u));
             // Notices of the reader and the pipeline are said at the first step, not every step.
             let level = log::max_level();
             if steps > 0 {

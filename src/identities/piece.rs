@@ -2,6 +2,7 @@
 //! needs to know of it: where it is at each frame, where it starts and ends and how it is
 //! moving there, whether its frames look like a person, and its bones.
 
+use crate::motion::median;
 use crate::body::{L_HIP, L_SHOULDER, NUM_JOINTS, R_HIP, R_SHOULDER};
 use crate::poses::PoseFrame;
 use crate::skeleton::{BONES, BoneKind, NUM_BONES, STATURE_M};
@@ -92,11 +93,6 @@ fn fit(frames: &[usize], centres: &[DVec3], at: usize, fps: f64) -> State {
     let off = |i: usize| (first.pos + first.vel * ((frames[i] as f64 - at as f64) / fps) - centres[i]).length() > OUTLIER_M;
     let outliers = (0..frames.len()).filter(|&i| off(i)).count();
     if outliers == 0 || frames.len() - outliers < 2 { first } else { line(&|i| !off(i)) }
-}
-
-fn median(v: &mut [f64]) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
 }
 
 impl Piece {

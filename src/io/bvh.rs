@@ -155,11 +155,7 @@ fn lengths(pos: &[[DVec3; NUM_JOINTS]], placed: &[[bool; NUM_JOINTS]]) -> [f64; 
             per[L_HIP].push(half);
         }
     }
-    let med = |v: &mut Vec<f64>| {
-        v.sort_by(f64::total_cmp);
-        v.get(v.len() / 2).copied()
-    };
-    let m: Vec<Option<f64>> = per.iter_mut().map(med).collect();
+    let m: Vec<Option<f64>> = per.iter_mut().map(|v| crate::skeleton::median(v)).collect();
     std::array::from_fn(|j| m[j].or(m[mirror(j)]).unwrap_or_else(|| default_length(j)))
 }
 
