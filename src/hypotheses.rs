@@ -13,6 +13,13 @@
 //! the heat maps (a peak's width, 12 px on HD video), which no choice among them removes. On
 //! the Pose2Sim demo it halves the jitter (10.8 vs 19.6 mm before the local mean of
 //! `bp/cpu/argmax.rs`); on the synthetic scene MPJPE 30.3 vs 33.7 mm with the local mean.
+//!
+//! Whose peaks: the maps hold every person's peaks of a joint. A view that detected the joint
+//! is sampled only near this person's own keypoint (`OWN_REACH`), a joint that one view saw
+//! only on that view's rays (`RayDraw`), and a joint seen by none near where it was placed
+//! before and after, else around its parent (`predict`): otherwise a neighbour's knee, seen
+//! beside this person's in two views, triangulates as well as the person's own and the limbs
+//! follow it (docs/DESIGN.md has the figures).
 
 use crate::body::NUM_JOINTS;
 use crate::associate::PersonFrame;
@@ -80,6 +87,9 @@ const MAX_GAP_S: f64 = 2.0;
 /// Frames that placed the joint on each side of a gap whose median stands for that side (a
 /// single triangulation can be a gross error: two views, one of them wrong).
 const SIDE_ANCHORS: usize = 3;
+/// Where no frame near enough placed the joint, its hypotheses are drawn this far around its
+/// parent (a bone's length): somewhere the limb factor can put it.
+const PARENT_SPREAD_M: f64 = 0.2;
 
 /// The median frame and the per-coordinate median position of `side`.
 fn median_of(side: &[(usize, DVec3)]) -> (f64, DVec3) {
@@ -97,7 +107,8 @@ fn median_of(side: &[(usize, DVec3)]) -> (f64, DVec3) {
 /// after where two or more views detected it (the median of the nearest `SIDE_ANCHORS` on each
 /// side), interpolated in time (or the nearer side, at a clip's end); as an offset from its
 /// parent joint (`skeleton::parent`) where that is placed in the frame itself, so that a hidden
-/// wrist follows its elbow. Its hypotheses are drawn around there too, so that the skeleton and temporal
+/// wrist follows its elbow; with no such frame within `MAX_GAP_S`, around the parent itself.
+/// Its hypotheses are drawn around there too, so that the skeleton and temporal
 /// terms have somewhere plausible to put a joint the data term cannot place.
 pub fn predict(scene: &Scene, pfs: &[PersonFrame], views: &JointViews) -> Vec<Option<Predicted>> {
     let anchors = &views.points;
@@ -133,16 +144,67 @@ pub fn predict(scene: &Scene, pfs: &[PersonFrame], views: &JointViews) -> Vec<Op
                     (Some((fa, a)), Some((fb, b))) => (a.lerp(b, (f as f64 - fa) / (fb - fa)), (f as f64 - fa).min(fb - f as f64)),
                     (Some((fa, a)), None) => (a, f as f64 - fa),
                     (None, Some((fb, b))) => (b, fb - f as f64),
-                    (None, None) => continue,
+                    (None, None) => (DVec3::ZERO, f64::INFINITY),
                 };
                 if gap <= max_gap as f64 {
                     let spread_m = (SPREAD_M + SPREAD_M_PER_S * gap / scene.fps as f64).min(MAX_SPREAD_M);
                     out[i * NUM_JOINTS + j] = Some(Predicted { centre: origin + centre, spread_m });
+                } else if let Some(b) = parent.and_then(|q| at(i, q)) {
+                    out[i * NUM_JOINTS + j] = Some(Predicted { centre: b, spread_m: PARENT_SPREAD_M });
                 }
             }
         }
     }
     out
+}
+
+/// A view that detected the joint is sampled within this fraction of the person's region side
+/// of its own keypoint (at least 3 map cells): the rest of the region holds other people's
+/// peaks of the joint, which triangulate as consistently as the person's own (a neighbour's
+/// knee beside this person's in two views) and draw the limbs to them.
+const OWN_REACH: f32 = 0.1;
+/// A joint one view saw is sampled on that view's rays, this far either side of the person's
+/// centre: triangulated against other views' maps it would land on other people's joints.
+const SINGLE_VIEW_DEPTH_M: f64 = 1.0;
+/// No draw nearer the camera than this.
+const MIN_RAY_DEPTH_M: f64 = 0.1;
+
+/// The part of a region that a detection's own keypoint `kp` owns (`OWN_REACH`).
+fn own_window(region: [f32; 4], kp: [f32; 3], cell: f32) -> [f32; 4] {
+    let h = (OWN_REACH * (region[2] - region[0]).max(region[3] - region[1])).max(3.0 * cell);
+    [kp[0] - h, kp[1] - h, kp[0] + h, kp[1] + h]
+}
+
+/// Draws for a joint that one view saw: on the rays through its keypoint's window
+/// (`own_window`), at depths stratified over `SINGLE_VIEW_DEPTH_M` either side of the person's
+/// centre; the first through the keypoint itself.
+struct RayDraw {
+    cam: usize,
+    kp: [f32; 3],
+    region: [f32; 4],
+    centre: DVec3,
+    person: usize,
+    joint: usize,
+    frame_abs: u64,
+}
+
+impl RayDraw {
+    fn draw(&self, scene: &Scene, heat: &HeatMaps, hf: usize, seed: u64, out: &mut [[f32; 4]]) {
+        let layout = heat.layouts[self.cam];
+        let pmf = RegionPmf::new(heat.map(hf, self.cam, self.joint), layout, own_window(self.region, self.kp, layout.scale));
+        let n = out.len();
+        for (k, o) in out.iter_mut().enumerate() {
+            let u = |w: u64| rng::uniform(seed, &[self.frame_abs, self.person as u64, self.joint as u64, k as u64, self.cam as u64, w, 0x5241_5953]);
+            let px = match &pmf {
+                Some(p) if k > 0 => p.sample(layout, u(0), u(1), u(2)),
+                _ => [self.kp[0] as f64, self.kp[1] as f64],
+            };
+            let ray = scene.cameras[self.cam].ray(DVec2::new(px[0], px[1]));
+            let t = (self.centre - ray.origin).dot(ray.dir) + SINGLE_VIEW_DEPTH_M * (2.0 * (k as f64 + u(3)) / n as f64 - 1.0);
+            let p = ray.origin + ray.dir * t.max(MIN_RAY_DEPTH_M);
+            *o = [p.x as f32, p.y as f32, p.z as f32, 0.0];
+        }
+    }
 }
 
 /// Hypotheses for every variable: `[V * M]` points (x, y, z, 0) in metres.
@@ -179,82 +241,93 @@ pub fn generate_into(scene: &Scene, heat: &HeatMaps, pfs: &[PersonFrame], seen: 
             let detected: Vec<bool> = pf.views.iter().map(|&(c, _)| seen[j] & (1 << c) != 0).collect();
             let use_detected = seen[j].count_ones() >= 2;
             // (view index, pmf or None for "no evidence: sample uniformly in the region")
-            let mut ranked: Vec<(usize, Option<RegionPmf>)> = pf
-                .views
-                .iter()
-                .enumerate()
-                .filter(|(vi, _)| !use_detected || detected[*vi])
-                .map(|(vi, &(c, _))| (vi, RegionPmf::new(heat.map(hf, c, j), heat.layouts[c], regions[vi])))
-                .collect();
-            ranked.sort_by(|a, b| {
-                let pa = a.1.as_ref().map_or(0.0, |p| p.peak);
-                let pb = b.1.as_ref().map_or(0.0, |p| p.peak);
-                pb.total_cmp(&pa).then(a.0.cmp(&b.0))
-            });
-            let subs = subsets(ranked.len(), cfg.max_pair_cameras);
-            let (base, extra) = (m / subs.len(), m % subs.len());
-            let mut s_idx = 0usize;
-            for (si, sub) in subs.iter().enumerate() {
-                let n = base + usize::from(si < extra);
-                // Per camera of the subset, the order in which its draws take the CDF's slices.
-                let strata: Vec<Vec<usize>> = sub
+            // A joint one view saw: on that view's rays (`RayDraw`).
+            let single = (seen[j].count_ones() == 1).then(|| pf.views.iter().zip(&regions).find(|((c, _), _)| seen[j] & (1 << c) != 0)).flatten();
+            if let Some((&(cam, det), &region)) = single {
+                let along = RayDraw { cam, kp: scene.detections[cam][f][det].joints[j], region, centre, person: pf.person, joint: j, frame_abs };
+                let n = if predicted[j].is_some() { m / 2 } else { m };
+                along.draw(scene, heat, hf, cfg.seed, &mut chunk[j * m..j * m + n]);
+            } else {
+                let mut ranked: Vec<(usize, Option<RegionPmf>)> = pf
+                    .views
                     .iter()
-                    .map(|&r| {
-                        let cam = pf.views[ranked[r].0].0 as u64;
-                        let mut order: Vec<usize> = (0..n.saturating_sub(1)).collect();
-                        order.sort_by_key(|&i| rng::hash(cfg.seed, &[frame_abs, pf.person as u64, j as u64, si as u64, cam, i as u64, 0x5354_5241]));
-                        order
+                    .enumerate()
+                    .filter(|(vi, _)| !use_detected || detected[*vi])
+                    .map(|(vi, &(c, det))| {
+                        let window = if detected[vi] { own_window(regions[vi], scene.detections[c][f][det].joints[j], heat.layouts[c].scale) } else { regions[vi] };
+                        (vi, RegionPmf::new(heat.map(hf, c, j), heat.layouts[c], window))
                     })
                     .collect();
-                for k in 0..n {
-                    let mut point = None;
-                    for attempt in 0..4u64 {
-                        let rays: Vec<Ray> = sub
-                            .iter()
-                            .zip(&strata)
-                            .map(|(&r, order)| {
-                                let (vi, pmf) = &ranked[r];
-                                let cam = pf.views[*vi].0;
-                                let key = |w: u64| [frame_abs, pf.person as u64, j as u64, s_idx as u64, attempt, cam as u64, w];
-                                let u = |w: u64| rng::uniform(cfg.seed, &key(w));
-                                let layout: MapLayout = heat.layouts[cam];
-                                let px = match pmf {
-                                    // The view's own detection where it holds the joint: the
-                                    // peak its detector gave this person, where the region's
-                                    // strongest cell can be another person's (a bystander
-                                    // behind, an occluder's limb).
-                                    Some(_) if k == 0 && attempt == 0 && detected[*vi] => {
-                                        let (c, det) = pf.views[*vi];
-                                        let kp = scene.detections[c][f][det].joints[j];
-                                        [kp[0] as f64, kp[1] as f64]
-                                    }
-                                    Some(p) if k == 0 && attempt == 0 => p.mode,
-                                    // Stratified: the subset's n - 1 draws from a camera
-                                    // take one slice of its CDF each, the slices dealt to the
-                                    // draws in a random order per camera (a Latin hypercube), so
-                                    // that each camera's draws cover its map evenly and the
-                                    // cameras still pair up at random.
-                                    Some(p) if attempt == 0 => {
-                                        let stratum = order[k - 1] as f64;
-                                        p.sample(layout, (stratum + u(0)) / (n - 1) as f64, u(1), u(2))
-                                    }
-                                    Some(p) => p.sample(layout, u(0), u(1), u(2)),
-                                    None => {
-                                        let g = regions[*vi];
-                                        [g[0] as f64 + (g[2] - g[0]) as f64 * u(1), g[1] as f64 + (g[3] - g[1]) as f64 * u(2)]
-                                    }
-                                };
-                                scene.cameras[cam].ray(DVec2::new(px[0], px[1]))
-                            })
-                            .collect();
-                        point = triangulate(&rays);
-                        if point.is_some() {
-                            break;
+                ranked.sort_by(|a, b| {
+                    let pa = a.1.as_ref().map_or(0.0, |p| p.peak);
+                    let pb = b.1.as_ref().map_or(0.0, |p| p.peak);
+                    pb.total_cmp(&pa).then(a.0.cmp(&b.0))
+                });
+                let subs = subsets(ranked.len(), cfg.max_pair_cameras);
+                let (base, extra) = (m / subs.len(), m % subs.len());
+                let mut s_idx = 0usize;
+                for (si, sub) in subs.iter().enumerate() {
+                    let n = base + usize::from(si < extra);
+                    // Per camera of the subset, the order in which its draws take the CDF's slices.
+                    let strata: Vec<Vec<usize>> = sub
+                        .iter()
+                        .map(|&r| {
+                            let cam = pf.views[ranked[r].0].0 as u64;
+                            let mut order: Vec<usize> = (0..n.saturating_sub(1)).collect();
+                            order.sort_by_key(|&i| rng::hash(cfg.seed, &[frame_abs, pf.person as u64, j as u64, si as u64, cam, i as u64, 0x5354_5241]));
+                            order
+                        })
+                        .collect();
+                    for k in 0..n {
+                        let mut point = None;
+                        for attempt in 0..4u64 {
+                            let rays: Vec<Ray> = sub
+                                .iter()
+                                .zip(&strata)
+                                .map(|(&r, order)| {
+                                    let (vi, pmf) = &ranked[r];
+                                    let cam = pf.views[*vi].0;
+                                    let key = |w: u64| [frame_abs, pf.person as u64, j as u64, s_idx as u64, attempt, cam as u64, w];
+                                    let u = |w: u64| rng::uniform(cfg.seed, &key(w));
+                                    let layout: MapLayout = heat.layouts[cam];
+                                    let px = match pmf {
+                                        // The view's own detection where it holds the joint: the
+                                        // peak its detector gave this person, where the region's
+                                        // strongest cell can be another person's (a bystander
+                                        // behind, an occluder's limb).
+                                        Some(_) if k == 0 && attempt == 0 && detected[*vi] => {
+                                            let (c, det) = pf.views[*vi];
+                                            let kp = scene.detections[c][f][det].joints[j];
+                                            [kp[0] as f64, kp[1] as f64]
+                                        }
+                                        Some(p) if k == 0 && attempt == 0 => p.mode,
+                                        // Stratified: the subset's n - 1 draws from a camera
+                                        // take one slice of its CDF each, the slices dealt to the
+                                        // draws in a random order per camera (a Latin hypercube), so
+                                        // that each camera's draws cover its map evenly and the
+                                        // cameras still pair up at random.
+                                        Some(p) if attempt == 0 => {
+                                            let stratum = order[k - 1] as f64;
+                                            p.sample(layout, (stratum + u(0)) / (n - 1) as f64, u(1), u(2))
+                                        }
+                                        Some(p) => p.sample(layout, u(0), u(1), u(2)),
+                                        None => {
+                                            let g = regions[*vi];
+                                            [g[0] as f64 + (g[2] - g[0]) as f64 * u(1), g[1] as f64 + (g[3] - g[1]) as f64 * u(2)]
+                                        }
+                                    };
+                                    scene.cameras[cam].ray(DVec2::new(px[0], px[1]))
+                                })
+                                .collect();
+                            point = triangulate(&rays);
+                            if point.is_some() {
+                                break;
+                            }
                         }
+                        let p = point.unwrap_or(centre);
+                        chunk[j * m + s_idx] = [p.x as f32, p.y as f32, p.z as f32, 0.0];
+                        s_idx += 1;
                     }
-                    let p = point.unwrap_or(centre);
-                    chunk[j * m + s_idx] = [p.x as f32, p.y as f32, p.z as f32, 0.0];
-                    s_idx += 1;
                 }
             }
             if let Some(pred) = predicted[j] {
