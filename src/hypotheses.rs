@@ -163,9 +163,14 @@ pub fn predict(scene: &Scene, pfs: &[PersonFrame], views: &JointViews) -> Vec<Op
 /// peaks of the joint, which triangulate as consistently as the person's own (a neighbour's
 /// knee beside this person's in two views) and draw the limbs to them.
 const OWN_REACH: f32 = 0.1;
-/// A joint one view saw is sampled on that view's rays, this far either side of the person's
-/// centre: triangulated against other views' maps it would land on other people's joints.
+/// A joint one view saw is sampled on that view's rays, at depths within this far of where it
+/// is expected (`RayDraw::reach_m`): triangulated against other views' maps it would land on
+/// other people's joints.
 const SINGLE_VIEW_DEPTH_M: f64 = 1.0;
+/// With a prediction, the depths span this many of its spreads either side of it, at least
+/// `MIN_RAY_REACH_M`: at 16 hypotheses, 8 draws over the person's 2 m would stand 25 cm apart.
+const RAY_REACH_SPREADS: f64 = 3.0;
+const MIN_RAY_REACH_M: f64 = 0.15;
 /// No draw nearer the camera than this.
 const MIN_RAY_DEPTH_M: f64 = 0.1;
 
@@ -176,13 +181,15 @@ fn own_window(region: [f32; 4], kp: [f32; 3], cell: f32) -> [f32; 4] {
 }
 
 /// Draws for a joint that one view saw: on the rays through its keypoint's window
-/// (`own_window`), at depths stratified over `SINGLE_VIEW_DEPTH_M` either side of the person's
-/// centre; the first through the keypoint itself.
+/// (`own_window`), at depths stratified over `reach_m` either side of the point nearest
+/// `around` (its prediction, else the person's centre); the first through the keypoint itself,
+/// at that point.
 struct RayDraw {
     cam: usize,
     kp: [f32; 3],
     region: [f32; 4],
-    centre: DVec3,
+    around: DVec3,
+    reach_m: f64,
     person: usize,
     joint: usize,
     frame_abs: u64,
@@ -195,12 +202,12 @@ impl RayDraw {
         let n = out.len();
         for (k, o) in out.iter_mut().enumerate() {
             let u = |w: u64| rng::uniform(seed, &[self.frame_abs, self.person as u64, self.joint as u64, k as u64, self.cam as u64, w, 0x5241_5953]);
-            let px = match &pmf {
-                Some(p) if k > 0 => p.sample(layout, u(0), u(1), u(2)),
-                _ => [self.kp[0] as f64, self.kp[1] as f64],
+            let (px, offset) = match &pmf {
+                Some(p) if k > 0 => (p.sample(layout, u(0), u(1), u(2)), self.reach_m * (2.0 * ((k - 1) as f64 + u(3)) / (n - 1) as f64 - 1.0)),
+                _ => ([self.kp[0] as f64, self.kp[1] as f64], 0.0),
             };
             let ray = scene.cameras[self.cam].ray(DVec2::new(px[0], px[1]));
-            let t = (self.centre - ray.origin).dot(ray.dir) + SINGLE_VIEW_DEPTH_M * (2.0 * (k as f64 + u(3)) / n as f64 - 1.0);
+            let t = (self.around - ray.origin).dot(ray.dir) + offset;
             let p = ray.origin + ray.dir * t.max(MIN_RAY_DEPTH_M);
             *o = [p.x as f32, p.y as f32, p.z as f32, 0.0];
         }
@@ -244,7 +251,8 @@ pub fn generate_into(scene: &Scene, heat: &HeatMaps, pfs: &[PersonFrame], seen: 
             // A joint one view saw: on that view's rays (`RayDraw`).
             let single = (seen[j].count_ones() == 1).then(|| pf.views.iter().zip(&regions).find(|((c, _), _)| seen[j] & (1 << c) != 0)).flatten();
             if let Some((&(cam, det), &region)) = single {
-                let along = RayDraw { cam, kp: scene.detections[cam][f][det].joints[j], region, centre, person: pf.person, joint: j, frame_abs };
+                let (around, reach_m) = predicted[j].map_or((centre, SINGLE_VIEW_DEPTH_M), |p| (p.centre, (RAY_REACH_SPREADS * p.spread_m).clamp(MIN_RAY_REACH_M, SINGLE_VIEW_DEPTH_M)));
+                let along = RayDraw { cam, kp: scene.detections[cam][f][det].joints[j], region, around, reach_m, person: pf.person, joint: j, frame_abs };
                 let n = if predicted[j].is_some() { m / 2 } else { m };
                 along.draw(scene, heat, hf, cfg.seed, &mut chunk[j * m..j * m + n]);
             } else {
