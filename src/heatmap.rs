@@ -233,6 +233,9 @@ pub struct RegionPmf {
     x0: u32,
     y0: u32,
     w: u32,
+    /// The region's cells that hold mass (index within the region, row-major) and the running
+    /// sum up to each: most of a map is background, which no draw can land on.
+    cells: Vec<u32>,
     cdf: Vec<f64>,
     /// The largest value in the region.
     pub peak: f32,
@@ -245,6 +248,11 @@ impl RegionPmf {
     /// `region` is in image pixels: (xmin, ymin, xmax, ymax). `None` when the region is empty or
     /// holds no mass.
     pub fn new(map: &[f32], layout: MapLayout, region: [f32; 4]) -> Option<RegionPmf> {
+        Self::masked(map, layout, region, |_| false)
+    }
+
+    /// As `new`, without the cells whose centre (image pixels) `exclude` names.
+    pub fn masked(map: &[f32], layout: MapLayout, region: [f32; 4], exclude: impl Fn([f32; 2]) -> bool) -> Option<RegionPmf> {
         let s = layout.scale;
         let x0 = ((region[0] / s).floor().max(0.0) as u32).min(layout.width);
         let y0 = ((region[1] / s).floor().max(0.0) as u32).min(layout.height);
@@ -254,16 +262,20 @@ impl RegionPmf {
             return None;
         }
         let w = x1 - x0;
-        let mut cdf = Vec::with_capacity((w * (y1 - y0)) as usize);
+        let (mut cells, mut cdf) = (Vec::new(), Vec::new());
         let mut acc = 0.0f64;
         let (mut peak, mut at) = (0.0f32, (x0, y0));
         for y in y0..y1 {
             for x in x0..x1 {
                 let v = map[(y * layout.width + x) as usize];
+                if v <= 0.0 || exclude([(x as f32 + 0.5) * s, (y as f32 + 0.5) * s]) {
+                    continue;
+                }
                 if v > peak {
                     (peak, at) = (v, (x, y));
                 }
                 acc += v as f64;
+                cells.push((y - y0) * w + (x - x0));
                 cdf.push(acc);
             }
         }
@@ -283,14 +295,14 @@ impl RegionPmf {
         let dy = if ay > y0 && ay + 1 < y1 { vertex(value(ax, ay - 1), c, value(ax, ay + 1)) } else { 0.0 };
         let s = s as f64;
         let mode = [(ax as f64 + 0.5 + dx) * s, (ay as f64 + 0.5 + dy) * s];
-        (acc > 0.0).then_some(RegionPmf { x0, y0, w, cdf, peak, mode })
+        (acc > 0.0).then_some(RegionPmf { x0, y0, w, cells, cdf, peak, mode })
     }
 
     /// Draw a cell with probability proportional to its value (u01 in [0, 1)), then a point
     /// uniformly inside it (jx, jy in [0, 1)); returns image pixels.
     pub fn sample(&self, layout: MapLayout, u01: f64, jx: f64, jy: f64) -> [f64; 2] {
         let target = u01 * self.cdf.last().copied().unwrap_or(0.0);
-        let i = self.cdf.partition_point(|&c| c <= target).min(self.cdf.len() - 1) as u32;
+        let i = self.cells[self.cdf.partition_point(|&c| c <= target).min(self.cdf.len() - 1)];
         let (cx, cy) = (self.x0 + i % self.w, self.y0 + i / self.w);
         let s = layout.scale as f64;
         [(cx as f64 + jx) * s, (cy as f64 + jy) * s]

@@ -14,8 +14,8 @@
 //! the Pose2Sim demo it halves the jitter (10.8 vs 19.6 mm before the local mean of
 //! `bp/cpu/argmax.rs`); on the synthetic scene MPJPE 30.3 vs 33.7 mm with the local mean.
 //!
-//! Whose peaks: the maps hold every person's peaks of a joint. A view that detected the joint
-//! is sampled only near this person's own keypoint (`OWN_REACH`), a joint that one view saw
+//! Whose peaks: the maps hold every person's peaks of a joint. A view is sampled without the
+//! cells around other people's keypoints of the joint (`OWN_REACH`), a joint that one view saw
 //! only on that view's rays (`RayDraw`), and a joint seen by none near where it was placed
 //! before and after, else around its parent (`predict`): otherwise a neighbour's knee, seen
 //! beside this person's in two views, triangulates as well as the person's own and the limbs
@@ -158,10 +158,14 @@ pub fn predict(scene: &Scene, pfs: &[PersonFrame], views: &JointViews) -> Vec<Op
     out
 }
 
-/// A view that detected the joint is sampled within this fraction of the person's region side
-/// of its own keypoint (at least 3 map cells): the rest of the region holds other people's
-/// peaks of the joint, which triangulate as consistently as the person's own (a neighbour's
-/// knee beside this person's in two views) and draw the limbs to them.
+/// A keypoint's reach: this fraction of the person's region side (at least 3 map cells). A
+/// joint one view saw is sampled within its keypoint's reach there (`own_window`); elsewhere
+/// the cells within another person's keypoint of the joint's reach, and nearer it than this
+/// person's own, are left out (`others_mask`): they hold that person's peak, which
+/// triangulates as consistently as this person's own (a neighbour's knee beside this person's
+/// in two views) and draws the limbs to it. The rest of the region stays, so that a second
+/// mode no detection claims (the left ankle of a detector that called it the right) stays a
+/// hypothesis for the collision and temporal terms.
 const OWN_REACH: f32 = 0.1;
 /// A joint one view saw is sampled on that view's rays, at depths within this far of where it
 /// is expected (`RayDraw::reach_m`): triangulated against other views' maps it would land on
@@ -174,10 +178,38 @@ const MIN_RAY_REACH_M: f64 = 0.15;
 /// No draw nearer the camera than this.
 const MIN_RAY_DEPTH_M: f64 = 0.1;
 
+/// A keypoint's reach in a region (`OWN_REACH`), image pixels.
+fn reach_px(region: [f32; 4], cell: f32) -> f32 {
+    (OWN_REACH * (region[2] - region[0]).max(region[3] - region[1])).max(3.0 * cell)
+}
+
 /// The part of a region that a detection's own keypoint `kp` owns (`OWN_REACH`).
 fn own_window(region: [f32; 4], kp: [f32; 3], cell: f32) -> [f32; 4] {
-    let h = (OWN_REACH * (region[2] - region[0]).max(region[3] - region[1])).max(3.0 * cell);
+    let h = reach_px(region, cell);
     [kp[0] - h, kp[1] - h, kp[0] + h, kp[1] + h]
+}
+
+/// The cells of detection `det`'s region in view `cam` that hold other people's peaks of joint
+/// `j` (`OWN_REACH`): within reach of another detection's keypoint of it and nearer that than
+/// `det`'s own (where `det` has one). A keypoint within 2 cells of the own one is the same peak
+/// (a person detected twice) and masks nothing; one whose reach misses the region is not kept.
+fn others_mask(scene: &Scene, f: usize, cam: usize, det: usize, j: usize, region: [f32; 4]) -> impl Fn([f32; 2]) -> bool {
+    let min_score = crate::motion::MIN_EVIDENCE_SCORE;
+    let cell = scene.layouts[cam].scale;
+    let reach = reach_px(region, cell);
+    let dets = &scene.detections[cam][f];
+    let own = Some(dets[det].joints[j]).filter(|k| k[2] >= min_score).map(|k| [k[0], k[1]]);
+    let d2 = |a: [f32; 2], b: [f32; 2]| (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2);
+    let others: Vec<[f32; 2]> = dets
+        .iter()
+        .enumerate()
+        .filter(|&(k, d)| k != det && d.joints[j][2] >= min_score)
+        .map(|(_, d)| [d.joints[j][0], d.joints[j][1]])
+        .filter(|&o| own.is_none_or(|k| d2(o, k) > (2.0 * cell).powi(2)))
+        .filter(|&o| o[0] + reach > region[0] && o[0] - reach < region[2] && o[1] + reach > region[1] && o[1] - reach < region[3])
+        .collect();
+    let reach2 = reach * reach;
+    move |x| others.iter().any(|&o| d2(x, o) < reach2 && own.is_none_or(|k| d2(x, o) < d2(x, k)))
 }
 
 /// Draws for a joint that one view saw: on the rays through its keypoint's window
@@ -262,8 +294,7 @@ pub fn generate_into(scene: &Scene, heat: &HeatMaps, pfs: &[PersonFrame], seen: 
                     .enumerate()
                     .filter(|(vi, _)| !use_detected || detected[*vi])
                     .map(|(vi, &(c, det))| {
-                        let window = if detected[vi] { own_window(regions[vi], scene.detections[c][f][det].joints[j], heat.layouts[c].scale) } else { regions[vi] };
-                        (vi, RegionPmf::new(heat.map(hf, c, j), heat.layouts[c], window))
+                        (vi, RegionPmf::masked(heat.map(hf, c, j), heat.layouts[c], regions[vi], others_mask(scene, f, c, det, j, regions[vi])))
                     })
                     .collect();
                 ranked.sort_by(|a, b| {

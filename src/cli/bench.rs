@@ -71,7 +71,10 @@ pub fn run(a: BenchArgs) -> Result<()> {
         }
         return Ok(());
     }
+    // Reading the input is part of end to end (heat-map images are decoded inside the stages).
+    let started = std::time::Instant::now();
     let scene = a.input.open()?;
+    let read_s = started.elapsed().as_secs_f64();
     let cfg = a.method.config(scene.fps);
     let mut report = serde_json::Map::new();
     let mut rows = Vec::new();
@@ -118,8 +121,10 @@ pub fn run(a: BenchArgs) -> Result<()> {
     report.insert("ops".into(), ops.into());
     report.insert("floor_ops_per_s".into(), floor.into());
     report.insert("machine".into(), machine.clone().into());
+    report.insert("read_s".into(), read_s.into());
     if let Some(first) = rows.first() {
         report.insert("frames_per_s".into(), (scene.frames as f64 / first.2).into());
+        report.insert("end_to_end_frames_per_s".into(), (scene.frames as f64 / (read_s + first.2)).into());
     }
     if let Some(bp) = cpu_bp {
         report.insert("cpu_bp_over_floor".into(), (bp / (ops / floor)).into());
@@ -129,10 +134,10 @@ pub fn run(a: BenchArgs) -> Result<()> {
         println!("{}", serde_json::Value::Object(report));
         return Ok(());
     }
-    println!("posefuse bench: {} ({} frames), {machine}", scene.name, scene.frames);
+    println!("posefuse bench: {} ({} frames), {machine}; reading {read_s:.3} s", scene.name, scene.frames);
     for (name, stages, total, bp, kernels) in &rows {
         let s: Vec<String> = stages.iter().map(|(n, t)| format!("{n} {t:.3}")).collect();
-        println!("  {name}: {}   total {total:.3} s   {:.1} frames/s   BP {:.2e} evaluations/s", s.join("   "), scene.frames as f64 / total, evals / bp);
+        println!("  {name}: {}   total {total:.3} s   {:.1} frames/s ({:.1} with reading)   BP {:.2e} evaluations/s", s.join("   "), scene.frames as f64 / total, scene.frames as f64 / (read_s + total), evals / bp);
         let k: Vec<String> = kernels.iter().map(|(n, t, calls)| format!("{n} {t:.3} ({calls}x)")).collect();
         println!("    per kernel, one run, each call waited for: {}", k.join("   "));
     }

@@ -315,7 +315,7 @@ impl GpuEngine {
 
 impl Engine for GpuEngine {
     fn backend(&self) -> String {
-        format!("gpu ({}, {})", self.gpu.info.name, self.gpu.info.backend)
+        format!("gpu ({}, {}, driver {})", self.gpu.info.name, self.gpu.info.backend, self.gpu.info.driver)
     }
 
     fn prepare(&mut self, p: &Problem) -> Result<()> {
