@@ -7,7 +7,8 @@
 #
 #   scripts/gpu_check.sh [--small] [--data ../shared] [--out gpu_check.json]
 #
-# --small runs a few frames of each (CI runs it so on lavapipe, so that the script cannot rot);
+# --small runs a few frames of each at 16 hypotheses (CI runs it so on lavapipe, so that the
+# script cannot rot; about a minute there on 2 cores).
 # Exit status 1 when any verify fails (its JSON says which bound), 2 on bad arguments.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -33,14 +34,14 @@ tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
 
 if [ $small = 1 ]; then
-    instances=(T10) frames=8 shelf=(--frames-range 300..311) clip=50 repeat=1
+    instances=(T10) frames=6 shelf=(--frames-range 300..305) clip=6 repeat=1 method=(--hypotheses 16)
 else
-    instances=(T30 T300) frames=60 shelf=() clip=1500 repeat=3
+    instances=(T30 T300) frames=60 shelf=() clip=1500 repeat=3 method=()
 fi
 declare -A reference=([T10]=pgmax_T10 [T30]=pgmax_T30 [T100]=f64_T100 [T300]=f64_T300)
 
 entries=() failed=0
-add() { entries+=("\"$1\": $2"); echo "scripts/gpu_check.sh: $1 done" >&2; }
+add() { entries+=("\"$1\": $2"); echo "scripts/gpu_check.sh: $1 done at $(date +%T)" >&2; }
 # `verify` exits 1 when the GPU misses a bound; its JSON is kept either way.
 check() {
     local name=$1; shift
@@ -57,13 +58,13 @@ done
 scene() {
     local name=$1 r=$2; shift 2
     for b in cpu gpu; do
-        add "${name}_$b" "$("$bin" -q bench --json --backend $b --repeat "$r" "$@")"
+        add "${name}_$b" "$("$bin" -q bench --json --backend $b --repeat "$r" "${method[@]}" "$@")"
     done
-    check "${name}_verify" "$@"
+    check "${name}_verify" "${method[@]}" "$@"
 }
 scene builtin $repeat --frames $frames
 scene shelf $repeat --scene "$data/datasets/shelf" "${shelf[@]}"
-"$bin" -q synth --frames $clip --out "$tmp/clip"
+"$bin" -q synth --frames $clip --out "$tmp/clip" >&2
 scene "clip_${clip}_frames" 1 --scene "$tmp/clip"
 
 nvidia=null
