@@ -154,7 +154,7 @@ pub fn lines(e: &IdentityEvaluation) -> Vec<String> {
         "{} identities on these frames; ghost frames (matching no actor) {}; ghost identities {}",
         e.identities,
         e.ghost_frames,
-        if ghosts.is_empty() { "none".to_string() } else { format!("{} (id {})", ghosts.len(), ghosts.join(", ")) }
+        if ghosts.is_empty() { "none".to_string() } else { format!("{} (id{} {})", ghosts.len(), if ghosts.len() == 1 { "" } else { "s" }, ghosts.join(", ")) }
     ));
     out
 }
