@@ -256,8 +256,10 @@ pub fn generate(scene: &Scene, pfs: &[PersonFrame], cfg: &HypConfig) -> crate::R
 
 /// Hypotheses of `pfs`, all of whose frames lie in the heat-map chunk `heat`, into `out`;
 /// `seen` (`evidence::JointViews::cameras`) and `predicted` (`predict`) per variable of `pfs`.
-/// A joint that two or more views saw is sampled from those views; the others from every view
-/// of the person, the second half of their hypotheses drawn around their prediction.
+/// A joint that two or more views saw is sampled from those views, one that a single view saw
+/// on that view's rays (`RayDraw`), one that none saw from every view of the person; where a
+/// joint has a prediction (fewer than two views), the second half of its hypotheses is drawn
+/// around it.
 pub fn generate_into(scene: &Scene, heat: &HeatMaps, pfs: &[PersonFrame], seen: &[u32], predicted: &[Option<Predicted>], cfg: &HypConfig, out: &mut [[f32; 4]]) {
     let m = cfg.m;
     let base = heat.first_frame - scene.first_frame;
