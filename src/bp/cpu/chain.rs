@@ -100,6 +100,67 @@ fn forward<V: F8, const P1: bool>(p: &Points, m: usize, coef: f32, cur: &[f32], 
     shift_to_max_zero(out);
 }
 
+/// A scaled sum of `forward_p2` below this is redone directly (it cannot be below e^-(the
+/// spread of B over a) for the largest term; this is far below that for clouds of a metre).
+const GEMM_TRUSTED: f32 = 1.0e-30;
+
+/// `forward` for power 2 as a matrix product. log f = -coef |s_b - (q_a + n_c) / 2|^2 is
+/// A[b][a] + B[a][c] + C[b][c] with A = -coef/4 |q_a|^2 + coef s_b.q_a, B = -coef/2 q_a.n_c
+/// and C = -coef |s_b - n_c/2|^2, so out[b][c] = phi[c] + C[b][c] + ln sum_a e^(cur[a][b] +
+/// A[b][a]) e^B[a][c]: with each row of the first and column of the second scaled by its
+/// maximum, M^3 multiply-adds and 2 M^2 exps instead of M^3 exps. A scaled sum below
+/// `GEMM_TRUSTED` is redone as the direct log-sum-exp.
+#[inline(always)]
+fn forward_p2<V: F8>(p: &Points, m: usize, coef: f32, cur: &[f32], phi_next: &[f32], out: &mut [f32]) {
+    let dot = |r: usize, i: usize, t: usize, k: usize| p.x[r][i].mul_add(p.x[t][k], p.y[r][i].mul_add(p.y[t][k], p.z[r][i] * p.z[t][k]));
+    let mut kb = vec![0.0f32; m * m];
+    let mut colmax = [-3.0e38f32; MAX_M];
+    for a in 0..m {
+        for c in 0..m {
+            let v = -0.5 * coef * dot(0, a, 2, c);
+            kb[a * m + c] = v;
+            colmax[c] = if v > colmax[c] { v } else { colmax[c] };
+        }
+    }
+    for row in kb.chunks_exact_mut(m) {
+        for c0 in (0..m).step_by(8) {
+            V::load(&row[c0..]).sub(V::load(&colmax[c0..])).exp_fused().store(&mut row[c0..]);
+        }
+    }
+    let mut u = [0.0f32; MAX_M];
+    let mut acc = [0.0f32; MAX_M];
+    for b in 0..m {
+        let mut top = -3.0e38f32;
+        for a in 0..m {
+            let v = cur[a * m + b] + (-0.25 * coef * dot(0, a, 0, a) + coef * dot(1, b, 0, a));
+            u[a] = v;
+            top = if v > top { v } else { top };
+        }
+        for a0 in (0..m).step_by(8) {
+            V::load(&u[a0..]).sub(V::splat(top)).exp_fused().store(&mut u[a0..]);
+        }
+        acc[..m].fill(0.0);
+        for (a, row) in kb.chunks_exact(m).enumerate() {
+            let w = V::splat(u[a]);
+            for c0 in (0..m).step_by(8) {
+                w.mul_add(V::load(&row[c0..]), V::load(&acc[c0..])).store(&mut acc[c0..]);
+            }
+        }
+        for c in 0..m {
+            let e = [p.x[1][b] - 0.5 * p.x[2][c], p.y[1][b] - 0.5 * p.y[2][c], p.z[1][b] - 0.5 * p.z[2][c]];
+            let cc = -coef * e[0].mul_add(e[0], e[1].mul_add(e[1], e[2] * e[2]));
+            out[b * m + c] = if acc[c] >= GEMM_TRUSTED {
+                phi_next[c] + ((cc + (top + colmax[c])) + crate::fastmath::ln(acc[c]))
+            } else {
+                let t: Vec<f32> = (0..m).map(|a| cur[a * m + b] - coef * { let r = [p.x[1][b] - 0.5 * (p.x[0][a] + p.x[2][c]), p.y[1][b] - 0.5 * (p.y[0][a] + p.y[2][c]), p.z[1][b] - 0.5 * (p.z[0][a] + p.z[2][c])]; r[0] * r[0] + r[1] * r[1] + r[2] * r[2] }).collect();
+                let mx = super::temporal::max_of(&t);
+                phi_next[c] + mx + crate::fastmath::ln(t.iter().map(|&x| exp(x - mx)).sum())
+            };
+        }
+    }
+    shift_to_max_zero(out);
+}
+
 /// beta[i] from beta[i+1] through factor i: `out[b][a]` from `next[c][b]`, 8 values of a at a
 /// time (the lanes), each a log-sum-exp over c in term order.
 #[inline(always)]
@@ -191,7 +252,11 @@ fn block<V: F8, const P1: bool>(params: &BpParams, vars: &[[u32; 2]], owned: usi
     shift_to_max_zero(&mut alpha[..mm]);
     for i in 1..n - 1 {
         let (done, rest) = alpha.split_at_mut(i * mm);
-        forward::<V, P1>(&pts(i), m, coef, &done[(i - 1) * mm..], &phi[(i + 1) * m..(i + 2) * m], &mut rest[..mm]);
+        if P1 || std::env::var_os("PF_DIRECT").is_some() {
+            forward::<V, P1>(&pts(i), m, coef, &done[(i - 1) * mm..], &phi[(i + 1) * m..(i + 2) * m], &mut rest[..mm]);
+        } else {
+            forward_p2::<V>(&pts(i), m, coef, &done[(i - 1) * mm..], &phi[(i + 1) * m..(i + 2) * m], &mut rest[..mm]);
+        }
     }
     let mut marg = vec![0.0f32; n * m];
     let mut beta = match seps_in.1 {
