@@ -100,65 +100,97 @@ fn forward<V: F8, const P1: bool>(p: &Points, m: usize, coef: f32, cur: &[f32], 
     shift_to_max_zero(out);
 }
 
-/// A scaled sum of `forward_p2` below this is redone directly (it cannot be below e^-(the
-/// spread of B over a) for the largest term; this is far below that for clouds of a metre).
-const GEMM_TRUSTED: f32 = 1.0e-30;
+/// `split_p2` takes a step only where B spans at most this many nats over the summed states
+/// (for every output state): then the largest scaled term of every sum is at least e^-60 and no
+/// sum can underflow. Wider clouds (hidden joints, sharper factors) take the direct step.
+const MAX_SPLIT_SPREAD: f32 = 60.0;
 
-/// `forward` for power 2 as a matrix product. log f = -coef |s_b - (q_a + n_c) / 2|^2 is
-/// A[b][a] + B[a][c] + C[b][c] with A = -coef/4 |q_a|^2 + coef s_b.q_a, B = -coef/2 q_a.n_c
-/// and C = -coef |s_b - n_c/2|^2, so out[b][c] = phi[c] + C[b][c] + ln sum_a e^(cur[a][b] +
-/// A[b][a]) e^B[a][c]: with each row of the first and column of the second scaled by its
-/// maximum, M^3 multiply-adds and 2 M^2 exps instead of M^3 exps. A scaled sum below
-/// `GEMM_TRUSTED` is redone as the direct log-sum-exp.
+/// `forward` and `backward` for power 2, as a matrix product. With s the mid points, k the
+/// summed role's states and o the output role's, log f = -coef |s_b - (p_k + p_o) / 2|^2 is
+/// A[b][k] + B[k][o] + C[b][o] with A = -coef/4 |p_k|^2 + coef s_b.p_k, B = -coef/2 p_k.p_o and
+/// C = -coef |s_b - p_o/2|^2, so out[b][o] = extra[o] + C[b][o] + ln sum_k e^(w[b][k] +
+/// A[b][k]) e^B[k][o]: with each row of the first and each column of the second scaled by its
+/// maximum, M^3 multiply-adds and 2 M^2 exps instead of M^3 exps. `w` is [b][k]: forward's
+/// alpha[k][b], backward's phi_next[k] + beta[k][b]. False (and nothing written) where B spans
+/// more than `MAX_SPLIT_SPREAD`.
 #[inline(always)]
-fn forward_p2<V: F8>(p: &Points, m: usize, coef: f32, cur: &[f32], phi_next: &[f32], out: &mut [f32]) {
+fn split_p2<V: F8>(p: &Points, m: usize, coef: f32, (summed, outer): (usize, usize), w: &[f32], extra: &[f32], out: &mut [f32]) -> bool {
     let dot = |r: usize, i: usize, t: usize, k: usize| p.x[r][i].mul_add(p.x[t][k], p.y[r][i].mul_add(p.y[t][k], p.z[r][i] * p.z[t][k]));
     let mut kb = vec![0.0f32; m * m];
-    let mut colmax = [-3.0e38f32; MAX_M];
-    for a in 0..m {
-        for c in 0..m {
-            let v = -0.5 * coef * dot(0, a, 2, c);
-            kb[a * m + c] = v;
-            colmax[c] = if v > colmax[c] { v } else { colmax[c] };
+    let (mut colmax, mut colmin) = ([-3.0e38f32; MAX_M], [3.0e38f32; MAX_M]);
+    for k in 0..m {
+        for o in 0..m {
+            let v = -0.5 * coef * dot(summed, k, outer, o);
+            kb[k * m + o] = v;
+            colmax[o] = if v > colmax[o] { v } else { colmax[o] };
+            colmin[o] = if v < colmin[o] { v } else { colmin[o] };
         }
     }
+    if (0..m).any(|o| colmax[o] - colmin[o] > MAX_SPLIT_SPREAD) {
+        return false;
+    }
     for row in kb.chunks_exact_mut(m) {
-        for c0 in (0..m).step_by(8) {
-            V::load(&row[c0..]).sub(V::load(&colmax[c0..])).exp_fused().store(&mut row[c0..]);
+        for o0 in (0..m).step_by(8) {
+            V::load(&row[o0..]).sub(V::load(&colmax[o0..])).exp_fused().store(&mut row[o0..]);
         }
     }
     let mut u = [0.0f32; MAX_M];
     let mut acc = [0.0f32; MAX_M];
     for b in 0..m {
         let mut top = -3.0e38f32;
-        for a in 0..m {
-            let v = cur[a * m + b] + (-0.25 * coef * dot(0, a, 0, a) + coef * dot(1, b, 0, a));
-            u[a] = v;
+        for k in 0..m {
+            let v = w[b * m + k] + (-0.25 * coef * dot(summed, k, summed, k) + coef * dot(1, b, summed, k));
+            u[k] = v;
             top = if v > top { v } else { top };
         }
-        for a0 in (0..m).step_by(8) {
-            V::load(&u[a0..]).sub(V::splat(top)).exp_fused().store(&mut u[a0..]);
+        for k0 in (0..m).step_by(8) {
+            V::load(&u[k0..]).sub(V::splat(top)).exp_fused().store(&mut u[k0..]);
         }
         acc[..m].fill(0.0);
-        for (a, row) in kb.chunks_exact(m).enumerate() {
-            let w = V::splat(u[a]);
-            for c0 in (0..m).step_by(8) {
-                w.mul_add(V::load(&row[c0..]), V::load(&acc[c0..])).store(&mut acc[c0..]);
+        for (k, row) in kb.chunks_exact(m).enumerate() {
+            let uk = V::splat(u[k]);
+            for o0 in (0..m).step_by(8) {
+                uk.mul_add(V::load(&row[o0..]), V::load(&acc[o0..])).store(&mut acc[o0..]);
             }
         }
-        for c in 0..m {
-            let e = [p.x[1][b] - 0.5 * p.x[2][c], p.y[1][b] - 0.5 * p.y[2][c], p.z[1][b] - 0.5 * p.z[2][c]];
+        let half = |r: usize, i: usize| [0.5 * p.x[r][i], 0.5 * p.y[r][i], 0.5 * p.z[r][i]];
+        for o in 0..m {
+            let ho = half(outer, o);
+            let e = [p.x[1][b] - ho[0], p.y[1][b] - ho[1], p.z[1][b] - ho[2]];
             let cc = -coef * e[0].mul_add(e[0], e[1].mul_add(e[1], e[2] * e[2]));
-            out[b * m + c] = if acc[c] >= GEMM_TRUSTED {
-                phi_next[c] + ((cc + (top + colmax[c])) + crate::fastmath::ln(acc[c]))
-            } else {
-                let t: Vec<f32> = (0..m).map(|a| cur[a * m + b] - coef * { let r = [p.x[1][b] - 0.5 * (p.x[0][a] + p.x[2][c]), p.y[1][b] - 0.5 * (p.y[0][a] + p.y[2][c]), p.z[1][b] - 0.5 * (p.z[0][a] + p.z[2][c])]; r[0] * r[0] + r[1] * r[1] + r[2] * r[2] }).collect();
-                let mx = super::temporal::max_of(&t);
-                phi_next[c] + mx + crate::fastmath::ln(t.iter().map(|&x| exp(x - mx)).sum())
-            };
+            out[b * m + o] = extra[o] + ((cc + (top + colmax[o])) + crate::fastmath::ln(acc[o]));
         }
     }
     shift_to_max_zero(out);
+    true
+}
+
+/// `forward` for power 2 (`split_p2`, summing over prev a, out[b][c]), else direct.
+#[inline(always)]
+fn forward_p2<V: F8>(p: &Points, m: usize, coef: f32, cur: &[f32], phi_next: &[f32], out: &mut [f32]) {
+    let mut w = vec![0.0f32; m * m];
+    for b in 0..m {
+        for a in 0..m {
+            w[b * m + a] = cur[a * m + b];
+        }
+    }
+    if !split_p2::<V>(p, m, coef, (0, 2), &w, phi_next, out) {
+        forward::<V, false>(p, m, coef, cur, phi_next, out);
+    }
+}
+
+/// `backward` for power 2 (`split_p2`, summing over next c, out[b][a]), else direct.
+#[inline(always)]
+fn backward_p2<V: F8>(p: &Points, m: usize, coef: f32, next: &[f32], phi_next: &[f32], out: &mut [f32]) {
+    let mut w = vec![0.0f32; m * m];
+    for b in 0..m {
+        for c in 0..m {
+            w[b * m + c] = phi_next[c] + next[c * m + b];
+        }
+    }
+    if !split_p2::<V>(p, m, coef, (2, 0), &w, &[0.0; MAX_M][..m], out) {
+        backward::<V, false>(p, m, coef, next, phi_next, out);
+    }
 }
 
 /// beta[i] from beta[i+1] through factor i: `out[b][a]` from `next[c][b]`, 8 values of a at a
@@ -252,7 +284,7 @@ fn block<V: F8, const P1: bool>(params: &BpParams, vars: &[[u32; 2]], owned: usi
     shift_to_max_zero(&mut alpha[..mm]);
     for i in 1..n - 1 {
         let (done, rest) = alpha.split_at_mut(i * mm);
-        if P1 || std::env::var_os("PF_DIRECT").is_some() {
+        if P1 {
             forward::<V, P1>(&pts(i), m, coef, &done[(i - 1) * mm..], &phi[(i + 1) * m..(i + 2) * m], &mut rest[..mm]);
         } else {
             forward_p2::<V>(&pts(i), m, coef, &done[(i - 1) * mm..], &phi[(i + 1) * m..(i + 2) * m], &mut rest[..mm]);
@@ -268,7 +300,11 @@ fn block<V: F8, const P1: bool>(params: &BpParams, vars: &[[u32; 2]], owned: usi
         marginal::<true>(m, &alpha[(n - 2) * mm..], &beta, &mut marg[(n - 1) * m..]);
     }
     for i in (1..n - 1).rev() {
-        backward::<V, P1>(&pts(i), m, coef, &beta, &phi[(i + 1) * m..(i + 2) * m], &mut beta_prev);
+        if P1 {
+            backward::<V, P1>(&pts(i), m, coef, &beta, &phi[(i + 1) * m..(i + 2) * m], &mut beta_prev);
+        } else {
+            backward_p2::<V>(&pts(i), m, coef, &beta, &phi[(i + 1) * m..(i + 2) * m], &mut beta_prev);
+        }
         std::mem::swap(&mut beta, &mut beta_prev);
         if i < owned {
             marginal::<true>(m, &alpha[(i - 1) * mm..i * mm], &beta, &mut marg[i * m..(i + 1) * m]);
@@ -378,15 +414,51 @@ mod tests {
         #[inline(always)]
         fn run<V: F8>(self) -> Vec<f32> {
             let (m, mm) = (self.m, self.m * self.m);
-            let mut out = vec![0.0f32; 4 * mm];
+            let mut out = vec![0.0f32; 6 * mm];
             let (f1, rest) = out.split_at_mut(mm);
             let (f2, rest) = rest.split_at_mut(mm);
-            let (b1, b2) = rest.split_at_mut(mm);
+            let (b1, rest) = rest.split_at_mut(mm);
+            let (b2, rest) = rest.split_at_mut(mm);
+            let (f3, b3) = rest.split_at_mut(mm);
             forward::<V, true>(self.points, m, 1250.0, self.cur, self.phi, f1);
             forward::<V, false>(self.points, m, 1250.0, self.cur, self.phi, f2);
             backward::<V, true>(self.points, m, 1250.0, self.cur, self.phi, b1);
             backward::<V, false>(self.points, m, 1250.0, self.cur, self.phi, b2);
+            forward_p2::<V>(self.points, m, 1250.0, self.cur, self.phi, f3);
+            backward_p2::<V>(self.points, m, 1250.0, self.cur, self.phi, b3);
             out
+        }
+    }
+
+    /// The matrix-product steps (`split_p2`) agree with the direct ones for power 2 within
+    /// f32's rounding of sums of a few hundred nats, on a tight cloud (no redo) and on one of a
+    /// metre with 20 cm outliers and messages spanning 300 nats (redone sums among them).
+    #[test]
+    fn matrix_product_steps_match_the_direct_ones() {
+        for (seed, spread, coef) in [(3u64, 0.05f64, 200.0f32), (5, 0.5, 200.0), (9, 0.03, 1250.0)] {
+            let m = 64;
+            let mut rng = crate::rng::Stream::new(seed, &[]);
+            let positions: Vec<[f32; 4]> = (0..3 * m)
+                .map(|k| {
+                    let sd = if k % 4 == 3 { 0.2 } else { spread };
+                    [(rng.normal() * sd + 1.0) as f32, (rng.normal() * sd) as f32, (rng.normal() * sd + 0.9) as f32, 0.0]
+                })
+                .collect();
+            let points = Points::of(&positions, m, [0, 1, 2]);
+            let cur: Vec<f32> = (0..m * m).map(|_| (rng.uniform() * -300.0) as f32).collect();
+            let phi: Vec<f32> = (0..m).map(|_| (rng.normal() * 5.0) as f32).collect();
+            let (mut direct, mut split) = (vec![0.0f32; m * m], vec![0.0f32; m * m]);
+            for step in 0..2 {
+                if step == 0 {
+                    forward::<Lanes, false>(&points, m, coef, &cur, &phi, &mut direct);
+                    forward_p2::<Lanes>(&points, m, coef, &cur, &phi, &mut split);
+                } else {
+                    backward::<Lanes, false>(&points, m, coef, &cur, &phi, &mut direct);
+                    backward_p2::<Lanes>(&points, m, coef, &cur, &phi, &mut split);
+                }
+                let worst = direct.iter().zip(&split).map(|(a, b)| (a - b).abs() / a.abs().max(1.0)).fold(0.0f32, f32::max);
+                assert!(worst < 2e-5, "seed {seed}, step {step}: relative difference {worst}");
+            }
         }
     }
 
