@@ -431,11 +431,12 @@ mod tests {
     }
 
     /// The matrix-product steps (`split_p2`) agree with the direct ones for power 2 within
-    /// f32's rounding of sums of a few hundred nats, on a tight cloud (no redo) and on one of a
-    /// metre with 20 cm outliers and messages spanning 300 nats (redone sums among them).
+    /// f32's rounding of sums of a few hundred nats (messages spanning 300 nats, 20 cm outliers),
+    /// and a cloud of a metre or a sharp factor, where B spans more than `MAX_SPLIT_SPREAD`, is
+    /// left to the direct step.
     #[test]
     fn matrix_product_steps_match_the_direct_ones() {
-        for (seed, spread, coef) in [(3u64, 0.05f64, 200.0f32), (5, 0.5, 200.0), (9, 0.03, 1250.0)] {
+        for (seed, spread, coef, splits) in [(3u64, 0.05f64, 200.0f32, true), (7, 0.1, 200.0, true), (5, 0.5, 200.0, false), (9, 0.03, 1250.0, false)] {
             let m = 64;
             let mut rng = crate::rng::Stream::new(seed, &[]);
             let positions: Vec<[f32; 4]> = (0..3 * m)
@@ -448,6 +449,8 @@ mod tests {
             let cur: Vec<f32> = (0..m * m).map(|_| (rng.uniform() * -300.0) as f32).collect();
             let phi: Vec<f32> = (0..m).map(|_| (rng.normal() * 5.0) as f32).collect();
             let (mut direct, mut split) = (vec![0.0f32; m * m], vec![0.0f32; m * m]);
+            let w: Vec<f32> = (0..m * m).map(|i| cur[(i % m) * m + i / m]).collect();
+            assert_eq!(split_p2::<Lanes>(&points, m, coef, (0, 2), &w, &phi, &mut split), splits, "seed {seed}");
             for step in 0..2 {
                 if step == 0 {
                     forward::<Lanes, false>(&points, m, coef, &cur, &phi, &mut direct);
