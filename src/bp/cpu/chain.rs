@@ -146,11 +146,28 @@ fn split_p2<V: F8>(p: &Points, m: usize, coef: f32, (summed, outer): (usize, usi
         for k0 in (0..m).step_by(8) {
             V::load(&u[k0..]).sub(V::splat(top)).exp_fused().store(&mut u[k0..]);
         }
-        acc[..m].fill(0.0);
-        for (k, row) in kb.chunks_exact(m).enumerate() {
-            let uk = V::splat(u[k]);
-            for o0 in (0..m).step_by(8) {
-                uk.mul_add(V::load(&row[o0..]), V::load(&acc[o0..])).store(&mut acc[o0..]);
+        // 64 outputs at a time in eight registers, over every k (the same sums, in the same
+        // order, as one output at a time; a store per multiply-add was the loop's cost).
+        for o0 in (0..m).step_by(64) {
+            if m - o0 >= 64 {
+                let mut a8 = [V::splat(0.0); 8];
+                for (k, row) in kb.chunks_exact(m).enumerate() {
+                    let uk = V::splat(u[k]);
+                    for (v, x) in a8.iter_mut().enumerate() {
+                        *x = uk.mul_add(V::load(&row[o0 + 8 * v..]), *x);
+                    }
+                }
+                for (v, x) in a8.iter().enumerate() {
+                    x.store(&mut acc[o0 + 8 * v..]);
+                }
+            } else {
+                acc[o0..m].fill(0.0);
+                for (k, row) in kb.chunks_exact(m).enumerate() {
+                    let uk = V::splat(u[k]);
+                    for c0 in (o0..m).step_by(8) {
+                        uk.mul_add(V::load(&row[c0..]), V::load(&acc[c0..])).store(&mut acc[c0..]);
+                    }
+                }
             }
         }
         let half = |r: usize, i: usize| [0.5 * p.x[r][i], 0.5 * p.y[r][i], 0.5 * p.z[r][i]];
