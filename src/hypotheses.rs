@@ -281,15 +281,16 @@ pub fn generate_into(scene: &Scene, heat: &HeatMaps, pfs: &[PersonFrame], seen: 
             // The views that saw the joint, where two or more did (`evidence`); else every view.
             let detected: Vec<bool> = pf.views.iter().map(|&(c, _)| seen[j] & (1 << c) != 0).collect();
             let use_detected = seen[j].count_ones() >= 2;
-            // (view index, pmf or None for "no evidence: sample uniformly in the region")
             // A joint one view saw: on that view's rays (`RayDraw`).
-            let single = (seen[j].count_ones() == 1).then(|| pf.views.iter().zip(&regions).find(|((c, _), _)| seen[j] & (1 << c) != 0)).flatten();
-            if let Some((&(cam, det), &region)) = single {
+            let single = (seen[j].count_ones() == 1).then(|| detected.iter().position(|&d| d)).flatten();
+            if let Some(vi) = single {
+                let ((cam, det), region) = (pf.views[vi], regions[vi]);
                 let (around, reach_m) = predicted[j].map_or((centre, SINGLE_VIEW_DEPTH_M), |p| (p.centre, (RAY_REACH_SPREADS * p.spread_m).clamp(MIN_RAY_REACH_M, SINGLE_VIEW_DEPTH_M)));
                 let along = RayDraw { cam, kp: scene.detections[cam][f][det].joints[j], region, around, reach_m, person: pf.person, joint: j, frame_abs };
                 let n = if predicted[j].is_some() { m / 2 } else { m };
                 along.draw(scene, heat, hf, cfg.seed, &mut chunk[j * m..j * m + n]);
             } else {
+                // (view index, pmf or None for "no evidence: sample uniformly in the region")
                 let mut ranked: Vec<(usize, Option<RegionPmf>)> = pf
                     .views
                     .iter()

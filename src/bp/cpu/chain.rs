@@ -110,11 +110,12 @@ const MAX_SPLIT_SPREAD: f32 = 60.0;
 /// A[b][k] + B[k][o] + C[b][o] with A = -coef/4 |p_k|^2 + coef s_b.p_k, B = -coef/2 p_k.p_o and
 /// C = -coef |s_b - p_o/2|^2, so out[b][o] = extra[o] + C[b][o] + ln sum_k e^(w[b][k] +
 /// A[b][k]) e^B[k][o]: with each row of the first and each column of the second scaled by its
-/// maximum, M^3 multiply-adds and 2 M^2 exps instead of M^3 exps. `w` is [b][k]: forward's
-/// alpha[k][b], backward's phi_next[k] + beta[k][b]. False (and nothing written) where B spans
-/// more than `MAX_SPLIT_SPREAD`.
+/// maximum, M^3 multiply-adds and 2 M^2 exps instead of M^3 exps. w[b][k] = per_k[k] + msg[k][b]:
+/// forward's 0 + alpha[k][b], backward's phi_next[k] + beta[k][b]. False (and nothing written)
+/// where B spans more than `MAX_SPLIT_SPREAD`.
 #[inline(always)]
-fn split_p2<V: F8>(p: &Points, m: usize, coef: f32, (summed, outer): (usize, usize), w: &[f32], extra: &[f32], out: &mut [f32]) -> bool {
+#[allow(clippy::too_many_arguments)]
+fn split_p2<V: F8>(p: &Points, m: usize, coef: f32, (summed, outer): (usize, usize), msg: &[f32], per_k: &[f32], extra: &[f32], out: &mut [f32]) -> bool {
     let dot = |r: usize, i: usize, t: usize, k: usize| p.x[r][i].mul_add(p.x[t][k], p.y[r][i].mul_add(p.y[t][k], p.z[r][i] * p.z[t][k]));
     let mut kb = vec![0.0f32; m * m];
     let (mut colmax, mut colmin) = ([-3.0e38f32; MAX_M], [3.0e38f32; MAX_M]);
@@ -139,7 +140,7 @@ fn split_p2<V: F8>(p: &Points, m: usize, coef: f32, (summed, outer): (usize, usi
     for b in 0..m {
         let mut top = -3.0e38f32;
         for k in 0..m {
-            let v = w[b * m + k] + (-0.25 * coef * dot(summed, k, summed, k) + coef * dot(1, b, summed, k));
+            let v = (per_k[k] + msg[k * m + b]) + (-0.25 * coef * dot(summed, k, summed, k) + coef * dot(1, b, summed, k));
             u[k] = v;
             top = if v > top { v } else { top };
         }
@@ -185,13 +186,7 @@ fn split_p2<V: F8>(p: &Points, m: usize, coef: f32, (summed, outer): (usize, usi
 /// `forward` for power 2 (`split_p2`, summing over prev a, out[b][c]), else direct.
 #[inline(always)]
 fn forward_p2<V: F8>(p: &Points, m: usize, coef: f32, cur: &[f32], phi_next: &[f32], out: &mut [f32]) {
-    let mut w = vec![0.0f32; m * m];
-    for b in 0..m {
-        for a in 0..m {
-            w[b * m + a] = cur[a * m + b];
-        }
-    }
-    if !split_p2::<V>(p, m, coef, (0, 2), &w, phi_next, out) {
+    if !split_p2::<V>(p, m, coef, (0, 2), cur, &[0.0; MAX_M][..m], phi_next, out) {
         forward::<V, false>(p, m, coef, cur, phi_next, out);
     }
 }
@@ -199,13 +194,7 @@ fn forward_p2<V: F8>(p: &Points, m: usize, coef: f32, cur: &[f32], phi_next: &[f
 /// `backward` for power 2 (`split_p2`, summing over next c, out[b][a]), else direct.
 #[inline(always)]
 fn backward_p2<V: F8>(p: &Points, m: usize, coef: f32, next: &[f32], phi_next: &[f32], out: &mut [f32]) {
-    let mut w = vec![0.0f32; m * m];
-    for b in 0..m {
-        for c in 0..m {
-            w[b * m + c] = phi_next[c] + next[c * m + b];
-        }
-    }
-    if !split_p2::<V>(p, m, coef, (2, 0), &w, &[0.0; MAX_M][..m], out) {
+    if !split_p2::<V>(p, m, coef, (2, 0), next, phi_next, &[0.0; MAX_M][..m], out) {
         backward::<V, false>(p, m, coef, next, phi_next, out);
     }
 }
@@ -466,8 +455,7 @@ mod tests {
             let cur: Vec<f32> = (0..m * m).map(|_| (rng.uniform() * -300.0) as f32).collect();
             let phi: Vec<f32> = (0..m).map(|_| (rng.normal() * 5.0) as f32).collect();
             let (mut direct, mut split) = (vec![0.0f32; m * m], vec![0.0f32; m * m]);
-            let w: Vec<f32> = (0..m * m).map(|i| cur[(i % m) * m + i / m]).collect();
-            assert_eq!(split_p2::<Lanes>(&points, m, coef, (0, 2), &w, &phi, &mut split), splits, "seed {seed}");
+            assert_eq!(split_p2::<Lanes>(&points, m, coef, (0, 2), &cur, &[0.0; 64], &phi, &mut split), splits, "seed {seed}");
             for step in 0..2 {
                 if step == 0 {
                     forward::<Lanes, false>(&points, m, coef, &cur, &phi, &mut direct);
@@ -498,6 +486,7 @@ mod tests {
         let cur: Vec<f32> = (0..m * m).map(|_| (rng.normal() * 20.0 - 20.0) as f32).collect();
         let phi: Vec<f32> = (0..m).map(|_| (rng.normal() * 5.0) as f32).collect();
         let steps = || Steps { points: &points, m, cur: &cur, phi: &phi };
+        assert!(split_p2::<Lanes>(&points, m, 1250.0, (0, 2), &cur, &[0.0; 24], &phi, &mut vec![0.0; m * m]), "the matrix-product step is not exercised");
         let portable = steps().run::<Lanes>();
         // SAFETY: AVX2 and FMA are present (checked above).
         let avx2 = unsafe { run_avx2(steps()) };
