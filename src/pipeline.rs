@@ -327,8 +327,12 @@ impl Window {
 
     /// Each limb factor's (L, coef) from a log distribution over every variable's hypotheses
     /// (the data term or the beliefs): a variable is placed at its most likely hypothesis, and
-    /// counts towards its person's bone lengths where the distribution's mass within
-    /// `CONFIDENCE_RADIUS_M` of it is at least `reliable` (for the data term, normalised first).
+    /// counts towards its person's bone lengths where two or more views saw it and the
+    /// distribution's mass within `CONFIDENCE_RADIUS_M` of it is at least `reliable` (for the
+    /// data term, normalised first). A joint one view saw is placed along that view's rays by
+    /// the priors, the limb factors among them: its beliefs are sharp, but counting it would
+    /// let the lengths follow where the priors put it (on the Panoptic clip, a man's ankles
+    /// seen only from overhead held at the point of the ray nearest the knee, shins 0.28 m).
     fn bone_lengths(&self, logs: &[f32], cfg: &Config, reliable: Reliable) -> Vec<[f32; 2]> {
         let m = self.graph.m;
         let r2 = crate::bp::types::CONFIDENCE_RADIUS_M * crate::bp::types::CONFIDENCE_RADIUS_M;
@@ -338,7 +342,7 @@ impl Window {
             let best = (0..m).fold(0, |b, k| if row[k] > row[b] { k } else { b });
             let p = self.positions[v * m + best];
             points.push([p[0], p[1], p[2]]);
-            ok.push(match reliable {
+            ok.push(self.views.count(v) >= 2 && match reliable {
                 Reliable::DataTerm(min) => row[best].exp() >= min,
                 Reliable::Mass(min) => {
                     let near = (0..m).filter(|&k| {

@@ -13,7 +13,8 @@
 //! limbs differ by a centimetre or two, their estimates on a few frames by more), and kept within
 //! `PRIOR_BAND` of the person's stature times the bone's share of it. The stature is the median
 //! over the well-measured bones of length / share; a bone measured on fewer than `MIN_FRAMES`
-//! frames takes its share of the stature, a person with no well-measured bone `STATURE_M`. The
+//! frames or `MIN_FRAME_SHARE` of the person's takes its mirror's length, else its share of the
+//! stature, a person with no well-measured bone `STATURE_M`. The
 //! shares are the anthropometric segment lengths of Drillis and Contini as fractions of stature
 //! (Winter, Biomechanics and Motor Control of Human Movement), with the torso links measured on
 //! detector keypoints (Shelf, the Pose2Sim demo).
@@ -87,8 +88,13 @@ pub fn parent(j: usize) -> Option<usize> {
 
 /// Frames of the mirrored bone's median that a side's median is drawn towards.
 pub const POOL_FRAMES: f64 = 20.0;
-/// Fewest frames for a bone's own median to count.
+/// Fewest frames for a bone's own median to count ...
 pub const MIN_FRAMES: usize = 5;
+/// ... and the least share of the person's frames: a bone measured on a few frames of hundreds
+/// is measured where its joints were seen unusually, often wrongly (on the Panoptic clip, a
+/// man whose ankles two views saw in 12 of 600 frames, on a neighbour's, shins of 0.28 m
+/// against thighs of 0.38 m); it takes its mirror's or its share of the stature instead.
+pub const MIN_FRAME_SHARE: f64 = 0.1;
 /// A length stays within [1 / PRIOR_BAND, PRIOR_BAND] of share x stature.
 pub const PRIOR_BAND: f64 = 1.35;
 /// The stature of a person with no well-measured bone, metres.
@@ -118,10 +124,15 @@ pub fn lengths(pfs: &[PersonFrame], people: usize, points: &[[f32; 3]], reliable
             }
         }
     }
+    let mut frames = vec![0usize; people];
+    for pf in pfs {
+        frames[pf.person] += 1;
+    }
     let mut out = Vec::with_capacity(people * NUM_BONES);
-    for person in samples.iter_mut() {
+    for (person, frames) in samples.iter_mut().zip(frames) {
         let own: Vec<(usize, Option<f64>)> = person.iter_mut().map(|s| (s.len(), median(s))).collect();
-        let measured = |k: usize| own[k].1.filter(|_| own[k].0 >= MIN_FRAMES);
+        let enough = MIN_FRAMES.max((MIN_FRAME_SHARE * frames as f64).ceil() as usize);
+        let measured = |k: usize| own[k].1.filter(|_| own[k].0 >= enough);
         let mut statures: Vec<f64> = (0..NUM_BONES).filter_map(|k| measured(k).map(|l| l / BONES[k].share)).collect();
         let stature = median(&mut statures).unwrap_or(STATURE_M);
         for (k, b) in BONES.iter().enumerate() {
@@ -236,6 +247,21 @@ mod tests {
         }
         let l = lengths(&pfs, 1, &points, &reliable);
         assert!((l[1] as f64 - 0.40).abs() < 1e-4, "{}", l[1]);
+        // Measured wrongly on 5 of 60 frames (more than MIN_FRAMES, less than MIN_FRAME_SHARE):
+        // the mirror's length, not the 5 frames' median.
+        let (pfs, points) = person(60, |f| {
+            let mut l = TYPICAL;
+            if f < 5 {
+                l[1] = 0.25;
+            }
+            l
+        });
+        let mut reliable = vec![true; points.len()];
+        for f in 5..60 {
+            reliable[f * NUM_JOINTS + L_ANKLE] = false;
+        }
+        let l = lengths(&pfs, 1, &points, &reliable);
+        assert!((l[1] as f64 - 0.42).abs() < 1e-4, "shin seen on 5 of 60 frames: {}", l[1]);
         assert!(l[13] > 0.18 && l[13] < 0.26, "head link {}", l[13]);
         // A length the rest of the body contradicts is held within PRIOR_BAND of its prior.
         let (pfs, points) = person(frames, |_| {
