@@ -81,7 +81,15 @@ pub struct CrfParams {
     /// Rounds of limb messages after each collision update (a round moves evidence one bone
     /// along the skeleton).
     pub limb_rounds: usize,
+    /// Shin factors: k, nats per m^2, of k (h - knee's height above the ankle)^2 where that
+    /// height along the world's up is below h = `SHIN_RISE_MARGIN_M` (within the cap; 0: off).
+    /// A ray meets the sphere of a shin's length about the knee twice, on the floor and at knee
+    /// height in front: for an ankle one view saw, nothing else tells them apart.
+    pub shin_rise_coef: f32,
 }
+
+/// The knee's least height above its ankle, metres, before the shin's rise term counts.
+pub const SHIN_RISE_MARGIN_M: f64 = 0.1;
 
 impl Default for CrfParams {
     fn default() -> Self {
@@ -102,6 +110,7 @@ impl Default for CrfParams {
             torso_sigma_m: 0.05,
             limb_cap_nats: 4.0,
             limb_rounds: 1,
+            shin_rise_coef: 200.0,
         }
     }
 }
@@ -136,6 +145,9 @@ impl CrfParams {
             if !(v.is_finite() && (0.001..=1.0).contains(&v)) {
                 return bad(format!("{name} must be between 0.001 and 1 metres, got {v}"));
             }
+        }
+        if !(self.shin_rise_coef.is_finite() && self.shin_rise_coef >= 0.0) {
+            return bad(format!("--shin-rise must be a number of nats per square metre, 0 or more, got {}", self.shin_rise_coef));
         }
         if !(self.limb_cap_nats.is_finite() && self.limb_cap_nats > 0.0) {
             return bad(format!("--limb-cap must be a positive number of nats, got {}", self.limb_cap_nats));

@@ -4,7 +4,7 @@ use crate::associate::{PersonFrame, associate};
 use crate::body::NUM_JOINTS;
 use crate::bp::engine::{Engine, Problem};
 use crate::bp::schedule;
-use crate::bp::types::MapInfo;
+use crate::bp::types::{LimbBone, MapInfo};
 use crate::config::{Config, DEFAULT_CHUNK_FRAMES};
 use crate::crf::Graph;
 use crate::error::{Error, Result};
@@ -302,15 +302,16 @@ impl Window {
         // The bones' lengths: from the data term's best hypotheses first, then from the
         // beliefs after each iteration but the last, as BP sharpens them.
         let limbs = !graph.limb.is_empty();
+        let up = self.world_up();
         if limbs {
             let unary = engine.read_unary()?;
-            engine.set_limb_lengths(&self.bone_lengths(&unary, cfg, RELIABLE_DATA_TERM))?;
+            engine.set_limb_bones(&self.bone_lengths(&unary, cfg, RELIABLE_DATA_TERM, up))?;
         }
         let iterations = cfg.crf.iterations;
         schedule::belief_propagation_with(engine, graph, &cfg.crf, &mut |it, e| {
             if limbs && it < iterations {
                 let beliefs = e.read_beliefs()?;
-                e.set_limb_lengths(&self.bone_lengths(&beliefs, cfg, RELIABLE_BELIEF))?;
+                e.set_limb_bones(&self.bone_lengths(&beliefs, cfg, RELIABLE_BELIEF, up))?;
             }
             step_done(1 + it as u64);
             Ok(())
@@ -325,7 +326,26 @@ impl Window {
         Ok(Solved { chosen, estimate })
     }
 
-    /// Each limb factor's (L, coef) from a log distribution over every variable's hypotheses
+    /// The world's up (`up::detect`) from the joints two or more views triangulated, before
+    /// any is estimated: what keeps an ankle one view saw below its knee (`LimbBone`). None
+    /// where no torso was triangulated.
+    fn world_up(&self) -> Option<glam::DVec3> {
+        let poses: Vec<PoseFrame> = self
+            .pfs
+            .iter()
+            .enumerate()
+            .map(|(i, pf)| {
+                let joints = std::array::from_fn(|j| match self.views.points[i * NUM_JOINTS + j] {
+                    Some(p) => [p.x as f32, p.y as f32, p.z as f32, 1.0],
+                    None => [f32::NAN, f32::NAN, f32::NAN, 0.0],
+                });
+                PoseFrame { person: pf.person, frame: pf.frame, joints, views: [0; NUM_JOINTS] }
+            })
+            .collect();
+        crate::up::detect(&poses).map(|u| glam::DVec3::from(u.axis))
+    }
+
+    /// Each limb factor's shape (`LimbBone`) from a log distribution over every variable's hypotheses
     /// (the data term or the beliefs): a variable is placed at its most likely hypothesis, and
     /// counts towards its person's bone lengths where two or more views saw it and the
     /// distribution's mass within `CONFIDENCE_RADIUS_M` of it is at least `reliable` (for the
@@ -333,7 +353,8 @@ impl Window {
     /// the priors, the limb factors among them: its beliefs are sharp, but counting it would
     /// let the lengths follow where the priors put it (on the Panoptic clip, a man's ankles
     /// seen only from overhead held at the point of the ray nearest the knee, shins 0.28 m).
-    fn bone_lengths(&self, logs: &[f32], cfg: &Config, reliable: Reliable) -> Vec<[f32; 2]> {
+    /// The shins' rise term (`CrfParams::shin_rise_coef`) where `up` is known.
+    fn bone_lengths(&self, logs: &[f32], cfg: &Config, reliable: Reliable, up: Option<glam::DVec3>) -> Vec<LimbBone> {
         let m = self.graph.m;
         let r2 = crate::bp::types::CONFIDENCE_RADIUS_M * crate::bp::types::CONFIDENCE_RADIUS_M;
         let (mut points, mut ok) = (Vec::with_capacity(self.graph.num_vars), Vec::with_capacity(self.graph.num_vars));
@@ -356,7 +377,20 @@ impl Window {
         let people = self.pfs.iter().map(|p| p.person + 1).max().unwrap_or(0);
         let lengths = crate::skeleton::lengths(&self.pfs, people, &points, &ok);
         let coefs = crate::skeleton::BONES.map(|b| cfg.crf.limb_coef(&b));
-        self.graph.limb_bone.iter().map(|&i| [lengths[i as usize], coefs[i as usize % crate::skeleton::NUM_BONES]]).collect()
+        let k = cfg.crf.shin_rise_coef.sqrt() as f64;
+        let rise = |bone: usize| match up {
+            Some(u) if matches!(crate::skeleton::BONES[bone].b, crate::body::R_ANKLE | crate::body::L_ANKLE) => ((u * k).as_vec3().extend(0.0).to_array(), (k * crate::crf::SHIN_RISE_MARGIN_M) as f32),
+            _ => ([0.0; 4], 0.0),
+        };
+        self.graph
+            .limb_bone
+            .iter()
+            .map(|&i| {
+                let bone = i as usize % crate::skeleton::NUM_BONES;
+                let (rise, rise_margin) = rise(bone);
+                LimbBone { length: lengths[i as usize], coef: coefs[bone], rise_margin, _pad: 0.0, rise }
+            })
+            .collect()
     }
 
     /// The poses of `estimate`, the head joints as the datasets annotate them (`head`),

@@ -2,6 +2,7 @@
 //! marginals. This checks the message arithmetic of both factor kinds, all roles.
 
 use posefuse::bp::engine::{Engine, Problem};
+use posefuse::bp::types::LimbBone;
 use posefuse::bp::schedule::belief_propagation;
 use posefuse::crf::{CrfParams, Factors, Graph, MAX_FACTORS_PER_VAR, NO_SLOT, Schedule};
 use posefuse::rng::uniform;
@@ -151,17 +152,26 @@ fn limb_factors_on_a_tree_give_exact_marginals() {
     let graph = Graph::build_with(&pfs, 1, M, Factors::Limb, 4, &[], &[(0, 1), (1, 2), (2, 3)]);
     assert_eq!((graph.limb.len(), graph.limb_bone.clone()), (3, vec![0, 1, 2]));
     let (pos, unary) = random_problem(4, 31);
-    let lengths = [[0.05f32, 300.0], [0.03, 500.0], [0.08, 200.0]];
+    // The middle bone with a rise term (as a shin's: k = 200 along z, h = 10 cm).
+    let k = 200.0f32.sqrt();
+    let bones = [
+        LimbBone { length: 0.05, coef: 300.0, ..Default::default() },
+        LimbBone { length: 0.03, coef: 500.0, rise_margin: 0.1 * k, rise: [0.0, 0.0, k, 0.0], ..Default::default() },
+        LimbBone { length: 0.08, coef: 200.0, ..Default::default() },
+    ];
     let params = CrfParams { factors: Factors::Limb, schedule: Schedule::Parallel, iterations: 4, limb_rounds: 1, ..Default::default() };
     let mut e = engine_with(&graph, &pos, &unary, &params);
-    e.set_limb_lengths(&lengths).unwrap();
+    e.set_limb_bones(&bones).unwrap();
     belief_propagation(&mut e, &graph, &params).unwrap();
     let b = e.read_beliefs().unwrap();
     let marg = marginals(4, |s| {
         let mut log_p: f64 = (0..4).map(|v| unary[v * M + s[v]] as f64).sum();
-        for (k, [l, coef]) in lengths.iter().enumerate() {
-            let e = dist(pos[k * M + s[k]], pos[(k + 1) * M + s[k + 1]]) - *l as f64;
-            log_p -= *coef as f64 * e * e;
+        for (k, bone) in bones.iter().enumerate() {
+            let (a, b) = (pos[k * M + s[k]], pos[(k + 1) * M + s[k + 1]]);
+            let e = dist(a, b) - bone.length as f64;
+            let up: f64 = (0..3).map(|i| (a[i] - b[i]) as f64 * bone.rise[i] as f64).sum();
+            let rise = (bone.rise_margin as f64 - up).max(0.0);
+            log_p -= (bone.coef as f64 * e * e + rise * rise).min(params.limb_cap_nats as f64);
         }
         log_p.exp()
     });

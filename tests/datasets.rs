@@ -166,7 +166,9 @@ fn tf_pose_heat_maps_as_modes_beat_the_raw_maps() {
 /// sees) is the guard: with hypotheses drawn from every person's peaks in his region his
 /// thighs and shanks varied by 200-300 mm (a knee on the neighbour's knee), longest bone 2.8x
 /// its median; measured now: his worst bone std 47 mm (left thigh), longest 2.00x; the other
-/// four at most 21 mm and 1.23x (docs/DESIGN.md, "Hypotheses and camera subsets").
+/// four at most 21 mm and 1.23x (docs/DESIGN.md, "Hypotheses and camera subsets"). And every
+/// ankle stands below its knee: without the shins' rise term his ankles stood at knee height in
+/// most frames (the other point where the overhead camera's ray meets the shin's sphere).
 #[test]
 fn panoptic_limbs_keep_their_length_beside_a_neighbour() {
     let Some(dir) = common::shared("datasets/panoptic-pizza1") else { return };
@@ -181,6 +183,22 @@ fn panoptic_limbs_keep_their_length_beside_a_neighbour() {
         for b in &m.bones {
             assert!(b.std_mm <= 100.0 && b.max_over_median <= 2.5, "person {} {}: std {} mm, max {}x the median", m.person, b.name, b.std_mm, b.max_over_median);
         }
+    }
+    let up = glam::DVec3::from(posefuse::up::detect(&rec.poses).expect("people to find up from").axis);
+    use posefuse::body::{L_ANKLE, L_KNEE, R_ANKLE, R_KNEE};
+    for person in 0..rec.people {
+        let poses: Vec<_> = rec.poses.iter().filter(|p| p.person == person).collect();
+        let raised = poses
+            .iter()
+            .filter(|p| {
+                [(R_KNEE, R_ANKLE), (L_KNEE, L_ANKLE)].iter().any(|&(k, a)| {
+                    let d: glam::DVec3 = std::array::from_fn(|i| (p.joints[k][i] - p.joints[a][i]) as f64).into();
+                    d.dot(up) < 0.1
+                })
+            })
+            .count();
+        eprintln!("person {person}: {raised} of {} frames with an ankle less than 10 cm below its knee", poses.len());
+        assert!(raised * 50 <= poses.len(), "person {person}: {raised} of {} frames with an ankle less than 10 cm below its knee", poses.len());
     }
 }
 

@@ -7,6 +7,7 @@ mod common;
 use common::*;
 use posefuse::bp::Engine;
 use posefuse::bp::engine::Problem;
+use posefuse::bp::types::LimbBone;
 use posefuse::bp::schedule;
 use posefuse::crf::{CrfParams, Factors, Graph, MAX_FACTORS_PER_VAR, NO_SLOT, Schedule};
 use posefuse::rng::uniform;
@@ -82,12 +83,25 @@ fn random_graph(n: usize, m: usize, seed: u64) -> Graph {
     Graph { m, num_vars: n, temporal, collision, limb, limb_bone, incoming, frame_vars: vec![0, n] }
 }
 
-/// Each limb factor's (L, coef): lengths of 0.1 to 0.4 m, sigma 3 to 10 cm.
-fn random_lengths(graph: &Graph, seed: u64) -> Vec<[f32; 2]> {
+/// Each limb factor's shape: lengths of 0.1 to 0.4 m, sigma 3 to 10 cm; every other factor
+/// with a rise term along a random direction (k 100 to 400, h 10 cm, as the shins have), so
+/// that both forms are compared.
+fn random_bones(graph: &Graph, seed: u64) -> Vec<LimbBone> {
     (0..graph.limb.len())
         .map(|l| {
-            let sigma = 0.03 + 0.07 * uniform(seed, &[l as u64, 21]) as f32;
-            [0.1 + 0.3 * uniform(seed, &[l as u64, 20]) as f32, 1.0 / (2.0 * sigma * sigma)]
+            let u = |k: u64| uniform(seed, &[l as u64, k]) as f32;
+            let sigma = 0.03 + 0.07 * u(21);
+            let (rise, rise_margin) = match l % 2 {
+                0 => ([0.0; 4], 0.0),
+                _ => {
+                    let k = 100.0 + 300.0 * u(22);
+                    let d = [u(23) - 0.5, u(24) - 0.5, u(25) - 0.5];
+                    let n = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt().max(1e-3);
+                    let s = k.sqrt() / n;
+                    ([d[0] * s, d[1] * s, d[2] * s, 0.0], k.sqrt() * 0.1)
+                }
+            };
+            LimbBone { length: 0.1 + 0.3 * u(20), coef: 1.0 / (2.0 * sigma * sigma), rise_margin, _pad: 0.0, rise }
         })
         .collect()
 }
@@ -112,7 +126,7 @@ fn each_kernel_matches_its_cpu_twin_on_random_inputs() {
     for (seed, m, n) in [(1u64, 16usize, 67usize), (2, 24, 45), (3, 128, 21)] {
         let graph = random_graph(n, m, seed);
         assert!(graph.temporal.len() % 64 != 0 && !graph.collision.is_empty() && !graph.limb.is_empty());
-        let lengths = random_lengths(&graph, seed);
+        let bones = random_bones(&graph, seed);
         let positions: Vec<[f32; 4]> = (0..n * m).map(|i| std::array::from_fn(|k| if k < 3 { 0.3 * uniform(seed, &[i as u64, k as u64, 5]) as f32 } else { 0.0 })).collect();
         let unary: Vec<f32> = (0..n * m).map(|i| -6.0 * uniform(seed, &[i as u64, 9]) as f32).collect();
         // The last: shared/bench's sharp factor (-1250 per metre), which spans hundreds of nats
@@ -123,8 +137,8 @@ fn each_kernel_matches_its_cpu_twin_on_random_inputs() {
             let params = CrfParams { temporal_power: power, damping, temporal_sigma_m: sigma, ..Default::default() };
             let problem = Problem { graph: &graph, positions: &positions, cameras: &[], maps: &[], pf_frames: &[], joint_cams: &[], params: &params };
             let mut cpu = prepare_both(&problem, &unary, &mut gpu);
-            cpu.set_limb_lengths(&lengths).unwrap();
-            gpu.set_limb_lengths(&lengths).unwrap();
+            cpu.set_limb_bones(&bones).unwrap();
+            gpu.set_limb_bones(&bones).unwrap();
             // The sharp factor's terms are hundreds of nats before normalisation, where one f32
             // ulp is 3e-5: its messages agree to that.
             let tol = if spread > 1.0 { 5e-5 } else { 1e-5 };
@@ -211,9 +225,9 @@ fn chain_kernel_case(gpu: &mut posefuse::bp::gpu::GpuEngine, m: usize, block_fac
         }
         let problem = Problem { graph: &graph, positions: &positions, cameras: &[], maps: &[], pf_frames: &[], joint_cams: &[], params: &params };
         let mut cpu = prepare_both(&problem, &unary, gpu);
-        let lengths = vec![[0.05f32, 200.0]; graph.limb.len()];
-        cpu.set_limb_lengths(&lengths).unwrap();
-        gpu.set_limb_lengths(&lengths).unwrap();
+        let bones = vec![LimbBone { length: 0.05, coef: 200.0, ..Default::default() }; graph.limb.len()];
+        cpu.set_limb_bones(&bones).unwrap();
+        gpu.set_limb_bones(&bones).unwrap();
         cpu.beliefs(0..n).unwrap();
         gpu.beliefs(0..n).unwrap();
         let (c, g): (&mut dyn Engine, &mut dyn Engine) = (&mut cpu, gpu);

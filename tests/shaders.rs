@@ -148,7 +148,11 @@ fn shared_structs_match_naga_layouts() {
     let common = shader_source("");
     let data = std::fs::read_to_string(format!("{ROOT}/shaders/data_term.wgsl")).unwrap();
     let data = shader_source(&data);
+    let limb = shader_source(&std::fs::read_to_string(format!("{ROOT}/shaders/limb.wgsl")).unwrap());
     let cases: Vec<(&str, &str, usize, Vec<usize>)> = vec![
+        (&limb, "LimbBone", size_of::<LimbBone>(), vec![
+            offset_of!(LimbBone, length), offset_of!(LimbBone, coef), offset_of!(LimbBone, rise_margin), offset_of!(LimbBone, _pad), offset_of!(LimbBone, rise),
+        ]),
         (&common, "BpParams", size_of::<BpParams>(), vec![
             offset_of!(BpParams, start), offset_of!(BpParams, count), offset_of!(BpParams, m), offset_of!(BpParams, power),
             offset_of!(BpParams, coef), offset_of!(BpParams, centre), offset_of!(BpParams, slot_base), offset_of!(BpParams, radius2),

@@ -1,7 +1,7 @@
 //! What an engine does; the schedule (`schedule.rs`) decides when. Each method is one stage,
 //! one WGSL kernel on the GPU and its twin in `cpu/` on the CPU.
 
-use super::types::MapInfo;
+use super::types::{LimbBone, MapInfo};
 use crate::camera::GpuCamera;
 use crate::crf::{CrfParams, Graph, Side};
 use crate::error::Result;
@@ -39,9 +39,9 @@ pub trait Engine {
     fn collision(&mut self, factors: Range<usize>) -> Result<()>;
     /// New messages of limb factors `factors`, from the current beliefs.
     fn limb(&mut self, factors: Range<usize>) -> Result<()>;
-    /// Each limb factor's (L, coef): the person's length of the bone, metres, and the factor's
-    /// -1 / (2 sigma^2) negated (`CrfParams::limb_coef`). All 0 until set.
-    fn set_limb_lengths(&mut self, lengths: &[[f32; 2]]) -> Result<()>;
+    /// Each limb factor's shape (`LimbBone`): the person's length of the bone, metres, the
+    /// factor's 1 / (2 sigma^2) (`CrfParams::limb_coef`) and its rise term. All 0 until set.
+    fn set_limb_bones(&mut self, bones: &[LimbBone]) -> Result<()>;
     /// New messages of the temporal blocks of `side` (`crf::Blocks`, made in `prepare`), from
     /// the current evidence, reading separator messages from half `parity` of their buffer and
     /// writing the other.

@@ -64,8 +64,8 @@ impl Engine for StageTimer<'_> {
     fn limb(&mut self, factors: Range<usize>) -> Result<()> {
         self.timed("limb", |e| e.limb(factors))
     }
-    fn set_limb_lengths(&mut self, lengths: &[[f32; 2]]) -> Result<()> {
-        self.timed("lengths", |e| e.set_limb_lengths(lengths))
+    fn set_limb_bones(&mut self, bones: &[crate::bp::types::LimbBone]) -> Result<()> {
+        self.timed("lengths", |e| e.set_limb_bones(bones))
     }
     fn chain(&mut self, side: Side, parity: u32) -> Result<()> {
         self.timed("chain", |e| e.chain(side, parity))

@@ -194,6 +194,10 @@ pub struct MethodArgs {
     /// Rounds of limb messages after each collision update.
     #[arg(long, default_value_t = posefuse::crf::CrfParams::default().limb_rounds)]
     pub limb_rounds: usize,
+    /// Shin factors: nats per square metre by which an ankle less than 10 cm below its knee
+    /// (along the world's up, found from the torsos and feet) is penalised; 0 turns it off.
+    #[arg(long, default_value_t = posefuse::crf::CrfParams::default().shin_rise_coef)]
+    pub shin_rise: f32,
     /// Floor of the data term.
     #[arg(long, default_value_t = 1e-3)]
     pub data_floor: f32,
@@ -243,6 +247,7 @@ impl MethodArgs {
         c.crf.torso_sigma_m = self.torso_sigma;
         c.crf.limb_rounds = self.limb_rounds;
         c.crf.limb_cap_nats = self.limb_cap;
+        c.crf.shin_rise_coef = self.shin_rise;
         c.hypotheses.m = self.hypotheses;
         c.hypotheses.seed = self.seed;
         c.association.iou_min = self.iou;

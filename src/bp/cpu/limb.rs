@@ -1,47 +1,49 @@
-//! CPU twin of `shaders/limb.wgsl`: messages of the limb factors, log f = -min(coef (d - L)^2,
-//! cap), d the distance between the bone's two joints, L the person's length of the bone and
-//! coef = 1 / (2 sigma^2), both per factor (`limb_lengths`), the cap in `params.coef`
-//! (`CrfParams::limb_cap_nats`). The same phases and summation order as the shader, and as the
-//! collision kernel: both run `pairwise::messages` with their own log factor.
+//! CPU twin of `shaders/limb.wgsl`: messages of the limb factors, log f = -min(coef (d - L)^2 +
+//! rise^2, cap), d the distance between the bone's two joints, L the person's length of the bone,
+//! coef = 1 / (2 sigma^2) and the rise term (an ankle kept below its knee) per factor
+//! (`types::LimbBone`), the cap in `params.coef` (`CrfParams::limb_cap_nats`). The same phases
+//! and summation order as the shader, and as the collision kernel: both run
+//! `pairwise::messages` with their own log factor.
 
 use super::pairwise::{self, Pair};
 use super::simd::{F8, Kernel, dispatch};
-use crate::bp::types::BpParams;
+use crate::bp::types::{BpParams, LimbBone};
 use rayon::prelude::*;
 
-/// log f = -min(coef (d - L)^2, cap) of 8 pairs.
+/// log f of 8 pairs (`LimbBone`); a = the first joint's hypothesis, b the second's.
 #[inline(always)]
-fn log_factor<V: F8>(a: [V; 3], b: [V; 3], length: V, coef: V, cap: V) -> V {
+fn log_factor<V: F8>(a: [V; 3], b: [V; 3], bone: &LimbBone, cap: V) -> V {
     let d: [V; 3] = std::array::from_fn(|i| a[i].sub(b[i]));
-    let e = d[0].mul(d[0]).add(d[1].mul(d[1])).add(d[2].mul(d[2])).sqrt().sub(length);
-    coef.mul(e.mul(e)).min(cap).neg()
+    let e = d[0].mul(d[0]).add(d[1].mul(d[1])).add(d[2].mul(d[2])).sqrt().sub(V::splat(bone.length));
+    let up = d[0].mul(V::splat(bone.rise[0])).add(d[1].mul(V::splat(bone.rise[1]))).add(d[2].mul(V::splat(bone.rise[2])));
+    let rise = V::splat(bone.rise_margin).sub(up).max(V::splat(0.0));
+    V::splat(bone.coef).mul(e.mul(e)).add(rise.mul(rise)).min(cap).neg()
 }
 
 /// One factor's two messages, for `simd::dispatch`.
 struct Factor<'a> {
     pair: Pair<'a>,
-    /// (L, coef).
-    length: [f32; 2],
+    bone: LimbBone,
 }
 
 impl Kernel for Factor<'_> {
     type Out = ();
     #[inline(always)]
     fn run<V: F8>(self) {
-        let (length, coef, cap) = (V::splat(self.length[0]), V::splat(self.length[1]), V::splat(self.pair.params.coef));
-        pairwise::messages::<V>(self.pair, |a, b| log_factor(a, b, length, coef, cap));
+        let (bone, cap) = (self.bone, V::splat(self.pair.params.coef));
+        pairwise::messages::<V>(self.pair, |a, b| log_factor(a, b, &bone, cap));
     }
 }
 
-/// Bindings in `@binding` order: params, limb_factors, limb_lengths, positions, beliefs,
+/// Bindings in `@binding` order: params, limb_factors, limb_bones, positions, beliefs,
 /// messages.
-pub fn limb(params: &BpParams, limb_factors: &[[u32; 2]], limb_lengths: &[[f32; 2]], positions: &[[f32; 4]], beliefs: &[f32], messages: &mut [f32]) {
+pub fn limb(params: &BpParams, limb_factors: &[[u32; 2]], limb_bones: &[LimbBone], positions: &[[f32; 4]], beliefs: &[f32], messages: &mut [f32]) {
     let m = params.m as usize;
     let (start, count) = (params.start as usize, params.count as usize);
     let base = params.slot_base as usize;
     let slots = &mut messages[(base + 2 * start) * m..(base + 2 * (start + count)) * m];
     slots.par_chunks_mut(2 * m).enumerate().for_each_init(Vec::new, |table, (i, out)| {
         let f = start + i;
-        dispatch(Factor { pair: Pair { params, vars: limb_factors[f], positions, beliefs, out, table }, length: limb_lengths[f] })
+        dispatch(Factor { pair: Pair { params, vars: limb_factors[f], positions, beliefs, out, table }, bone: limb_bones[f] })
     });
 }

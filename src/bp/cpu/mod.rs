@@ -23,7 +23,7 @@ pub use temporal::temporal;
 
 use super::engine::{Engine, Problem};
 pub use super::types::MAX_M;
-use super::types::{DataParams, MapInfo, chain_params, collision_params, limb_params, temporal_params, var_params};
+use super::types::{DataParams, LimbBone, MapInfo, chain_params, collision_params, limb_params, temporal_params, var_params};
 use crate::camera::GpuCamera;
 use crate::crf::Graph;
 use crate::error::Result;
@@ -118,7 +118,7 @@ pub struct CpuEngine {
     beliefs: Vec<f32>,
     messages: Vec<f32>,
     separators: Vec<f32>,
-    limb_lengths: Vec<[f32; 2]>,
+    limb_bones: Vec<LimbBone>,
 }
 
 impl CpuEngine {
@@ -148,7 +148,7 @@ impl Engine for CpuEngine {
         self.beliefs = vec![f32::NAN; n];
         self.messages = vec![0.0; p.graph.num_slots() * p.graph.m];
         self.separators = vec![0.0; 4 * self.blocks.blocks.len() * p.graph.m * p.graph.m];
-        self.limb_lengths = vec![[0.0; 2]; p.graph.limb.len()];
+        self.limb_bones = vec![LimbBone::default(); p.graph.limb.len()];
         Ok(())
     }
 
@@ -201,15 +201,15 @@ impl Engine for CpuEngine {
 
     fn limb(&mut self, factors: Range<usize>) -> Result<()> {
         let p = limb_params(&self.graph, &self.params, factors);
-        limb(&p, &self.graph.limb, &self.limb_lengths, &self.positions, &self.beliefs, &mut self.messages);
+        limb(&p, &self.graph.limb, &self.limb_bones, &self.positions, &self.beliefs, &mut self.messages);
         Ok(())
     }
 
-    fn set_limb_lengths(&mut self, lengths: &[[f32; 2]]) -> Result<()> {
-        if lengths.len() != self.limb_lengths.len() {
-            return Err(crate::Error::Config(format!("{} bone lengths for {} limb factors", lengths.len(), self.limb_lengths.len())));
+    fn set_limb_bones(&mut self, bones: &[LimbBone]) -> Result<()> {
+        if bones.len() != self.limb_bones.len() {
+            return Err(crate::Error::Config(format!("{} bone shapes for {} limb factors", bones.len(), self.limb_bones.len())));
         }
-        self.limb_lengths.copy_from_slice(lengths);
+        self.limb_bones.copy_from_slice(bones);
         Ok(())
     }
 

@@ -342,7 +342,7 @@ impl Engine for GpuEngine {
                 ("temporal_factors", storage(gpu, "temporal-factor", bytemuck::cast_slice(&g.temporal))?),
                 ("collision_factors", storage(gpu, "collision-factor", bytemuck::cast_slice(&g.collision))?),
                 ("limb_factors", storage(gpu, "limb-factor", bytemuck::cast_slice(&g.limb))?),
-                ("limb_lengths", storage(gpu, "bone-length", &vec![0u8; g.limb.len() * 8])?),
+                ("limb_bones", storage(gpu, "limb-bone", &vec![0u8; g.limb.len() * size_of::<crate::bp::types::LimbBone>()])?),
                 ("incoming", storage(gpu, "incoming-slot", bytemuck::cast_slice(&g.incoming))?),
             ])
         })??;
@@ -390,8 +390,8 @@ impl Engine for GpuEngine {
         Ok(())
     }
 
-    fn set_limb_lengths(&mut self, lengths: &[[f32; 2]]) -> Result<()> {
-        limb::set_lengths(self, lengths)
+    fn set_limb_bones(&mut self, bones: &[crate::bp::types::LimbBone]) -> Result<()> {
+        limb::set_bones(self, bones)
     }
 
     fn chain(&mut self, side: Side, parity: u32) -> Result<()> {
