@@ -175,7 +175,7 @@ impl Laps {
     }
 }
 
-/// Which variables count towards the bone lengths (`Window::bone_lengths`).
+/// Which variables count towards the bone lengths (`Window::limb_bones`).
 #[derive(Clone, Copy)]
 enum Reliable {
     /// Those whose best hypothesis has a data term (the mean heat-map value over the cameras)
@@ -299,19 +299,19 @@ impl Window {
         observe(Checkpoint::DataTerm, engine)?;
         self.laps.clock = Instant::now();
 
-        // The bones' lengths: from the data term's best hypotheses first, then from the
+        // The bones' shapes: lengths from the data term's best hypotheses first, then from the
         // beliefs after each iteration but the last, as BP sharpens them.
         let limbs = !graph.limb.is_empty();
         let up = self.world_up();
         if limbs {
             let unary = engine.read_unary()?;
-            engine.set_limb_bones(&self.bone_lengths(&unary, cfg, RELIABLE_DATA_TERM, up))?;
+            engine.set_limb_bones(&self.limb_bones(&unary, cfg, RELIABLE_DATA_TERM, up))?;
         }
         let iterations = cfg.crf.iterations;
         schedule::belief_propagation_with(engine, graph, &cfg.crf, &mut |it, e| {
             if limbs && it < iterations {
                 let beliefs = e.read_beliefs()?;
-                e.set_limb_bones(&self.bone_lengths(&beliefs, cfg, RELIABLE_BELIEF, up))?;
+                e.set_limb_bones(&self.limb_bones(&beliefs, cfg, RELIABLE_BELIEF, up))?;
             }
             step_done(1 + it as u64);
             Ok(())
@@ -345,16 +345,16 @@ impl Window {
         crate::up::detect(&poses).map(|u| glam::DVec3::from(u.axis))
     }
 
-    /// Each limb factor's shape (`LimbBone`) from a log distribution over every variable's hypotheses
-    /// (the data term or the beliefs): a variable is placed at its most likely hypothesis, and
-    /// counts towards its person's bone lengths where two or more views saw it and the
-    /// distribution's mass within `CONFIDENCE_RADIUS_M` of it is at least `reliable` (for the
-    /// data term, normalised first). A joint one view saw is placed along that view's rays by
+    /// Each limb factor's shape (`LimbBone`) from a log distribution over every variable's
+    /// hypotheses (the data term or the beliefs): a variable is placed at its most likely
+    /// hypothesis, and counts towards its person's bone lengths where two or more views saw it
+    /// and the distribution's mass within `CONFIDENCE_RADIUS_M` of it is at least `reliable`
+    /// (for the data term, normalised first). A joint one view saw is placed along that view's rays by
     /// the priors, the limb factors among them: its beliefs are sharp, but counting it would
     /// let the lengths follow where the priors put it (on the Panoptic clip, a man's ankles
     /// seen only from overhead held at the point of the ray nearest the knee, shins 0.28 m).
     /// The shins' rise term (`CrfParams::shin_rise_coef`) where `up` is known.
-    fn bone_lengths(&self, logs: &[f32], cfg: &Config, reliable: Reliable, up: Option<glam::DVec3>) -> Vec<LimbBone> {
+    fn limb_bones(&self, logs: &[f32], cfg: &Config, reliable: Reliable, up: Option<glam::DVec3>) -> Vec<LimbBone> {
         let m = self.graph.m;
         let r2 = crate::bp::types::CONFIDENCE_RADIUS_M * crate::bp::types::CONFIDENCE_RADIUS_M;
         let (mut points, mut ok) = (Vec::with_capacity(self.graph.num_vars), Vec::with_capacity(self.graph.num_vars));

@@ -21,8 +21,8 @@ pub struct MapInfo {
     pub _pad: [u32; 3],
 }
 
-/// One limb factor's shape (`struct LimbBone` in limb.wgsl): log f = -min(coef (d - length)^2
-/// + max(0, rise_margin - (x_first - x_second) . rise.xyz)^2, cap), d the distance between the
+/// One limb factor's shape (`struct LimbBone` in limb.wgsl): log f = -min(coef (d - length)^2 +
+/// max(0, rise_margin - (x_first - x_second) . rise.xyz)^2, cap), d the distance between the
 /// bone's joints. The second term keeps an ankle below its knee along the world's up:
 /// rise = sqrt(k) up and rise_margin = sqrt(k) h, so that it is k (h - height of the knee
 /// above the ankle)^2 where the knee stands less than h above the ankle; 0 for other bones.
