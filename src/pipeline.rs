@@ -376,21 +376,16 @@ impl Window {
         }
         let people = self.pfs.iter().map(|p| p.person + 1).max().unwrap_or(0);
         let lengths = crate::skeleton::lengths(&self.pfs, people, &points, &ok);
-        let coefs = crate::skeleton::BONES.map(|b| cfg.crf.limb_coef(&b));
+        // Each bone's coef and rise term, once; each factor adds its person's length.
         let k = cfg.crf.shin_rise_coef.sqrt() as f64;
-        let rise = |bone: usize| match up {
-            Some(u) if matches!(crate::skeleton::BONES[bone].b, crate::body::R_ANKLE | crate::body::L_ANKLE) => ((u * k).as_vec3().extend(0.0).to_array(), (k * crate::crf::SHIN_RISE_MARGIN_M) as f32),
-            _ => ([0.0; 4], 0.0),
-        };
-        self.graph
-            .limb_bone
-            .iter()
-            .map(|&i| {
-                let bone = i as usize % crate::skeleton::NUM_BONES;
-                let (rise, rise_margin) = rise(bone);
-                LimbBone { length: lengths[i as usize], coef: coefs[bone], rise_margin, _pad: 0.0, rise }
-            })
-            .collect()
+        let shape = crate::skeleton::BONES.map(|b| {
+            let (rise, rise_margin) = match up {
+                Some(u) if matches!(b.b, crate::body::R_ANKLE | crate::body::L_ANKLE) => ((u * k).as_vec3().extend(0.0).to_array(), (k * crate::crf::SHIN_RISE_MARGIN_M) as f32),
+                _ => ([0.0; 4], 0.0),
+            };
+            LimbBone { length: 0.0, coef: cfg.crf.limb_coef(&b), rise_margin, _pad: 0.0, rise }
+        });
+        self.graph.limb_bone.iter().map(|&i| LimbBone { length: lengths[i as usize], ..shape[i as usize % crate::skeleton::NUM_BONES] }).collect()
     }
 
     /// The poses of `estimate`, the head joints as the datasets annotate them (`head`),

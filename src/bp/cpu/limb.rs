@@ -10,14 +10,23 @@ use super::simd::{F8, Kernel, dispatch};
 use crate::bp::types::{BpParams, LimbBone};
 use rayon::prelude::*;
 
+/// A factor's `LimbBone` and the cap, in lanes: splat once per factor, not per 8 pairs.
+struct Shape<V> {
+    length: V,
+    coef: V,
+    rise_margin: V,
+    rise: [V; 3],
+    cap: V,
+}
+
 /// log f of 8 pairs (`LimbBone`); a = the first joint's hypothesis, b the second's.
 #[inline(always)]
-fn log_factor<V: F8>(a: [V; 3], b: [V; 3], bone: &LimbBone, cap: V) -> V {
+fn log_factor<V: F8>(a: [V; 3], b: [V; 3], s: &Shape<V>) -> V {
     let d: [V; 3] = std::array::from_fn(|i| a[i].sub(b[i]));
-    let e = d[0].mul(d[0]).add(d[1].mul(d[1])).add(d[2].mul(d[2])).sqrt().sub(V::splat(bone.length));
-    let up = d[0].mul(V::splat(bone.rise[0])).add(d[1].mul(V::splat(bone.rise[1]))).add(d[2].mul(V::splat(bone.rise[2])));
-    let rise = V::splat(bone.rise_margin).sub(up).max(V::splat(0.0));
-    V::splat(bone.coef).mul(e.mul(e)).add(rise.mul(rise)).min(cap).neg()
+    let e = d[0].mul(d[0]).add(d[1].mul(d[1])).add(d[2].mul(d[2])).sqrt().sub(s.length);
+    let up = d[0].mul(s.rise[0]).add(d[1].mul(s.rise[1])).add(d[2].mul(s.rise[2]));
+    let rise = s.rise_margin.sub(up).max(V::splat(0.0));
+    s.coef.mul(e.mul(e)).add(rise.mul(rise)).min(s.cap).neg()
 }
 
 /// One factor's two messages, for `simd::dispatch`.
@@ -30,8 +39,15 @@ impl Kernel for Factor<'_> {
     type Out = ();
     #[inline(always)]
     fn run<V: F8>(self) {
-        let (bone, cap) = (self.bone, V::splat(self.pair.params.coef));
-        pairwise::messages::<V>(self.pair, |a, b| log_factor(a, b, &bone, cap));
+        let b = self.bone;
+        let shape = Shape {
+            length: V::splat(b.length),
+            coef: V::splat(b.coef),
+            rise_margin: V::splat(b.rise_margin),
+            rise: [V::splat(b.rise[0]), V::splat(b.rise[1]), V::splat(b.rise[2])],
+            cap: V::splat(self.pair.params.coef),
+        };
+        pairwise::messages::<V>(self.pair, |a, b| log_factor(a, b, &shape));
     }
 }
 
