@@ -23,6 +23,11 @@ impl JointViews {
     pub fn count(&self, v: usize) -> usize {
         self.cameras[v].count_ones() as usize
     }
+
+    /// `points` as `skeleton::lengths` takes them (the origin where not placed).
+    pub fn placed(&self) -> Vec<[f32; 3]> {
+        self.points.iter().map(|p| p.map_or([0.0; 3], |p| p.as_vec3().to_array())).collect()
+    }
 }
 
 pub fn joint_views(scene: &Scene, pfs: &[PersonFrame]) -> JointViews {
@@ -102,4 +107,76 @@ pub fn drop_empty_views(views: &mut JointViews, scene: &Scene, pfs: &[PersonFram
             }
         }
     }
+}
+
+/// A limb bone whose two joints' triangulation is outside [BONE_BAND_LO, BONE_BAND_HI] times
+/// the person's length of it is wrong at one end (`check_bones`).
+pub const BONE_BAND_LO: f64 = 0.6;
+pub const BONE_BAND_HI: f64 = 1.5;
+/// A blamed joint that two views saw is cleared where their rays pass at least this far
+/// apart: one of them is on something else (where they meet, both saw the same point).
+pub const CLEAR_RAY_DISTANCE_M: f64 = 0.05;
+
+/// The skeleton's check on the evidence: per person, bone lengths from the joints two or more
+/// views triangulated (`skeleton::lengths`); in each person-frame, a limb bone far off its
+/// length (`BONE_BAND_LO`..`BONE_BAND_HI`) blames the end that its other bones support less
+/// (the distal one on a tie), and a two-view joint whose only fitting bones lead to blamed
+/// joints is blamed with them (a neighbour's knee and ankle). A blamed joint that two views saw
+/// and whose rays pass `CLEAR_RAY_DISTANCE_M` apart loses both views: it is left to the priors
+/// (`hypotheses::predict`, the limb and temporal factors), where its data term would place it
+/// on what one of the views saw instead (on the Panoptic clip, a man's knee on his
+/// neighbour's, thighs of 0.15 m against 0.38). Returns the number of joints cleared. Joints
+/// seen by three or more views are left to the hypotheses' camera pairs, which hold a pair
+/// without the wrong view (leaving one view out here was measured: worse on Campus, no gain on
+/// Panoptic).
+pub fn check_bones(scene: &Scene, pfs: &[PersonFrame], views: &mut JointViews) -> usize {
+    use crate::skeleton::{BONES, BoneKind, NUM_BONES};
+    let people = pfs.iter().map(|p| p.person + 1).max().unwrap_or(0);
+    let lengths = crate::skeleton::lengths(pfs, people, &views.placed(), &views.points.iter().map(Option::is_some).collect::<Vec<_>>());
+    let min_score = crate::motion::MIN_EVIDENCE_SCORE;
+    let fits = |r: f64| (BONE_BAND_LO..=BONE_BAND_HI).contains(&r);
+    let mut cleared = 0;
+    for (i, pf) in pfs.iter().enumerate() {
+        let len = &lengths[pf.person * NUM_BONES..(pf.person + 1) * NUM_BONES];
+        let point = |j: usize| views.points[i * NUM_JOINTS + j];
+        // Bone k's triangulated length over the person's, where both its joints are placed.
+        let ratio = |k: usize| Some((point(BONES[k].a)? - point(BONES[k].b)?).length() / len[k] as f64);
+        let incident = |j: usize| (0..NUM_BONES).filter(move |&k| BONES[k].a == j || BONES[k].b == j);
+        let other_end = |k: usize, j: usize| if BONES[k].a == j { BONES[k].b } else { BONES[k].a };
+        let mut blamed = [false; NUM_JOINTS];
+        for (k, b) in BONES.iter().enumerate().filter(|(_, b)| b.kind == BoneKind::Limb) {
+            if ratio(k).is_none_or(fits) {
+                continue;
+            }
+            let support = |j: usize| incident(j).filter(|&o| o != k && ratio(o).is_some_and(fits)).count();
+            let (sa, sb) = (support(b.a), support(b.b));
+            let distal = if crate::skeleton::parent(b.b) == Some(b.a) { b.b } else { b.a };
+            blamed[if sa > sb { b.b } else if sb > sa { b.a } else { distal }] = true;
+        }
+        loop {
+            let follows = (0..NUM_JOINTS).filter(|&j| !blamed[j] && views.count(i * NUM_JOINTS + j) == 2).find(|&j| {
+                let fitting: Vec<usize> = incident(j).filter(|&k| ratio(k).is_some_and(fits)).map(|k| other_end(k, j)).collect();
+                !fitting.is_empty() && fitting.iter().all(|&o| blamed[o])
+            });
+            match follows {
+                Some(j) => blamed[j] = true,
+                None => break,
+            }
+        }
+        for j in (0..NUM_JOINTS).filter(|&j| blamed[j]) {
+            let v = i * NUM_JOINTS + j;
+            let rays: Vec<crate::camera::Ray> = pf
+                .views_with(scene, j, min_score)
+                .filter(|&(c, _)| views.cameras[v] & (1 << c) != 0)
+                .map(|(c, d)| scene.cameras[c].ray(DVec2::new(d.joints[j][0] as f64, d.joints[j][1] as f64)))
+                .collect();
+            if let [a, b] = rays[..]
+                && crate::camera::ray_distance(&a, &b) >= CLEAR_RAY_DISTANCE_M
+            {
+                (views.cameras[v], views.points[v]) = (0, None);
+                cleared += 1;
+            }
+        }
+    }
+    cleared
 }

@@ -76,6 +76,12 @@ fn region(scene: &Scene, f: usize, cam: usize, det: usize, margin: f32) -> [f32;
 pub struct Predicted {
     pub centre: DVec3,
     pub spread_m: f64,
+    /// Where the joint's parent is placed and the bone's length, where known: a joint no view
+    /// saw has every other hypothesis drawn around `centre` put on that sphere (all of them
+    /// when `around_parent`), where the limb factor can take it.
+    pub bone: Option<(DVec3, f64)>,
+    /// No frame near enough placed the joint: `centre` is the parent.
+    pub around_parent: bool,
 }
 
 /// The spread of a prediction: `SPREAD_M` plus `SPREAD_M_PER_S` per second to the nearest frame
@@ -106,22 +112,40 @@ fn median_of(side: &[(usize, DVec3)]) -> (f64, DVec3) {
 /// for it: the joint triangulated from the person's own 2D detections in the frames before and
 /// after where two or more views detected it (the median of the nearest `SIDE_ANCHORS` on each
 /// side), interpolated in time (or the nearer side, at a clip's end); as an offset from its
-/// parent joint (`skeleton::parent`) where that is placed in the frame itself, so that a hidden
-/// wrist follows its elbow; with no such frame within `MAX_GAP_S`, around the parent itself.
+/// parent joint (`skeleton::parent`) where that is placed, so that a hidden wrist follows its
+/// elbow, the offset at the person's length of the bone (`skeleton::lengths` over the
+/// triangulated joints); with no such frame within `MAX_GAP_S`, around the parent itself.
+/// The parent is placed where two views triangulated it in the frame, else where it was
+/// predicted itself if no view saw it, or if no view saw the joint (a hidden wrist beyond an
+/// elbow one view saw: the elbow's depth is not known, its prediction is the best guess).
 /// Its hypotheses are drawn around there too, so that the skeleton and temporal
 /// terms have somewhere plausible to put a joint the data term cannot place.
 pub fn predict(scene: &Scene, pfs: &[PersonFrame], views: &JointViews) -> Vec<Option<Predicted>> {
+    use crate::skeleton::{BONES, NUM_BONES};
     let anchors = &views.points;
     // Per person, its person-frames in frame order.
     let mut by_person: std::collections::BTreeMap<usize, Vec<usize>> = Default::default();
     for (i, pf) in pfs.iter().enumerate() {
         by_person.entry(pf.person).or_default().push(i);
     }
+    let people = by_person.keys().next_back().map_or(0, |p| p + 1);
+    let lengths = crate::skeleton::lengths(pfs, people, &views.placed(), &anchors.iter().map(Option::is_some).collect::<Vec<_>>());
+    let bone_length = |i: usize, q: usize, j: usize| BONES.iter().position(|b| (b.a, b.b) == (q, j) || (b.a, b.b) == (j, q)).map(|k| lengths[pfs[i].person * NUM_BONES + k] as f64);
     let max_gap = (MAX_GAP_S * scene.fps as f64).round() as usize;
-    let mut out = vec![None; anchors.len()];
+    let mut out: Vec<Option<Predicted>> = vec![None; anchors.len()];
+    // Parents before their children, so that a joint can follow a parent that was predicted.
+    let depth = |mut j: usize| {
+        let mut d = 0;
+        while let Some(q) = crate::skeleton::parent(j) {
+            (j, d) = (q, d + 1);
+        }
+        d
+    };
+    let mut order: Vec<usize> = (0..NUM_JOINTS).collect();
+    order.sort_by_key(|&j| (depth(j), j));
     for list in by_person.values_mut() {
         list.sort_by_key(|&i| pfs[i].frame);
-        for j in 0..NUM_JOINTS {
+        for &j in &order {
             // Where the joint's parent (towards the torso) is placed in the same frame, the
             // joint moves with it: what is interpolated is the offset from the parent. Else the
             // joint's own position.
@@ -131,11 +155,14 @@ pub fn predict(scene: &Scene, pfs: &[PersonFrame], views: &JointViews) -> Vec<Op
             let relative: Vec<(usize, DVec3)> = parent.map_or(Vec::new(), |q| list.iter().filter_map(|&i| Some((pfs[i].frame, at(i, j)? - at(i, q)?))).collect());
             for &i in list.iter().filter(|&&i| at(i, j).is_none()) {
                 let f = pfs[i].frame;
-                let base = parent.and_then(|q| at(i, q)).filter(|_| !relative.is_empty());
-                let (placed, origin) = match base {
-                    Some(b) => (&relative, b),
-                    None => (&own, DVec3::ZERO),
-                };
+                let unseen = |j: usize| views.count(i * NUM_JOINTS + j) == 0;
+                // The parent, placed, and the bone's length.
+                let bone = parent.and_then(|q| {
+                    let placed = at(i, q).or_else(|| out[i * NUM_JOINTS + q].filter(|_| unseen(q) || unseen(j)).map(|p| p.centre))?;
+                    Some((placed, bone_length(i, q, j)?))
+                });
+                let base = bone.filter(|_| !relative.is_empty());
+                let placed = if base.is_some() { &relative } else { &own };
                 let split = placed.partition_point(|&(g, _)| g < f);
                 let near = |side: &[(usize, DVec3)]| (!side.is_empty()).then(|| median_of(side));
                 let before = near(&placed[split.saturating_sub(SIDE_ANCHORS)..split]);
@@ -146,12 +173,16 @@ pub fn predict(scene: &Scene, pfs: &[PersonFrame], views: &JointViews) -> Vec<Op
                     (None, Some((fb, b))) => (b, fb - f as f64),
                     (None, None) => (DVec3::ZERO, f64::INFINITY),
                 };
-                if gap <= max_gap as f64 {
+                out[i * NUM_JOINTS + j] = if gap <= max_gap as f64 {
                     let spread_m = (SPREAD_M + SPREAD_M_PER_S * gap / scene.fps as f64).min(MAX_SPREAD_M);
-                    out[i * NUM_JOINTS + j] = Some(Predicted { centre: origin + centre, spread_m });
-                } else if let Some(b) = parent.and_then(|q| at(i, q)) {
-                    out[i * NUM_JOINTS + j] = Some(Predicted { centre: b, spread_m: PARENT_SPREAD_M });
-                }
+                    Some(match base {
+                        // Interpolating between two offsets shortens them: the bone's length kept.
+                        Some((b, l)) => Predicted { centre: b + centre.normalize_or(DVec3::Z) * l, spread_m, bone, around_parent: false },
+                        None => Predicted { centre, spread_m, bone: None, around_parent: false },
+                    })
+                } else {
+                    bone.map(|(b, _)| Predicted { centre: b, spread_m: PARENT_SPREAD_M, bone, around_parent: true })
+                };
             }
         }
     }
@@ -375,7 +406,10 @@ pub fn generate_into(scene: &Scene, heat: &HeatMaps, pfs: &[PersonFrame], seen: 
             if let Some(pred) = predicted[j] {
                 for k in m / 2..m {
                     let g = |axis: u64| if k == m / 2 { 0.0 } else { pred.spread_m * rng::normal(cfg.seed, &[frame_abs, pf.person as u64, j as u64, k as u64, axis, 0x5052_4544]) };
-                    let p = pred.centre + DVec3::new(g(0), g(1), g(2));
+                    let mut p = pred.centre + DVec3::new(g(0), g(1), g(2));
+                    if let Some((c, l)) = pred.bone.filter(|_| seen[j] == 0 && (k % 2 == 1 || pred.around_parent)) {
+                        p = c + (p - c).normalize_or(DVec3::Z) * l;
+                    }
                     chunk[j * m + k] = [p.x as f32, p.y as f32, p.z as f32, 0.0];
                 }
             }

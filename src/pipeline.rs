@@ -237,6 +237,10 @@ impl Window {
         let pf_range = |f0: usize, f1: usize| graph.frame_vars[f0] / NUM_JOINTS..graph.frame_vars[f1] / NUM_JOINTS;
         let mut positions = vec![[0.0f32; 4]; pfs.len() * NUM_JOINTS * m];
         let mut views = crate::evidence::joint_views(scene, &pfs);
+        let cleared = crate::evidence::check_bones(scene, &pfs, &mut views);
+        if cleared > 0 {
+            log::debug!("{cleared} joints that two disagreeing views placed off the person's bone lengths left to the skeleton and temporal terms (frames {}..{})", scene.first_frame, scene.first_frame + scene.frames - 1);
+        }
         let predicted = hypotheses::predict(scene, &pfs, &views);
         let mut kept = None;
         let (mut dropped, mut seen) = (vec![0; scene.cameras.len()], vec![0; scene.cameras.len()]);

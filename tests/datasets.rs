@@ -165,9 +165,11 @@ fn tf_pose_heat_maps_as_modes_beat_the_raw_maps() {
 /// whose legs two views see beside a neighbour's (and whose ankles only the overhead camera
 /// sees) is the guard: with hypotheses drawn from every person's peaks in his region his
 /// thighs and shanks varied by 200-300 mm (a knee on the neighbour's knee), longest bone 2.8x
-/// its median; measured now: his worst bone std 47 mm (left thigh), longest 2.00x; the other
-/// four at most 21 mm and 1.23x (docs/DESIGN.md, "Hypotheses and camera subsets"); with bone
-/// lengths learned from joints one view saw, his 70 mm and 2.11x (docs/DESIGN.md, "Limb"). And every
+/// its median; measured now: his worst bone std 25 mm, longest 1.36x; the other four at most
+/// 21 mm and 1.23x (docs/DESIGN.md, "Hypotheses and camera subsets"); without the skeleton's
+/// check on the evidence (his knee on the neighbour's, two views disagreeing), his 47 mm and
+/// 2.00x; with bone lengths learned from joints one view saw, 70 mm and 2.11x (docs/DESIGN.md,
+/// "Limb"). The bounds are the skeleton's bars: 35 mm and 1.5x. And every
 /// ankle stands below its knee: without the shins' rise term his ankles stood at knee height in
 /// most frames (the other point where the overhead camera's ray meets the shin's sphere).
 #[test]
@@ -182,7 +184,7 @@ fn panoptic_limbs_keep_their_length_beside_a_neighbour() {
         eprintln!("person {}: worst bone std {:.0} mm ({}), longest bone {longest:.2}x its median", m.person, worst.std_mm, worst.name);
         assert_eq!(m.frames, 300, "person {}", m.person);
         for b in &m.bones {
-            assert!(b.std_mm <= 60.0 && b.max_over_median <= 2.25, "person {} {}: std {} mm, max {}x the median", m.person, b.name, b.std_mm, b.max_over_median);
+            assert!(b.std_mm <= 35.0 && b.max_over_median <= 1.5, "person {} {}: std {} mm, max {}x the median", m.person, b.name, b.std_mm, b.max_over_median);
         }
     }
     let up = glam::DVec3::from(posefuse::up::detect(&rec.poses).expect("people to find up from").axis);

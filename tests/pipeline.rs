@@ -238,3 +238,52 @@ fn a_joint_no_camera_sees_keeps_its_bone_and_says_so() {
         assert!(pose.joints[L_ELBOW][3] > 0.0);
     }
 }
+
+/// The skeleton's check on the evidence (`evidence::check_bones`): a knee that only two views
+/// hold, one of them on another point (a neighbour's knee), so that the two triangulate a thigh
+/// outside the band, loses both views and is predicted at the thigh's length from its hip; the
+/// same knee where its two views agree, and every other joint, keep their views.
+#[test]
+fn a_knee_two_views_disagree_on_is_left_to_the_priors() {
+    use posefuse::evidence::{BONE_BAND_HI, BONE_BAND_LO, JointViews, check_bones, joint_views};
+    let mut scene = generate(&SynthConfig { frames: 20, ..Default::default() });
+    let pfs = posefuse::associate::associate(&scene, &Default::default());
+    let before = joint_views(&scene, &pfs);
+    let at = |v: &JointViews, i: usize, j: usize| v.points[i * NUM_JOINTS + j].unwrap();
+    // Person-frames whose left knee four views saw: two of them lose it; in `wrong`, one of the
+    // two left is moved.
+    let four: Vec<usize> = (0..pfs.len()).filter(|&i| before.count(i * NUM_JOINTS + L_KNEE) == 4).collect();
+    assert!(four.len() >= 10, "{} person-frames with a knee in four views", four.len());
+    let (wrong, right) = (four[0], four[1]);
+    for &i in &[wrong, right] {
+        for &(c, k) in &pfs[i].views[..2] {
+            scene.detections[c][pfs[i].frame][k].joints[L_KNEE][2] = 0.0;
+        }
+    }
+    // The moved view: its keypoint where a point 0.8 m off the knee projects, in the first
+    // direction that makes the thigh's triangulation leave the band.
+    let (c, k) = pfs[wrong].views[2];
+    let (knee, hip) = (at(&before, wrong, L_KNEE), at(&before, wrong, L_HIP));
+    let original = scene.detections[c][pfs[wrong].frame][k].joints[L_KNEE];
+    let moved = [DVec3::X, DVec3::NEG_X, DVec3::Y, DVec3::NEG_Y, DVec3::Z, DVec3::NEG_Z].into_iter().find(|&dir| {
+        let p = scene.cameras[c].project(knee + dir * 0.8).unwrap();
+        scene.detections[c][pfs[wrong].frame][k].joints[L_KNEE] = [p.x as f32, p.y as f32, original[2]];
+        let r = (at(&joint_views(&scene, &pfs), wrong, L_KNEE) - hip).length() / (knee - hip).length();
+        !(BONE_BAND_LO..=BONE_BAND_HI).contains(&r)
+    });
+    assert!(moved.is_some(), "no direction moves the thigh out of the band");
+    let mut views = joint_views(&scene, &pfs);
+    let two = |v: &JointViews| (v.count(wrong * NUM_JOINTS + L_KNEE), v.count(right * NUM_JOINTS + L_KNEE));
+    assert_eq!(two(&views), (2, 2));
+    let unchecked = views.cameras.clone();
+    assert_eq!(check_bones(&scene, &pfs, &mut views), 1);
+    assert_eq!(two(&views), (0, 2));
+    assert!((0..unchecked.len()).filter(|&v| v != wrong * NUM_JOINTS + L_KNEE).all(|v| views.cameras[v] == unchecked[v]), "only the wrong knee's views are cleared");
+    // Predicted from its hip at the person's thigh length, near where it is.
+    let predicted = posefuse::hypotheses::predict(&scene, &pfs, &views)[wrong * NUM_JOINTS + L_KNEE].expect("the cleared knee is predicted");
+    let (parent, thigh) = predicted.bone.unwrap();
+    assert_eq!(parent, hip);
+    assert!(((predicted.centre - hip).length() - thigh).abs() < 1e-9);
+    assert!((thigh - (knee - hip).length()).abs() < 0.03, "thigh {thigh} vs {} in this frame", (knee - hip).length());
+    assert!((predicted.centre - knee).length() < 0.1, "predicted {} m from the knee", (predicted.centre - knee).length());
+}
