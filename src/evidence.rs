@@ -24,22 +24,30 @@ impl JointViews {
         self.cameras[v].count_ones() as usize
     }
 
-    /// `points` as `skeleton::lengths` takes them (the origin where not placed).
-    pub fn placed(&self) -> Vec<[f32; 3]> {
-        self.points.iter().map(|p| p.map_or([0.0; 3], |p| p.as_vec3().to_array())).collect()
+    /// Each person's bone lengths (`skeleton::lengths`) from the joints two or more views
+    /// triangulated.
+    pub fn bone_lengths(&self, pfs: &[PersonFrame]) -> Vec<f32> {
+        let people = pfs.iter().map(|p| p.person + 1).max().unwrap_or(0);
+        let placed: Vec<[f32; 3]> = self.points.iter().map(|p| p.map_or([0.0; 3], |p| p.as_vec3().to_array())).collect();
+        crate::skeleton::lengths(pfs, people, &placed, &self.points.iter().map(Option::is_some).collect::<Vec<_>>())
     }
 }
 
+/// The camera and ray of each view of `pf` whose detection holds joint `j`
+/// (`motion::MIN_EVIDENCE_SCORE`).
+fn view_rays<'a>(scene: &'a Scene, pf: &'a PersonFrame, j: usize) -> impl Iterator<Item = (usize, crate::camera::Ray)> + 'a {
+    pf.views_with(scene, j, crate::motion::MIN_EVIDENCE_SCORE).map(move |(c, d)| (c, scene.cameras[c].ray(DVec2::new(d.joints[j][0] as f64, d.joints[j][1] as f64))))
+}
+
 pub fn joint_views(scene: &Scene, pfs: &[PersonFrame]) -> JointViews {
-    let min_score = crate::motion::MIN_EVIDENCE_SCORE;
     let (cameras, points) = pfs
         .par_iter()
         .flat_map_iter(|pf| {
             (0..NUM_JOINTS).map(move |j| {
                 let (mut mask, mut rays) = (0u32, Vec::new());
-                for (c, d) in pf.views_with(scene, j, min_score) {
+                for (c, ray) in view_rays(scene, pf, j) {
                     mask |= 1 << c;
-                    rays.push(scene.cameras[c].ray(DVec2::new(d.joints[j][0] as f64, d.joints[j][1] as f64)));
+                    rays.push(ray);
                 }
                 (mask, if rays.len() >= 2 { triangulate(&rays) } else { None::<DVec3> })
             })
@@ -131,9 +139,7 @@ pub const CLEAR_RAY_DISTANCE_M: f64 = 0.05;
 /// Panoptic).
 pub fn check_bones(scene: &Scene, pfs: &[PersonFrame], views: &mut JointViews) -> usize {
     use crate::skeleton::{BONES, BoneKind, NUM_BONES};
-    let people = pfs.iter().map(|p| p.person + 1).max().unwrap_or(0);
-    let lengths = crate::skeleton::lengths(pfs, people, &views.placed(), &views.points.iter().map(Option::is_some).collect::<Vec<_>>());
-    let min_score = crate::motion::MIN_EVIDENCE_SCORE;
+    let lengths = views.bone_lengths(pfs);
     let fits = |r: f64| (BONE_BAND_LO..=BONE_BAND_HI).contains(&r);
     let mut cleared = 0;
     for (i, pf) in pfs.iter().enumerate() {
@@ -165,11 +171,7 @@ pub fn check_bones(scene: &Scene, pfs: &[PersonFrame], views: &mut JointViews) -
         }
         for j in (0..NUM_JOINTS).filter(|&j| blamed[j]) {
             let v = i * NUM_JOINTS + j;
-            let rays: Vec<crate::camera::Ray> = pf
-                .views_with(scene, j, min_score)
-                .filter(|&(c, _)| views.cameras[v] & (1 << c) != 0)
-                .map(|(c, d)| scene.cameras[c].ray(DVec2::new(d.joints[j][0] as f64, d.joints[j][1] as f64)))
-                .collect();
+            let rays: Vec<crate::camera::Ray> = view_rays(scene, pf, j).filter(|&(c, _)| views.cameras[v] & (1 << c) != 0).map(|(_, ray)| ray).collect();
             if let [a, b] = rays[..]
                 && crate::camera::ray_distance(&a, &b) >= CLEAR_RAY_DISTANCE_M
             {

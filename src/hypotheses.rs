@@ -128,9 +128,7 @@ pub fn predict(scene: &Scene, pfs: &[PersonFrame], views: &JointViews) -> Vec<Op
     for (i, pf) in pfs.iter().enumerate() {
         by_person.entry(pf.person).or_default().push(i);
     }
-    let people = by_person.keys().next_back().map_or(0, |p| p + 1);
-    let lengths = crate::skeleton::lengths(pfs, people, &views.placed(), &anchors.iter().map(Option::is_some).collect::<Vec<_>>());
-    let bone_length = |i: usize, q: usize, j: usize| BONES.iter().position(|b| (b.a, b.b) == (q, j) || (b.a, b.b) == (j, q)).map(|k| lengths[pfs[i].person * NUM_BONES + k] as f64);
+    let lengths = views.bone_lengths(pfs);
     let max_gap = (MAX_GAP_S * scene.fps as f64).round() as usize;
     let mut out: Vec<Option<Predicted>> = vec![None; anchors.len()];
     // Parents before their children, so that a joint can follow a parent that was predicted.
@@ -150,6 +148,8 @@ pub fn predict(scene: &Scene, pfs: &[PersonFrame], views: &JointViews) -> Vec<Op
             // joint moves with it: what is interpolated is the offset from the parent. Else the
             // joint's own position.
             let parent = crate::skeleton::parent(j);
+            // The bone to the parent (every parent link is one of `BONES`).
+            let parent_bone = parent.and_then(|q| BONES.iter().position(|b| (b.a, b.b) == (q, j) || (b.a, b.b) == (j, q)));
             let at = |i: usize, j: usize| anchors[i * NUM_JOINTS + j];
             let own: Vec<(usize, DVec3)> = list.iter().filter_map(|&i| at(i, j).map(|p| (pfs[i].frame, p))).collect();
             let relative: Vec<(usize, DVec3)> = parent.map_or(Vec::new(), |q| list.iter().filter_map(|&i| Some((pfs[i].frame, at(i, j)? - at(i, q)?))).collect());
@@ -159,7 +159,7 @@ pub fn predict(scene: &Scene, pfs: &[PersonFrame], views: &JointViews) -> Vec<Op
                 // The parent, placed, and the bone's length.
                 let bone = parent.and_then(|q| {
                     let placed = at(i, q).or_else(|| out[i * NUM_JOINTS + q].filter(|_| unseen(q) || unseen(j)).map(|p| p.centre))?;
-                    Some((placed, bone_length(i, q, j)?))
+                    Some((placed, lengths[pfs[i].person * NUM_BONES + parent_bone?] as f64))
                 });
                 let base = bone.filter(|_| !relative.is_empty());
                 let placed = if base.is_some() { &relative } else { &own };
