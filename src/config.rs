@@ -5,6 +5,7 @@ use crate::crf::CrfParams;
 use crate::error::{Error, Result};
 use crate::hypotheses::HypConfig;
 use crate::identities::TrackConfig;
+use crate::up::UpChoice;
 use serde::{Deserialize, Serialize};
 
 /// Frames of a temporal window unless `Config::window` says otherwise (see `reconstruct`).
@@ -27,6 +28,9 @@ pub struct Config {
     pub window: usize,
     /// The exports write joints whose confidence is below this as gaps (`io::export`).
     pub min_confidence: f32,
+    /// The world's up: the shins' rise term of the CRF (`LimbBone`) and the y-up exports.
+    /// Auto detects it from the joints two views triangulated (`up::detect`).
+    pub up: UpChoice,
 }
 
 impl Default for Config {
@@ -39,6 +43,7 @@ impl Default for Config {
             chunk_frames: 0,
             window: DEFAULT_WINDOW,
             min_confidence: 0.0,
+            up: UpChoice::Auto,
         }
     }
 }

@@ -306,7 +306,7 @@ impl Window {
         // The bones' shapes: lengths from the data term's best hypotheses first, then from the
         // beliefs after each iteration but the last, as BP sharpens them.
         let limbs = !graph.limb.is_empty();
-        let up = self.world_up();
+        let up = self.world_up(cfg.up);
         if limbs {
             let unary = engine.read_unary()?;
             engine.set_limb_bones(&self.limb_bones(&unary, cfg, RELIABLE_DATA_TERM, up))?;
@@ -330,10 +330,13 @@ impl Window {
         Ok(Solved { chosen, estimate })
     }
 
-    /// The world's up (`up::detect`) from the joints two or more views triangulated, before
-    /// any is estimated: what keeps an ankle one view saw below its knee (`LimbBone`). None
-    /// where no torso was triangulated.
-    fn world_up(&self) -> Option<glam::DVec3> {
+    /// The world's up: what keeps an ankle one view saw below its knee (`LimbBone`). Given,
+    /// or detected (`up::detect`) from the joints two or more views triangulated, before any
+    /// is estimated; None where nothing was given and no torso was triangulated.
+    fn world_up(&self, choice: crate::up::UpChoice) -> Option<glam::DVec3> {
+        if let crate::up::UpChoice::Axis(a) = choice {
+            return Some(a);
+        }
         let poses: Vec<PoseFrame> = self
             .pfs
             .iter()

@@ -15,7 +15,7 @@ use crate::motion::median;
 use crate::body::{L_ANKLE, L_HIP, L_SHOULDER, R_ANKLE, R_HIP, R_SHOULDER};
 use crate::poses::PoseFrame;
 use glam::{DMat3, DQuat, DVec3};
-use serde::Serialize;
+use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
 /// A floor normal within this angle of a world axis is that axis.
 pub const SNAP_DEG: f64 = 10.0;
@@ -57,6 +57,28 @@ impl std::str::FromStr for UpChoice {
             _ => return Err(format!("unknown up axis {s:?}: choose auto, x, y, z, -x, -y or -z")),
         };
         Ok(UpChoice::Axis(v * sign))
+    }
+}
+
+impl std::fmt::Display for UpChoice {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            UpChoice::Auto => f.write_str("auto"),
+            UpChoice::Axis(a) => f.write_str(&axis_name(*a).unwrap_or_else(|| format!("{a:?}"))),
+        }
+    }
+}
+
+// As `--up` writes it ("auto", "+z", ...), in a run's recorded options.
+impl Serialize for UpChoice {
+    fn serialize<S: Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        s.collect_str(self)
+    }
+}
+
+impl<'de> Deserialize<'de> for UpChoice {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> std::result::Result<UpChoice, D::Error> {
+        String::deserialize(d)?.parse().map_err(serde::de::Error::custom)
     }
 }
 
@@ -315,6 +337,11 @@ mod tests {
         assert_eq!("z".parse::<UpChoice>(), Ok(UpChoice::Axis(DVec3::Z)));
         assert_eq!("auto".parse::<UpChoice>(), Ok(UpChoice::Auto));
         assert!("up".parse::<UpChoice>().is_err());
+        for s in ["auto", "+x", "-y", "+z"] {
+            let c: UpChoice = s.parse().unwrap();
+            assert_eq!(c.to_string(), s);
+            assert_eq!(serde_json::from_str::<UpChoice>(&serde_json::to_string(&c).unwrap()).unwrap(), c);
+        }
         let mut p = standing(DVec3::ZERO, DVec3::Z, 0);
         p.joints[R_HIP][3] = 0.0;
         let u = resolve(UpChoice::Auto, &[p]);

@@ -25,7 +25,13 @@ fn all_factors_reach_95_pcp_and_beat_the_data_term() {
 /// detector that got it wrong would: erase its peak and draw one of height `peak` where `to`
 /// projects, the detected keypoint moved there too (removed where `peak` is 0).
 fn move_peak(scene: &mut posefuse::Scene, frame: usize, j: usize, from: DVec3, to: DVec3, peak: f32) {
-    for c in 0..scene.cameras.len() {
+    let cameras = 0..scene.cameras.len();
+    move_peak_in(scene, cameras, frame, j, from, to, peak)
+}
+
+/// `move_peak` in `cameras` only.
+fn move_peak_in(scene: &mut posefuse::Scene, cameras: std::ops::Range<usize>, frame: usize, j: usize, from: DVec3, to: DVec3, peak: f32) {
+    for c in cameras {
         let cam = scene.cameras[c].clone();
         let Some(p) = cam.project(from) else { continue };
         let q = cam.project(to);
@@ -286,4 +292,37 @@ fn a_knee_two_views_disagree_on_is_left_to_the_priors() {
     assert!(((predicted.centre - hip).length() - thigh).abs() < 1e-9);
     assert!((thigh - (knee - hip).length()).abs() < 0.03, "thigh {thigh} vs {} in this frame", (knee - hip).length());
     assert!((predicted.centre - knee).length() < 0.1, "predicted {} m from the knee", (predicted.centre - knee).length());
+}
+
+/// `--up` given is the up the CRF's shin factors use (not only the exports'): on a z-up scene
+/// with a right ankle one camera sees for eight frames, "+z" gives the same poses as detecting
+/// it, and "-z" (wrong) lifts that ankle along its one ray.
+#[test]
+fn the_given_up_is_the_one_the_shins_rise_towards() {
+    use posefuse::up::UpChoice;
+    let mut scene = small_scene(24, 3);
+    let gt = scene.gt.clone().unwrap();
+    let (hidden, cameras) = (8..16, 1..scene.cameras.len());
+    for frame in hidden.clone() {
+        let truth = DVec3::from(gt.frames[frame].actors[0].joints_m[R_ANKLE]);
+        move_peak_in(&mut scene, cameras.clone(), frame, R_ANKLE, truth, truth, 0.0);
+    }
+    let with = |up: UpChoice| {
+        let mut cfg = config(Factors::All, 64);
+        cfg.up = up;
+        run_cpu(&scene, &cfg).poses
+    };
+    let (auto, z, minus_z) = (with(UpChoice::Auto), with(UpChoice::Axis(DVec3::Z)), with(UpChoice::Axis(DVec3::NEG_Z)));
+    assert_eq!(auto, z, "the scene is z up: detected and given agree");
+    let ankle_error = |poses: &[posefuse::poses::PoseFrame]| {
+        let e: f64 = hidden.clone().map(|f| {
+            let (p, g) = matched(&scene, poses, 0, f);
+            (p[R_ANKLE] - g[R_ANKLE]).length()
+        }).sum();
+        e / hidden.len() as f64
+    };
+    let (right, wrong) = (ankle_error(&z), ankle_error(&minus_z));
+    eprintln!("one-view ankle: {right:.3} m off with +z, {wrong:.3} m with -z");
+    assert!(right < 0.08, "ankle {right:.3} m off with the right up");
+    assert!(wrong > right + 0.1, "-z moved the ankle only to {wrong:.3} m (+z {right:.3})");
 }

@@ -23,8 +23,9 @@ pub struct ReconstructArgs {
     /// (viewer.html: plays the reconstruction in a browser). Formats in src/io/export.rs.
     #[arg(long, default_value = "json")]
     export: posefuse::io::export::Exports,
-    /// The world's up axis, for the exports written y up (trc, c3d, bvh, html): auto (the
-    /// floor's normal from the feet, else the torsos' axis), or x, y, z, -x, -y, -z.
+    /// The world's up axis: the CRF's shins rise towards it (--shin-rise), and the exports
+    /// written y up (trc, c3d, bvh, html) turn it to +y. auto: the floor's normal from the
+    /// feet, else the torsos' axis; or x, y, z, -x, -y, -z.
     #[arg(long, default_value = "auto")]
     up: posefuse::up::UpChoice,
     /// Folder of the exports.
@@ -93,6 +94,7 @@ pub fn reconstruct(a: ReconstructArgs) -> Result<Summary> {
     let scene = a.input.open()?;
     let mut cfg = a.method.config(scene.fps);
     cfg.min_confidence = a.min_confidence;
+    cfg.up = a.up;
     cfg.check()?;
     let images = a.overlay_images.as_deref().map(|d| posefuse::overlay::Frames::scan(d, scene.cameras.len(), a.overlay_image_start)).transpose()?;
     let mut engine = posefuse::bp::open_engine(a.backend)?;
