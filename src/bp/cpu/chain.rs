@@ -85,24 +85,32 @@ fn lse_terms<V: F8>(x: &[V]) -> V {
 /// a time (the lanes), each a log-sum-exp over a in term order.
 #[inline(always)]
 fn forward<V: F8, const P1: bool>(p: &Points, m: usize, coef: f32, cur: &[f32], phi_next: &[f32], out: &mut [f32]) {
-    let neg_coef = V::splat(-coef);
-    let mut x = [V::splat(0.0); MAX_M];
-    for b in 0..m {
-        let s = p.splat::<V>(1, b);
-        for c0 in (0..m).step_by(8) {
-            let n = p.load::<V>(2, c0);
-            for (a, t) in x[..m].iter_mut().enumerate() {
-                *t = V::splat(cur[a * m + b]).add(log_factor::<V, P1>(p.splat::<V>(0, a), s, n, neg_coef));
-            }
-            V::load(&phi_next[c0..]).add(lse_terms(&x[..m])).store(&mut out[b * m + c0..]);
-        }
+    for c0 in (0..m).step_by(8) {
+        forward_lanes::<V, P1>(p, m, coef, cur, phi_next, out, c0);
     }
     shift_to_max_zero(out);
 }
 
-/// `split_p2` takes a step only where B spans at most this many nats over the summed states
-/// (for every output state): then the largest scaled term of every sum is at least e^-60 and no
-/// sum can underflow. Wider clouds (hidden joints, sharper factors) take the direct step.
+/// `forward`'s outputs c0..c0 + 8 of every b, unshifted.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn forward_lanes<V: F8, const P1: bool>(p: &Points, m: usize, coef: f32, cur: &[f32], phi_next: &[f32], out: &mut [f32], c0: usize) {
+    let neg_coef = V::splat(-coef);
+    let mut x = [V::splat(0.0); MAX_M];
+    let n = p.load::<V>(2, c0);
+    for b in 0..m {
+        let s = p.splat::<V>(1, b);
+        for (a, t) in x[..m].iter_mut().enumerate() {
+            *t = V::splat(cur[a * m + b]).add(log_factor::<V, P1>(p.splat::<V>(0, a), s, n, neg_coef));
+        }
+        V::load(&phi_next[c0..]).add(lse_terms(&x[..m])).store(&mut out[b * m + c0..]);
+    }
+}
+
+/// `split_p2` takes an output through the product only where B spans at most this many nats
+/// over the summed states for it and the seven others of its lanes: then the largest scaled
+/// term of each of their sums is at least e^-60 and no sum can underflow. Outputs far from the
+/// cloud, wide clouds (hidden joints) and sharper factors take the direct step.
 const MAX_SPLIT_SPREAD: f32 = 60.0;
 
 /// `forward` and `backward` for power 2, as a matrix product. With s the mid points, k the
@@ -111,39 +119,67 @@ const MAX_SPLIT_SPREAD: f32 = 60.0;
 /// C = -coef |s_b - p_o/2|^2, so out[b][o] = extra[o] + C[b][o] + ln sum_k e^(w[b][k] +
 /// A[b][k]) e^B[k][o]: with each row of the first and each column of the second scaled by its
 /// maximum, M^3 multiply-adds and 2 M^2 exps instead of M^3 exps. w[b][k] = per_k[k] + msg[k][b]:
-/// forward's 0 + alpha[k][b], backward's phi_next[k] + beta[k][b]. False (and nothing written)
-/// where B spans more than `MAX_SPLIT_SPREAD`.
+/// forward's 0 + alpha[k][b], backward's phi_next[k] + beta[k][b]. Each 8 outputs (the direct
+/// step's lanes) where B spans more than `MAX_SPLIT_SPREAD` over the summed states are taken
+/// directly instead. Returns how many such eights there were; all of them: nothing written.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn split_p2<V: F8>(p: &Points, m: usize, coef: f32, (summed, outer): (usize, usize), msg: &[f32], per_k: &[f32], extra: &[f32], out: &mut [f32]) -> bool {
-    let dot = |r: usize, i: usize, t: usize, k: usize| p.x[r][i].mul_add(p.x[t][k], p.y[r][i].mul_add(p.y[t][k], p.z[r][i] * p.z[t][k]));
+fn split_p2<V: F8, const FORWARD: bool>(p: &Points, m: usize, coef: f32, msg: &[f32], per_k: &[f32], extra: &[f32], out: &mut [f32]) -> usize {
+    let (summed, outer) = if FORWARD { (0, 2) } else { (2, 0) };
+    // Every O(M^2) part runs over 8 states at a time, each lane the scalar expression it
+    // replaces, in its order of operations (fused where that was): the same bits, and a
+    // quarter of the time the scalar loops took beside the M^3 product.
     let mut kb = vec![0.0f32; m * m];
     let (mut colmax, mut colmin) = ([-3.0e38f32; MAX_M], [3.0e38f32; MAX_M]);
-    for k in 0..m {
-        for o in 0..m {
-            let v = -0.5 * coef * dot(summed, k, outer, o);
-            kb[k * m + o] = v;
-            colmax[o] = if v > colmax[o] { v } else { colmax[o] };
-            colmin[o] = if v < colmin[o] { v } else { colmin[o] };
+    let half_coef = V::splat(-0.5 * coef);
+    for (k, row) in kb.chunks_exact_mut(m).enumerate() {
+        let pk = p.splat::<V>(summed, k);
+        for o in (0..m).step_by(8) {
+            let v = half_coef.mul(dot8(pk, p.load::<V>(outer, o)));
+            v.store(&mut row[o..]);
+            v.max(V::load(&colmax[o..])).store(&mut colmax[o..]);
+            v.min(V::load(&colmin[o..])).store(&mut colmin[o..]);
         }
     }
-    if (0..m).any(|o| colmax[o] - colmin[o] > MAX_SPLIT_SPREAD) {
-        return false;
+    // Eight outputs at a time (the direct step's lanes): those whose B spans too much are
+    // taken directly, after the product; where all are, the whole step.
+    let mut direct = [false; MAX_M / 8];
+    for (g, d) in direct[..m / 8].iter_mut().enumerate() {
+        *d = (8 * g..8 * g + 8).any(|o| colmax[o] - colmin[o] > MAX_SPLIT_SPREAD);
+    }
+    let groups = direct[..m / 8].iter().filter(|&&d| d).count();
+    if groups == m / 8 {
+        return groups;
     }
     for row in kb.chunks_exact_mut(m) {
         for o0 in (0..m).step_by(8) {
             V::load(&row[o0..]).sub(V::load(&colmax[o0..])).exp_fused().store(&mut row[o0..]);
         }
     }
+    // A's first part, -coef/4 |p_k|^2, does not depend on b; the output points halved.
+    let (mut self_k, mut half_o) = ([0.0f32; MAX_M], [[0.0f32; MAX_M]; 3]);
+    for k in (0..m).step_by(8) {
+        let pk = p.load::<V>(summed, k);
+        V::splat(-0.25 * coef).mul(dot8(pk, pk)).store(&mut self_k[k..]);
+        let po = p.load::<V>(outer, k);
+        for c in 0..3 {
+            V::splat(0.5).mul(po[c]).store(&mut half_o[c][k..]);
+        }
+    }
     let mut u = [0.0f32; MAX_M];
     let mut acc = [0.0f32; MAX_M];
     for b in 0..m {
-        let mut top = -3.0e38f32;
+        let sb = p.splat::<V>(1, b);
         for k in 0..m {
-            let v = (per_k[k] + msg[k * m + b]) + (-0.25 * coef * dot(summed, k, summed, k) + coef * dot(1, b, summed, k));
-            u[k] = v;
-            top = if v > top { v } else { top };
+            u[k] = per_k[k] + msg[k * m + b];
         }
+        let mut top8 = V::splat(-3.0e38);
+        for k in (0..m).step_by(8) {
+            let v = V::load(&u[k..]).add(V::load(&self_k[k..]).add(V::splat(coef).mul(dot8(sb, p.load::<V>(summed, k)))));
+            v.store(&mut u[k..]);
+            top8 = v.max(top8);
+        }
+        let top = top8.lane_max();
         for k0 in (0..m).step_by(8) {
             V::load(&u[k0..]).sub(V::splat(top)).exp_fused().store(&mut u[k0..]);
         }
@@ -171,22 +207,35 @@ fn split_p2<V: F8>(p: &Points, m: usize, coef: f32, (summed, outer): (usize, usi
                 }
             }
         }
-        let half = |r: usize, i: usize| [0.5 * p.x[r][i], 0.5 * p.y[r][i], 0.5 * p.z[r][i]];
-        for o in 0..m {
-            let ho = half(outer, o);
-            let e = [p.x[1][b] - ho[0], p.y[1][b] - ho[1], p.z[1][b] - ho[2]];
-            let cc = -coef * e[0].mul_add(e[0], e[1].mul_add(e[1], e[2] * e[2]));
-            out[b * m + o] = extra[o] + ((cc + (top + colmax[o])) + crate::fastmath::ln(acc[o]));
+        let top = V::splat(top);
+        for o in (0..m).step_by(8) {
+            let e = [sb[0].sub(V::load(&half_o[0][o..])), sb[1].sub(V::load(&half_o[1][o..])), sb[2].sub(V::load(&half_o[2][o..]))];
+            let cc = V::splat(-coef).mul(e[0].mul_add(e[0], e[1].mul_add(e[1], e[2].mul(e[2]))));
+            let sum = cc.add(top.add(V::load(&colmax[o..]))).add(V::load(&acc[o..]).ln());
+            V::load(&extra[o..]).add(sum).store(&mut out[b * m + o..]);
+        }
+    }
+    for g in (0..m / 8).filter(|&g| direct[g]) {
+        if FORWARD {
+            forward_lanes::<V, false>(p, m, coef, msg, extra, out, 8 * g);
+        } else {
+            backward_lanes::<V, false>(p, m, coef, msg, per_k, out, 8 * g);
         }
     }
     shift_to_max_zero(out);
-    true
+    groups
+}
+
+/// a . b per lane, x x' + (y y' + z z'), fused as the scalar products were.
+#[inline(always)]
+fn dot8<V: F8>(a: [V; 3], b: [V; 3]) -> V {
+    a[0].mul_add(b[0], a[1].mul_add(b[1], a[2].mul(b[2])))
 }
 
 /// `forward` for power 2 (`split_p2`, summing over prev a, out[b][c]), else direct.
 #[inline(always)]
 fn forward_p2<V: F8>(p: &Points, m: usize, coef: f32, cur: &[f32], phi_next: &[f32], out: &mut [f32]) {
-    if !split_p2::<V>(p, m, coef, (0, 2), cur, &[0.0; MAX_M][..m], phi_next, out) {
+    if split_p2::<V, true>(p, m, coef, cur, &[0.0; MAX_M][..m], phi_next, out) == m / 8 {
         forward::<V, false>(p, m, coef, cur, phi_next, out);
     }
 }
@@ -194,7 +243,7 @@ fn forward_p2<V: F8>(p: &Points, m: usize, coef: f32, cur: &[f32], phi_next: &[f
 /// `backward` for power 2 (`split_p2`, summing over next c, out[b][a]), else direct.
 #[inline(always)]
 fn backward_p2<V: F8>(p: &Points, m: usize, coef: f32, next: &[f32], phi_next: &[f32], out: &mut [f32]) {
-    if !split_p2::<V>(p, m, coef, (2, 0), next, phi_next, &[0.0; MAX_M][..m], out) {
+    if split_p2::<V, false>(p, m, coef, next, phi_next, &[0.0; MAX_M][..m], out) == m / 8 {
         backward::<V, false>(p, m, coef, next, phi_next, out);
     }
 }
@@ -203,19 +252,26 @@ fn backward_p2<V: F8>(p: &Points, m: usize, coef: f32, next: &[f32], phi_next: &
 /// time (the lanes), each a log-sum-exp over c in term order.
 #[inline(always)]
 fn backward<V: F8, const P1: bool>(p: &Points, m: usize, coef: f32, next: &[f32], phi_next: &[f32], out: &mut [f32]) {
-    let neg_coef = V::splat(-coef);
-    let mut x = [V::splat(0.0); MAX_M];
-    for b in 0..m {
-        let s = p.splat::<V>(1, b);
-        for a0 in (0..m).step_by(8) {
-            let q = p.load::<V>(0, a0);
-            for (c, t) in x[..m].iter_mut().enumerate() {
-                *t = log_factor::<V, P1>(q, s, p.splat::<V>(2, c), neg_coef).add(V::splat(phi_next[c])).add(V::splat(next[c * m + b]));
-            }
-            lse_terms(&x[..m]).store(&mut out[b * m + a0..]);
-        }
+    for a0 in (0..m).step_by(8) {
+        backward_lanes::<V, P1>(p, m, coef, next, phi_next, out, a0);
     }
     shift_to_max_zero(out);
+}
+
+/// `backward`'s outputs a0..a0 + 8 of every b, unshifted.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn backward_lanes<V: F8, const P1: bool>(p: &Points, m: usize, coef: f32, next: &[f32], phi_next: &[f32], out: &mut [f32], a0: usize) {
+    let neg_coef = V::splat(-coef);
+    let mut x = [V::splat(0.0); MAX_M];
+    let q = p.load::<V>(0, a0);
+    for b in 0..m {
+        let s = p.splat::<V>(1, b);
+        for (c, t) in x[..m].iter_mut().enumerate() {
+            *t = log_factor::<V, P1>(q, s, p.splat::<V>(2, c), neg_coef).add(V::splat(phi_next[c])).add(V::splat(next[c * m + b]));
+        }
+        lse_terms(&x[..m]).store(&mut out[b * m + a0..]);
+    }
 }
 
 /// Marginal of the later (`LATER`) or earlier member of a pair from its alpha ([earlier][later])
@@ -437,25 +493,28 @@ mod tests {
     }
 
     /// The matrix-product steps (`split_p2`) agree with the direct ones for power 2 within
-    /// f32's rounding of sums of a few hundred nats (messages spanning 300 nats, 20 cm outliers),
-    /// and a cloud of a metre or a sharp factor, where B spans more than `MAX_SPLIT_SPREAD`, is
-    /// left to the direct step.
+    /// f32's rounding of sums of a few hundred nats (messages spanning 300 nats, 20 cm outliers);
+    /// a cloud of a metre or a sharp factor, where B spans more than `MAX_SPLIT_SPREAD`, is left
+    /// to the direct step, and one next hypothesis 1.5 m out takes its eight outputs there.
     #[test]
     fn matrix_product_steps_match_the_direct_ones() {
-        for (seed, spread, coef, splits) in [(3u64, 0.05f64, 200.0f32, true), (7, 0.1, 200.0, true), (5, 0.5, 200.0, false), (9, 0.03, 1250.0, false)] {
-            let m = 64;
+        let m = 64;
+        for (seed, spread, coef, far_next, direct_groups) in [(3u64, 0.05f64, 200.0f32, false, 0), (7, 0.1, 200.0, false, 0), (3, 0.05, 200.0, true, 1), (5, 0.5, 200.0, false, m / 8), (9, 0.03, 1250.0, false, m / 8)] {
             let mut rng = crate::rng::Stream::new(seed, &[]);
-            let positions: Vec<[f32; 4]> = (0..3 * m)
+            let mut positions: Vec<[f32; 4]> = (0..3 * m)
                 .map(|k| {
                     let sd = if k % 4 == 3 { 0.2 } else { spread };
                     [(rng.normal() * sd + 1.0) as f32, (rng.normal() * sd) as f32, (rng.normal() * sd + 0.9) as f32, 0.0]
                 })
                 .collect();
+            if far_next {
+                positions[2 * m + 13][0] += 1.5;
+            }
             let points = Points::of(&positions, m, [0, 1, 2]);
             let cur: Vec<f32> = (0..m * m).map(|_| (rng.uniform() * -300.0) as f32).collect();
             let phi: Vec<f32> = (0..m).map(|_| (rng.normal() * 5.0) as f32).collect();
             let (mut direct, mut split) = (vec![0.0f32; m * m], vec![0.0f32; m * m]);
-            assert_eq!(split_p2::<Lanes>(&points, m, coef, (0, 2), &cur, &[0.0; 64], &phi, &mut split), splits, "seed {seed}");
+            assert_eq!(split_p2::<Lanes, true>(&points, m, coef, &cur, &[0.0; 64], &phi, &mut split), direct_groups, "seed {seed}, far next {far_next}");
             for step in 0..2 {
                 if step == 0 {
                     forward::<Lanes, false>(&points, m, coef, &cur, &phi, &mut direct);
@@ -486,7 +545,7 @@ mod tests {
         let cur: Vec<f32> = (0..m * m).map(|_| (rng.normal() * 20.0 - 20.0) as f32).collect();
         let phi: Vec<f32> = (0..m).map(|_| (rng.normal() * 5.0) as f32).collect();
         let steps = || Steps { points: &points, m, cur: &cur, phi: &phi };
-        assert!(split_p2::<Lanes>(&points, m, 1250.0, (0, 2), &cur, &[0.0; 24], &phi, &mut vec![0.0; m * m]), "the matrix-product step is not exercised");
+        assert_eq!(split_p2::<Lanes, true>(&points, m, 1250.0, &cur, &[0.0; 24], &phi, &mut vec![0.0; m * m]), 0, "the matrix-product step is not exercised");
         let portable = steps().run::<Lanes>();
         // SAFETY: AVX2 and FMA are present (checked above).
         let avx2 = unsafe { run_avx2(steps()) };
