@@ -151,7 +151,10 @@ impl Camera {
         )
     }
 
-    /// Invert `distort` by fixed-point iteration (OpenCV's undistortPoints method).
+    /// Invert `distort` by fixed-point iteration (OpenCV's undistortPoints method), at most 50
+    /// steps. A step that returns its input has reached the fixed point, and every later step
+    /// would return it again: stopping there gives the 50 steps' bits (most points of real
+    /// lenses get there in under 10; triangulating the hypotheses spent 40% of its time here).
     pub fn undistort(&self, d: DVec2) -> DVec2 {
         if self.dist.iter().all(|&k| k == 0.0) {
             return d;
@@ -163,7 +166,11 @@ impl Camera {
             let radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
             let dx = 2.0 * p1 * n.x * n.y + p2 * (r2 + 2.0 * n.x * n.x);
             let dy = p1 * (r2 + 2.0 * n.y * n.y) + 2.0 * p2 * n.x * n.y;
-            n = DVec2::new((d.x - dx) / radial, (d.y - dy) / radial);
+            let next = DVec2::new((d.x - dx) / radial, (d.y - dy) / radial);
+            if next == n {
+                break;
+            }
+            n = next;
         }
         n
     }
@@ -313,6 +320,32 @@ mod tests {
         c.cx = 318.2;
         c.fy = 515.0;
         c
+    }
+
+    /// Stopping at the fixed point gives the bits of all 50 steps, over the whole image and
+    /// past its corners.
+    #[test]
+    fn undistort_stops_at_its_fixed_point_with_the_same_bits() {
+        let c = distorted_camera();
+        let [k1, k2, p1, p2, k3] = c.dist;
+        let fifty = |d: DVec2| {
+            let mut n = d;
+            for _ in 0..50 {
+                let r2 = n.x * n.x + n.y * n.y;
+                let radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
+                let dx = 2.0 * p1 * n.x * n.y + p2 * (r2 + 2.0 * n.x * n.x);
+                let dy = p1 * (r2 + 2.0 * n.y * n.y) + 2.0 * p2 * n.x * n.y;
+                n = DVec2::new((d.x - dx) / radial, (d.y - dy) / radial);
+            }
+            n
+        };
+        for i in -12..=12 {
+            for j in -9..=9 {
+                let d = DVec2::new(i as f64 * 0.06, j as f64 * 0.06);
+                let (a, b) = (c.undistort(d), fifty(d));
+                assert_eq!((a.x.to_bits(), a.y.to_bits()), (b.x.to_bits(), b.y.to_bits()), "at {d}");
+            }
+        }
     }
 
     #[test]
