@@ -159,20 +159,25 @@ impl Camera {
         if self.dist.iter().all(|&k| k == 0.0) {
             return d;
         }
-        let [k1, k2, p1, p2, k3] = self.dist;
         let mut n = d;
         for _ in 0..50 {
-            let r2 = n.x * n.x + n.y * n.y;
-            let radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
-            let dx = 2.0 * p1 * n.x * n.y + p2 * (r2 + 2.0 * n.x * n.x);
-            let dy = p1 * (r2 + 2.0 * n.y * n.y) + 2.0 * p2 * n.x * n.y;
-            let next = DVec2::new((d.x - dx) / radial, (d.y - dy) / radial);
+            let next = self.undistort_step(d, n);
             if next == n {
                 break;
             }
             n = next;
         }
         n
+    }
+
+    /// One step of `undistort` towards the point `d` distorts from, from the estimate `n`.
+    fn undistort_step(&self, d: DVec2, n: DVec2) -> DVec2 {
+        let [k1, k2, p1, p2, k3] = self.dist;
+        let r2 = n.x * n.x + n.y * n.y;
+        let radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
+        let dx = 2.0 * p1 * n.x * n.y + p2 * (r2 + 2.0 * n.x * n.x);
+        let dy = p1 * (r2 + 2.0 * n.y * n.y) + 2.0 * p2 * n.x * n.y;
+        DVec2::new((d.x - dx) / radial, (d.y - dy) / radial)
     }
 
     /// Squared normalised radius beyond which the distortion polynomial is not trusted: 1.5x
@@ -327,18 +332,7 @@ mod tests {
     #[test]
     fn undistort_stops_at_its_fixed_point_with_the_same_bits() {
         let c = distorted_camera();
-        let [k1, k2, p1, p2, k3] = c.dist;
-        let fifty = |d: DVec2| {
-            let mut n = d;
-            for _ in 0..50 {
-                let r2 = n.x * n.x + n.y * n.y;
-                let radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
-                let dx = 2.0 * p1 * n.x * n.y + p2 * (r2 + 2.0 * n.x * n.x);
-                let dy = p1 * (r2 + 2.0 * n.y * n.y) + 2.0 * p2 * n.x * n.y;
-                n = DVec2::new((d.x - dx) / radial, (d.y - dy) / radial);
-            }
-            n
-        };
+        let fifty = |d: DVec2| (0..50).fold(d, |n, _| c.undistort_step(d, n));
         for i in -12..=12 {
             for j in -9..=9 {
                 let d = DVec2::new(i as f64 * 0.06, j as f64 * 0.06);
