@@ -153,8 +153,8 @@ impl Camera {
 
     /// Invert `distort` by fixed-point iteration (OpenCV's undistortPoints method), at most 50
     /// steps. A step that returns its input has reached the fixed point, and every later step
-    /// would return it again: stopping there gives the 50 steps' bits (most points of real
-    /// lenses get there in under 10; triangulating the hypotheses spent 40% of its time here).
+    /// would return it again: stopping there gives the 50 steps' bits (all 50 took 40% of the
+    /// time of triangulating Panoptic's hypotheses).
     pub fn undistort(&self, d: DVec2) -> DVec2 {
         if self.dist.iter().all(|&k| k == 0.0) {
             return d;

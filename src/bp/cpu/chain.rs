@@ -127,8 +127,8 @@ const MAX_SPLIT_SPREAD: f32 = 60.0;
 fn split_p2<V: F8, const FORWARD: bool>(p: &Points, m: usize, coef: f32, msg: &[f32], per_k: &[f32], extra: &[f32], out: &mut [f32]) -> usize {
     let (summed, outer) = if FORWARD { (0, 2) } else { (2, 0) };
     // Every O(M^2) part runs over 8 states at a time, each lane the scalar expression it
-    // replaces, in its order of operations (fused where that was): the same bits, and a
-    // quarter of the time the scalar loops took beside the M^3 product.
+    // replaces in its order of operations (fused where that was), so the same bits: as scalar
+    // loops (a log per output, dot products per term) they cost more than the M^3 product.
     let mut kb = vec![0.0f32; m * m];
     let (mut colmax, mut colmin) = ([-3.0e38f32; MAX_M], [3.0e38f32; MAX_M]);
     let half_coef = V::splat(-0.5 * coef);
