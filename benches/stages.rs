@@ -47,7 +47,7 @@ fn main() {
             println!("instance T={t}: not found at {}", p.display());
             continue;
         };
-        let run = posefuse::bench::run_instance(&inst, &mut posefuse::bp::cpu::CpuEngine::new(), 3, None).expect("instance");
+        let run = posefuse::bench::run_instance(&inst, posefuse::crf::Schedule::Flooding, &mut posefuse::bp::cpu::CpuEngine::new(), 3, None).expect("instance");
         println!("instance T={t}: cpu bp_s {:.3} (median of 3), {:.2e} evaluations/s, mean error {:.4} m", run.bp_s, run.evaluations / run.bp_s, run.mean_error_m);
     }
 }

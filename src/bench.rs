@@ -125,11 +125,13 @@ pub struct InstanceRun {
 }
 
 /// The factor graph of `shared/bench/README.md`: plain-norm temporal factor (-1250 per metre),
-/// collision -softplus(15 - 100 d), flooding, no damping, 5 iterations.
-pub fn instance_params() -> CrfParams {
+/// collision -softplus(15 - 100 d), no damping, 5 iterations, run with `schedule` (flooding is
+/// the README's, which its reference beliefs are of; the chains solve the same graph's blocks
+/// exactly and converge elsewhere).
+pub fn instance_params(schedule: Schedule) -> CrfParams {
     CrfParams {
         factors: Factors::All,
-        schedule: Schedule::Flooding,
+        schedule,
         iterations: 5,
         temporal_sigma_m: 0.02,
         temporal_power: 1,
@@ -146,10 +148,10 @@ pub fn instance_graph(inst: &Instance) -> Graph {
     Graph::build_with(&pfs, inst.frames, inst.m, Factors::All, inst.joints, &inst.pairs, &[])
 }
 
-/// BP on an instance: `repeats` timed runs after one warm-up; compared with `reference`
-/// (normalised beliefs) when given.
-pub fn run_instance(inst: &Instance, engine: &mut dyn Engine, repeats: usize, reference: Option<&[f32]>) -> Result<InstanceRun> {
-    let params = instance_params();
+/// BP on an instance with `schedule`: `repeats` timed runs after one warm-up; compared with
+/// `reference` (normalised beliefs) when given.
+pub fn run_instance(inst: &Instance, schedule: Schedule, engine: &mut dyn Engine, repeats: usize, reference: Option<&[f32]>) -> Result<InstanceRun> {
+    let params = instance_params(schedule);
     let graph = instance_graph(inst);
     engine.prepare(&Problem { graph: &graph, positions: &inst.positions, cameras: &[], maps: &[], pf_frames: &[], joint_cams: &[], params: &params })?;
     let mut runs = Vec::new();

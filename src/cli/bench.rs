@@ -15,6 +15,10 @@ pub struct BenchArgs {
     /// Reference beliefs (.npz with `marg`) to compare the instance's beliefs with.
     #[arg(long, requires = "instance")]
     reference: Option<PathBuf>,
+    /// The schedule BP runs on the instance: flooding (shared/bench's, the one its reference
+    /// beliefs are of), or parallel / sweep to time the chains on the same graph.
+    #[arg(long, value_enum, default_value_t = posefuse::crf::Schedule::Flooding, requires = "instance")]
+    instance_schedule: posefuse::crf::Schedule,
     /// Timed runs (after one warm-up); the median is reported.
     #[arg(long, default_value_t = 3)]
     repeat: usize,
@@ -54,18 +58,23 @@ pub fn run(a: BenchArgs) -> Result<()> {
             Backend::Gpu => open_engine(Backend::Gpu)?,
             _ => open_engine(Backend::Cpu)?,
         };
-        let run = posefuse::bench::run_instance(&inst, engine.as_mut(), a.repeat.max(1), reference.as_deref())?;
+        let run = posefuse::bench::run_instance(&inst, a.instance_schedule, engine.as_mut(), a.repeat.max(1), reference.as_deref())?;
+        let schedule = format!("{:?}", a.instance_schedule).to_lowercase();
         if a.json {
             let mut v = serde_json::to_value(&run)?;
             v["machine"] = machine.into();
+            v["schedule"] = schedule.into();
             v["backend"] = engine.backend().into();
             println!("{v}");
         } else {
-            println!("posefuse bench --instance {} ({} frames, {})", path.display(), inst.frames, engine.backend());
+            println!("posefuse bench --instance {} ({} frames, {schedule} schedule, {})", path.display(), inst.frames, engine.backend());
             println!("  bp_s {:.3} (median of {}: {:?})   evaluations {:.3e}   {:.2e} evaluations/s", run.bp_s, run.runs_s.len(), run.runs_s.iter().map(|s| (s * 1000.0).round() / 1000.0).collect::<Vec<_>>(), run.evaluations, run.evaluations / run.bp_s);
             println!("  mean_error_m {:.4}", run.mean_error_m);
             if let (Some(d), Some(g)) = (run.max_abs_belief_diff, run.argmax_agreement) {
                 println!("  max_abs_belief_diff {d:.2e}   argmax_agreement {:.4}", g);
+                if a.instance_schedule != posefuse::crf::Schedule::Flooding {
+                    println!("  (the reference is flooding's fixed point: the chains' beliefs are not meant to match it)");
+                }
             }
             println!("  machine: {machine}");
         }
