@@ -31,6 +31,8 @@ pub const FLAT_RATIO: f64 = 0.25;
 /// A floor normal more than this from the torsos' axis is not the floor (the feet of one
 /// walk along a line, a staircase): the torsos' axis is taken.
 pub const FLOOR_VS_TORSO_DEG: f64 = 30.0;
+/// `reconstruct` warns where a given `--up` is further than this from the detected one.
+pub const GIVEN_VS_DETECTED_DEG: f64 = 45.0;
 /// Joints below this confidence are not used to find up.
 const MIN_CONFIDENCE: f32 = 0.5;
 

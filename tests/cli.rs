@@ -198,3 +198,18 @@ fn quiet_silences_notices_and_progress() {
     assert_eq!(String::from_utf8_lossy(&quiet.stderr), "");
     assert_eq!(loud.stdout.len(), quiet.stdout.len());
 }
+
+/// A given `--up` that the reconstruction's torsos contradict is warned about (the built-in
+/// scene is z up); the right one is not.
+#[test]
+fn an_up_the_torsos_contradict_is_warned_about() {
+    let dir = tmp("up");
+    for (up, warned) in [("-z", true), ("z", false)] {
+        let mut args = vec!["reconstruct", "--up", up, "--out-dir", dir.to_str().unwrap()];
+        args.extend_from_slice(SMALL);
+        let o = posefuse(&args, &[]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(stderr.contains("degrees from the up the reconstruction shows"), warned, "--up {up}: {stderr}");
+    }
+}

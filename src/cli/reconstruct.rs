@@ -26,7 +26,7 @@ pub struct ReconstructArgs {
     /// The world's up axis: the CRF's shins rise towards it (--shin-rise), and the exports
     /// written y up (trc, c3d, bvh, html) turn it to +y. auto: the floor's normal from the
     /// feet, else the torsos' axis; or x, y, z, -x, -y, -z.
-    #[arg(long, default_value = "auto")]
+    #[arg(long, default_value = "auto", allow_hyphen_values = true)]
     up: posefuse::up::UpChoice,
     /// Folder of the exports.
     #[arg(long, default_value = "posefuse-out")]
@@ -99,6 +99,13 @@ pub fn reconstruct(a: ReconstructArgs) -> Result<Summary> {
     let images = a.overlay_images.as_deref().map(|d| posefuse::overlay::Frames::scan(d, scene.cameras.len(), a.overlay_image_start)).transpose()?;
     let mut engine = posefuse::bp::open_engine(a.backend)?;
     let rec = reconstruct_shown(&scene, &cfg, engine.as_mut(), a.json, "")?;
+    if let posefuse::up::UpChoice::Axis(given) = a.up {
+        // A given up the people's torsos contradict is most likely the wrong sign or axis (a
+        // y-down world's "y"): the shins were held to it, so say so.
+        if let Some(seen) = posefuse::up::detect(&rec.poses).filter(|d| glam::DVec3::from(d.axis).angle_between(given).to_degrees() > posefuse::up::GIVEN_VS_DETECTED_DEG) {
+            log::warn!("--up {} is {:.0} degrees from the up the reconstruction shows ({seen}); the CRF's shins and the y-up exports follow --up", a.up, glam::DVec3::from(seen.axis).angle_between(given).to_degrees());
+        }
+    }
     let evidence = a.export.csv.then(|| posefuse::motion::joint_evidence(&scene, &rec.poses, posefuse::motion::MIN_EVIDENCE_SCORE));
     // Only the y-up exports need to know which way is up.
     let up = a.export.need_up().then(|| posefuse::up::resolve(a.up, &rec.poses));
