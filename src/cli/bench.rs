@@ -59,7 +59,8 @@ pub fn run(a: BenchArgs) -> Result<()> {
             _ => open_engine(Backend::Cpu)?,
         };
         let run = posefuse::bench::run_instance(&inst, a.instance_schedule, engine.as_mut(), a.repeat.max(1), reference.as_deref())?;
-        let schedule = format!("{:?}", a.instance_schedule).to_lowercase();
+        // Named as the options record it (serde's lowercase names).
+        let schedule = serde_json::to_value(a.instance_schedule)?.as_str().unwrap_or_default().to_string();
         if a.json {
             let mut v = serde_json::to_value(&run)?;
             v["machine"] = machine.into();

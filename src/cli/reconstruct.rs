@@ -102,8 +102,11 @@ pub fn reconstruct(a: ReconstructArgs) -> Result<Summary> {
     if let posefuse::up::UpChoice::Axis(given) = a.up {
         // A given up the people's torsos contradict is most likely the wrong sign or axis (a
         // y-down world's "y"): the shins were held to it, so say so.
-        if let Some(seen) = posefuse::up::detect(&rec.poses).filter(|d| glam::DVec3::from(d.axis).angle_between(given).to_degrees() > posefuse::up::GIVEN_VS_DETECTED_DEG) {
-            log::warn!("--up {} is {:.0} degrees from the up the reconstruction shows ({seen}); the CRF's shins and the y-up exports follow --up", a.up, glam::DVec3::from(seen.axis).angle_between(given).to_degrees());
+        if let Some(seen) = posefuse::up::detect(&rec.poses) {
+            let deg = glam::DVec3::from(seen.axis).angle_between(given).to_degrees();
+            if deg > posefuse::up::GIVEN_VS_DETECTED_DEG {
+                log::warn!("--up {} is {deg:.0} degrees from the up the reconstruction shows ({seen}); the CRF's shins and the y-up exports follow --up", a.up);
+            }
         }
     }
     let evidence = a.export.csv.then(|| posefuse::motion::joint_evidence(&scene, &rec.poses, posefuse::motion::MIN_EVIDENCE_SCORE));
