@@ -2,7 +2,9 @@
 //! arrived from every camera. A file counts once it has been seen twice with the same size
 //! (a detector writing it in pieces is not read half-written); a frame is ready when every
 //! camera's file has arrived, or `timeout` after its first file arrived (the cameras missing
-//! then are said once each, and read as seeing nobody there, as the batch reader does).
+//! then are said once each, and read as seeing nobody there, as the batch reader does). The
+//! camera folders are listed again on every look, so that one the detector makes late is
+//! waited for like the others rather than read unawaited by each step's reader.
 
 use crate::error::{Error, Result};
 use std::collections::{BTreeMap, BTreeSet};
@@ -20,6 +22,9 @@ struct Seen {
 
 /// The files seen so far, per frame and camera.
 pub struct Arrivals {
+    /// The keypoint folder, looked at again on every poll: a camera folder the detector
+    /// creates later joins (its frames are then waited for as the others' are).
+    dir: PathBuf,
     pub cameras: Vec<PathBuf>,
     frames: BTreeMap<usize, Vec<Option<Seen>>>,
     /// Cameras already said to be missing a frame.
@@ -35,12 +40,31 @@ impl Arrivals {
         if cameras.is_empty() {
             return Err(Error::input(dir.display(), "no camera folders (sub-folders whose names contain \"json\") yet"));
         }
-        Ok(Arrivals { cameras, frames: BTreeMap::new(), said: BTreeSet::new(), from })
+        Ok(Arrivals { dir: dir.to_path_buf(), cameras, frames: BTreeMap::new(), said: BTreeSet::new(), from })
+    }
+
+    /// Camera folders that appeared since the last look join, each said once. Returns whether
+    /// any did.
+    fn rescan(&mut self) -> bool {
+        // A folder that cannot be listed just now is looked at again at the next poll.
+        let Ok(folders) = crate::io::camera_folders(&self.dir, |n| n.to_lowercase().contains("json")) else { return false };
+        let mut news = false;
+        for f in folders {
+            if !self.cameras.contains(&f) {
+                log::info!("{}: a new camera folder, followed from frame {}", f.display(), self.from);
+                self.cameras.push(f);
+                for cams in self.frames.values_mut() {
+                    cams.push(None);
+                }
+                news = true;
+            }
+        }
+        news
     }
 
     /// Looks at every camera folder once; returns whether anything new was seen.
     pub fn poll(&mut self, now: Instant) -> bool {
-        let mut news = false;
+        let mut news = self.rescan();
         for (c, dir) in self.cameras.iter().enumerate() {
             for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
                 let name = e.file_name().to_string_lossy().into_owned();
@@ -107,5 +131,42 @@ impl Arrivals {
     pub fn drop_before(&mut self, f: usize) {
         self.from = f;
         self.frames = self.frames.split_off(&f);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A camera folder the detector makes after live started is followed: the frames it has
+    /// not delivered wait for it (up to the timeout) instead of being read without it.
+    #[test]
+    fn a_camera_folder_made_later_is_waited_for() {
+        let dir = std::env::temp_dir().join(format!("posefuse-arrivals-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let write = |cam: &str, f: usize| {
+            std::fs::create_dir_all(dir.join(cam)).unwrap();
+            std::fs::write(dir.join(cam).join(format!("{cam}_{f:012}_keypoints.json")), "{\"people\": []}").unwrap();
+        };
+        write("cam1_json", 0);
+        let mut arrivals = Arrivals::new(&dir, 0).unwrap();
+        let (t0, timeout) = (Instant::now(), Duration::from_secs(2));
+        assert!(arrivals.poll(t0));
+        arrivals.poll(t0);
+        assert_eq!(arrivals.ready(t0, timeout).iter().map(|r| r.0).collect::<Vec<_>>(), [0]);
+        arrivals.drop_before(1);
+
+        write("cam1_json", 1);
+        write("cam2_json", 2);
+        assert!(arrivals.poll(t0));
+        arrivals.poll(t0);
+        assert_eq!(arrivals.cameras.len(), 2);
+        // Frame 1 has cam1's file only: not ready until the timeout, then ready without cam2.
+        assert!(arrivals.ready(t0, timeout).is_empty());
+        write("cam2_json", 1);
+        arrivals.poll(t0);
+        arrivals.poll(t0);
+        assert_eq!(arrivals.ready(t0, timeout).iter().map(|r| r.0).collect::<Vec<_>>(), [1]);
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

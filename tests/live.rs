@@ -123,6 +123,38 @@ fn live_writes_every_frame_once_near_the_batch_result_and_resumes() {
 /// Shelf 300-449's PAF-assembled people written as per-frame OpenPose BODY_25 JSON (limbs at
 /// their keypoints, the neck at 1, the head centre at the nose, which the reader takes as the
 /// head where ears and eyes are absent), so batch and live read the same 2D people.
+/// A --detections folder that never appears (a mistyped path) ends the run with an error
+/// after --idle seconds, instead of waiting for ever.
+#[test]
+fn a_folder_that_never_appears_ends_after_idle() {
+    let Some(demo) = common::shared("datasets/pose2sim-demo") else { return };
+    let dir: PathBuf = std::env::temp_dir().join(format!("posefuse-live-never-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let calib = demo.join("calibration/Calib_qualisys.toml");
+    let mut child = Command::new(BIN)
+        .args(["live", "--calib", calib.to_str().unwrap(), "--detections", dir.join("never").to_str().unwrap(), "--out-dir", dir.join("out").to_str().unwrap()])
+        .args(["--fps", "60", "--idle", "1", "--backend", "cpu"])
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let start = std::time::Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if start.elapsed().as_secs() > 60 {
+            child.kill().unwrap();
+            panic!("live still waiting 60 s after --idle 1");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    };
+    let mut err = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
+    assert!(!status.success());
+    assert!(err.contains("no camera folder appeared in 1 s (--idle)") && err.contains("never"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 fn write_shelf_json(scene: &posefuse::Scene, dir: &Path) {
     let limbs = posefuse::io::openpose_json::Layout::Body25.limb_sources();
     for (c, per_frame) in scene.detections.iter().enumerate() {

@@ -51,7 +51,8 @@ pub struct LiveArgs {
     /// Stop once this frame is written.
     #[arg(long)]
     until: Option<usize>,
-    /// Stop after this many seconds without a new file.
+    /// Stop after this many seconds without a new file (at the start: without a camera
+    /// folder in --detections, an error).
     #[arg(long, default_value_t = 10.0)]
     idle: f64,
     /// Also append poses.csv (Anipose's columns, as reconstruct's csv export; one row per
@@ -151,11 +152,20 @@ pub fn run(a: LiveArgs) -> Result<()> {
     let mut engine = posefuse::bp::open_engine(a.backend)?;
 
     let start = last.map_or(0, |l| l + 1);
+    // The detector may not have made its folders yet: wait for them as for files, up to --idle.
+    let (waiting, mut said) = (Instant::now(), false);
     let mut arrivals = loop {
         match posefuse::live::Arrivals::new(&a.detections, start) {
             Ok(r) => break r,
-            Err(e) if stop.load(Ordering::SeqCst) => return Err(e.into()),
-            Err(_) => std::thread::sleep(Duration::from_millis(100)),
+            Err(e) if stop.load(Ordering::SeqCst) || waiting.elapsed().as_secs_f64() >= a.idle => {
+                return Err(anyhow::Error::from(e).context(format!("no camera folder appeared in {} s (--idle)", a.idle)));
+            }
+            Err(e) => {
+                if !std::mem::replace(&mut said, true) {
+                    log::info!("{e}: waiting for the detector's folders (up to --idle {} s)", a.idle);
+                }
+                std::thread::sleep(Duration::from_millis(100));
+            }
         }
     };
     let timeout = Duration::from_secs_f64(a.camera_timeout);
