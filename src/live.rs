@@ -1,6 +1,7 @@
 //! Following a keypoint folder while a detector writes it (`posefuse live`): which frames have
 //! arrived from every camera. A file counts once it has been seen twice with the same size
-//! (a detector writing it in pieces is not read half-written); a frame is ready when every
+//! (a detector writing it in pieces is not read half-written; one that pauses longer than a
+//! poll is caught by the reader, and `posefuse live` reads again); a frame is ready when every
 //! camera's file has arrived, or `timeout` after its first file arrived (the cameras missing
 //! then are said once each, and read as seeing nobody there, as the batch reader does). The
 //! camera folders are listed again on every look, so that one the detector makes late is

@@ -123,6 +123,47 @@ fn live_writes_every_frame_once_near_the_batch_result_and_resumes() {
 /// Shelf 300-449's PAF-assembled people written as per-frame OpenPose BODY_25 JSON (limbs at
 /// their keypoints, the neck at 1, the head centre at the nose, which the reader takes as the
 /// head where ears and eyes are absent), so batch and live read the same 2D people.
+/// A file the detector writes in pieces, half of it there for a second (seen "whole" at that
+/// size), is read again until it is finished instead of ending the run with its JSON error.
+#[test]
+fn a_file_written_in_pieces_is_read_once_finished() {
+    let Some(demo) = common::shared("datasets/pose2sim-demo") else { return };
+    let dir: PathBuf = std::env::temp_dir().join(format!("posefuse-live-pieces-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let (src, pose, out) = (demo.join("pose"), dir.join("pose"), dir.join("out"));
+    let cams = camera_folders(&src);
+    for cam in &cams {
+        std::fs::create_dir_all(pose.join(cam)).unwrap();
+    }
+    let writer = std::thread::spawn(move || {
+        let name = |cam: &str, f: usize| format!("{}_{f:012}_keypoints.json", cam.trim_end_matches("_json"));
+        let late = (cams.last().unwrap().clone(), 5);
+        let whole = std::fs::read(src.join(&late.0).join(name(&late.0, late.1))).unwrap();
+        let start = std::time::Instant::now();
+        for f in 0..40 {
+            for cam in &cams {
+                let n = name(cam, f);
+                let bytes = std::fs::read(src.join(cam).join(&n)).unwrap();
+                let cut = if (cam, f) == (&late.0, late.1) { bytes.len() / 2 } else { bytes.len() };
+                std::fs::write(pose.join(cam).join(&n), &bytes[..cut]).unwrap();
+            }
+            if f == 35 {
+                std::fs::write(pose.join(&late.0).join(name(&late.0, late.1)), &whole).unwrap();
+            }
+            std::thread::sleep(std::time::Duration::from_secs_f64((f + 1) as f64 / 30.0).saturating_sub(start.elapsed()));
+        }
+    });
+    let o = Command::new(BIN)
+        .args(["live", "--calib", demo.join("calibration/Calib_qualisys.toml").to_str().unwrap(), "--detections", dir.join("pose").to_str().unwrap(), "--out-dir", out.to_str().unwrap()])
+        .args(["--fps", "60", "--hypotheses", "16", "--latency", "2", "--idle", "10", "--until", "39", "--backend", "cpu"])
+        .output()
+        .unwrap();
+    writer.join().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(std::fs::read_to_string(out.join("poses.jsonl")).unwrap().lines().count(), 40);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 /// A --detections folder that never appears (a mistyped path) ends the run with an error
 /// after --idle seconds, instead of waiting for ever.
 #[test]

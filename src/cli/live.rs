@@ -171,6 +171,7 @@ pub fn run(a: LiveArgs) -> Result<()> {
     let timeout = Duration::from_secs_f64(a.camera_timeout);
     let (mut lags, mut written, mut steps) = (Vec::new(), 0usize, 0usize);
     let mut last_news = Instant::now();
+    let mut unreadable_since: Option<Instant> = None;
     loop {
         let now = Instant::now();
         if arrivals.poll(now) {
@@ -193,7 +194,19 @@ pub fn run(a: LiveArgs) -> Result<()> {
                 log::set_max_level(log::LevelFilter::Error);
             }
             let step_clock = Instant::now();
-            let result = posefuse::input::open(&input, Some((from, to))).and_then(|scene| posefuse::reconstruct(&scene, &cfg, engine.as_mut()));
+            let read = posefuse::input::open(&input, Some((from, to)));
+            // A file seen whole can still be one a detector writes in pieces: read again until
+            // it has had --camera-timeout to be finished; then its error ends the run.
+            if let Err(e @ (posefuse::Error::Input { .. } | posefuse::Error::Io { .. })) = &read {
+                if unreadable_since.get_or_insert(step_clock).elapsed() < timeout {
+                    log::set_max_level(level);
+                    log::debug!("{e}: reading again");
+                    std::thread::sleep(Duration::from_millis(50));
+                    continue;
+                }
+            }
+            unreadable_since = None;
+            let result = read.and_then(|scene| posefuse::reconstruct(&scene, &cfg, engine.as_mut()));
             log::set_max_level(level);
             steps += 1;
             let poses = match result {
