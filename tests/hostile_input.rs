@@ -73,6 +73,7 @@ const CASES: &[Case] = &[
     // Input limits before allocating.
     Case { name: "timestamp-named file", setup: |r| copy(r, "pose/cam0_json/cam0_000000000003_keypoints.json", "pose/cam0_json/cam0_20240101120000_keypoints.json"), args: &[], code: 1, culprit: "cam0_20240101120000_keypoints.json" },
     Case { name: "stray file outside the range", setup: |r| copy(r, "pose/cam0_json/cam0_000000000003_keypoints.json", "pose/cam0_json/cam0_000002000000_keypoints.json"), args: &["--frames-range", "0..5"], code: 0, culprit: "" },
+    Case { name: "a range past the files", setup: |_| {}, args: &["--frames-range", "3..40"], code: 1, culprit: "frames 3..40 are outside the keypoint files, which hold frames 0..5" },
     Case { name: "a camera's pose inverted", setup: |r| inverted_pose(r), args: &[], code: 0, culprit: "lie in front of it and inside its image" },
     Case { name: "keypoints far outside the image", setup: |r| shrink_image(r), args: &[], code: 0, culprit: "far outside camera cam2" },
     Case { name: "a FIFO among the files", setup: |r| fifo(&r.join("pose/cam0_json/cam0_000000000009_keypoints.json")), args: &[], code: 0, culprit: "not regular files" },

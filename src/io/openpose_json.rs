@@ -157,6 +157,8 @@ pub fn read_folder(dir: &Path, frames: Option<(usize, usize)>) -> Result<Keypoin
     // anything is allocated for them.
     let mut listed: Vec<std::collections::BTreeMap<usize, PathBuf>> = Vec::new();
     let mut not_files = 0;
+    // The frames of every file, --frames-range or not: what a range outside them is told.
+    let mut extent: Option<(usize, usize)> = None;
     for cdir in &cams {
         let mut files = std::collections::BTreeMap::new();
         for e in std::fs::read_dir(cdir).map_err(|e| Error::io(cdir, e))?.flatten() {
@@ -171,6 +173,7 @@ pub fn read_folder(dir: &Path, frames: Option<(usize, usize)>) -> Result<Keypoin
                 continue;
             }
             let f = last_number(&name).ok_or_else(|| bad(&p, "no frame number in the file name".into()))?;
+            extent = Some(extent.map_or((f, f), |(lo, hi)| (lo.min(f), hi.max(f))));
             if frames.is_some_and(|(a, b)| f < a || f > b) {
                 continue;
             }
@@ -182,6 +185,11 @@ pub fn read_folder(dir: &Path, frames: Option<(usize, usize)>) -> Result<Keypoin
     }
     if not_files > 0 {
         log::warn!("{dir}: {not_files} .json entries that are not regular files (a folder, a pipe) left out", dir = dir.display());
+    }
+    if let (Some((a, b)), Some((lo, hi))) = (frames, extent) {
+        if a < lo || b > hi {
+            return Err(bad(dir, format!("frames {a}..{b} are outside the keypoint files, which hold frames {lo}..{hi}")));
+        }
     }
     check_span(dir, &listed)?;
     let mut layout = None;
