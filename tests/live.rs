@@ -2,7 +2,8 @@
 //! by frame by a writer thread at their frame rates: the real Pose2Sim demo's keypoints (4
 //! cameras, one dropping five frames), Shelf 300-449 and CMU Panoptic 600-689 (5 HD cameras,
 //! 5 people). Every frame is written once, in order, near or as good as the batch result; a
-//! rerun resumes after the last frame written.
+//! rerun resumes after the last frame written; a file written in pieces is waited for, and a
+//! folder that never appears ends the run.
 
 mod common;
 
@@ -120,9 +121,6 @@ fn live_writes_every_frame_once_near_the_batch_result_and_resumes() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
-/// Shelf 300-449's PAF-assembled people written as per-frame OpenPose BODY_25 JSON (limbs at
-/// their keypoints, the neck at 1, the head centre at the nose, which the reader takes as the
-/// head where ears and eyes are absent), so batch and live read the same 2D people.
 /// A file the detector writes in pieces, half of it there for a second (seen "whole" at that
 /// size), is read again until it is finished instead of ending the run with its JSON error.
 #[test]
@@ -196,6 +194,9 @@ fn a_folder_that_never_appears_ends_after_idle() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// Shelf 300-449's PAF-assembled people written as per-frame OpenPose BODY_25 JSON (limbs at
+/// their keypoints, the neck at 1, the head centre at the nose, which the reader takes as the
+/// head where ears and eyes are absent), so batch and live read the same 2D people.
 fn write_shelf_json(scene: &posefuse::Scene, dir: &Path) {
     let limbs = posefuse::io::openpose_json::Layout::Body25.limb_sources();
     for (c, per_frame) in scene.detections.iter().enumerate() {
