@@ -162,8 +162,10 @@ mod tests {
         assert!(arrivals.poll(t0));
         arrivals.poll(t0);
         assert_eq!(arrivals.cameras.len(), 2);
-        // Frame 1 has cam1's file only: not ready until the timeout, then ready without cam2.
+        // Frame 1 has cam1's file only, frame 2 cam2's: neither is ready before the timeout,
+        // both are after it (each without the camera it misses).
         assert!(arrivals.ready(t0, timeout).is_empty());
+        assert_eq!(arrivals.ready(t0 + timeout, timeout).iter().map(|r| r.0).collect::<Vec<_>>(), [1, 2]);
         write("cam2_json", 1);
         arrivals.poll(t0);
         arrivals.poll(t0);

@@ -157,7 +157,8 @@ pub fn run(a: LiveArgs) -> Result<()> {
     let mut arrivals = loop {
         match posefuse::live::Arrivals::new(&a.detections, start) {
             Ok(r) => break r,
-            Err(e) if stop.load(Ordering::SeqCst) || waiting.elapsed().as_secs_f64() >= a.idle => {
+            Err(e) if stop.load(Ordering::SeqCst) => return Err(e.into()),
+            Err(e) if waiting.elapsed().as_secs_f64() >= a.idle => {
                 return Err(anyhow::Error::from(e).context(format!("no camera folder appeared in {} s (--idle)", a.idle)));
             }
             Err(e) => {
