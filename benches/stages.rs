@@ -1,6 +1,7 @@
-//! `cargo bench`: per-stage CPU and GPU engine times on the built-in synthetic scene, and BP
-//! on the shared/bench instances (when ../shared/bench is there). The same code as
-//! `posefuse bench`, so that the two agree; see BENCHMARKS.md for recorded figures.
+//! `cargo bench`: per-stage CPU and GPU engine times (the GPU on a hardware adapter) on the
+//! built-in synthetic scene, and BP on the shared/bench instances (when ../shared/bench is
+//! there). The same code as `posefuse bench`, so that the two agree; see BENCHMARKS.md for
+//! recorded figures.
 
 use posefuse::bp::Engine;
 use std::time::Instant;
@@ -28,6 +29,8 @@ fn main() {
     let cpu = time_reconstruct(&scene, &cfg, &mut posefuse::bp::cpu::CpuEngine::new());
     println!("cpu  {:?}   ({:.1} s wall for 4 runs)", cpu, t.elapsed().as_secs_f64());
     match posefuse::bp::gpu::GpuEngine::new() {
+        // As `posefuse bench`: a software adapter (lavapipe) takes minutes on this scene.
+        Ok(g) if g.is_software() => println!("gpu  not timed: the only adapter is a software one ({}); `posefuse bench --backend gpu` times it", g.adapter_name()),
         Ok(mut g) => {
             let name = g.backend();
             let gpu = time_reconstruct(&scene, &cfg, &mut g);

@@ -103,6 +103,28 @@ fn auto_prefers_the_cpu_engine_over_a_software_adapter() {
     }
 }
 
+/// `bench`'s default times the GPU engine only where `reconstruct` would use it: on a
+/// hardware adapter; otherwise its JSON says why not, and `--backend gpu` times any adapter.
+#[test]
+fn bench_times_a_software_adapter_only_when_asked() {
+    let small = ["--frames", "4", "--people", "2", "--cameras", "3", "--hypotheses", "16", "--repeat", "1", "--json"];
+    let o = posefuse(&[&["bench"][..], &small].concat(), &[]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(v["cpu"]["bp_s"].as_f64().unwrap() > 0.0, "{v}");
+    let gpu = &v["gpu"];
+    match gpu["backend"].as_str() {
+        Some(name) => assert!(!name.contains("llvmpipe") && gpu["bp_s"].as_f64().is_some(), "{v}"),
+        None => assert!(gpu["bp_s"].is_null() && gpu["reason"].as_str().is_some_and(|r| r.contains("software") || r.contains("no GPU adapter")), "{v}"),
+    }
+    if gpu["reason"].as_str().is_some_and(|r| r.contains("software")) {
+        let o = posefuse(&[&["bench", "--backend", "gpu"][..], &small].concat(), &[]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        assert!(v["gpu"]["bp_s"].as_f64().unwrap() > 0.0 && v["cpu"].is_null(), "{v}");
+    }
+}
+
 /// An error is one line naming what is wrong, with RUST_BACKTRACE=1 in the environment too;
 /// POSEFUSE_BACKTRACE=1 adds the backtrace.
 #[test]

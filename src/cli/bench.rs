@@ -22,7 +22,8 @@ pub struct BenchArgs {
     /// Timed runs (after one warm-up); the median is reported.
     #[arg(long, default_value_t = 3)]
     repeat: usize,
-    /// Engines to time: auto (CPU, and the GPU when an adapter exists), cpu or gpu.
+    /// Engines to time: auto (CPU, and the GPU engine on a hardware adapter), cpu or gpu (any
+    /// adapter, lavapipe too).
     #[arg(long, value_enum, default_value_t = Backend::Auto)]
     backend: Backend,
     #[arg(long)]
@@ -93,17 +94,26 @@ pub fn run(a: BenchArgs) -> Result<()> {
         if a.backend != Backend::Auto && a.backend != which {
             continue;
         }
-        let mut e = match posefuse::bp::gpu::GpuEngine::new() {
-            Ok(g) if which == Backend::Gpu => Box::new(g) as Box<dyn posefuse::bp::Engine>,
-            Err(err) if which == Backend::Gpu => {
+        // Auto times the GPU engine where `reconstruct` would use it: on a hardware adapter (a
+        // software one, lavapipe, takes minutes where the CPU engine takes seconds).
+        let gpu = match which {
+            Backend::Gpu => posefuse::bp::gpu::GpuEngine::new().map_err(|e| e.to_string()).and_then(|g| match g.is_software() && a.backend == Backend::Auto {
+                true => Err(format!("the only GPU adapter is a software one ({}); --backend gpu times it", g.adapter_name())),
+                false => Ok(g),
+            }),
+            _ => Err(String::new()),
+        };
+        let mut e = match gpu {
+            Ok(g) => Box::new(g) as Box<dyn posefuse::bp::Engine>,
+            Err(reason) if which == Backend::Gpu => {
                 if a.backend == Backend::Gpu {
-                    return Err(err.into());
+                    return Err(anyhow::anyhow!(reason));
                 }
-                eprintln!("posefuse bench: no GPU timing: {err}");
-                report.insert("gpu".into(), serde_json::json!({"bp_s": null, "reason": err.to_string()}));
+                eprintln!("posefuse bench: no GPU timing: {reason}");
+                report.insert("gpu".into(), serde_json::json!({"bp_s": null, "reason": reason}));
                 continue;
             }
-            _ => Box::new(posefuse::bp::cpu::CpuEngine::new()),
+            Err(_) => Box::new(posefuse::bp::cpu::CpuEngine::new()),
         };
         posefuse::reconstruct(&scene, &cfg, e.as_mut())?; // warm-up: pipeline compilation, caches
         let runs: Vec<_> = (0..a.repeat.max(1)).map(|_| posefuse::reconstruct(&scene, &cfg, e.as_mut())).collect::<Result<_, _>>()?;
