@@ -50,6 +50,17 @@ fn median_stages(runs: &[posefuse::Reconstruction]) -> Vec<(&'static str, f64)> 
         .collect()
 }
 
+/// The GPU engine to time, or why there is none: with `auto`, as `reconstruct` would use it,
+/// on a hardware adapter only (a software one, lavapipe, takes minutes where the CPU engine
+/// takes seconds).
+fn gpu_to_time(backend: Backend) -> Result<posefuse::bp::gpu::GpuEngine, String> {
+    let g = posefuse::bp::gpu::GpuEngine::new().map_err(|e| e.to_string())?;
+    if g.is_software() && backend == Backend::Auto {
+        return Err(format!("the only GPU adapter is a software one ({}); --backend gpu times it", g.adapter_name()));
+    }
+    Ok(g)
+}
+
 pub fn run(a: BenchArgs) -> Result<()> {
     let machine = posefuse::bench::machine();
     if let Some(path) = &a.instance {
@@ -94,26 +105,17 @@ pub fn run(a: BenchArgs) -> Result<()> {
         if a.backend != Backend::Auto && a.backend != which {
             continue;
         }
-        // Auto times the GPU engine where `reconstruct` would use it: on a hardware adapter (a
-        // software one, lavapipe, takes minutes where the CPU engine takes seconds).
-        let gpu = match which {
-            Backend::Gpu => posefuse::bp::gpu::GpuEngine::new().map_err(|e| e.to_string()).and_then(|g| match g.is_software() && a.backend == Backend::Auto {
-                true => Err(format!("the only GPU adapter is a software one ({}); --backend gpu times it", g.adapter_name())),
-                false => Ok(g),
-            }),
-            _ => Err(String::new()),
-        };
-        let mut e = match gpu {
-            Ok(g) => Box::new(g) as Box<dyn posefuse::bp::Engine>,
-            Err(reason) if which == Backend::Gpu => {
-                if a.backend == Backend::Gpu {
-                    return Err(anyhow::anyhow!(reason));
+        let mut e: Box<dyn posefuse::bp::Engine> = match which {
+            Backend::Gpu => match gpu_to_time(a.backend) {
+                Ok(g) => Box::new(g),
+                Err(reason) if a.backend == Backend::Gpu => return Err(anyhow::anyhow!(reason)),
+                Err(reason) => {
+                    eprintln!("posefuse bench: no GPU timing: {reason}");
+                    report.insert("gpu".into(), serde_json::json!({"bp_s": null, "reason": reason}));
+                    continue;
                 }
-                eprintln!("posefuse bench: no GPU timing: {reason}");
-                report.insert("gpu".into(), serde_json::json!({"bp_s": null, "reason": reason}));
-                continue;
-            }
-            Err(_) => Box::new(posefuse::bp::cpu::CpuEngine::new()),
+            },
+            _ => Box::new(posefuse::bp::cpu::CpuEngine::new()),
         };
         posefuse::reconstruct(&scene, &cfg, e.as_mut())?; // warm-up: pipeline compilation, caches
         let runs: Vec<_> = (0..a.repeat.max(1)).map(|_| posefuse::reconstruct(&scene, &cfg, e.as_mut())).collect::<Result<_, _>>()?;
