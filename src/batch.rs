@@ -177,8 +177,11 @@ impl Shard {
 pub fn parse_shard(s: &str) -> std::result::Result<(usize, usize), String> {
     let (i, n) = s.split_once('/').ok_or_else(|| format!("{s:?} is not a shard like 0/4"))?;
     let (i, n): (usize, usize) = (i.trim().parse().map_err(|_| format!("{s:?}: the index is not a number"))?, n.trim().parse().map_err(|_| format!("{s:?}: the count is not a number"))?);
-    if n == 0 || i >= n {
-        return Err(format!("{s:?}: the index must be below the count (0/{n} .. {}/{n})", n.saturating_sub(1)));
+    if n == 0 {
+        return Err(format!("{s:?}: the count must be at least 1"));
+    }
+    if i >= n {
+        return Err(format!("{s:?}: the index must be below the count (0/{n} .. {}/{n})", n - 1));
     }
     Ok((i, n))
 }
@@ -227,7 +230,9 @@ mod tests {
         assert_eq!(shard(None, Some(4), &k8s).unwrap(), Shard { index: 2, count: 4, from: "kubernetes" });
         assert!(shard(None, None, &k8s).unwrap_err().to_string().contains("--shard-count"));
         assert!(shard(None, Some(2), &k8s).is_err());
-        assert!(parse_shard("2/2").is_err() && parse_shard("0/0").is_err() && parse_shard("1-2").is_err());
+        assert!(parse_shard("2/2").unwrap_err().contains("(0/2 .. 1/2)"));
+        assert!(parse_shard("0/0").unwrap_err().contains("the count must be at least 1"));
+        assert!(parse_shard("1-2").is_err());
         assert_eq!(parse_shard("1/2"), Ok((1, 2)));
     }
 
