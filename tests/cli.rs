@@ -143,6 +143,12 @@ fn bad_options_are_one_line_errors_not_panics() {
         assert!(err.starts_with("posefuse: error:") && err.contains(culprit), "{bad:?}: {err}");
         assert_eq!(err.lines().count(), 1, "{bad:?}: {err}");
     }
+    // A keypoint recording's option given without one is refused, not ignored.
+    for opt in ["--fps", "--map-scale", "--peak-sigma"] {
+        let o = posefuse(&["reconstruct", "--frames", "8", opt, "30"], &[]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && err.contains("--calib"), "{opt}: {err}");
+    }
     // A WGPU_BACKEND that names no backend is named, not taken as "no adapter".
     let o = posefuse(&["reconstruct", "--frames", "8", "--backend", "gpu"], &[("WGPU_BACKEND", "bogus")]);
     let err = String::from_utf8_lossy(&o.stderr);

@@ -104,14 +104,14 @@ pub struct InputArgs {
     pub raw_heatmaps: bool,
     /// Frame rate of a keypoint recording, frames per second (the temporal prior and the TRC
     /// timestamps follow it). Default: from a video_info.json or a Pose2Sim Config.toml in
-    /// the detections folder or its parent, else 25 (with a notice).
-    #[arg(long)]
+    /// the detections folder or its parent, else 25 (with a notice). Scenes carry their own.
+    #[arg(long, requires = "detections")]
     pub fps: Option<f32>,
     /// Keypoint inputs: image pixels per heat-map cell.
-    #[arg(long, default_value_t = posefuse::datasets::VIDEO_MAP_SCALE)]
+    #[arg(long, requires = "detections", default_value_t = posefuse::datasets::VIDEO_MAP_SCALE)]
     pub map_scale: f32,
     /// Keypoint inputs: Gaussian radius of a rendered keypoint, image pixels.
-    #[arg(long, default_value_t = posefuse::datasets::VIDEO_SIGMA_PX)]
+    #[arg(long, requires = "detections", default_value_t = posefuse::datasets::VIDEO_SIGMA_PX)]
     pub peak_sigma: f32,
     /// Reconstruct only frames A..B (inclusive, absolute frame numbers).
     #[arg(long, value_parser = parse_range)]
