@@ -129,8 +129,9 @@ fn bench_times_a_software_adapter_only_when_asked() {
 /// POSEFUSE_BACKTRACE=1 adds the backtrace.
 #[test]
 fn bad_options_are_one_line_errors_not_panics() {
-    let cases: [(&[&str], &str); 5] = [
+    let cases: [(&[&str], &str); 6] = [
         (&["reconstruct", "--hypotheses", "20"], "--hypotheses"),
+        (&["reconstruct", "--scene", "/nonexistent/dir", "--frames", "10"], "--frames is an option of the built-in scene"),
         (&["reconstruct", "--frames-range", "50..70", "--frames", "10"], "50..70"),
         (&["reconstruct", "--scene", "/nonexistent/dir"], "/nonexistent/dir"),
         (&["reconstruct", "--frames", "60", "--away", "3"], "--away"),
@@ -153,7 +154,7 @@ fn bad_options_are_one_line_errors_not_panics() {
     let o = posefuse(&["reconstruct", "--frames", "8", "--backend", "gpu"], &[("WGPU_BACKEND", "bogus")]);
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && err.contains("WGPU_BACKEND=\"bogus\""), "{err}");
-    let o = posefuse(cases[2].0, &[("POSEFUSE_BACKTRACE", "1")]);
+    let o = posefuse(cases[3].0, &[("POSEFUSE_BACKTRACE", "1")]);
     assert!(String::from_utf8_lossy(&o.stderr).lines().count() > 1);
 }
 

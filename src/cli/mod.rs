@@ -138,6 +138,24 @@ impl InputArgs {
     }
 
     pub fn open(&self) -> posefuse::Result<Scene> {
+        // The built-in scene's options, given with another input, would be ignored.
+        if self.scene.is_some() || self.detections.is_some() {
+            let (given, default) = (&self.synth, SynthConfig::default());
+            let set: Vec<&str> = [
+                ("--people", given.people != default.people),
+                ("--cameras", given.cameras != default.cameras),
+                ("--frames", given.frames != default.frames),
+                ("--scene-seed", given.scene_seed != default.seed),
+                ("--away", given.away != default.away_s),
+            ]
+            .into_iter()
+            .filter_map(|(name, differs)| differs.then_some(name))
+            .collect();
+            if !set.is_empty() {
+                let (list, are) = (set.join(", "), if set.len() == 1 { "is an option" } else { "are options" });
+                return Err(posefuse::Error::Config(format!("{list} {are} of the built-in scene; with --scene or --detections, --frames-range chooses the frames")));
+            }
+        }
         posefuse::input::open(&self.input(), self.frames_range)
     }
 }
