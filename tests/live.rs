@@ -19,6 +19,13 @@ fn camera_folders(src: &Path) -> Vec<String> {
     cams
 }
 
+/// An empty scratch folder of this test process, `posefuse-live-<name>-<pid>`.
+fn fresh(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("posefuse-live-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
 /// Copies frames `frames` of every camera of `src` (`<camera>_json/<camera>_<frame>_keypoints.json`)
 /// into `dst`, `per_s` frames a second; camera `drop.0`'s files of frames in `drop.1` are never
 /// written.
@@ -73,8 +80,7 @@ fn distances(lines: &str, batch: &[posefuse::PoseFrame]) -> Vec<f64> {
 #[test]
 fn live_writes_every_frame_once_near_the_batch_result_and_resumes() {
     let Some(demo) = common::shared("datasets/pose2sim-demo") else { return };
-    let dir: PathBuf = std::env::temp_dir().join(format!("posefuse-live-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir = fresh("follow");
     let (pose, out) = (dir.join("pose"), dir.join("out"));
     let calib = demo.join("calibration/Calib_qualisys.toml");
     let writer = replay(&demo.join("pose"), &pose, 0..60, 30.0, ("cam04_json", 20..25));
@@ -126,8 +132,7 @@ fn live_writes_every_frame_once_near_the_batch_result_and_resumes() {
 #[test]
 fn a_file_written_in_pieces_is_read_once_finished() {
     let Some(demo) = common::shared("datasets/pose2sim-demo") else { return };
-    let dir: PathBuf = std::env::temp_dir().join(format!("posefuse-live-pieces-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir = fresh("pieces");
     let (src, pose, out) = (demo.join("pose"), dir.join("pose"), dir.join("out"));
     let cams = camera_folders(&src);
     for cam in &cams {
@@ -167,8 +172,7 @@ fn a_file_written_in_pieces_is_read_once_finished() {
 #[test]
 fn a_folder_that_never_appears_ends_after_idle() {
     let Some(demo) = common::shared("datasets/pose2sim-demo") else { return };
-    let dir: PathBuf = std::env::temp_dir().join(format!("posefuse-live-never-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir = fresh("never");
     let calib = demo.join("calibration/Calib_qualisys.toml");
     let mut child = Command::new(BIN)
         .args(["live", "--calib", calib.to_str().unwrap(), "--detections", dir.join("never").to_str().unwrap(), "--out-dir", dir.join("out").to_str().unwrap()])
@@ -223,8 +227,7 @@ fn write_shelf_json(scene: &posefuse::Scene, dir: &Path) {
 fn live_on_shelf_scores_within_a_point_of_batch() {
     let Some(shelf) = common::shared("datasets/shelf") else { return };
     let scene = posefuse::datasets::shelf(&shelf, None, None).unwrap().select_frames(300, 449).unwrap();
-    let dir: PathBuf = std::env::temp_dir().join(format!("posefuse-live-shelf-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir = fresh("shelf");
     let all = dir.join("all");
     write_shelf_json(&scene, &all);
     let calib = shelf.join("calibration_shelf.json");
@@ -257,8 +260,7 @@ fn live_on_shelf_scores_within_a_point_of_batch() {
 #[test]
 fn live_on_panoptic_follows_five_people() {
     let Some(pizza) = common::shared("datasets/panoptic-pizza1") else { return };
-    let dir: PathBuf = std::env::temp_dir().join(format!("posefuse-live-panoptic-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir = fresh("panoptic");
     let (pose, calib) = (dir.join("pose"), pizza.join("calibration/Calib.toml"));
     let writer = replay(&pizza.join("pose"), &pose, 600..690, 29.97, ("", 0..0));
     let o = Command::new(BIN)
