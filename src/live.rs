@@ -32,6 +32,11 @@ pub struct Arrivals {
     said: BTreeSet<usize>,
     /// Frames before this are not looked at (already written).
     pub from: usize,
+    /// The earliest frame with a file in any camera folder at the last poll, written or not:
+    /// a detector that removes old files leaves nothing before it to read.
+    pub earliest: Option<usize>,
+    /// Frames not yet written whose every file was removed (`take_lost`).
+    lost: Vec<usize>,
 }
 
 impl Arrivals {
@@ -41,7 +46,7 @@ impl Arrivals {
         if cameras.is_empty() {
             return Err(Error::input(dir.display(), "no camera folders (sub-folders whose names contain \"json\") yet"));
         }
-        Ok(Arrivals { dir: dir.to_path_buf(), cameras, frames: BTreeMap::new(), said: BTreeSet::new(), from })
+        Ok(Arrivals { dir: dir.to_path_buf(), cameras, frames: BTreeMap::new(), said: BTreeSet::new(), from, earliest: None, lost: Vec::new() })
     }
 
     /// Camera folders that appeared since the last look join, each said once. Returns whether
@@ -66,13 +71,23 @@ impl Arrivals {
     /// Looks at every camera folder once; returns whether anything new was seen.
     pub fn poll(&mut self, now: Instant) -> bool {
         let mut news = self.rescan();
+        let mut earliest = None;
+        // (frame, camera) of the files listed, and which folders could be listed.
+        let (mut listed, mut looked) = (BTreeSet::new(), vec![false; self.cameras.len()]);
         for (c, dir) in self.cameras.iter().enumerate() {
-            for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
+            let Ok(entries) = std::fs::read_dir(dir) else { continue };
+            looked[c] = true;
+            for e in entries.flatten() {
                 let name = e.file_name().to_string_lossy().into_owned();
                 if !name.ends_with(".json") || name.starts_with('.') {
                     continue;
                 }
-                let Some(frame) = crate::io::last_number(&name).filter(|&f| f >= self.from) else { continue };
+                let Some(frame) = crate::io::last_number(&name) else { continue };
+                earliest = Some(earliest.map_or(frame, |f: usize| f.min(frame)));
+                if frame < self.from {
+                    continue;
+                }
+                listed.insert((frame, c));
                 let size = e.metadata().map(|m| m.len()).unwrap_or(0);
                 let n = self.cameras.len();
                 let slot = &mut self.frames.entry(frame).or_insert_with(|| vec![None; n])[c];
@@ -88,7 +103,32 @@ impl Arrivals {
                 }
             }
         }
+        self.earliest = earliest;
+        // A file seen before and gone now (a detector removing old files) is not there to read:
+        // its camera is missing from that frame, and a frame left with no file is lost.
+        let mut gone = Vec::new();
+        for (&f, cams) in self.frames.iter_mut() {
+            for (c, slot) in cams.iter_mut().enumerate() {
+                if looked[c] && slot.is_some() && !listed.contains(&(f, c)) {
+                    *slot = None;
+                }
+            }
+            if cams.iter().all(Option::is_none) {
+                gone.push(f);
+            }
+        }
+        for f in gone {
+            self.frames.remove(&f);
+            self.lost.push(f);
+        }
         news
+    }
+
+    /// The frames lost since the last call (every file removed before it was written), in order.
+    pub fn take_lost(&mut self) -> Vec<usize> {
+        let mut lost = std::mem::take(&mut self.lost);
+        lost.sort();
+        lost
     }
 
     /// When a frame's last file arrived, if the frame is ready at `now`: every camera's file
@@ -170,6 +210,11 @@ mod tests {
         arrivals.poll(t0);
         arrivals.poll(t0);
         assert_eq!(arrivals.ready(t0, timeout).iter().map(|r| r.0).collect::<Vec<_>>(), [1]);
+        // Frame 2's one file removed before it was written: the frame is lost, not waited for.
+        std::fs::remove_file(dir.join("cam2_json").join(format!("cam2_json_{:012}_keypoints.json", 2))).unwrap();
+        arrivals.poll(t0);
+        assert_eq!(arrivals.take_lost(), [2]);
+        assert_eq!(arrivals.ready(t0 + timeout, timeout).iter().map(|r| r.0).collect::<Vec<_>>(), [1]);
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -2,8 +2,9 @@
 //! by frame by a writer thread at their frame rates: the real Pose2Sim demo's keypoints (4
 //! cameras, one dropping five frames), Shelf 300-449 and CMU Panoptic 600-689 (5 HD cameras,
 //! 5 people). Every frame is written once, in order, near or as good as the batch result; a
-//! rerun resumes after the last frame written; a file written in pieces is waited for, and a
-//! folder that never appears ends the run.
+//! rerun resumes after the last frame written; a file written in pieces is waited for, frames
+//! whose files were removed unread are said and skipped, and a folder that never appears ends
+//! the run.
 
 mod common;
 
@@ -17,6 +18,11 @@ fn camera_folders(src: &Path) -> Vec<String> {
     let mut cams: Vec<String> = std::fs::read_dir(src).unwrap().flatten().map(|e| e.file_name().to_string_lossy().into_owned()).filter(|n| n.ends_with("_json")).collect();
     cams.sort();
     cams
+}
+
+/// `<camera>_<frame>_keypoints.json` of a camera folder `<camera>_json`.
+fn keypoint_name(cam: &str, f: usize) -> String {
+    format!("{}_{f:012}_keypoints.json", cam.trim_end_matches("_json"))
 }
 
 /// An empty scratch folder of this test process, `posefuse-live-<name>-<pid>`.
@@ -42,7 +48,7 @@ fn replay(src: &Path, dst: &Path, frames: std::ops::Range<usize>, per_s: f64, dr
                 if cam == drop.0 && drop.1.contains(&f) {
                     continue;
                 }
-                let name = format!("{}_{f:012}_keypoints.json", cam.trim_end_matches("_json"));
+                let name = keypoint_name(cam, f);
                 std::fs::copy(src.join(cam).join(&name), dst.join(cam).join(&name)).unwrap();
             }
             // On a schedule, so that slow copies do not slow the frame rate down.
@@ -127,43 +133,86 @@ fn live_writes_every_frame_once_near_the_batch_result_and_resumes() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// The demo's camera folders, made empty under `dir/pose`: (its pose folder, `dir/pose`,
+/// `dir/out`, the camera folders' names).
+fn empty_copy(demo: &Path, dir: &Path) -> (PathBuf, PathBuf, PathBuf, Vec<String>) {
+    let (src, pose) = (demo.join("pose"), dir.join("pose"));
+    let cams = camera_folders(&src);
+    for cam in &cams {
+        std::fs::create_dir_all(pose.join(cam)).unwrap();
+    }
+    (src, pose, dir.join("out"), cams)
+}
+
+/// `posefuse live` on `pose` with the demo's calibration at 16 hypotheses on the CPU, until
+/// `until`, and `args`.
+fn live_on(demo: &Path, pose: &Path, out: &Path, until: usize, args: &[&str]) -> std::process::Output {
+    Command::new(BIN)
+        .args(["live", "--calib", demo.join("calibration/Calib_qualisys.toml").to_str().unwrap(), "--detections", pose.to_str().unwrap(), "--out-dir", out.to_str().unwrap()])
+        .args(["--fps", "60", "--hypotheses", "16", "--idle", "10", "--until", &until.to_string(), "--backend", "cpu"])
+        .args(args)
+        .output()
+        .unwrap()
+}
+
 /// A file the detector writes in pieces, half of it there for a second (seen "whole" at that
 /// size), is read again until it is finished instead of ending the run with its JSON error.
 #[test]
 fn a_file_written_in_pieces_is_read_once_finished() {
     let Some(demo) = common::shared("datasets/pose2sim-demo") else { return };
     let dir = fresh("pieces");
-    let (src, pose, out) = (demo.join("pose"), dir.join("pose"), dir.join("out"));
-    let cams = camera_folders(&src);
-    for cam in &cams {
-        std::fs::create_dir_all(pose.join(cam)).unwrap();
-    }
+    let (src, pose, out, cams) = empty_copy(&demo, &dir);
     let writer = std::thread::spawn(move || {
-        let name = |cam: &str, f: usize| format!("{}_{f:012}_keypoints.json", cam.trim_end_matches("_json"));
         let late = (cams.last().unwrap().clone(), 5);
-        let whole = std::fs::read(src.join(&late.0).join(name(&late.0, late.1))).unwrap();
+        let whole = std::fs::read(src.join(&late.0).join(keypoint_name(&late.0, late.1))).unwrap();
         let start = std::time::Instant::now();
         for f in 0..40 {
             for cam in &cams {
-                let n = name(cam, f);
+                let n = keypoint_name(cam, f);
                 let bytes = std::fs::read(src.join(cam).join(&n)).unwrap();
                 let cut = if (cam, f) == (&late.0, late.1) { bytes.len() / 2 } else { bytes.len() };
                 std::fs::write(pose.join(cam).join(&n), &bytes[..cut]).unwrap();
             }
             if f == 35 {
-                std::fs::write(pose.join(&late.0).join(name(&late.0, late.1)), &whole).unwrap();
+                std::fs::write(pose.join(&late.0).join(keypoint_name(&late.0, late.1)), &whole).unwrap();
             }
             std::thread::sleep(std::time::Duration::from_secs_f64((f + 1) as f64 / 30.0).saturating_sub(start.elapsed()));
         }
     });
-    let o = Command::new(BIN)
-        .args(["live", "--calib", demo.join("calibration/Calib_qualisys.toml").to_str().unwrap(), "--detections", dir.join("pose").to_str().unwrap(), "--out-dir", out.to_str().unwrap()])
-        .args(["--fps", "60", "--hypotheses", "16", "--latency", "2", "--idle", "10", "--until", "39", "--backend", "cpu"])
-        .output()
-        .unwrap();
+    let o = live_on(&demo, &dir.join("pose"), &out, 39, &["--latency", "2"]);
     writer.join().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert_eq!(std::fs::read_to_string(out.join("poses.jsonl")).unwrap().lines().count(), 40);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// A detector that keeps only its last 10 files (a ring buffer) behind 30 frames of latency:
+/// the frames removed before they were read are said and left out, the run goes on and writes
+/// the rest, up to the last frame.
+#[test]
+fn frames_whose_files_were_removed_are_said_and_skipped() {
+    let Some(demo) = common::shared("datasets/pose2sim-demo") else { return };
+    let dir = fresh("ring");
+    let (src, pose, out, cams) = empty_copy(&demo, &dir);
+    let writer = std::thread::spawn(move || {
+        let start = std::time::Instant::now();
+        for f in 0..60 {
+            for cam in &cams {
+                std::fs::copy(src.join(cam).join(keypoint_name(cam, f)), pose.join(cam).join(keypoint_name(cam, f))).unwrap();
+                if f >= 10 {
+                    std::fs::remove_file(pose.join(cam).join(keypoint_name(cam, f - 10))).unwrap();
+                }
+            }
+            std::thread::sleep(std::time::Duration::from_secs_f64((f + 1) as f64 / 60.0).saturating_sub(start.elapsed()));
+        }
+    });
+    let o = live_on(&demo, &dir.join("pose"), &out, 59, &["--latency", "30"]);
+    writer.join().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(err.contains("their files were removed before they were written: left out"), "{err}");
+    let frames: Vec<usize> = std::fs::read_to_string(out.join("poses.jsonl")).unwrap().lines().map(|l| posefuse::io::poses_json::parse_frame_line(l).unwrap().0).collect();
+    assert!(frames.len() < 60 && frames.last() == Some(&59) && frames.windows(2).all(|w| w[0] < w[1]), "{frames:?}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

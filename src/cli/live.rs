@@ -111,6 +111,18 @@ fn open_csv(path: &std::path::Path, last: Option<usize>) -> Result<std::fs::File
     Ok(std::fs::OpenOptions::new().append(true).open(path)?)
 }
 
+/// Sorted frame numbers as runs of consecutive ones, (first, last).
+fn runs(frames: &[usize]) -> Vec<(usize, usize)> {
+    let mut out: Vec<(usize, usize)> = Vec::new();
+    for &f in frames {
+        match out.last_mut() {
+            Some(r) if r.1 + 1 == f => r.1 = f,
+            _ => out.push((f, f)),
+        }
+    }
+    out
+}
+
 fn percentile(sorted: &[f64], q: f64) -> f64 {
     sorted.get(((sorted.len() as f64 - 1.0) * q).round() as usize).copied().unwrap_or(f64::NAN)
 }
@@ -186,8 +198,14 @@ pub fn run(a: LiveArgs) -> Result<()> {
         if let Some(u) = a.until {
             finals.retain(|f| f.0 <= u);
         }
+        // A detector that removes old files may remove some before they are written: those
+        // frames are said and left out, and the window starts at the earliest file left.
+        for (first, last) in runs(&arrivals.take_lost()) {
+            log::warn!("frames {first}..{last}: their files were removed before they were written: left out");
+        }
+        let earliest = arrivals.earliest.unwrap_or(0);
         if let (Some(&(first_final, _)), Some(&(last_final, _)), Some(&(newest, _))) = (finals.first(), finals.last(), ready.last()) {
-            let from = tail.iter().map(|p| p.frame).min().unwrap_or(first_final).min(first_final);
+            let from = tail.iter().map(|p| p.frame).min().unwrap_or(first_final).min(first_final).max(earliest);
             let to = a.until.map_or(newest, |u| newest.min(u));
             // Notices of the reader and the pipeline are said at the first step, not every step.
             let level = log::max_level();
