@@ -5,7 +5,9 @@
 //! camera's file has arrived, or `timeout` after its first file arrived (the cameras missing
 //! then are said once each, and read as seeing nobody there, as the batch reader does). The
 //! camera folders are listed again on every look, so that one the detector makes late is
-//! waited for like the others rather than read unawaited by each step's reader.
+//! waited for like the others rather than read unawaited by each step's reader; a file that
+//! is gone at a look (a detector removing old files) no longer counts, and a frame left with
+//! none is lost (`take_lost`).
 
 use crate::error::{Error, Result};
 use std::collections::{BTreeMap, BTreeSet};
