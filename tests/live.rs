@@ -58,12 +58,19 @@ fn replay(src: &Path, dst: &Path, frames: std::ops::Range<usize>, per_s: f64, dr
     })
 }
 
-fn live(calib: &Path, pose: &Path, out: &Path, until: usize) -> (String, String) {
-    let o = Command::new(BIN)
+/// `posefuse live` on `pose` at the demo's 60 fps and 16 hypotheses until frame `until`, with
+/// `args` besides.
+fn live_on(calib: &Path, pose: &Path, out: &Path, until: usize, args: &[&str]) -> std::process::Output {
+    Command::new(BIN)
         .args(["live", "--calib", calib.to_str().unwrap(), "--detections", pose.to_str().unwrap(), "--out-dir", out.to_str().unwrap()])
-        .args(["--fps", "60", "--hypotheses", "16", "--camera-timeout", "0.5", "--idle", "30", "--until", &until.to_string(), "--json", "--csv"])
+        .args(["--fps", "60", "--hypotheses", "16", "--until", &until.to_string()])
+        .args(args)
         .output()
-        .unwrap();
+        .unwrap()
+}
+
+fn live(calib: &Path, pose: &Path, out: &Path, until: usize) -> (String, String) {
+    let o = live_on(calib, pose, out, until, &["--camera-timeout", "0.5", "--idle", "30", "--json", "--csv"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     (String::from_utf8_lossy(&o.stdout).into_owned(), String::from_utf8_lossy(&o.stderr).into_owned())
 }
@@ -144,17 +151,6 @@ fn empty_copy(demo: &Path, dir: &Path) -> (PathBuf, PathBuf, PathBuf, Vec<String
     (src, pose, dir.join("out"), cams)
 }
 
-/// `posefuse live` on `pose` with the demo's calibration at 16 hypotheses on the CPU, until
-/// `until`, and `args`.
-fn live_on(demo: &Path, pose: &Path, out: &Path, until: usize, args: &[&str]) -> std::process::Output {
-    Command::new(BIN)
-        .args(["live", "--calib", demo.join("calibration/Calib_qualisys.toml").to_str().unwrap(), "--detections", pose.to_str().unwrap(), "--out-dir", out.to_str().unwrap()])
-        .args(["--fps", "60", "--hypotheses", "16", "--idle", "10", "--until", &until.to_string(), "--backend", "cpu"])
-        .args(args)
-        .output()
-        .unwrap()
-}
-
 /// A file the detector writes in pieces, half of it there for a second (seen "whole" at that
 /// size), is read again until it is finished instead of ending the run with its JSON error.
 #[test]
@@ -179,7 +175,7 @@ fn a_file_written_in_pieces_is_read_once_finished() {
             std::thread::sleep(std::time::Duration::from_secs_f64((f + 1) as f64 / 30.0).saturating_sub(start.elapsed()));
         }
     });
-    let o = live_on(&demo, &dir.join("pose"), &out, 39, &["--latency", "2"]);
+    let o = live_on(&demo.join("calibration/Calib_qualisys.toml"), &dir.join("pose"), &out, 39, &["--latency", "2", "--idle", "10", "--backend", "cpu"]);
     writer.join().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert_eq!(std::fs::read_to_string(out.join("poses.jsonl")).unwrap().lines().count(), 40);
@@ -206,7 +202,7 @@ fn frames_whose_files_were_removed_are_said_and_skipped() {
             std::thread::sleep(std::time::Duration::from_secs_f64((f + 1) as f64 / 60.0).saturating_sub(start.elapsed()));
         }
     });
-    let o = live_on(&demo, &dir.join("pose"), &out, 59, &["--latency", "30"]);
+    let o = live_on(&demo.join("calibration/Calib_qualisys.toml"), &dir.join("pose"), &out, 59, &["--latency", "30", "--idle", "10", "--backend", "cpu"]);
     writer.join().unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{err}");

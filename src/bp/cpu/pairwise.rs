@@ -11,12 +11,12 @@
 //! shaders keep the log-sum-exps: 2 M^2 exps).
 
 use super::simd::{F8, Plain, lse_columns, lse_row};
-
-/// The widest table (largest minus smallest log factor, nats) summed in the scaled domain.
-pub const MAX_SCALED_SPAN: f32 = 60.0;
 use super::{MAX_M, write_message};
 use crate::bp::types::BpParams;
 use crate::fastmath::ln;
+
+/// The widest table (largest minus smallest log factor, nats) summed in the scaled domain.
+pub const MAX_SCALED_SPAN: f32 = 60.0;
 
 /// One pairwise factor: its variables, and its two message slots in `out`.
 pub struct Pair<'a> {
