@@ -22,9 +22,9 @@ fn time_reconstruct(scene: &posefuse::Scene, cfg: &posefuse::Config, engine: &mu
 fn main() {
     // `cargo bench -- --quick` (or any filter argument) keeps to the scene benchmark.
     let quick = std::env::args().any(|a| a == "--quick");
-    let scene = posefuse::synth::generate(&posefuse::synth::SynthConfig::default());
+    let scene = posefuse::input::synth::generate(&posefuse::input::synth::SynthConfig::default());
     let cfg = posefuse::Config::default();
-    println!("machine: {}", posefuse::bench::machine());
+    println!("machine: {}", posefuse::modes::bench::machine());
     let t = Instant::now();
     let cpu = time_reconstruct(&scene, &cfg, &mut posefuse::bp::cpu::CpuEngine::new());
     println!("cpu  {:?}   ({:.1} s wall for 4 runs)", cpu, t.elapsed().as_secs_f64());
@@ -46,11 +46,11 @@ fn main() {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/bench");
     for t in [10, 30, 100, 300] {
         let p = dir.join(format!("instance_T{t}.npz"));
-        let Ok(inst) = posefuse::io::bench_instance::read(&p) else {
+        let Ok(inst) = posefuse::input::bench_instance::read(&p) else {
             println!("instance T={t}: not found at {}", p.display());
             continue;
         };
-        let run = posefuse::bench::run_instance(&inst, posefuse::crf::Schedule::Flooding, &mut posefuse::bp::cpu::CpuEngine::new(), 3, None).expect("instance");
+        let run = posefuse::modes::bench::run_instance(&inst, posefuse::crf::Schedule::Flooding, &mut posefuse::bp::cpu::CpuEngine::new(), 3, None).expect("instance");
         println!("instance T={t}: cpu bp_s {:.3} (median of 3), {:.2e} evaluations/s, mean error {:.4} m", run.bp_s, run.evaluations / run.bp_s, run.mean_error_m);
     }
 }

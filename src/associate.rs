@@ -2,9 +2,9 @@
 //! IoU, and tracks of different cameras are joined into identities by the distance between the
 //! closest points of corresponding joint rays. Identity-frames seen by a single camera are dropped.
 
-use crate::body::NUM_JOINTS;
-use crate::camera::{Ray, ray_distance};
-use crate::scene::Scene;
+use crate::model::body::NUM_JOINTS;
+use crate::model::camera::{Ray, ray_distance};
+use crate::input::scene::Scene;
 use glam::DVec2;
 use serde::{Deserialize, Serialize};
 
@@ -42,7 +42,7 @@ pub struct PersonFrame {
 impl PersonFrame {
     /// The views whose detection of the person holds joint `j` with a score of at least
     /// `min_score`, as (camera, detection).
-    pub fn views_with<'a>(&'a self, scene: &'a Scene, j: usize, min_score: f32) -> impl Iterator<Item = (usize, &'a crate::scene::Detection2D)> + 'a {
+    pub fn views_with<'a>(&'a self, scene: &'a Scene, j: usize, min_score: f32) -> impl Iterator<Item = (usize, &'a crate::input::scene::Detection2D)> + 'a {
         self.views.iter().map(move |&(c, k)| (c, &scene.detections[c][self.frame][k])).filter(move |(_, d)| d.joints[j][2] >= min_score)
     }
 }
@@ -240,7 +240,7 @@ pub fn associate(scene: &Scene, cfg: &AssocConfig) -> Vec<PersonFrame> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::synth::{SynthConfig, generate};
+    use crate::input::synth::{SynthConfig, generate};
 
     #[test]
     fn iou_of_boxes() {

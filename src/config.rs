@@ -5,7 +5,7 @@ use crate::crf::CrfParams;
 use crate::error::{Error, Result};
 use crate::hypotheses::HypConfig;
 use crate::identities::TrackConfig;
-use crate::up::UpChoice;
+use crate::output::up::UpChoice;
 use serde::{Deserialize, Serialize};
 
 /// Frames of a temporal window unless `Config::window` says otherwise (see `reconstruct`).
@@ -26,7 +26,7 @@ pub struct Config {
     pub chunk_frames: usize,
     /// Frames per temporal window (0: the whole clip in one); see `reconstruct`.
     pub window: usize,
-    /// The exports write joints whose confidence is below this as gaps (`io::export`).
+    /// The exports write joints whose confidence is below this as gaps (`output::export`).
     pub min_confidence: f32,
     /// The world's up: the shins' rise term of the CRF (`LimbBone`) and the y-up exports.
     /// Auto detects it from the joints two views triangulated (`up::detect`).

@@ -2,7 +2,7 @@
 //! the factor graph over (person-frame, joint) variables that the engines run on.
 
 use crate::associate::PersonFrame;
-use crate::body::{LR_PAIRS, NUM_JOINTS};
+use crate::model::body::{LR_PAIRS, NUM_JOINTS};
 use crate::error::Error;
 use serde::{Deserialize, Serialize};
 
@@ -177,10 +177,10 @@ impl CrfParams {
     }
 
     /// Log of a limb factor of `bone`: -coef * (d - L)^2.
-    pub fn limb_coef(&self, bone: &crate::skeleton::Bone) -> f32 {
+    pub fn limb_coef(&self, bone: &crate::model::skeleton::Bone) -> f32 {
         let sigma = match bone.kind {
-            crate::skeleton::BoneKind::Limb => self.limb_sigma_m,
-            crate::skeleton::BoneKind::Torso => self.torso_sigma_m,
+            crate::model::skeleton::BoneKind::Limb => self.limb_sigma_m,
+            crate::model::skeleton::BoneKind::Torso => self.torso_sigma_m,
         };
         1.0 / (2.0 * sigma * sigma)
     }
@@ -327,7 +327,7 @@ impl Graph {
 
     /// The graph of the 14-joint body model, with its bones.
     pub fn build(pfs: &[PersonFrame], frames: usize, m: usize, factors: Factors) -> Graph {
-        let bones: Vec<(usize, usize)> = crate::skeleton::BONES.iter().map(|b| (b.a, b.b)).collect();
+        let bones: Vec<(usize, usize)> = crate::model::skeleton::BONES.iter().map(|b| (b.a, b.b)).collect();
         Graph::build_with(pfs, frames, m, factors, NUM_JOINTS, &LR_PAIRS, &bones)
     }
 

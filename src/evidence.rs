@@ -1,15 +1,20 @@
 //! Which views saw each joint of each person-frame: the views whose 2D detection of the person
-//! holds the joint with a score of at least `motion::MIN_EVIDENCE_SCORE`. A heat map holds
+//! holds the joint with a score of at least `MIN_EVIDENCE_SCORE`. A heat map holds
 //! every person's peaks, so a view whose detection of this person lacks the joint has, near
 //! it, at most another person's joint or a spurious peak: that view is left out of the joint's
 //! data term and hypotheses, and does not count as having seen it (measured: docs/DESIGN.md).
 
 use crate::associate::PersonFrame;
-use crate::body::NUM_JOINTS;
-use crate::camera::triangulate;
-use crate::scene::Scene;
+use crate::model::body::NUM_JOINTS;
+use crate::model::camera::triangulate;
+use crate::input::scene::Scene;
 use glam::{DVec2, DVec3};
 use rayon::prelude::*;
+
+/// A detected joint with a score below this is not evidence: not in a joint's views (here),
+/// its hypotheses or data term, the reprojection error or the exports' evidence columns; the
+/// keypoint readers keep such joints out of the detections too.
+pub const MIN_EVIDENCE_SCORE: f32 = 0.3;
 
 /// Per variable (pf * NUM_JOINTS + joint): the views that saw it (bit c for camera c) and,
 /// where two or more did, where their rays meet.
@@ -29,14 +34,14 @@ impl JointViews {
     pub fn bone_lengths(&self, pfs: &[PersonFrame]) -> Vec<f32> {
         let people = pfs.iter().map(|p| p.person + 1).max().unwrap_or(0);
         let placed: Vec<[f32; 3]> = self.points.iter().map(|p| p.map_or([0.0; 3], |p| p.as_vec3().to_array())).collect();
-        crate::skeleton::lengths(pfs, people, &placed, &self.points.iter().map(Option::is_some).collect::<Vec<_>>())
+        crate::model::skeleton::lengths(pfs, people, &placed, &self.points.iter().map(Option::is_some).collect::<Vec<_>>())
     }
 }
 
 /// The camera and ray of each view of `pf` whose detection holds joint `j`
-/// (`motion::MIN_EVIDENCE_SCORE`).
-fn view_rays<'a>(scene: &'a Scene, pf: &'a PersonFrame, j: usize) -> impl Iterator<Item = (usize, crate::camera::Ray)> + 'a {
-    pf.views_with(scene, j, crate::motion::MIN_EVIDENCE_SCORE).map(move |(c, d)| (c, scene.cameras[c].ray(DVec2::new(d.joints[j][0] as f64, d.joints[j][1] as f64))))
+/// (`MIN_EVIDENCE_SCORE`).
+fn view_rays<'a>(scene: &'a Scene, pf: &'a PersonFrame, j: usize) -> impl Iterator<Item = (usize, crate::model::camera::Ray)> + 'a {
+    pf.views_with(scene, j, crate::evidence::MIN_EVIDENCE_SCORE).map(move |(c, d)| (c, scene.cameras[c].ray(DVec2::new(d.joints[j][0] as f64, d.joints[j][1] as f64))))
 }
 
 pub fn joint_views(scene: &Scene, pfs: &[PersonFrame]) -> JointViews {
@@ -96,8 +101,8 @@ pub const EMPTY_MAP: f32 = 0.05;
 /// below `EMPTY_MAP` within a cell of the detection. `heat` holds frames from `f0`; `pfs` and
 /// `first` (the index of `pfs[0]`) the person-frames it covers. Adds to `dropped` and `seen`
 /// (per camera) the views dropped and looked at.
-pub fn drop_empty_views(views: &mut JointViews, scene: &Scene, pfs: &[PersonFrame], first: usize, heat: &crate::heatmap::HeatMaps, f0: usize, dropped: &mut [usize], seen: &mut [usize]) {
-    let min_score = crate::motion::MIN_EVIDENCE_SCORE;
+pub fn drop_empty_views(views: &mut JointViews, scene: &Scene, pfs: &[PersonFrame], first: usize, heat: &crate::model::heatmap::HeatMaps, f0: usize, dropped: &mut [usize], seen: &mut [usize]) {
+    let min_score = crate::evidence::MIN_EVIDENCE_SCORE;
     for (i, pf) in pfs.iter().enumerate() {
         for j in 0..NUM_JOINTS {
             let v = (first + i) * NUM_JOINTS + j;
@@ -138,7 +143,7 @@ pub const CLEAR_RAY_DISTANCE_M: f64 = 0.05;
 /// without the wrong view (leaving one view out here was measured: worse on Campus, no gain on
 /// Panoptic).
 pub fn check_bones(scene: &Scene, pfs: &[PersonFrame], views: &mut JointViews) -> usize {
-    use crate::skeleton::{BONES, BoneKind, NUM_BONES};
+    use crate::model::skeleton::{BONES, BoneKind, NUM_BONES};
     let lengths = views.bone_lengths(pfs);
     let fits = |r: f64| (BONE_BAND_LO..=BONE_BAND_HI).contains(&r);
     let mut cleared = 0;
@@ -156,7 +161,7 @@ pub fn check_bones(scene: &Scene, pfs: &[PersonFrame], views: &mut JointViews) -
             }
             let support = |j: usize| incident(j).filter(|&o| o != k && ratio(o).is_some_and(fits)).count();
             let (sa, sb) = (support(b.a), support(b.b));
-            let distal = if crate::skeleton::parent(b.b) == Some(b.a) { b.b } else { b.a };
+            let distal = if crate::model::skeleton::parent(b.b) == Some(b.a) { b.b } else { b.a };
             blamed[if sa > sb { b.b } else if sb > sa { b.a } else { distal }] = true;
         }
         loop {
@@ -171,9 +176,9 @@ pub fn check_bones(scene: &Scene, pfs: &[PersonFrame], views: &mut JointViews) -
         }
         for j in (0..NUM_JOINTS).filter(|&j| blamed[j]) {
             let v = i * NUM_JOINTS + j;
-            let rays: Vec<crate::camera::Ray> = view_rays(scene, pf, j).filter(|&(c, _)| views.cameras[v] & (1 << c) != 0).map(|(_, ray)| ray).collect();
+            let rays: Vec<crate::model::camera::Ray> = view_rays(scene, pf, j).filter(|&(c, _)| views.cameras[v] & (1 << c) != 0).map(|(_, ray)| ray).collect();
             if let [a, b] = rays[..]
-                && crate::camera::ray_distance(&a, &b) >= CLEAR_RAY_DISTANCE_M
+                && crate::model::camera::ray_distance(&a, &b) >= CLEAR_RAY_DISTANCE_M
             {
                 (views.cameras[v], views.points[v]) = (0, None);
                 cleared += 1;

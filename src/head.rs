@@ -24,7 +24,7 @@
 //! (the frame depends only on the shoulders and hips, which the rule leaves alone), for the
 //! synthetic detector and the paper's convention.
 
-use crate::body::{HEAD_TOP, L_HIP, L_SHOULDER, NECK, NUM_JOINTS, R_HIP, R_SHOULDER};
+use crate::model::body::{HEAD_TOP, L_HIP, L_SHOULDER, NECK, NUM_JOINTS, R_HIP, R_SHOULDER};
 use glam::DVec3;
 
 /// From the detected neck to the annotated bottom_head: (up the torso, forward), metres.

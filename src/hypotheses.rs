@@ -21,13 +21,13 @@
 //! beside this person's in two views, triangulates as well as the person's own and the limbs
 //! follow it (docs/DESIGN.md has the figures).
 
-use crate::body::NUM_JOINTS;
+use crate::model::body::NUM_JOINTS;
 use crate::associate::PersonFrame;
-use crate::camera::{Ray, triangulate};
+use crate::model::camera::{Ray, triangulate};
 use crate::evidence::JointViews;
-use crate::heatmap::{HeatMaps, MapLayout, RegionPmf};
+use crate::model::heatmap::{HeatMaps, MapLayout, RegionPmf};
 use crate::rng;
-use crate::scene::Scene;
+use crate::input::scene::Scene;
 use glam::{DVec2, DVec3};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -121,7 +121,7 @@ fn median_of(side: &[(usize, DVec3)]) -> (f64, DVec3) {
 /// Its hypotheses are drawn around there too, so that the skeleton and temporal
 /// terms have somewhere plausible to put a joint the data term cannot place.
 pub fn predict(scene: &Scene, pfs: &[PersonFrame], views: &JointViews) -> Vec<Option<Predicted>> {
-    use crate::skeleton::{BONES, NUM_BONES};
+    use crate::model::skeleton::{BONES, NUM_BONES};
     let anchors = &views.points;
     // Per person, its person-frames in frame order.
     let mut by_person: std::collections::BTreeMap<usize, Vec<usize>> = Default::default();
@@ -134,7 +134,7 @@ pub fn predict(scene: &Scene, pfs: &[PersonFrame], views: &JointViews) -> Vec<Op
     // Parents before their children, so that a joint can follow a parent that was predicted.
     let depth = |mut j: usize| {
         let mut d = 0;
-        while let Some(q) = crate::skeleton::parent(j) {
+        while let Some(q) = crate::model::skeleton::parent(j) {
             (j, d) = (q, d + 1);
         }
         d
@@ -147,7 +147,7 @@ pub fn predict(scene: &Scene, pfs: &[PersonFrame], views: &JointViews) -> Vec<Op
             // Where the joint's parent (towards the torso) is placed in the same frame, the
             // joint moves with it: what is interpolated is the offset from the parent. Else the
             // joint's own position.
-            let parent = crate::skeleton::parent(j);
+            let parent = crate::model::skeleton::parent(j);
             // The bone to the parent (every parent link is one of `BONES`).
             let parent_bone = parent.and_then(|q| BONES.iter().position(|b| (b.a, b.b) == (q, j) || (b.a, b.b) == (j, q)));
             let at = |i: usize, j: usize| anchors[i * NUM_JOINTS + j];
@@ -225,7 +225,7 @@ fn own_window(region: [f32; 4], kp: [f32; 3], cell: f32) -> [f32; 4] {
 /// `det`'s own (where `det` has one). A keypoint within 2 cells of the own one is the same peak
 /// (a person detected twice) and masks nothing; one whose reach misses the region is not kept.
 fn others_mask(scene: &Scene, f: usize, cam: usize, det: usize, j: usize, region: [f32; 4]) -> impl Fn([f32; 2]) -> bool {
-    let min_score = crate::motion::MIN_EVIDENCE_SCORE;
+    let min_score = crate::evidence::MIN_EVIDENCE_SCORE;
     let cell = scene.layouts[cam].scale;
     let reach = reach_px(region, cell);
     let dets = &scene.detections[cam][f];

@@ -48,7 +48,7 @@ enum Command {
 }
 
 fn info() -> Result<()> {
-    let (list, pick) = posefuse::gpu::adapters();
+    let (list, pick) = posefuse::bp::gpu::device::adapters();
     if list.is_empty() {
         println!("no GPU adapter found; the CPU engine will be used (for a software Vulkan driver: apt-get install mesa-vulkan-drivers libvulkan1)");
     }
@@ -99,8 +99,8 @@ fn run(cli: Cli) -> Result<bool> {
         Command::Synth { out, synth } => {
             let cfg = synth.config();
             cfg.check()?;
-            let scene = posefuse::synth::generate(&cfg);
-            posefuse::io::scene_dir::write(&out, &scene)?;
+            let scene = posefuse::input::synth::generate(&cfg);
+            posefuse::input::scene_dir::write(&out, &scene)?;
             println!("wrote {} ({} frames, {} cameras) to {}", scene.name, scene.frames, scene.cameras.len(), out.display());
         }
     }

@@ -1,7 +1,7 @@
 //! The whole method: association -> hypotheses -> data term -> BP -> argmax -> 3D poses.
 
 use crate::associate::{PersonFrame, associate};
-use crate::body::NUM_JOINTS;
+use crate::model::body::NUM_JOINTS;
 use crate::bp::engine::{Engine, Problem};
 use crate::bp::schedule;
 use crate::bp::types::{LimbBone, MapInfo};
@@ -11,8 +11,8 @@ use crate::error::{Error, Result};
 use crate::hypotheses;
 use crate::poses::{PoseFrame, Reconstruction};
 use crate::evidence::JointViews;
-use crate::heatmap::HeatMaps;
-use crate::scene::Scene;
+use crate::model::heatmap::HeatMaps;
+use crate::input::scene::Scene;
 use std::time::Instant;
 
 /// The engines' inputs that come from the scene and the association: each camera's heat-map
@@ -28,7 +28,7 @@ pub fn engine_inputs(scene: &Scene, pfs: &[PersonFrame], views: &JointViews) -> 
     if scene.cameras.len() > 32 {
         return Err(Error::input(&scene.name, format!("{} cameras; at most 32 are supported", scene.cameras.len())));
     }
-    let (offsets, _) = crate::heatmap::HeatMaps::frame_offsets(&scene.layouts, NUM_JOINTS);
+    let (offsets, _) = crate::model::heatmap::HeatMaps::frame_offsets(&scene.layouts, NUM_JOINTS);
     let maps = scene
         .layouts
         .iter()
@@ -250,7 +250,7 @@ impl Window {
                 continue;
             }
             let heat = scene.heat_chunk(f0, f1 - f0)?;
-            if !matches!(scene.evidence, crate::scene::Evidence::Keypoints(_)) {
+            if !matches!(scene.evidence, crate::input::scene::Evidence::Keypoints(_)) {
                 crate::evidence::drop_empty_views(&mut views, scene, &pfs[r.clone()], r.start, &heat, f0, &mut dropped, &mut seen);
             }
             let vars = r.start * NUM_JOINTS..r.end * NUM_JOINTS;
@@ -333,8 +333,8 @@ impl Window {
     /// The world's up: what keeps an ankle one view saw below its knee (`LimbBone`). Given,
     /// or detected (`up::detect`) from the joints two or more views triangulated, before any
     /// is estimated; None where nothing was given and no torso was triangulated.
-    fn world_up(&self, choice: crate::up::UpChoice) -> Option<glam::DVec3> {
-        if let crate::up::UpChoice::Axis(a) = choice {
+    fn world_up(&self, choice: crate::output::up::UpChoice) -> Option<glam::DVec3> {
+        if let crate::output::up::UpChoice::Axis(a) = choice {
             return Some(a);
         }
         let poses: Vec<PoseFrame> = self
@@ -349,7 +349,7 @@ impl Window {
                 PoseFrame { person: pf.person, frame: pf.frame, joints, views: [0; NUM_JOINTS] }
             })
             .collect();
-        crate::up::detect(&poses).map(|u| glam::DVec3::from(u.axis))
+        crate::output::up::detect(&poses).map(|u| glam::DVec3::from(u.axis))
     }
 
     /// Each limb factor's shape (`LimbBone`) from a log distribution over every variable's
@@ -382,17 +382,17 @@ impl Window {
             });
         }
         let people = self.pfs.iter().map(|p| p.person + 1).max().unwrap_or(0);
-        let lengths = crate::skeleton::lengths(&self.pfs, people, &points, &ok);
+        let lengths = crate::model::skeleton::lengths(&self.pfs, people, &points, &ok);
         // Each bone's coef and rise term, once; each factor adds its person's length.
         let k = cfg.crf.shin_rise_coef.sqrt() as f64;
-        let shape = crate::skeleton::BONES.map(|b| {
+        let shape = crate::model::skeleton::BONES.map(|b| {
             let (rise, rise_margin) = match up {
-                Some(u) if matches!(b.b, crate::body::R_ANKLE | crate::body::L_ANKLE) => ((u * k).as_vec3().extend(0.0).to_array(), (k * crate::crf::SHIN_RISE_MARGIN_M) as f32),
+                Some(u) if matches!(b.b, crate::model::body::R_ANKLE | crate::model::body::L_ANKLE) => ((u * k).as_vec3().extend(0.0).to_array(), (k * crate::crf::SHIN_RISE_MARGIN_M) as f32),
                 _ => ([0.0; 4], 0.0),
             };
             LimbBone { length: 0.0, coef: cfg.crf.limb_coef(&b), rise_margin, _pad: 0.0, rise }
         });
-        self.graph.limb_bone.iter().map(|&i| LimbBone { length: lengths[i as usize], ..shape[i as usize % crate::skeleton::NUM_BONES] }).collect()
+        self.graph.limb_bone.iter().map(|&i| LimbBone { length: lengths[i as usize], ..shape[i as usize % crate::model::skeleton::NUM_BONES] }).collect()
     }
 
     /// The poses of `estimate`, the head joints as the datasets annotate them (`head`),

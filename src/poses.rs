@@ -1,6 +1,6 @@
 //! What a reconstruction gives: poses per person and frame, and how it went.
 
-use crate::body::NUM_JOINTS;
+use crate::model::body::NUM_JOINTS;
 use serde::Serialize;
 
 /// One person at one frame: joints (x, y, z metres, confidence).

@@ -3,7 +3,7 @@
 
 mod common;
 
-use posefuse::io::bench_instance;
+use posefuse::input::bench_instance;
 
 #[test]
 fn flooding_beliefs_match_the_reference_engine() {
@@ -11,7 +11,7 @@ fn flooding_beliefs_match_the_reference_engine() {
     for t in [10, 30] {
         let inst = bench_instance::read(&dir.join(format!("instance_T{t}.npz"))).unwrap();
         let reference = bench_instance::read_reference(&dir.join(format!("reference_beliefs_pgmax_T{t}.npz")), &inst).unwrap();
-        let run = posefuse::bench::run_instance(&inst, posefuse::crf::Schedule::Flooding, &mut posefuse::bp::cpu::CpuEngine::new(), 1, Some(&reference)).unwrap();
+        let run = posefuse::modes::bench::run_instance(&inst, posefuse::crf::Schedule::Flooding, &mut posefuse::bp::cpu::CpuEngine::new(), 1, Some(&reference)).unwrap();
         let diff = run.max_abs_belief_diff.unwrap();
         assert!(diff <= 1e-4, "T={t}: max |belief - reference| = {diff}");
         assert_eq!(run.argmax_agreement, Some(1.0), "T={t}");
@@ -28,7 +28,7 @@ fn the_chains_solve_the_instances_as_well_as_flooding() {
     let Some(dir) = common::shared("bench") else { return };
     for t in [10, 30] {
         let inst = bench_instance::read(&dir.join(format!("instance_T{t}.npz"))).unwrap();
-        let run = posefuse::bench::run_instance(&inst, posefuse::crf::Schedule::Parallel, &mut posefuse::bp::cpu::CpuEngine::new(), 1, None).unwrap();
+        let run = posefuse::modes::bench::run_instance(&inst, posefuse::crf::Schedule::Parallel, &mut posefuse::bp::cpu::CpuEngine::new(), 1, None).unwrap();
         assert!(run.mean_error_m < 0.0125, "T={t}: mean error {} m", run.mean_error_m);
     }
 }

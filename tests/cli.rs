@@ -193,9 +193,9 @@ fn verify_passes_on_the_built_in_scene_and_on_shelf() {
 #[test]
 fn quiet_silences_notices_and_progress() {
     let dir = tmp("quiet");
-    let scene = posefuse::synth::generate(&posefuse::synth::SynthConfig { people: 1, cameras: 3, frames: 6, ..Default::default() });
+    let scene = posefuse::input::synth::generate(&posefuse::input::synth::SynthConfig { people: 1, cameras: 3, frames: 6, ..Default::default() });
     std::fs::create_dir_all(&dir).unwrap();
-    std::fs::write(dir.join("Calib.toml"), posefuse::io::calib_toml::to_string(&scene.cameras)).unwrap();
+    std::fs::write(dir.join("Calib.toml"), posefuse::input::calib_toml::to_string(&scene.cameras)).unwrap();
     for (c, frames) in scene.detections.iter().enumerate() {
         let cdir = dir.join(format!("det/cam{c}_json"));
         std::fs::create_dir_all(&cdir).unwrap();

@@ -75,7 +75,7 @@ fn survive<T>(path: &Path, good: &str, read: impl Fn(&Path) -> posefuse::Result<
     accepted
 }
 
-fn valid_cameras(cams: &Vec<posefuse::camera::Camera>) {
+fn valid_cameras(cams: &Vec<posefuse::model::camera::Camera>) {
     assert!(!cams.is_empty());
     for c in cams {
         assert!(c.problem().is_none(), "accepted a bad camera: {:?}", c.problem());
@@ -86,8 +86,8 @@ fn valid_cameras(cams: &Vec<posefuse::camera::Camera>) {
 fn calibration_readers_survive_corruption() {
     let scene = small_scene(2, 7);
     let dir = tmp("calib");
-    let mut files: Vec<(PathBuf, String)> = vec![(dir.join("Calib.toml"), posefuse::io::calib_toml::to_string(&scene.cameras))];
-    let (intri, extri) = posefuse::io::opencv_yml::to_strings(&scene.cameras);
+    let mut files: Vec<(PathBuf, String)> = vec![(dir.join("Calib.toml"), posefuse::input::calib_toml::to_string(&scene.cameras))];
+    let (intri, extri) = posefuse::input::opencv_yml::to_strings(&scene.cameras);
     std::fs::write(dir.join("extri.yml"), &extri).unwrap();
     files.push((dir.join("intri.yml"), intri));
     for (set, f) in [("datasets/pose2sim-demo", "calibration/Calib.qca.txt"), ("datasets/pose2sim-demo", "calibration/Calib_qualisys.toml"), ("datasets/shelf", "calibration_shelf.json")] {
@@ -97,7 +97,7 @@ fn calibration_readers_survive_corruption() {
         }
     }
     for (path, good) in &files {
-        let read = |p: &Path| posefuse::io::calibration::read(p, Some((1032, 776)));
+        let read = |p: &Path| posefuse::input::calibration::read(p, Some((1032, 776)));
         assert!(read(path).is_ok() || { std::fs::write(path, good).unwrap(); read(path).is_ok() }, "{} must read as written", path.display());
         let accepted = survive(path, good, read, valid_cameras);
         assert!(accepted < VARIANTS as usize, "{}: every variant accepted", path.display());
@@ -131,25 +131,25 @@ fn keypoint_and_pose_readers_survive_corruption() {
         }
     }
     let det = dir.join("det");
-    survive(&frame_file(1, 1), &openpose(1, 1), |_| posefuse::io::openpose_json::read_folder(&det, None), |k| assert_eq!(k.people.len(), scene.cameras.len()));
+    survive(&frame_file(1, 1), &openpose(1, 1), |_| posefuse::input::openpose_json::read_folder(&det, None), |k| assert_eq!(k.people.len(), scene.cameras.len()));
     let mmpose = r#"[{"keypoints": [[1.5, 2.5], [3.0, 4.0], [5, 6], [7, 8], [9, 10], [11, 12], [13, 14], [15, 16], [17, 18], [19, 20], [21, 22], [23, 24], [25, 26], [27, 28], [29, 30], [31, 32], [33, 34]], "keypoint_scores": [0.9, 0.8, 0.7, 0.6, 0.5, 0.4, 0.3, 0.9, 0.8, 0.7, 0.6, 0.5, 0.4, 0.3, 0.9, 0.8, 0.7], "bbox": [[0, 0, 40, 40]]}]"#;
     let mm = tmp("mmpose");
     std::fs::create_dir_all(mm.join("a_json")).unwrap();
-    survive(&mm.join("a_json/x_0.json"), mmpose, |_| posefuse::io::openpose_json::read_folder(&mm, None), |_| {});
+    survive(&mm.join("a_json/x_0.json"), mmpose, |_| posefuse::input::openpose_json::read_folder(&mm, None), |_| {});
 
     let cfg = config(Factors::Data, 16);
     let poses = run_cpu(&scene, &cfg).poses;
-    let good = posefuse::io::poses_json::to_string(&poses, &cfg);
-    survive(&dir.join("poses.json"), &good, posefuse::io::poses_json::read, |p| assert!(p.iter().all(|f| f.joints.iter().flatten().all(|v| v.is_finite() || v.is_nan()))));
+    let good = posefuse::output::poses_json::to_string(&poses, &cfg);
+    survive(&dir.join("poses.json"), &good, posefuse::output::poses_json::read, |p| assert!(p.iter().all(|f| f.joints.iter().flatten().all(|v| v.is_finite() || v.is_nan()))));
 }
 
 #[test]
 fn scene_folder_survives_corruption() {
     let scene = small_scene(2, 9);
     let dir = tmp("scene");
-    posefuse::io::scene_dir::write(&dir, &scene).unwrap();
+    posefuse::input::scene_dir::write(&dir, &scene).unwrap();
     for f in ["scene.json", "detections.json", "gt.json"] {
         let good = std::fs::read_to_string(dir.join(f)).unwrap();
-        survive(&dir.join(f), &good, posefuse::io::scene_dir::read, |s| assert!(s.validate("x").is_ok()));
+        survive(&dir.join(f), &good, posefuse::input::scene_dir::read, |s| assert!(s.validate("x").is_ok()));
     }
 }

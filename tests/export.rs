@@ -1,21 +1,21 @@
-//! CSV and TRC exports: columns, gaps and values as documented in src/io/export.rs.
+//! CSV and TRC exports: columns, gaps and values as documented in src/output/export.rs.
 
 mod common;
 
 use common::*;
 use posefuse::crf::Factors;
-use posefuse::io::export::{Exports, Reconstructed, write_all};
-use posefuse::io::outputs::{InputPaths, Outputs};
+use posefuse::output::export::{Exports, Reconstructed, write_all};
+use posefuse::output::outputs::{InputPaths, Outputs};
 use std::path::{Path, PathBuf};
 
 /// What the exports of `poses` are made of: a z-up world (the synthetic scenes'), 25 fps.
-fn reconstructed<'a>(poses: &'a [posefuse::PoseFrame], evidence: Option<&'a [posefuse::io::export::Evidence]>, cfg: &'a posefuse::Config) -> Reconstructed<'a> {
-    static Z_UP: std::sync::LazyLock<posefuse::up::Up> = std::sync::LazyLock::new(|| posefuse::up::Up::given(glam::DVec3::Z));
+fn reconstructed<'a>(poses: &'a [posefuse::PoseFrame], evidence: Option<&'a [posefuse::output::export::Evidence]>, cfg: &'a posefuse::Config) -> Reconstructed<'a> {
+    static Z_UP: std::sync::LazyLock<posefuse::output::up::Up> = std::sync::LazyLock::new(|| posefuse::output::up::Up::given(glam::DVec3::Z));
     Reconstructed { poses, evidence, cfg, fps: 25.0, up: Some(&Z_UP), cameras: &[] }
 }
 
 /// The exports `which` of `poses` into `dir`, committed: the files written.
-fn export(dir: &Path, which: &str, poses: &[posefuse::PoseFrame], evidence: Option<&[posefuse::io::export::Evidence]>, cfg: &posefuse::Config) -> Vec<PathBuf> {
+fn export(dir: &Path, which: &str, poses: &[posefuse::PoseFrame], evidence: Option<&[posefuse::output::export::Evidence]>, cfg: &posefuse::Config) -> Vec<PathBuf> {
     let mut out = Outputs::new(&Default::default());
     out.own(dir).unwrap();
     write_all(&mut out, dir, None, which.parse().unwrap(), &reconstructed(poses, evidence, cfg)).unwrap();
@@ -23,10 +23,10 @@ fn export(dir: &Path, which: &str, poses: &[posefuse::PoseFrame], evidence: Opti
 }
 
 /// Overlay pictures of every `every`-th frame into `dir`, committed.
-fn overlay(dir: &Path, scene: &posefuse::Scene, poses: &[posefuse::PoseFrame], every: usize, images: Option<&posefuse::overlay::Frames>) -> posefuse::Result<Vec<PathBuf>> {
+fn overlay(dir: &Path, scene: &posefuse::Scene, poses: &[posefuse::PoseFrame], every: usize, images: Option<&posefuse::output::overlay::Frames>) -> posefuse::Result<Vec<PathBuf>> {
     let mut out = Outputs::new(&Default::default());
     out.own(dir)?;
-    posefuse::overlay::write(&mut out, dir, scene, poses, every, images)?;
+    posefuse::output::overlay::write(&mut out, dir, scene, poses, every, images)?;
     out.commit()
 }
 
@@ -39,7 +39,7 @@ fn csv_and_trc_hold_the_poses_with_gaps_as_nan() {
     poses.retain(|p| !(p.person == 0 && p.frame == 4));
     let dir = std::env::temp_dir().join(format!("posefuse-export-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let evidence = posefuse::motion::joint_evidence(&scene, &poses, 0.3);
+    let evidence = posefuse::eval::motion::joint_evidence(&scene, &poses, 0.3);
     let written = export(&dir, "json,csv,trc", &poses, Some(&evidence), &cfg);
     let people: std::collections::BTreeSet<usize> = poses.iter().map(|p| p.person).collect();
     assert_eq!(written.len(), 2 + people.len());
@@ -105,7 +105,7 @@ fn overlays_draw_each_skeleton_on_its_heat() {
     let names: Vec<String> = written.iter().map(|p| p.file_name().unwrap().to_string_lossy().into_owned()).collect();
     assert_eq!(names, ["frame_000000.png", "frame_000004.png"]);
     let frame0: Vec<&posefuse::PoseFrame> = poses.iter().filter(|p| p.frame == 0).collect();
-    let img = posefuse::overlay::render(&scene, 0, &frame0, &[]).unwrap();
+    let img = posefuse::output::overlay::render(&scene, 0, &frame0, &[]).unwrap();
     let read = image::open(&written[0]).unwrap().to_rgb8();
     assert_eq!(read, img, "the file holds the rendered picture");
     // Every person's colour is present, and the skeleton lies on heat: the grey background
@@ -139,12 +139,12 @@ fn overlays_draw_each_skeleton_on_its_heat() {
         std::fs::create_dir_all(frames.join(format!("cam{c}"))).unwrap();
         image::RgbImage::from_pixel(cam.width, cam.height, shade).save(frames.join(format!("cam{c}/{:06}.png", 1))).unwrap();
     }
-    let images = posefuse::overlay::Frames::scan(&frames, scene.cameras.len(), 1).unwrap();
+    let images = posefuse::output::overlay::Frames::scan(&frames, scene.cameras.len(), 1).unwrap();
     let on_frames = overlay(&dir.join("on-frames"), &scene, &poses, 4, Some(&images)).unwrap();
     let pic = image::open(&on_frames[0]).unwrap().to_rgb8();
     let dimmed = image::Rgb([24u8, 120, 60]);
     assert!(pic.pixels().filter(|p| **p == dimmed).count() > 1000, "camera 0's frame, dimmed, is the background");
-    assert!(posefuse::overlay::Frames::scan(&frames, scene.cameras.len() + 1, 1).is_err());
+    assert!(posefuse::output::overlay::Frames::scan(&frames, scene.cameras.len() + 1, 1).is_err());
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
@@ -155,7 +155,7 @@ fn pcp_plot_bars_are_as_tall_as_the_scores() {
     let cfg = config(Factors::Data, 16);
     let poses = run_cpu(&scene, &cfg).poses;
     let e = posefuse::eval::evaluate(scene.gt.as_ref().unwrap(), &poses, None, None);
-    let img = posefuse::plot::render(&e, "synthetic");
+    let img = posefuse::eval::plot::render(&e, "synthetic");
     let (bar, gap, left, top, plot_h) = (32u32, 24u32, 70u32, 60u32, 300u32);
     let group_w = e.actors.len() as u32 * bar + gap;
     for (k, a) in e.actors.iter().enumerate() {
@@ -168,7 +168,7 @@ fn pcp_plot_bars_are_as_tall_as_the_scores() {
         }
     }
     let dir = std::env::temp_dir().join(format!("posefuse-plot-{}", std::process::id()));
-    posefuse::plot::write(&dir.join("pcp.png"), &e, "synthetic").unwrap();
+    posefuse::eval::plot::write(&dir.join("pcp.png"), &e, "synthetic").unwrap();
     assert_eq!(image::open(dir.join("pcp.png")).unwrap().to_rgb8(), img);
     std::fs::remove_dir_all(&dir).unwrap();
 }
@@ -186,7 +186,7 @@ fn joints_below_the_minimum_confidence_are_gaps() {
     let dir = std::env::temp_dir().join(format!("posefuse-gaps-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     export(&dir, "json,csv,trc", &poses, None, &cfg);
-    let back = posefuse::io::poses_json::read(&dir.join("poses.json")).unwrap();
+    let back = posefuse::output::poses_json::read(&dir.join("poses.json")).unwrap();
     let gaps: Vec<&[f32; 4]> = back.iter().flat_map(|p| p.joints.iter()).filter(|j| j[0].is_nan()).collect();
     assert_eq!(gaps.len(), low);
     assert!(gaps.iter().all(|j| j[1].is_nan() && j[2].is_nan() && j[3] < 0.5));
@@ -259,22 +259,22 @@ fn outputs_are_one_transaction() {
 }
 
 /// BVH: on the synthetic ground truth, whose bones keep their lengths, the file's joints are
-/// the poses' (forward kinematics in `io::bvh`, checked against it by parsing the text here:
+/// the poses' (forward kinematics in `output::bvh`, checked against it by parsing the text here:
 /// offsets, channels, frames); on a reconstruction, every bone's direction is kept and the
 /// residual is what the lengths' variation leaves.
 #[test]
 fn bvh_gives_back_the_joints_its_bones_allow() {
     let scene = small_scene(30, 4);
     let gt = scene.gt.as_ref().unwrap();
-    let z_up = posefuse::up::Up::given(glam::DVec3::Z);
+    let z_up = posefuse::output::up::Up::given(glam::DVec3::Z);
     let m = z_up.to_y_up();
-    let track: posefuse::io::bvh::Track = gt.frames.iter().filter_map(|f| f.actors.iter().find(|a| a.id == 0).map(|a| {
+    let track: posefuse::output::bvh::Track = gt.frames.iter().filter_map(|f| f.actors.iter().find(|a| a.id == 0).map(|a| {
         (f.frame, a.joints_m.map(|p| {
             let q = z_up.y_up(&m, [p[0] as f32, p[1] as f32, p[2] as f32]);
             [q[0], q[1], q[2], 1.0]
         }))
     })).collect();
-    let (text, r) = posefuse::io::bvh::write(&track, scene.fps).unwrap();
+    let (text, r) = posefuse::output::bvh::write(&track, scene.fps).unwrap();
     assert!(r.max_m < 1e-3, "ground truth with constant bones: {r:?}");
     // The text: the hierarchy's 18 nodes, one motion line per frame with 6 + 17 x 3 values.
     let motion = text.split("MOTION\n").nth(1).unwrap();
@@ -286,7 +286,7 @@ fn bvh_gives_back_the_joints_its_bones_allow() {
 
     let cfg = config(Factors::All, 16);
     let rec = run_cpu(&scene, &cfg);
-    let frames: posefuse::io::bvh::Track = rec.poses.iter().filter(|p| p.person == 0).map(|p| (p.frame, p.joints)).collect();
-    let (_, r) = posefuse::io::bvh::write(&frames, scene.fps).unwrap();
+    let frames: posefuse::output::bvh::Track = rec.poses.iter().filter(|p| p.person == 0).map(|p| (p.frame, p.joints)).collect();
+    let (_, r) = posefuse::output::bvh::write(&frames, scene.fps).unwrap();
     assert!(r.median_m < 0.03 && r.max_m < 0.3, "{r:?}");
 }

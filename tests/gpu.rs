@@ -275,13 +275,13 @@ fn data_term_matches_its_cpu_twin() {
     assert!(d <= 1e-5, "data term differs by {d}");
 }
 
-/// The CPU/GPU contract (`posefuse::verify`) end to end, for every schedule and factor
+/// The CPU/GPU contract (`posefuse::modes::verify`) end to end, for every schedule and factor
 /// combination (each on its own scene seed): data term and beliefs within their bounds, the
 /// same chosen hypothesis wherever the best two beliefs are not a near tie, estimates within
 /// their bound where the choices agree.
 #[test]
 fn gpu_and_cpu_keep_the_contract_end_to_end() {
-    use posefuse::verify::{Tolerances, verify};
+    use posefuse::modes::verify::{Tolerances, verify};
     let Some(mut gpu) = gpu_engine() else { return };
     let tol = Tolerances::default();
     let (mut seed, mut worst) = (0, 0.0f32);
@@ -325,7 +325,7 @@ fn a_rejected_readback_is_an_error() {
     if gpu_engine().is_none() {
         return;
     }
-    let gpu = posefuse::gpu::Gpu::open().unwrap();
+    let gpu = posefuse::bp::gpu::device::Gpu::open().unwrap();
     let usage = wgpu::BufferUsages::STORAGE;
     let buffer = gpu.device.create_buffer(&wgpu::BufferDescriptor { label: Some("not a copy source"), size: 64, usage, mapped_at_creation: false });
     let err = gpu.read(&buffer, 64).expect_err("reading a buffer without COPY_SRC");

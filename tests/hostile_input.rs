@@ -18,7 +18,7 @@ const LIMBS: [usize; 12] = [11, 10, 9, 12, 13, 14, 4, 3, 2, 5, 6, 7];
 fn recording(root: &Path) {
     let scene = small_scene(6, 5);
     std::fs::create_dir_all(root).unwrap();
-    std::fs::write(root.join("Calib.toml"), posefuse::io::calib_toml::to_string(&scene.cameras)).unwrap();
+    std::fs::write(root.join("Calib.toml"), posefuse::input::calib_toml::to_string(&scene.cameras)).unwrap();
     for (c, per_frame) in scene.detections.iter().enumerate() {
         let name = &scene.cameras[c].name;
         let dir = root.join(format!("pose/{name}_json"));
@@ -31,9 +31,9 @@ fn recording(root: &Path) {
                     for (j, &s) in LIMBS.iter().enumerate() {
                         kp[s] = d.joints[j];
                     }
-                    kp[1] = d.joints[posefuse::body::NECK];
-                    kp[17] = d.joints[posefuse::body::HEAD_TOP];
-                    kp[18] = d.joints[posefuse::body::HEAD_TOP];
+                    kp[1] = d.joints[posefuse::model::body::NECK];
+                    kp[17] = d.joints[posefuse::model::body::HEAD_TOP];
+                    kp[18] = d.joints[posefuse::model::body::HEAD_TOP];
                     serde_json::json!({ "pose_keypoints_2d": kp.concat() })
                 })
                 .collect();
@@ -101,10 +101,10 @@ fn copy(root: &Path, from: &str, to: &str) {
 }
 
 /// The recording's Calib.toml rewritten with its cameras changed by `edit`.
-fn calibrate(root: &Path, edit: impl FnOnce(&mut Vec<posefuse::camera::Camera>)) {
+fn calibrate(root: &Path, edit: impl FnOnce(&mut Vec<posefuse::model::camera::Camera>)) {
     let mut cams = small_scene(6, 5).cameras;
     edit(&mut cams);
-    std::fs::write(root.join("Calib.toml"), posefuse::io::calib_toml::to_string(&cams)).unwrap();
+    std::fs::write(root.join("Calib.toml"), posefuse::input::calib_toml::to_string(&cams)).unwrap();
 }
 
 /// The last camera's pose written camera-to-world (R^T and its centre), the others
@@ -137,7 +137,7 @@ fn huge_image(root: &Path) {
 fn same_cameras(root: &Path) {
     calibrate(root, |cams| {
         let first = cams[0].clone();
-        cams.iter_mut().for_each(|c| *c = posefuse::camera::Camera { name: c.name.clone(), ..first.clone() });
+        cams.iter_mut().for_each(|c| *c = posefuse::model::camera::Camera { name: c.name.clone(), ..first.clone() });
     });
 }
 

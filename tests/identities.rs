@@ -8,7 +8,7 @@ use common::*;
 use posefuse::PoseFrame;
 use posefuse::crf::Factors;
 use posefuse::eval::identity::evaluate;
-use posefuse::synth::{SynthConfig, generate};
+use posefuse::input::synth::{SynthConfig, generate};
 use std::collections::{BTreeMap, BTreeSet};
 
 /// Ids are numbered 0.. by first appearance.

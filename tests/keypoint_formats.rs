@@ -6,9 +6,9 @@
 mod common;
 
 use common::*;
-use posefuse::body::{HEAD_TOP, L_SHOULDER, R_SHOULDER};
+use posefuse::model::body::{HEAD_TOP, L_SHOULDER, R_SHOULDER};
 use posefuse::crf::Factors;
-use posefuse::io::{calib_toml, calibration};
+use posefuse::input::{calib_toml, calibration};
 use serde_json::json;
 use std::path::{Path, PathBuf};
 
@@ -92,7 +92,7 @@ fn write_detections(dir: &Path, scene: &posefuse::Scene, f: &Format) {
 
 /// Every point of a grid that some camera sees projects to the same pixel (to `tol`) with the
 /// cameras read back; returns how many projections were compared.
-fn same_projections(a: &[posefuse::camera::Camera], b: &[posefuse::camera::Camera], tol: f64) -> usize {
+fn same_projections(a: &[posefuse::model::camera::Camera], b: &[posefuse::model::camera::Camera], tol: f64) -> usize {
     assert_eq!(a.len(), b.len());
     let mut seen = 0;
     for (a, b) in a.iter().zip(b) {
@@ -111,7 +111,7 @@ fn same_projections(a: &[posefuse::camera::Camera], b: &[posefuse::camera::Camer
     seen
 }
 
-fn distorted_cameras() -> Vec<posefuse::camera::Camera> {
+fn distorted_cameras() -> Vec<posefuse::model::camera::Camera> {
     let mut scene = small_scene(2, 5);
     // Real lenses: distortion on every camera, all five coefficients.
     for (i, c) in scene.cameras.iter_mut().enumerate() {
@@ -124,7 +124,7 @@ fn distorted_cameras() -> Vec<posefuse::camera::Camera> {
 fn easymocap_yml_reproduces_the_projections_and_reads_what_easymocap_writes() {
     let cams = distorted_cameras();
     let dir = tmp("easymocap");
-    let (intri, extri) = posefuse::io::opencv_yml::to_strings(&cams);
+    let (intri, extri) = posefuse::input::opencv_yml::to_strings(&cams);
     std::fs::write(dir.join("intri.yml"), &intri).unwrap();
     std::fs::write(dir.join("extri.yml"), &extri).unwrap();
     for f in ["intri.yml", "extri.yml"] {
@@ -173,7 +173,7 @@ fn calibrations_in_millimetres_are_recognised() {
     std::fs::write(dir.join("Calib.toml"), calib_toml::to_string(&mm)).unwrap();
     let back = calibration::read(&dir.join("Calib.toml"), None).unwrap();
     assert!(same_projections(&cams, &back, 1e-6) > 300);
-    let (intri, extri) = posefuse::io::opencv_yml::to_strings(&mm);
+    let (intri, extri) = posefuse::input::opencv_yml::to_strings(&mm);
     std::fs::write(dir.join("intri.yml"), intri).unwrap();
     std::fs::write(dir.join("extri.yml"), extri).unwrap();
     let back = calibration::read(&dir.join("intri.yml"), None).unwrap();
@@ -187,7 +187,7 @@ fn voxelpose_json_reproduces_the_projections_distortion_included() {
         c.name = format!("cam{i}"); // the layout names cameras by their ids
     }
     let dir = tmp("voxelpose");
-    std::fs::write(dir.join("calibration.json"), posefuse::io::voxelpose::to_string(&cams)).unwrap();
+    std::fs::write(dir.join("calibration.json"), posefuse::input::voxelpose::to_string(&cams)).unwrap();
     let back = calibration::read(&dir.join("calibration.json"), Some((cams[0].width, cams[0].height))).unwrap();
     assert!(same_projections(&cams, &back, 1e-6) > 300);
 }
@@ -229,7 +229,7 @@ fn every_keypoint_format_reads_back_to_the_same_reconstruction() {
     for f in &FORMATS {
         let dir = root.join(f.name);
         write_detections(&dir, &scene, f);
-        let s = posefuse::datasets::keypoint_scene(&calib, &dir, 25.0, 4.0, 6.0).unwrap();
+        let s = posefuse::input::datasets::keypoint_scene(&calib, &dir, 25.0, 4.0, 6.0).unwrap();
         assert_eq!((s.cameras.len(), s.frames), (scene.cameras.len(), scene.frames), "{}", f.name);
         // The limbs come back as written (where their score passes the reader's 0.3).
         for (c, per_frame) in s.detections.iter().enumerate() {
@@ -270,17 +270,17 @@ fn malformed_keypoint_files_name_the_file_and_the_person() {
     ];
     for (body, expect) in cases {
         std::fs::write(&file, body).unwrap();
-        let err = posefuse::datasets::keypoint_scene(&calib, &dir, 25.0, 4.0, 6.0).err().expect("an error").to_string();
+        let err = posefuse::input::datasets::keypoint_scene(&calib, &dir, 25.0, 4.0, 6.0).err().expect("an error").to_string();
         assert!(err.contains("cam02_000000000001_keypoints.json") && err.contains(expect), "{err}");
     }
     // A missing frame is read as no person there, and the rest still reconstructs.
     std::fs::remove_file(&file).unwrap();
-    let s = posefuse::datasets::keypoint_scene(&calib, &dir, 25.0, 4.0, 6.0).unwrap();
+    let s = posefuse::input::datasets::keypoint_scene(&calib, &dir, 25.0, 4.0, 6.0).unwrap();
     assert!(s.detections[1][1].is_empty());
     // A camera more than the calibration has.
     std::fs::create_dir_all(dir.join("cam09_json")).unwrap();
     std::fs::write(dir.join("cam09_json/cam09_000000000000_keypoints.json"), "[]").unwrap();
-    let err = posefuse::datasets::keypoint_scene(&calib, &dir, 25.0, 4.0, 6.0).err().unwrap().to_string();
+    let err = posefuse::input::datasets::keypoint_scene(&calib, &dir, 25.0, 4.0, 6.0).err().unwrap().to_string();
     assert!(err.contains("4 camera folders") && err.contains("3 cameras"), "{err}");
 }
 
@@ -293,7 +293,7 @@ fn malformed_keypoint_files_name_the_file_and_the_person() {
 fn openpose_heatmap_pngs_feed_the_data_term() {
     let (scene, root, calib, det) = recording("heatmap-pngs", 6, &FORMATS[0]);
     write_heat_pngs(&root, &scene, None);
-    let open = |raw: bool| posefuse::datasets::keypoint_scene_with_heatmaps(&calib, &det, Some((&root.join("heat"), raw)), 25.0, 4.0, 6.0, None).unwrap();
+    let open = |raw: bool| posefuse::input::datasets::keypoint_scene_with_heatmaps(&calib, &det, Some((&root.join("heat"), raw)), 25.0, 4.0, 6.0, None).unwrap();
     let s = open(true);
     let heat = s.heat_chunk(0, s.frames).unwrap();
     for c in 0..scene.cameras.len() {
@@ -316,7 +316,7 @@ fn openpose_heatmap_pngs_feed_the_data_term() {
     }
     // One PNG of another size, then a camera whose PNGs hold no whole number of maps of its
     // aspect: refused when the folder is read, naming the file.
-    let read = || posefuse::datasets::keypoint_scene_with_heatmaps(&calib, &det, Some((&root.join("heat"), false)), 25.0, 4.0, 6.0, None).err().expect("an error").to_string();
+    let read = || posefuse::input::datasets::keypoint_scene_with_heatmaps(&calib, &det, Some((&root.join("heat"), false)), 25.0, 4.0, 6.0, None).err().expect("an error").to_string();
     let frame = |f: usize| root.join(format!("heat/cam01/cam01_{f:012}_pose_heatmaps.png"));
     image::GrayImage::new(101, 7).save(frame(2)).unwrap();
     let err = read();
@@ -347,7 +347,7 @@ fn write_heat_pngs(root: &Path, scene: &posefuse::Scene, blank: Option<usize>) {
             for (j, &p) in body25.limbs.iter().enumerate() {
                 part_of[p] = Some(j);
             }
-            part_of[1] = Some(posefuse::body::NECK);
+            part_of[1] = Some(posefuse::model::body::NECK);
             part_of[17] = Some(HEAD_TOP);
             part_of[18] = Some(HEAD_TOP);
             for (p, joint) in part_of.iter().enumerate() {
@@ -373,7 +373,7 @@ fn empty_heat_maps_are_not_views() {
     let cfg = config(Factors::All, 16);
     let views_and_confidence = |blank: Option<usize>| {
         write_heat_pngs(&root, &scene, blank);
-        let s = posefuse::datasets::keypoint_scene_with_heatmaps(&calib, &det, Some((&root.join("heat"), false)), 25.0, 4.0, 6.0, None).unwrap();
+        let s = posefuse::input::datasets::keypoint_scene_with_heatmaps(&calib, &det, Some((&root.join("heat"), false)), 25.0, 4.0, 6.0, None).unwrap();
         let poses = run_cpu(&s, &cfg).poses;
         let most = poses.iter().flat_map(|p| p.views).max().unwrap();
         let confidence = poses.iter().flat_map(|p| p.joints.iter().map(|j| j[3] as f64)).sum::<f64>() / (14 * poses.len()) as f64;

@@ -80,7 +80,7 @@ fn live(calib: &Path, pose: &Path, out: &Path, until: usize) -> (String, String)
 fn distances(lines: &str, batch: &[posefuse::PoseFrame]) -> Vec<f64> {
     let mut d = Vec::new();
     for line in lines.lines() {
-        let (frame, poses) = posefuse::io::poses_json::parse_frame_line(line).unwrap();
+        let (frame, poses) = posefuse::output::poses_json::parse_frame_line(line).unwrap();
         for p in &poses {
             let near = batch.iter().filter(|q| q.frame == frame).map(|q| (0..14).map(|j| (0..3).map(|k| ((p.joints[j][k] - q.joints[j][k]) as f64).powi(2)).sum::<f64>().sqrt()).sum::<f64>() / 14.0).fold(f64::INFINITY, f64::min);
             d.push(near);
@@ -104,14 +104,14 @@ fn live_writes_every_frame_once_near_the_batch_result_and_resumes() {
     assert!(s["lag_s"]["median"].as_f64().unwrap() >= 0.0 && s["lag_s"]["p99"].as_f64().unwrap() >= s["lag_s"]["median"].as_f64().unwrap());
     assert_eq!(log.matches("cam04_json: no file for frame").count(), 1, "the missing camera is said once: {log}");
     let text = std::fs::read_to_string(out.join("poses.jsonl")).unwrap();
-    let frames: Vec<usize> = text.lines().map(|l| posefuse::io::poses_json::parse_frame_line(l).unwrap().0).collect();
+    let frames: Vec<usize> = text.lines().map(|l| posefuse::output::poses_json::parse_frame_line(l).unwrap().0).collect();
     assert_eq!(frames, (0..60).collect::<Vec<_>>());
 
     // Near what reconstruct makes of the same 60 frames at once (the window differs: live sees
     // a few frames ahead, batch all of them).
     let o = Command::new(BIN).args(["--quiet", "reconstruct", "--calib", calib.to_str().unwrap(), "--detections", pose.to_str().unwrap(), "--fps", "60", "--hypotheses", "16", "--out-dir", dir.join("batch").to_str().unwrap()]).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let batch = posefuse::io::poses_json::read(&dir.join("batch/poses.json")).unwrap();
+    let batch = posefuse::output::poses_json::read(&dir.join("batch/poses.json")).unwrap();
     let d = distances(&text, &batch);
     let (median, p95) = (d[d.len() / 2], d[d.len() * 95 / 100]);
     assert!(d.len() >= 60 && median < 0.01 && p95 < 0.03, "live vs batch: median {median} m, p95 {p95} m over {} poses", d.len());
@@ -124,7 +124,7 @@ fn live_writes_every_frame_once_near_the_batch_result_and_resumes() {
     let s: serde_json::Value = serde_json::from_str(&summary).unwrap();
     assert_eq!(s["written_frames"].as_u64(), Some(20));
     let text = std::fs::read_to_string(out.join("poses.jsonl")).unwrap();
-    let frames: Vec<usize> = text.lines().map(|l| posefuse::io::poses_json::parse_frame_line(l).unwrap().0).collect();
+    let frames: Vec<usize> = text.lines().map(|l| posefuse::output::poses_json::parse_frame_line(l).unwrap().0).collect();
     assert_eq!(frames, (0..80).collect::<Vec<_>>());
     // The CSV holds the same rows, once each, under one header.
     let csv = std::fs::read_to_string(out.join("poses.csv")).unwrap();
@@ -133,9 +133,9 @@ fn live_writes_every_frame_once_near_the_batch_result_and_resumes() {
         let f: Vec<&str> = l.split(',').collect();
         (f[f.len() - 2].parse().unwrap(), f[f.len() - 3].parse().unwrap())
     }).collect();
-    let lines: Vec<(usize, usize)> = text.lines().flat_map(|l| posefuse::io::poses_json::parse_frame_line(l).unwrap().1.into_iter().map(|p| (p.frame, p.person))).collect();
+    let lines: Vec<(usize, usize)> = text.lines().flat_map(|l| posefuse::output::poses_json::parse_frame_line(l).unwrap().1.into_iter().map(|p| (p.frame, p.person))).collect();
     assert_eq!(rows, lines);
-    let ids: std::collections::BTreeSet<usize> = text.lines().flat_map(|l| posefuse::io::poses_json::parse_frame_line(l).unwrap().1.into_iter().map(|p| p.person)).collect();
+    let ids: std::collections::BTreeSet<usize> = text.lines().flat_map(|l| posefuse::output::poses_json::parse_frame_line(l).unwrap().1.into_iter().map(|p| p.person)).collect();
     assert_eq!(ids.len(), 1, "one person, one identity across the restart: {ids:?}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
@@ -207,7 +207,7 @@ fn frames_whose_files_were_removed_are_said_and_skipped() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{err}");
     assert!(err.contains("their files were removed before they were written: left out"), "{err}");
-    let frames: Vec<usize> = std::fs::read_to_string(out.join("poses.jsonl")).unwrap().lines().map(|l| posefuse::io::poses_json::parse_frame_line(l).unwrap().0).collect();
+    let frames: Vec<usize> = std::fs::read_to_string(out.join("poses.jsonl")).unwrap().lines().map(|l| posefuse::output::poses_json::parse_frame_line(l).unwrap().0).collect();
     assert!(frames.len() < 60 && frames.last() == Some(&59) && frames.windows(2).all(|w| w[0] < w[1]), "{frames:?}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
@@ -247,7 +247,7 @@ fn a_folder_that_never_appears_ends_after_idle() {
 /// their keypoints, the neck at 1, the head centre at the nose, which the reader takes as the
 /// head where ears and eyes are absent), so batch and live read the same 2D people.
 fn write_shelf_json(scene: &posefuse::Scene, dir: &Path) {
-    let limbs = posefuse::io::openpose_json::Layout::Body25.limb_sources();
+    let limbs = posefuse::input::openpose_json::Layout::Body25.limb_sources();
     for (c, per_frame) in scene.detections.iter().enumerate() {
         for (f, people) in per_frame.iter().enumerate() {
             let cam = dir.join(format!("cam{c}_json"));
@@ -258,8 +258,8 @@ fn write_shelf_json(scene: &posefuse::Scene, dir: &Path) {
                 for (j, &s) in limbs.iter().enumerate() {
                     put(s, d.joints[j]);
                 }
-                put(1, d.joints[posefuse::body::NECK]);
-                put(0, d.joints[posefuse::body::HEAD_TOP]);
+                put(1, d.joints[posefuse::model::body::NECK]);
+                put(0, d.joints[posefuse::model::body::HEAD_TOP]);
                 serde_json::json!({"pose_keypoints_2d": k})
             }).collect();
             let name = format!("cam{c}_{:012}_keypoints.json", scene.first_frame + f);
@@ -271,7 +271,7 @@ fn write_shelf_json(scene: &posefuse::Scene, dir: &Path) {
 #[test]
 fn live_on_shelf_scores_within_a_point_of_batch() {
     let Some(shelf) = common::shared("datasets/shelf") else { return };
-    let scene = posefuse::datasets::shelf(&shelf, None, None).unwrap().select_frames(300, 449).unwrap();
+    let scene = posefuse::input::datasets::shelf(&shelf, None, None).unwrap().select_frames(300, 449).unwrap();
     let dir = fresh("shelf");
     let all = dir.join("all");
     write_shelf_json(&scene, &all);
@@ -279,7 +279,7 @@ fn live_on_shelf_scores_within_a_point_of_batch() {
     let gt = scene.gt.as_ref().unwrap();
     let o = Command::new(BIN).args(["--quiet", "reconstruct", "--calib", calib.to_str().unwrap(), "--detections", all.to_str().unwrap(), "--fps", "25", "--out-dir", dir.join("batch").to_str().unwrap()]).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let batch = posefuse::io::poses_json::read(&dir.join("batch/poses.json")).unwrap();
+    let batch = posefuse::output::poses_json::read(&dir.join("batch/poses.json")).unwrap();
     let batch_pcp = posefuse::eval::evaluate(gt, &batch, Some((300, 449)), None).mean_endpoint_average;
 
     // The same files replayed at 25 fps into the folder live follows.
@@ -289,7 +289,7 @@ fn live_on_shelf_scores_within_a_point_of_batch() {
     writer.join().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let text = std::fs::read_to_string(dir.join("live/poses.jsonl")).unwrap();
-    let live: Vec<posefuse::PoseFrame> = text.lines().flat_map(|l| posefuse::io::poses_json::parse_frame_line(l).unwrap().1).collect();
+    let live: Vec<posefuse::PoseFrame> = text.lines().flat_map(|l| posefuse::output::poses_json::parse_frame_line(l).unwrap().1).collect();
     assert_eq!(text.lines().count(), 150);
     let live_pcp = posefuse::eval::evaluate(gt, &live, Some((300, 449)), None).mean_endpoint_average;
     eprintln!("Shelf 300-449 mean-endpoint PCP: batch {batch_pcp:.2}, live {live_pcp:.2}; {}", String::from_utf8_lossy(&o.stdout).trim());
@@ -318,11 +318,11 @@ fn live_on_panoptic_follows_five_people() {
     let s: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!((s["written_frames"].as_u64(), s["last_frame"].as_u64()), (Some(90), Some(689)));
     let text = std::fs::read_to_string(dir.join("live/poses.jsonl")).unwrap();
-    let live: Vec<(usize, Vec<posefuse::PoseFrame>)> = text.lines().map(|l| posefuse::io::poses_json::parse_frame_line(l).unwrap()).collect();
+    let live: Vec<(usize, Vec<posefuse::PoseFrame>)> = text.lines().map(|l| posefuse::output::poses_json::parse_frame_line(l).unwrap()).collect();
     assert_eq!(live.iter().map(|f| f.0).collect::<Vec<_>>(), (600..690).collect::<Vec<_>>());
     let o = Command::new(BIN).args(["--quiet", "reconstruct", "--calib", calib.to_str().unwrap(), "--detections", pose.to_str().unwrap(), "--fps", "29.97", "--hypotheses", "16", "--out-dir", dir.join("batch").to_str().unwrap()]).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let batch = posefuse::io::poses_json::read(&dir.join("batch/poses.json")).unwrap();
+    let batch = posefuse::output::poses_json::read(&dir.join("batch/poses.json")).unwrap();
     let ids = |poses: &mut dyn Iterator<Item = &posefuse::PoseFrame>| poses.map(|p| p.person).collect::<std::collections::BTreeSet<_>>().len();
     let off = live.iter().filter(|(f, poses)| poses.len().abs_diff(batch.iter().filter(|p| p.frame == *f).count()) > 1).count();
     eprintln!("Panoptic 600-689 live: {} identities (batch {}), {off} frames more than one person off batch; lag {}", ids(&mut live.iter().flat_map(|f| &f.1)), ids(&mut batch.iter()), s["lag_s"]);

@@ -4,10 +4,10 @@ mod common;
 
 use common::*;
 use glam::DVec3;
-use posefuse::body::*;
+use posefuse::model::body::*;
 use posefuse::crf::{Factors, Schedule};
 use posefuse::eval::evaluate;
-use posefuse::synth::{SynthConfig, generate};
+use posefuse::input::synth::{SynthConfig, generate};
 
 #[test]
 fn all_factors_reach_95_pcp_and_beat_the_data_term() {
@@ -152,14 +152,14 @@ fn same_seed_gives_identical_bytes_whatever_the_thread_count() {
     let cfg = config(Factors::All, 32);
     let run = |threads: usize| {
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
-        pool.install(|| posefuse::io::poses_json::to_string(&run_cpu(&scene, &cfg).poses, &cfg))
+        pool.install(|| posefuse::output::poses_json::to_string(&run_cpu(&scene, &cfg).poses, &cfg))
     };
     let one = run(1);
     assert_eq!(one, run(2));
     assert_eq!(one, run(3));
     let mut other = cfg.clone();
     other.hypotheses.seed = 99;
-    assert_ne!(one, posefuse::io::poses_json::to_string(&run_cpu(&scene, &other).poses, &other));
+    assert_ne!(one, posefuse::output::poses_json::to_string(&run_cpu(&scene, &other).poses, &other));
 }
 
 #[test]
@@ -299,7 +299,7 @@ fn a_knee_two_views_disagree_on_is_left_to_the_priors() {
 /// it, and "-z" (wrong) lifts that ankle along its one ray.
 #[test]
 fn the_given_up_is_the_one_the_shins_rise_towards() {
-    use posefuse::up::UpChoice;
+    use posefuse::output::up::UpChoice;
     let mut scene = small_scene(24, 3);
     let gt = scene.gt.clone().unwrap();
     let (hidden, cameras) = (8..16, 1..scene.cameras.len());

@@ -5,7 +5,8 @@ mod common;
 
 use common::*;
 use posefuse::crf::Factors;
-use posefuse::io::{poses_json, scene_dir};
+use posefuse::input::scene_dir;
+use posefuse::output::poses_json;
 use std::path::PathBuf;
 
 fn tmp(name: &str) -> PathBuf {

@@ -118,7 +118,7 @@ fn emitted_constants_keep_their_bits() {
     f("TRUSTED_SUM", t::TRUSTED_SUM);
     f("TRUSTED", t::TRUSTED);
     f("UNTRUSTED_BOUND", t::UNTRUSTED_BOUND);
-    f("MIN_DEPTH", posefuse::camera::MIN_DEPTH as f32);
+    f("MIN_DEPTH", posefuse::model::camera::MIN_DEPTH as f32);
     // The polynomial coefficients, whose bits the shaders once spelled out themselves.
     for (name, bits) in [("LOG2E", 0x3fb8_aa3b), ("LN2_HI", 0x3f31_7200), ("LN2_LO", 0x35bf_be8e), ("E0", 0x3f80_0001), ("E5", 0x3c07_f2de), ("T9", 0x3de3_8e39), ("X5", 0x3aae_046d)] {
         f(name, f32::from_bits(bits));
@@ -144,7 +144,7 @@ fn layout(src: &str, name: &str) -> (u32, Vec<u32>) {
 #[test]
 fn shared_structs_match_naga_layouts() {
     use posefuse::bp::types::*;
-    use posefuse::camera::GpuCamera;
+    use posefuse::model::camera::GpuCamera;
     let common = shader_source("");
     let data = std::fs::read_to_string(format!("{ROOT}/shaders/data_term.wgsl")).unwrap();
     let data = shader_source(&data);

@@ -8,8 +8,8 @@ mod common;
 
 use common::*;
 use posefuse::crf::Factors;
-use posefuse::io::export::{Reconstructed, write_all};
-use posefuse::io::outputs::Outputs;
+use posefuse::output::export::{Reconstructed, write_all};
+use posefuse::output::outputs::Outputs;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -48,7 +48,7 @@ fn the_viewer_plays_in_headless_chromium() {
     let rec = run_cpu(&scene, &cfg);
     let dir = std::env::temp_dir().join(format!("posefuse-viewer-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let up = posefuse::up::resolve(Default::default(), &rec.poses);
+    let up = posefuse::output::up::resolve(Default::default(), &rec.poses);
     assert_eq!(up.name, "+z", "the synthetic world is z up");
     let mut out = Outputs::new(&Default::default());
     out.own(&dir).unwrap();

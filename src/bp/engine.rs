@@ -2,7 +2,7 @@
 //! one WGSL kernel on the GPU and its twin in `cpu/` on the CPU.
 
 use super::types::{LimbBone, MapInfo};
-use crate::camera::GpuCamera;
+use crate::model::camera::GpuCamera;
 use crate::crf::{CrfParams, Graph, Side};
 use crate::error::Result;
 use std::ops::Range;

@@ -4,7 +4,7 @@
 use super::engine::Engine;
 use crate::crf::{CrfParams, Graph, Schedule, Side};
 use crate::error::Result;
-use crate::heatmap::HeatMaps;
+use crate::model::heatmap::HeatMaps;
 
 /// The chunks [f0, f1) of `frames` frames, `chunk_frames` at a time.
 pub fn chunks(frames: usize, chunk_frames: usize) -> Vec<(usize, usize)> {

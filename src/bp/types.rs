@@ -170,7 +170,7 @@ pub fn wgsl_constants() -> String {
         ("UNTRUSTED_BOUND", UNTRUSTED_BOUND),
         ("NEGLIGIBLE_NATS", NEGLIGIBLE_NATS),
         ("TRUSTED", TRUSTED),
-        ("MIN_DEPTH", crate::camera::MIN_DEPTH as f32),
+        ("MIN_DEPTH", crate::model::camera::MIN_DEPTH as f32),
     ];
     let mut s = String::from("// Generated from the Rust constants (src/bp/types.rs: wgsl_constants).\n");
     for (name, v) in u32s {

@@ -1,4 +1,4 @@
-//! `posefuse batch`: the recordings of a manifest (`posefuse::batch`), this shard's share,
+//! `posefuse batch`: the recordings of a manifest (`posefuse::modes::batch`), this shard's share,
 //! one after the other; an entry whose outputs exist with the same options is skipped, a
 //! failed one reported while the rest go on. Each entry's `reconstruct` writes its files as one
 //! transaction (a killed job leaves the old files or none), then its record
@@ -7,7 +7,7 @@
 
 use anyhow::Result;
 use clap::{Args, Parser};
-use posefuse::batch::{Entry, RECORD, Shard};
+use posefuse::modes::batch::{Entry, RECORD, Shard};
 use serde_json::{Value, json};
 use std::path::PathBuf;
 
@@ -20,7 +20,7 @@ pub struct BatchArgs {
     /// This process's shard "I/N": it runs entry k when k mod N == I. Default: from Slurm's
     /// SLURM_ARRAY_TASK_ID / _MIN / _COUNT, or Kubernetes' JOB_COMPLETION_INDEX with
     /// --shard-count, else every entry.
-    #[arg(long, value_parser = posefuse::batch::parse_shard)]
+    #[arg(long, value_parser = posefuse::modes::batch::parse_shard)]
     shard: Option<(usize, usize)>,
     /// The number of shards where the scheduler does not say (a Kubernetes Indexed Job's
     /// completions).
@@ -69,7 +69,7 @@ fn run_entry(entry: &Entry, shard: &Shard) -> Result<Value> {
         "seconds": start.elapsed().as_secs_f64(),
         "summary": summary.to_json(),
     });
-    posefuse::io::write_file(&entry.out_dir.join(RECORD), serde_json::to_string_pretty(&record)?.as_bytes())?;
+    posefuse::output::write_file(&entry.out_dir.join(RECORD), serde_json::to_string_pretty(&record)?.as_bytes())?;
     Ok(record)
 }
 
@@ -78,8 +78,8 @@ pub fn run(a: BatchArgs) -> Result<bool> {
     if let Some(t) = a.threads {
         super::set_threads(t)?;
     }
-    let entries = posefuse::batch::read_manifest(&a.manifest, &a.shared)?;
-    let shard = posefuse::batch::shard(a.shard, a.shard_count, &|v| std::env::var(v).ok())?;
+    let entries = posefuse::modes::batch::read_manifest(&a.manifest, &a.shared)?;
+    let shard = posefuse::modes::batch::shard(a.shard, a.shard_count, &|v| std::env::var(v).ok())?;
     let mine: Vec<&Entry> = entries.iter().filter(|e| shard.runs(e)).collect();
     log::info!("{}: shard {}/{} ({}): {} of {} entries", a.manifest.display(), shard.index, shard.count, shard.from, mine.len(), entries.len());
     let mut results = Vec::new();

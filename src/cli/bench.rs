@@ -1,5 +1,5 @@
 //! `posefuse bench`: per-stage timings of both engines on one scene, or BP on a shared/bench
-//! instance; the measurements themselves are in the library (`posefuse::bench`).
+//! instance; the measurements themselves are in the library (`posefuse::modes::bench`).
 
 use super::{InputArgs, MethodArgs};
 use anyhow::Result;
@@ -62,15 +62,15 @@ fn gpu_to_time(backend: Backend) -> Result<posefuse::bp::gpu::GpuEngine, String>
 }
 
 pub fn run(a: BenchArgs) -> Result<()> {
-    let machine = posefuse::bench::machine();
+    let machine = posefuse::modes::bench::machine();
     if let Some(path) = &a.instance {
-        let inst = posefuse::io::bench_instance::read(path)?;
-        let reference = a.reference.as_ref().map(|r| posefuse::io::bench_instance::read_reference(r, &inst)).transpose()?;
+        let inst = posefuse::input::bench_instance::read(path)?;
+        let reference = a.reference.as_ref().map(|r| posefuse::input::bench_instance::read_reference(r, &inst)).transpose()?;
         let mut engine = match a.backend {
             Backend::Gpu => open_engine(Backend::Gpu)?,
             _ => open_engine(Backend::Cpu)?,
         };
-        let run = posefuse::bench::run_instance(&inst, a.instance_schedule, engine.as_mut(), a.repeat.max(1), reference.as_deref())?;
+        let run = posefuse::modes::bench::run_instance(&inst, a.instance_schedule, engine.as_mut(), a.repeat.max(1), reference.as_deref())?;
         // Named as the options record it (serde's lowercase names).
         let schedule = serde_json::to_value(a.instance_schedule)?.as_str().unwrap_or_default().to_string();
         if a.json {
@@ -126,7 +126,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
         let kernels: Vec<(&'static str, f64, usize)> = timer.stages.into_iter().filter(|s| !matches!(s.0, "prepare" | "reset")).collect();
         let pfs = posefuse::associate::associate(&scene, &cfg.association);
         let graph = posefuse::crf::Graph::build(&pfs, scene.frames, cfg.hypotheses.m, cfg.crf.factors);
-        evals = posefuse::bench::evaluations(&graph, &cfg.crf);
+        evals = posefuse::modes::bench::evaluations(&graph, &cfg.crf);
         let total: f64 = stages.iter().map(|s| s.1).sum();
         let bp = stages.iter().find(|s| s.0 == "bp").map_or(0.0, |s| s.1);
         let key = if which == Backend::Cpu { "cpu" } else { "gpu" };
@@ -135,8 +135,8 @@ pub fn run(a: BenchArgs) -> Result<()> {
         report.insert(key.into(), serde_json::json!({"backend": e.backend(), "bp_s": bp, "total_s": total, "stages_s": st, "kernels": ks, "frames_per_s": scene.frames as f64 / total, "evaluations_per_s": evals / bp}));
         rows.push((e.backend(), stages, total, bp, kernels));
     }
-    let floor = posefuse::bench::measure_floor();
-    let ops = evals * posefuse::bench::ops_per_evaluation(cfg.crf.schedule);
+    let floor = posefuse::modes::bench::measure_floor();
+    let ops = evals * posefuse::modes::bench::ops_per_evaluation(cfg.crf.schedule);
     let cpu_bp = rows.first().map(|r| r.3);
     report.insert("frames".into(), scene.frames.into());
     report.insert("evaluations".into(), evals.into());
@@ -166,7 +166,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
     if rows.len() == 2 {
         println!("  CPU/GPU time ratio: BP {:.2}, total {:.2}", rows[0].3 / rows[1].3, rows[0].2 / rows[1].2);
     }
-    println!("  BP work: {evals:.3e} evaluations x {} ops = {ops:.3e} ops; measured floor {floor:.3e} ops/s", posefuse::bench::ops_per_evaluation(cfg.crf.schedule));
+    println!("  BP work: {evals:.3e} evaluations x {} ops = {ops:.3e} ops; measured floor {floor:.3e} ops/s", posefuse::modes::bench::ops_per_evaluation(cfg.crf.schedule));
     if let Some(bp) = cpu_bp {
         println!("  CPU BP takes {:.2}x the floor's time ({:.3} s vs {:.3} s)", bp / (ops / floor), bp, ops / floor);
     }

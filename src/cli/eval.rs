@@ -74,16 +74,16 @@ pub fn run(a: EvalArgs) -> Result<()> {
     // No output may be one of the files read (checked before the run).
     let mut inputs = posefuse::input::Input::Folder(a.data.clone()).paths();
     inputs.files.extend(a.calib.iter().chain(&a.gt).cloned());
-    let outputs = posefuse::io::outputs::Outputs::new(&inputs);
+    let outputs = posefuse::output::outputs::Outputs::new(&inputs);
     for p in a.out.iter().chain(&a.plot) {
         outputs.check(p, false)?;
     }
     let scene = match a.dataset {
-        Dataset::Shelf => posefuse::datasets::shelf(&a.data, a.calib.as_deref(), a.gt.as_deref())?,
+        Dataset::Shelf => posefuse::input::datasets::shelf(&a.data, a.calib.as_deref(), a.gt.as_deref())?,
         Dataset::Campus if !a.simulate => anyhow::bail!(
             "no real 2D detections are available for Campus; --simulate runs its real rig and ground truth with simulated evidence"
         ),
-        Dataset::Campus => posefuse::datasets::campus_simulated(&a.data, a.calib.as_deref(), a.gt.as_deref(), a.simulate_seed)?,
+        Dataset::Campus => posefuse::input::datasets::campus_simulated(&a.data, a.calib.as_deref(), a.gt.as_deref(), a.simulate_seed)?,
     };
     let dataset = if a.dataset == Dataset::Shelf { "shelf" } else { "campus" };
     let simulated = a.dataset == Dataset::Campus;
@@ -101,13 +101,13 @@ pub fn run(a: EvalArgs) -> Result<()> {
     let mut engine = posefuse::bp::open_engine(a.backend)?;
     let rec = reconstruct_shown(&scene, &cfg, engine.as_mut(), a.json, "factors all")?;
     if let Some(out) = &a.out {
-        posefuse::io::poses_json::write(out, &rec.poses, &cfg)?;
+        posefuse::output::poses_json::write(out, &rec.poses, &cfg)?;
     }
     let s = posefuse::eval::score(&gt, &rec.poses, range, paper_dz);
     if let Some(plot) = &a.plot {
         let evidence = if simulated { " (simulated evidence)" } else { "" };
         let title = format!("{dataset} {}-{}{evidence}: mean-endpoint PCP {:.2}", range.0, range.1, s.written.mean_endpoint_average);
-        posefuse::plot::write(plot, &s.written, &title)?;
+        posefuse::eval::plot::write(plot, &s.written, &title)?;
     }
     let identity = posefuse::eval::identity::evaluate(&gt, &rec.poses, Some(range));
     let mut ablation = Vec::new();

@@ -1,6 +1,6 @@
 //! `posefuse live`: follow a keypoint folder while a detector writes it, and append each frame's
 //! poses to `poses.jsonl` as soon as they are final: `--latency` frames behind the newest frame
-//! every camera has delivered (`posefuse::live::Arrivals`). Each step reconstructs a sliding
+//! every camera has delivered (`posefuse::modes::live::Arrivals`). Each step reconstructs a sliding
 //! window: `--context` frames already written (their identities carry over, as between the
 //! batch pipeline's windows), the frames that become final, and the newer ones as look-ahead.
 //! At the end (`--until`, `--idle`, Ctrl-C) every frame that has arrived is final and written.
@@ -83,7 +83,7 @@ fn resume(path: &std::path::Path, context: usize) -> Result<(Option<usize>, Vec<
     }
     let mut frames = Vec::new();
     for (n, line) in text[..whole].lines().enumerate() {
-        frames.push(posefuse::io::poses_json::parse_frame_line(line).map_err(|e| anyhow::anyhow!("{}: line {}: {e}", path.display(), n + 1))?);
+        frames.push(posefuse::output::poses_json::parse_frame_line(line).map_err(|e| anyhow::anyhow!("{}: line {}: {e}", path.display(), n + 1))?);
     }
     let next_id = frames.iter().flat_map(|f| f.1.iter().map(|p| p.person + 1)).max().unwrap_or(0);
     let last = frames.last().map(|f| f.0);
@@ -94,7 +94,7 @@ fn resume(path: &std::path::Path, context: usize) -> Result<(Option<usize>, Vec<
 /// poses.csv for appending: its header written when new; rows after frame `last` (what a
 /// stopped run wrote beyond poses.jsonl's last line) and a cut last row removed.
 fn open_csv(path: &std::path::Path, last: Option<usize>) -> Result<std::fs::File> {
-    let header = posefuse::io::export::csv_header();
+    let header = posefuse::output::export::csv_header();
     let text = std::fs::read_to_string(path).unwrap_or_default();
     let whole = &text[..text.rfind('\n').map_or(0, |i| i + 1)];
     let mut keep = String::from(&header);
@@ -106,7 +106,7 @@ fn open_csv(path: &std::path::Path, last: Option<usize>) -> Result<std::fs::File
         }
     }
     if keep != text {
-        posefuse::io::write_file(path, keep.as_bytes())?;
+        posefuse::output::write_file(path, keep.as_bytes())?;
     }
     Ok(std::fs::OpenOptions::new().append(true).open(path)?)
 }
@@ -140,8 +140,8 @@ pub fn run(a: LiveArgs) -> Result<()> {
     // Tracks are written as they grow: none is too short to be a person yet.
     cfg.tracking.min_duration_s = 0.0;
     cfg.check()?;
-    let input = Input::Keypoints(Keypoints { calib: a.calib.clone(), detections: a.detections.clone(), heatmaps: None, raw_heatmaps: false, fps: Some(fps), map_scale: posefuse::datasets::VIDEO_MAP_SCALE, peak_sigma_px: posefuse::datasets::VIDEO_SIGMA_PX });
-    let mut outputs = posefuse::io::outputs::Outputs::new(&input.paths());
+    let input = Input::Keypoints(Keypoints { calib: a.calib.clone(), detections: a.detections.clone(), heatmaps: None, raw_heatmaps: false, fps: Some(fps), map_scale: posefuse::input::datasets::VIDEO_MAP_SCALE, peak_sigma_px: posefuse::input::datasets::VIDEO_SIGMA_PX });
+    let mut outputs = posefuse::output::outputs::Outputs::new(&input.paths());
     outputs.own(&a.out_dir)?;
     std::fs::create_dir_all(&a.out_dir)?;
     let path = a.out_dir.join("poses.jsonl");
@@ -167,7 +167,7 @@ pub fn run(a: LiveArgs) -> Result<()> {
     // The detector may not have made its folders yet: wait for them as for files, up to --idle.
     let (waiting, mut said) = (Instant::now(), false);
     let mut arrivals = loop {
-        match posefuse::live::Arrivals::new(&a.detections, start) {
+        match posefuse::modes::live::Arrivals::new(&a.detections, start) {
             Ok(r) => break r,
             Err(e) if stop.load(Ordering::SeqCst) => return Err(e.into()),
             Err(e) if waiting.elapsed().as_secs_f64() >= a.idle => {
@@ -238,11 +238,11 @@ pub fn run(a: LiveArgs) -> Result<()> {
             let global: Vec<PoseFrame> = poses.into_iter().map(|p| PoseFrame { person: ids[&p.person], ..p }).collect();
             for &(f, arrived) in &finals {
                 let of_frame: Vec<&PoseFrame> = global.iter().filter(|p| p.frame == f).collect();
-                writeln!(file, "{}", posefuse::io::poses_json::frame_line(f, &of_frame))?;
+                writeln!(file, "{}", posefuse::output::poses_json::frame_line(f, &of_frame))?;
                 file.flush()?;
                 if let Some(csv) = csv.as_mut() {
                     for p in &of_frame {
-                        csv.write_all(posefuse::io::export::csv_row(p.person, p.frame, Some(&p.joints), None).as_bytes())?;
+                        csv.write_all(posefuse::output::export::csv_row(p.person, p.frame, Some(&p.joints), None).as_bytes())?;
                     }
                     csv.flush()?;
                 }

@@ -10,7 +10,7 @@ pub mod verify;
 use clap::Args;
 use posefuse::crf::{Factors, Schedule};
 use posefuse::input::{Input, Keypoints};
-use posefuse::synth::SynthConfig;
+use posefuse::input::synth::SynthConfig;
 use posefuse::{Config, Scene};
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -108,10 +108,10 @@ pub struct InputArgs {
     #[arg(long, requires = "detections")]
     pub fps: Option<f32>,
     /// Keypoint inputs: image pixels per heat-map cell.
-    #[arg(long, requires = "detections", default_value_t = posefuse::datasets::VIDEO_MAP_SCALE)]
+    #[arg(long, requires = "detections", default_value_t = posefuse::input::datasets::VIDEO_MAP_SCALE)]
     pub map_scale: f32,
     /// Keypoint inputs: Gaussian radius of a rendered keypoint, image pixels.
-    #[arg(long, requires = "detections", default_value_t = posefuse::datasets::VIDEO_SIGMA_PX)]
+    #[arg(long, requires = "detections", default_value_t = posefuse::input::datasets::VIDEO_SIGMA_PX)]
     pub peak_sigma: f32,
     /// Reconstruct only frames A..B (inclusive, absolute frame numbers).
     #[arg(long, value_parser = parse_range)]

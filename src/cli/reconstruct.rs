@@ -4,8 +4,8 @@ use super::{InputArgs, MethodArgs, reconstruct_shown};
 use anyhow::Result;
 use clap::Args;
 use posefuse::bp::Backend;
-use posefuse::io::outputs::Outputs;
-use posefuse::report::Summary;
+use posefuse::output::outputs::Outputs;
+use posefuse::output::report::Summary;
 use std::path::PathBuf;
 
 #[derive(Args)]
@@ -20,14 +20,14 @@ pub struct ReconstructArgs {
     /// Which files to write into --out-dir, comma-separated: json (poses.json), csv (Anipose's
     /// columns), trc (OpenSim markers, one file per person), c3d (C3D markers, per person),
     /// bvh (a skeleton with rotations, per person: Blender, MotionBuilder, Unity), html
-    /// (viewer.html: plays the reconstruction in a browser). Formats in src/io/export.rs.
+    /// (viewer.html: plays the reconstruction in a browser). Formats in src/output/export.rs.
     #[arg(long, default_value = "json")]
-    export: posefuse::io::export::Exports,
+    export: posefuse::output::export::Exports,
     /// The world's up axis: the CRF's shins rise towards it (--shin-rise), and the exports
     /// written y up (trc, c3d, bvh, html) turn it to +y. auto: the floor's normal from the
     /// feet, else the torsos' axis; or x, y, z, -x, -y, -z.
     #[arg(long, default_value = "auto", allow_hyphen_values = true)]
-    up: posefuse::up::UpChoice,
+    up: posefuse::output::up::UpChoice,
     /// Folder of the exports.
     #[arg(long, default_value = "posefuse-out")]
     out_dir: PathBuf,
@@ -79,41 +79,41 @@ pub fn run(a: ReconstructArgs) -> Result<()> {
 /// The run `a` asks for, its files written: its summary.
 pub fn reconstruct(a: ReconstructArgs) -> Result<Summary> {
     // Every output path is checked before anything is computed, and the files are renamed
-    // into place together at the end (io::outputs): a run that fails leaves the old ones.
+    // into place together at the end (output::outputs): a run that fails leaves the old ones.
     let mut inputs = a.input.input().paths();
     inputs.folders.extend(a.overlay_images.clone());
     let mut outputs = Outputs::new(&inputs);
     outputs.own(&a.out_dir)?;
-    for p in &posefuse::io::export::fixed_paths(&a.out_dir, a.out.as_deref(), a.export) {
+    for p in &posefuse::output::export::fixed_paths(&a.out_dir, a.out.as_deref(), a.export) {
         outputs.check(p, false)?;
     }
     if let Some(dir) = &a.overlay {
         outputs.own(dir)?;
-        posefuse::overlay::check_every(a.overlay_every)?;
+        posefuse::output::overlay::check_every(a.overlay_every)?;
     }
     let scene = a.input.open()?;
     let mut cfg = a.method.config(scene.fps);
     cfg.min_confidence = a.min_confidence;
     cfg.up = a.up;
     cfg.check()?;
-    let images = a.overlay_images.as_deref().map(|d| posefuse::overlay::Frames::scan(d, scene.cameras.len(), a.overlay_image_start)).transpose()?;
+    let images = a.overlay_images.as_deref().map(|d| posefuse::output::overlay::Frames::scan(d, scene.cameras.len(), a.overlay_image_start)).transpose()?;
     let mut engine = posefuse::bp::open_engine(a.backend)?;
     let rec = reconstruct_shown(&scene, &cfg, engine.as_mut(), a.json, "")?;
-    if let posefuse::up::UpChoice::Axis(given) = a.up {
+    if let posefuse::output::up::UpChoice::Axis(given) = a.up {
         // A given up the people's torsos contradict is most likely the wrong sign or axis (a
         // y-down world's "y"): the shins were held to it, so say so.
-        if let Some(seen) = posefuse::up::detect(&rec.poses) {
+        if let Some(seen) = posefuse::output::up::detect(&rec.poses) {
             let deg = glam::DVec3::from(seen.axis).angle_between(given).to_degrees();
-            if deg > posefuse::up::GIVEN_VS_DETECTED_DEG {
+            if deg > posefuse::output::up::GIVEN_VS_DETECTED_DEG {
                 log::warn!("--up {} is {deg:.0} degrees from the up the reconstruction shows ({seen}); the CRF's shins and the y-up exports follow --up", a.up);
             }
         }
     }
-    let evidence = a.export.csv.then(|| posefuse::motion::joint_evidence(&scene, &rec.poses, posefuse::motion::MIN_EVIDENCE_SCORE));
+    let evidence = a.export.csv.then(|| posefuse::eval::motion::joint_evidence(&scene, &rec.poses, posefuse::evidence::MIN_EVIDENCE_SCORE));
     // Only the y-up exports need to know which way is up.
-    let up = a.export.need_up().then(|| posefuse::up::resolve(a.up, &rec.poses));
-    let what = posefuse::io::export::Reconstructed { poses: &rec.poses, evidence: evidence.as_deref(), cfg: &cfg, fps: scene.fps, up: up.as_ref(), cameras: &scene.cameras };
-    let residuals = posefuse::io::export::write_all(&mut outputs, &a.out_dir, a.out.as_deref(), a.export, &what)?;
+    let up = a.export.need_up().then(|| posefuse::output::up::resolve(a.up, &rec.poses));
+    let what = posefuse::output::export::Reconstructed { poses: &rec.poses, evidence: evidence.as_deref(), cfg: &cfg, fps: scene.fps, up: up.as_ref(), cameras: &scene.cameras };
+    let residuals = posefuse::output::export::write_all(&mut outputs, &a.out_dir, a.out.as_deref(), a.export, &what)?;
     for (person, r) in residuals {
         log::info!(
             "person_{person}.bvh: joints {:.1} mm (median), {:.1} mm (max) from poses.json: its bones are held at their median lengths",
@@ -123,7 +123,7 @@ pub fn reconstruct(a: ReconstructArgs) -> Result<Summary> {
     }
     let mut pictures = 0;
     if let Some(dir) = &a.overlay {
-        pictures = posefuse::overlay::write(&mut outputs, dir, &scene, &rec.poses, a.overlay_every, images.as_ref())?;
+        pictures = posefuse::output::overlay::write(&mut outputs, dir, &scene, &rec.poses, a.overlay_every, images.as_ref())?;
     }
     let mut written = outputs.commit()?;
     if let Some(dir) = &a.overlay {
@@ -174,7 +174,7 @@ fn print_table(s: &Summary) {
         let cams: Vec<String> = reproj.per_camera_median_px.iter().map(|e| format!("{e:.1}")).collect();
         println!(
             "  reprojection error (limb joints, detections with score >= {}): median {:.1} px (per camera {}), mean {:.1} px",
-            posefuse::motion::MIN_EVIDENCE_SCORE,
+            posefuse::evidence::MIN_EVIDENCE_SCORE,
             reproj.median_px,
             cams.join(" / "),
             reproj.mean_px

@@ -1,12 +1,12 @@
 //! `posefuse verify`: both engines on the user's input, compared stage by stage against the
-//! CPU/GPU contract (`posefuse::verify`); the exit status says whether it holds.
+//! CPU/GPU contract (`posefuse::modes::verify`); the exit status says whether it holds.
 
 use super::{InputArgs, MethodArgs};
 use anyhow::Result;
 use clap::Args;
 use posefuse::bp::cpu::CpuEngine;
 use posefuse::bp::gpu::GpuEngine;
-use posefuse::verify::Tolerances;
+use posefuse::modes::verify::Tolerances;
 
 #[derive(Args)]
 pub struct VerifyArgs {
@@ -26,7 +26,7 @@ pub fn run(a: VerifyArgs) -> Result<bool> {
     cfg.check()?;
     let mut gpu = GpuEngine::new()?;
     let tol = Tolerances::default();
-    let agreement = posefuse::verify::verify(&scene, &cfg, &mut CpuEngine::new(), &mut gpu, &tol)?;
+    let agreement = posefuse::modes::verify::verify(&scene, &cfg, &mut CpuEngine::new(), &mut gpu, &tol)?;
     let failures = agreement.failures(&tol);
     if a.json {
         let v = serde_json::json!({"scene": scene.name, "gpu": posefuse::bp::Engine::backend(&gpu), "agreement": agreement, "tolerances": tol, "failures": failures, "passed": failures.is_empty()});

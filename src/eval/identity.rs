@@ -5,9 +5,9 @@
 //! person-frames that match no actor (ghost frames), whose identities are ghost identities when
 //! most of their frames are.
 
-use crate::body::NUM_JOINTS;
+use crate::model::body::NUM_JOINTS;
 use crate::poses::PoseFrame;
-use crate::scene::GroundTruth;
+use crate::input::scene::GroundTruth;
 use serde::Serialize;
 use std::collections::{BTreeMap, BTreeSet};
 
@@ -162,7 +162,7 @@ pub fn lines(e: &IdentityEvaluation) -> Vec<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::scene::{GtActor, GtFrame};
+    use crate::input::scene::{GtActor, GtFrame};
 
     fn at(x: f64) -> [[f64; 3]; NUM_JOINTS] {
         std::array::from_fn(|j| [x, 0.0, 0.1 * j as f64])

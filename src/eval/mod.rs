@@ -4,10 +4,12 @@
 //! Who is who is scored apart (`identity`).
 
 pub mod identity;
+pub mod motion;
+pub mod plot;
 
-use crate::body::{Endpoint, NUM_JOINTS, PCP_PARTS, PartGroup};
+use crate::model::body::{Endpoint, NUM_JOINTS, PCP_PARTS, PartGroup};
 use crate::poses::PoseFrame;
-use crate::scene::GroundTruth;
+use crate::input::scene::GroundTruth;
 use glam::DVec3;
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -77,7 +79,7 @@ fn nearest<'a>(cands: Option<&'a Vec<[DVec3; NUM_JOINTS]>>, g: &[DVec3; NUM_JOIN
 fn endpoint(j: &[DVec3; NUM_JOINTS], e: Endpoint) -> DVec3 {
     match e {
         Endpoint::Joint(i) => j[i],
-        Endpoint::MidHip => (j[crate::body::R_HIP] + j[crate::body::L_HIP]) * 0.5,
+        Endpoint::MidHip => (j[crate::model::body::R_HIP] + j[crate::model::body::L_HIP]) * 0.5,
     }
 }
 
@@ -184,8 +186,8 @@ pub fn with_offsets(poses: &[PoseFrame], offset: &[[f64; 3]; NUM_JOINTS]) -> Vec
 /// in the paper).
 pub fn head_shift(dz: f64) -> [[f64; 3]; NUM_JOINTS] {
     let mut o = [[0.0; 3]; NUM_JOINTS];
-    o[crate::body::NECK] = [0.0, 0.0, dz];
-    o[crate::body::HEAD_TOP] = [0.0, 0.0, dz];
+    o[crate::model::body::NECK] = [0.0, 0.0, dz];
+    o[crate::model::body::HEAD_TOP] = [0.0, 0.0, dz];
     o
 }
 
@@ -259,7 +261,7 @@ pub fn score(gt: &GroundTruth, poses: &[PoseFrame], range: (usize, usize), paper
     // offset learned on the other half, so no frame is scored with an offset fitted to it.
     let mid = (range.0 + range.1) / 2;
     let (a, b) = ((range.0, mid), (mid + 1, range.1));
-    let joints = [crate::body::NECK, crate::body::HEAD_TOP];
+    let joints = [crate::model::body::NECK, crate::model::body::HEAD_TOP];
     let (oa, ob) = (learn_offsets(gt, poses, b, &joints), learn_offsets(gt, poses, a, &joints));
     let adjusted: Vec<_> = poses
         .iter()
@@ -281,7 +283,7 @@ pub fn group_names() -> [&'static str; 6] {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::scene::{GtActor, GtFrame};
+    use crate::input::scene::{GtActor, GtFrame};
 
     fn gt_pose(shift: f64) -> [[f64; 3]; NUM_JOINTS] {
         std::array::from_fn(|j| [j as f64 * 0.1 + shift, (j % 3) as f64 * 0.2, 0.1 * j as f64])

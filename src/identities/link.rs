@@ -3,7 +3,7 @@
 //! that person's bones) and the chain gap a short piece fits (`fill`).
 
 use super::piece::{BoneLength, Piece};
-use crate::skeleton::NUM_BONES;
+use crate::model::skeleton::NUM_BONES;
 use std::collections::BTreeMap;
 
 /// Two pieces whose torsos are within this on most frames they share are one person (two

@@ -28,7 +28,7 @@ mod link;
 mod matching;
 mod piece;
 
-use crate::body::NUM_JOINTS;
+use crate::model::body::NUM_JOINTS;
 pub use crate::poses::{Ghost, GhostReason, Tracked};
 use crate::poses::PoseFrame;
 use piece::Piece;
@@ -307,7 +307,7 @@ pub fn track(poses: Vec<PoseFrame>, fps: f32, clip_frames: usize, cfg: &TrackCon
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::synth::{SynthConfig, generate};
+    use crate::input::synth::{SynthConfig, generate};
 
     /// The ground truth of a synthetic clip as poses (every joint seen by `views` cameras), one
     /// identity per actor.
@@ -354,7 +354,7 @@ mod tests {
             poses.push(q.clone());
             q.person = 15;
             q.joints.iter_mut().for_each(|j| j[1] += 4.0);
-            q.joints[crate::body::R_WRIST][2] += 1.2;
+            q.joints[crate::model::body::R_WRIST][2] += 1.2;
             poses.push(q);
         }
         let n = poses.len();
@@ -386,10 +386,10 @@ mod tests {
         // recordings disagree by up to 2.2 mean z^2; the cost then decides among candidates.)
         let poses = truth(100, 1);
         let mut later: Vec<PoseFrame> = truth(250, 1).into_iter().filter(|p| p.frame >= 150).collect();
-        let anchor = poses.last().unwrap().joints[crate::body::R_HIP];
+        let anchor = poses.last().unwrap().joints[crate::model::body::R_HIP];
         for p in &mut later {
             p.person = 1;
-            let base = p.joints[crate::body::R_HIP];
+            let base = p.joints[crate::model::body::R_HIP];
             for j in p.joints.iter_mut() {
                 for k in 0..3 {
                     j[k] = anchor[k] + (j[k] - base[k]) * 0.8;
@@ -398,7 +398,7 @@ mod tests {
         }
         let same: Vec<PoseFrame> = later.iter().map(|p| {
             let mut q = p.clone();
-            let base = q.joints[crate::body::R_HIP];
+            let base = q.joints[crate::model::body::R_HIP];
             for j in q.joints.iter_mut() {
                 for k in 0..3 {
                     j[k] = base[k] + (j[k] - base[k]) / 0.8;

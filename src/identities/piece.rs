@@ -2,10 +2,10 @@
 //! needs to know of it: where it is at each frame, where it starts and ends and how it is
 //! moving there, whether its frames look like a person, and its bones.
 
-use crate::motion::median;
-use crate::body::{L_HIP, L_SHOULDER, NUM_JOINTS, R_HIP, R_SHOULDER};
+use crate::eval::motion::median;
+use crate::model::body::{L_HIP, L_SHOULDER, NUM_JOINTS, R_HIP, R_SHOULDER};
 use crate::poses::PoseFrame;
-use crate::skeleton::{BONES, BoneKind, NUM_BONES, STATURE_M};
+use crate::model::skeleton::{BONES, BoneKind, NUM_BONES, STATURE_M};
 use glam::DVec3;
 
 /// Seconds at each end of a piece over which its position and velocity there are fitted.
@@ -108,7 +108,7 @@ impl Piece {
         let bones = std::array::from_fn(|b| {
             let bone = &BONES[b];
             let mut v: Vec<f64> = idx.iter().map(|&i| &poses[i]).filter(|p| p.views[bone.a] >= 2 && p.views[bone.b] >= 2).map(|p| length(p, bone.a, bone.b)).collect();
-            if v.len() < crate::skeleton::MIN_FRAMES {
+            if v.len() < crate::model::skeleton::MIN_FRAMES {
                 return None;
             }
             let m = median(&mut v);

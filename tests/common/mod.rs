@@ -5,7 +5,7 @@ use glam::DVec3;
 use posefuse::bp::cpu::CpuEngine;
 use posefuse::crf::Factors;
 use posefuse::PoseFrame;
-use posefuse::synth::{SynthConfig, generate};
+use posefuse::input::synth::{SynthConfig, generate};
 use posefuse::{Config, Reconstruction, Scene};
 
 /// A small scene that keeps tests quick: 2 people, 3 cameras.

@@ -3,9 +3,9 @@
 //! the log. A joint no camera saw has the floor for every hypothesis.
 
 use crate::bp::types::{DataParams, MapInfo};
-use crate::camera::GpuCamera;
+use crate::model::camera::GpuCamera;
 use crate::fastmath::ln;
-use crate::heatmap::bilinear;
+use crate::model::heatmap::bilinear;
 use rayon::prelude::*;
 
 /// Bindings in `@binding` order: params, cameras, maps, pf_frames, joint_cams, positions, heat,

@@ -24,7 +24,7 @@ pub use temporal::temporal;
 use super::engine::{Engine, Problem};
 pub use super::types::MAX_M;
 use super::types::{DataParams, LimbBone, MapInfo, chain_params, collision_params, limb_params, temporal_params, var_params};
-use crate::camera::GpuCamera;
+use crate::model::camera::GpuCamera;
 use crate::crf::Graph;
 use crate::error::Result;
 use std::ops::Range;
@@ -157,7 +157,7 @@ impl Engine for CpuEngine {
             var_start: vars.start as u32,
             var_count: vars.len() as u32,
             m: self.graph.m as u32,
-            joints: crate::body::NUM_JOINTS as u32,
+            joints: crate::model::body::NUM_JOINTS as u32,
             chunk_first_frame: chunk_first_frame as u32,
             frame_stride: frame_stride as u32,
             floor: self.params.data_floor,

@@ -37,7 +37,7 @@ pub(super) fn run(e: &mut GpuEngine, vars: Range<usize>, chunk_first_frame: usiz
                     var_start: s as u32,
                     var_count: n as u32,
                     m: m as u32,
-                    joints: crate::body::NUM_JOINTS as u32,
+                    joints: crate::model::body::NUM_JOINTS as u32,
                     chunk_first_frame: (chunk_first_frame + f0) as u32,
                     frame_stride: frame_stride as u32,
                     floor: e.params.data_floor,

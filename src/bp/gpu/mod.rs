@@ -13,6 +13,7 @@ mod belief;
 mod chain;
 mod collision;
 mod data_term;
+pub mod device;
 mod limb;
 mod temporal;
 
@@ -22,7 +23,7 @@ use super::engine::{Engine, Problem};
 use super::types::{BpParams, WG};
 use crate::crf::{Blocks, CrfParams, Graph, Side};
 use crate::error::{Error, Result};
-use crate::gpu::Gpu;
+use crate::bp::gpu::device::Gpu;
 use std::collections::BTreeMap;
 use std::ops::Range;
 use wgpu::util::DeviceExt;

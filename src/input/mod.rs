@@ -1,0 +1,191 @@
+//! What a user points posefuse at, and how it becomes a `Scene`: the built-in synthetic
+//! scene, a folder (a scene folder as `posefuse synth` writes it, or a Shelf-style folder of
+//! BODY_25 peaks with a VoxelPose calibration), or a keypoint folder with its calibration.
+
+pub mod assemble;
+pub mod bench_instance;
+pub mod body25_peaks;
+pub mod calib_toml;
+pub mod calibration;
+pub mod datasets;
+pub mod frame_rate;
+pub mod opencv_yml;
+pub mod openpose_heatmaps;
+pub mod openpose_json;
+pub mod panoptic;
+pub mod qualisys;
+pub mod scene;
+pub mod scene_dir;
+pub mod synth;
+pub mod voxelpose;
+
+use crate::error::{Error, Result};
+use crate::input::scene::Scene;
+use crate::input::synth::SynthConfig;
+use crate::output::outputs::InputPaths;
+use std::path::{Path, PathBuf};
+
+/// A keypoint recording: calibration, keypoint folder, and how to render its evidence.
+#[derive(Clone, Debug)]
+pub struct Keypoints {
+    pub calib: PathBuf,
+    pub detections: PathBuf,
+    /// OpenPose's heat-map PNGs of the same run, used instead of Gaussians at the keypoints.
+    pub heatmaps: Option<PathBuf>,
+    /// Those maps as they are, instead of their modes drawn at the keypoints' width
+    /// (`input::openpose_heatmaps`).
+    pub raw_heatmaps: bool,
+    /// Frames per second; `None`: from the recording's metadata, else 25 (with a notice).
+    pub fps: Option<f32>,
+    /// Image pixels per heat-map cell, and the Gaussian radius of a rendered keypoint.
+    pub map_scale: f32,
+    pub peak_sigma_px: f32,
+}
+
+#[derive(Clone, Debug)]
+pub enum Input {
+    Synthetic(SynthConfig),
+    Folder(PathBuf),
+    Keypoints(Keypoints),
+}
+
+/// The frame rate of a keypoint folder: `given`, else the recording's metadata
+/// (`input::frame_rate`), else 25 with a notice.
+pub fn keypoint_fps(given: Option<f32>, detections: &Path) -> Result<f32> {
+    if let Some(fps) = given {
+        if !(fps.is_finite() && fps > 0.0 && fps < 10_000.0) {
+            return Err(Error::Config(format!("--fps must be a positive number of frames per second below 10000, got {fps}")));
+        }
+        return Ok(fps);
+    }
+    Ok(match crate::input::frame_rate::detect(detections)? {
+        Some((fps, from)) => {
+            log::info!("{fps} fps, from {}", from.display());
+            fps
+        }
+        None => {
+            log::info!("no frame rate found next to {}; assuming 25 fps (pass --fps)", detections.display());
+            25.0
+        }
+    })
+}
+
+impl Input {
+    /// What the input reads, which no output may overwrite (`output::outputs`).
+    pub fn paths(&self) -> InputPaths {
+        match self {
+            Input::Synthetic(_) => InputPaths::default(),
+            // A scene folder is read by name: its files are protected, but a result may be
+            // written beside them (and rewritten: what posefuse wrote there is its own).
+            Input::Folder(dir) => {
+                let ours = crate::output::outputs::written_by_posefuse(dir);
+                let mut files = Vec::new();
+                let mut stack = vec![dir.clone()];
+                while let Some(d) = stack.pop() {
+                    for e in std::fs::read_dir(&d).into_iter().flatten().flatten() {
+                        match e.file_type() {
+                            Ok(t) if t.is_dir() && d == *dir => stack.push(e.path()),
+                            Ok(t) if t.is_file() && !(d == *dir && ours.contains(&e.file_name().to_string_lossy().into_owned())) => files.push(e.path()),
+                            _ => {}
+                        }
+                    }
+                }
+                InputPaths { files, folders: Vec::new() }
+            }
+            Input::Keypoints(k) => {
+                // A calibration folder (Panoptic's one file per camera) is read by listing it.
+                let calib_dir = k.calib.is_dir().then(|| k.calib.clone());
+                let mut files: Vec<PathBuf> = calib_dir.is_none().then(|| k.calib.clone()).into_iter().collect();
+                // EasyMocap's calibration is a pair of files.
+                if k.calib.file_name().is_some_and(|n| n == "intri.yml" || n == "extri.yml") {
+                    files.extend(["intri.yml", "extri.yml"].map(|n| k.calib.with_file_name(n)));
+                }
+                InputPaths { files, folders: [Some(k.detections.clone()), k.heatmaps.clone(), calib_dir].into_iter().flatten().collect() }
+            }
+        }
+    }
+}
+
+/// The scene of `input`, restricted to the absolute frames `frames` (inclusive) when given.
+pub fn open(input: &Input, frames: Option<(usize, usize)>) -> Result<Scene> {
+    let scene = match input {
+        Input::Synthetic(cfg) => {
+            cfg.check()?;
+            crate::input::synth::generate(cfg)
+        }
+        Input::Folder(dir) if dir.join("shelf_detections_body25.json.gz").exists() => crate::input::datasets::shelf(dir, None, None)?,
+        Input::Folder(dir) => crate::input::scene_dir::read(dir)?,
+        Input::Keypoints(k) => {
+            let fps = keypoint_fps(k.fps, &k.detections)?;
+            crate::input::datasets::keypoint_scene_with_heatmaps(&k.calib, &k.detections, k.heatmaps.as_deref().map(|h| (h, k.raw_heatmaps)), fps, k.map_scale, k.peak_sigma_px, frames)?
+        }
+    };
+    match frames {
+        Some((first, last)) => scene.select_frames(first, last),
+        None => Ok(scene),
+    }
+}
+
+pub(crate) fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    serde_json::from_str(&text).map_err(|e| Error::input(path.display(), format!("invalid JSON: {e}")))
+}
+
+/// The sub-folders of `dir` whose names pass `keep`, one per camera, in camera order: sorted by
+/// the last number in the name (`cam2` before `cam10`), as OpenPose and Pose2Sim lay them out.
+pub(crate) fn camera_folders(dir: &Path, keep: impl Fn(&str) -> bool) -> Result<Vec<std::path::PathBuf>> {
+    let mut folders = Vec::new();
+    for e in std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        if e.path().is_dir() && keep(&name) {
+            folders.push((last_number(&name).unwrap_or(usize::MAX), e.path()));
+        }
+    }
+    folders.sort();
+    Ok(folders.into_iter().map(|f| f.1).collect())
+}
+
+/// For each camera folder, the index of its camera in `cameras`: by name where every folder's
+/// name, without "json" and separators, is one camera's (`front_json` -> `front`); else by the
+/// numbers in the names where each folder's last number is one camera's (`cam_10_json` and
+/// `camera10`: numbers compared as numbers); else by position, with a warning saying so.
+pub(crate) fn match_cameras(folders: &[std::path::PathBuf], cameras: &[crate::model::camera::Camera], what: &Path) -> Vec<usize> {
+    let stem = |s: &str| s.to_lowercase().replace("json", "").replace(['_', '-', '.', ' '], "");
+    let names: Vec<String> = folders.iter().map(|f| f.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default()).collect();
+    let one_to_one = |key: &dyn Fn(&str) -> Option<String>| -> Option<Vec<usize>> {
+        let of_cam: Vec<Option<String>> = cameras.iter().map(|c| key(&c.name)).collect();
+        let picked: Option<Vec<usize>> = names.iter().map(|n| {
+            let k = key(n)?;
+            let mut hits = of_cam.iter().enumerate().filter(|(_, c)| c.as_ref() == Some(&k));
+            let (i, _) = hits.next()?;
+            hits.next().is_none().then_some(i)
+        }).collect();
+        picked.filter(|p| p.iter().collect::<std::collections::BTreeSet<_>>().len() == p.len())
+    };
+    if let Some(p) = one_to_one(&|s| Some(stem(s)).filter(|k| !k.is_empty())) {
+        return p;
+    }
+    if let Some(p) = one_to_one(&|s| last_number(s).map(|n| n.to_string())) {
+        return p;
+    }
+    let cams: Vec<&str> = cameras.iter().map(|c| c.name.as_str()).collect();
+    log::warn!(
+        "{}: camera folders {} matched to calibration cameras {} by position (their names and numbers do not match); rename the folders after the cameras to be sure",
+        what.display(),
+        names.join(", "),
+        cams.join(", ")
+    );
+    (0..folders.len()).collect()
+}
+
+/// The last number in a name (`cam03_json` -> 3, `cam03_000000000041_keypoints.json` -> 41).
+pub(crate) fn last_number(s: &str) -> Option<usize> {
+    let digits: Vec<(usize, char)> = s.char_indices().filter(|(_, c)| c.is_ascii_digit()).collect();
+    let &(end, _) = digits.last()?;
+    let mut start = end;
+    let b = s.as_bytes();
+    while start > 0 && b[start - 1].is_ascii_digit() {
+        start -= 1;
+    }
+    s[start..=end].parse().ok()
+}
