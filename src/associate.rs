@@ -73,15 +73,28 @@ impl UnionFind {
 /// Associate the scene's 2D people. Returns person-frames sorted by (frame, person); persons
 /// are numbered 0.. in order of first appearance.
 pub fn associate(scene: &Scene, cfg: &AssocConfig) -> Vec<PersonFrame> {
-    let n_cam = scene.cameras.len();
-    let frames = scene.frames;
-    // 1. Tracks per camera. track[c][f][k] is a global track index.
-    let mut track: Vec<Vec<Vec<usize>>> = vec![Vec::new(); n_cam];
-    let mut track_cam: Vec<usize> = Vec::new();
-    let mut track_frames: Vec<Vec<usize>> = Vec::new();
-    for c in 0..n_cam {
+    let tracks = camera_tracks(scene, cfg);
+    let votes = cross_view_votes(scene, cfg, &tracks);
+    let mut uf = join_tracks(&tracks, votes, cfg);
+    person_frames(&tracks, &mut uf)
+}
+
+/// 2D people tracked over time in each camera.
+struct Tracks {
+    /// `of[c][f][k]`: the track of camera c's detection k at frame f (a global track index).
+    of: Vec<Vec<Vec<usize>>>,
+    /// Each track's camera and its frames, in order.
+    camera: Vec<usize>,
+    frames: Vec<Vec<usize>>,
+}
+
+/// Phase 1: each camera's detections chained frame to frame by bounding-box IoU, greedily,
+/// the largest overlaps first.
+fn camera_tracks(scene: &Scene, cfg: &AssocConfig) -> Tracks {
+    let mut tracks = Tracks { of: vec![Vec::new(); scene.cameras.len()], camera: Vec::new(), frames: Vec::new() };
+    for c in 0..scene.cameras.len() {
         let mut prev: Vec<(Option<[f32; 4]>, usize)> = Vec::new();
-        for f in 0..frames {
+        for f in 0..scene.frames {
             let dets = &scene.detections[c][f];
             let boxes: Vec<Option<[f32; 4]>> = dets.iter().map(|d| d.bbox()).collect();
             let mut pairs = Vec::new();
@@ -106,20 +119,25 @@ pub fn associate(scene: &Scene, cfg: &AssocConfig) -> Vec<PersonFrame> {
             }
             for id in ids.iter_mut() {
                 if *id == usize::MAX {
-                    *id = track_cam.len();
-                    track_cam.push(c);
-                    track_frames.push(Vec::new());
+                    *id = tracks.camera.len();
+                    tracks.camera.push(c);
+                    tracks.frames.push(Vec::new());
                 }
-                track_frames[*id].push(f);
+                tracks.frames[*id].push(f);
             }
             prev = boxes.into_iter().zip(ids.iter().copied()).collect();
-            track[c].push(ids);
+            tracks.of[c].push(ids);
         }
     }
+    tracks
+}
 
-    // 2. Cross-view matches per frame, voted per track pair.
+/// Phase 2: in each frame and pair of cameras, 2D people matched one to one by the mean
+/// distance of their joints' rays, closest first; each match is a vote for its track pair.
+fn cross_view_votes(scene: &Scene, cfg: &AssocConfig, tracks: &Tracks) -> std::collections::BTreeMap<(usize, usize), usize> {
+    let n_cam = scene.cameras.len();
     let mut votes: std::collections::BTreeMap<(usize, usize), usize> = Default::default();
-    for f in 0..frames {
+    for f in 0..scene.frames {
         let rays: Vec<Vec<[Option<Ray>; NUM_JOINTS]>> = (0..n_cam)
             .map(|c| {
                 scene.detections[c][f]
@@ -156,17 +174,20 @@ pub fn associate(scene: &Scene, cfg: &AssocConfig) -> Vec<PersonFrame> {
                     if !u1[k1] && !u2[k2] {
                         u1[k1] = true;
                         u2[k2] = true;
-                        let (t1, t2) = (track[c1][f][k1], track[c2][f][k2]);
+                        let (t1, t2) = (tracks.of[c1][f][k1], tracks.of[c2][f][k2]);
                         *votes.entry((t1.min(t2), t1.max(t2))).or_default() += 1;
                     }
                 }
             }
         }
     }
+    votes
+}
 
-    // 3. Join tracks, strongest evidence first, never putting two tracks of one camera that
-    //    overlap in time into one identity.
-    let n_tracks = track_cam.len();
+/// Phase 3: tracks joined, most votes first, never putting two tracks of one camera that
+/// overlap in time into one identity.
+fn join_tracks(tracks: &Tracks, votes: std::collections::BTreeMap<(usize, usize), usize>, cfg: &AssocConfig) -> UnionFind {
+    let n_tracks = tracks.camera.len();
     let mut uf = UnionFind { parent: (0..n_tracks).collect() };
     let mut members: Vec<Vec<usize>> = (0..n_tracks).map(|t| vec![t]).collect();
     let mut edges: Vec<((usize, usize), usize)> = votes.into_iter().collect();
@@ -183,7 +204,7 @@ pub fn associate(scene: &Scene, cfg: &AssocConfig) -> Vec<PersonFrame> {
         false
     };
     for ((t1, t2), n) in edges {
-        let need = cfg.min_votes.min(track_frames[t1].len()).min(track_frames[t2].len());
+        let need = cfg.min_votes.min(tracks.frames[t1].len()).min(tracks.frames[t2].len());
         if n < need {
             continue;
         }
@@ -192,7 +213,7 @@ pub fn associate(scene: &Scene, cfg: &AssocConfig) -> Vec<PersonFrame> {
             continue;
         }
         let conflict = members[r1].iter().any(|&a| {
-            members[r2].iter().any(|&b| track_cam[a] == track_cam[b] && overlaps(&track_frames[a], &track_frames[b]))
+            members[r2].iter().any(|&b| tracks.camera[a] == tracks.camera[b] && overlaps(&tracks.frames[a], &tracks.frames[b]))
         });
         if conflict {
             continue;
@@ -201,14 +222,17 @@ pub fn associate(scene: &Scene, cfg: &AssocConfig) -> Vec<PersonFrame> {
         let moved = std::mem::take(&mut members[r2]);
         members[r1].extend(moved);
     }
+    uf
+}
 
-    // 4. Person-frames with at least two views; number identities by first appearance.
+/// Phase 4: the person-frames of the joined tracks with at least two views, identities
+/// numbered by first appearance.
+fn person_frames(tracks: &Tracks, uf: &mut UnionFind) -> Vec<PersonFrame> {
     let mut by_root: std::collections::BTreeMap<usize, Vec<(usize, usize, usize)>> = Default::default();
-    for c in 0..n_cam {
-        for f in 0..frames {
-            for (k, &t) in track[c][f].iter().enumerate() {
-                let root = uf.find(t);
-                by_root.entry(root).or_default().push((f, c, k));
+    for (c, per_frame) in tracks.of.iter().enumerate() {
+        for (f, ids) in per_frame.iter().enumerate() {
+            for (k, &t) in ids.iter().enumerate() {
+                by_root.entry(uf.find(t)).or_default().push((f, c, k));
             }
         }
     }
@@ -249,15 +273,56 @@ mod tests {
         assert_eq!(iou([0.0, 0.0, 1.0, 1.0], [2.0, 2.0, 3.0, 3.0]), 0.0);
     }
 
+    /// The actor whose projected true joints lie closest to a detection (mean over its joints).
+    fn actor_of(scene: &Scene, c: usize, f: usize, k: usize) -> usize {
+        let d = &scene.detections[c][f][k];
+        let actors = &scene.gt.as_ref().unwrap().frames[f].actors;
+        let dist = |a: &crate::input::scene::GtActor| {
+            let (mut sum, mut n) = (0.0, 0);
+            for j in (0..NUM_JOINTS).filter(|&j| d.joints[j][2] > 0.0) {
+                if let Some(q) = scene.cameras[c].project(glam::DVec3::from(a.joints_m[j])) {
+                    sum += (q - DVec2::new(d.joints[j][0] as f64, d.joints[j][1] as f64)).length();
+                    n += 1;
+                }
+            }
+            if n == 0 { f64::MAX } else { sum / n as f64 }
+        };
+        actors.iter().min_by(|a, b| dist(a).total_cmp(&dist(b))).unwrap().id
+    }
+
+    /// Association may cut an actor's identity in time (the 3D tracking joins such pieces,
+    /// `identities/`), but each identity is one actor, no frame has two identities of one actor,
+    /// and every actor is found in nearly every frame.
     #[test]
-    fn synthetic_people_are_found_once_each() {
+    fn synthetic_identities_are_one_actor_each_and_cover_every_actor() {
         let cfg = SynthConfig { frames: 40, ..Default::default() };
         let scene = generate(&cfg);
         let pfs = associate(&scene, &AssocConfig::default());
         let people = pfs.iter().map(|p| p.person).max().unwrap() + 1;
-        assert!(people >= cfg.people && people <= cfg.people + 2, "{people} identities for {} people", cfg.people);
-        // Nearly every (person, frame) is reconstructible.
-        assert!(pfs.len() >= cfg.frames * cfg.people * 9 / 10, "{} person-frames", pfs.len());
+        let mut actor_of_identity = Vec::new();
+        for person in 0..people {
+            let mut counts = std::collections::BTreeMap::<usize, usize>::new();
+            for pf in pfs.iter().filter(|p| p.person == person) {
+                for &(c, k) in &pf.views {
+                    *counts.entry(actor_of(&scene, c, pf.frame, k)).or_default() += 1;
+                }
+            }
+            let total: usize = counts.values().sum();
+            let (&actor, &n) = counts.iter().max_by_key(|e| *e.1).unwrap();
+            assert!(n * 100 >= total * 98, "identity {person}: {n} of {total} views are actor {actor}'s ({counts:?})");
+            actor_of_identity.push(actor);
+        }
+        for f in 0..cfg.frames {
+            let mut actors: Vec<usize> = pfs.iter().filter(|p| p.frame == f).map(|p| actor_of_identity[p.person]).collect();
+            actors.sort();
+            let found = actors.len();
+            actors.dedup();
+            assert_eq!(actors.len(), found, "frame {f}: two identities of one actor");
+        }
+        for actor in 0..cfg.people {
+            let frames = pfs.iter().filter(|p| actor_of_identity[p.person] == actor).count();
+            assert!(frames * 10 >= cfg.frames * 9, "actor {actor} found in {frames} of {} frames", cfg.frames);
+        }
         // Each identity-frame uses each camera at most once.
         for pf in &pfs {
             let mut cams: Vec<usize> = pf.views.iter().map(|v| v.0).collect();
