@@ -293,14 +293,45 @@ pub fn generate(scene: &Scene, pfs: &[PersonFrame], cfg: &HypConfig) -> crate::R
 /// around it.
 pub fn generate_into(scene: &Scene, heat: &HeatMaps, pfs: &[PersonFrame], seen: &[u32], predicted: &[Option<Predicted>], cfg: &HypConfig, out: &mut [[f32; 4]]) {
     let m = cfg.m;
-    let base = heat.first_frame - scene.first_frame;
     let per_pf = pfs.par_iter().zip(seen.par_chunks(NUM_JOINTS)).zip(predicted.par_chunks(NUM_JOINTS));
     out.par_chunks_mut(NUM_JOINTS * m).zip(per_pf).for_each(|(chunk, ((pf, seen), predicted))| {
+        let draws = PersonFrameDraws::new(scene, heat, pf, cfg);
+        for (j, hyps) in chunk.chunks_exact_mut(m).enumerate() {
+            // With a prediction, its draws take the second half.
+            let from_views = if predicted[j].is_some() { m / 2 } else { m };
+            // The views that saw the joint (`evidence`), as a camera bit mask.
+            let single = (seen[j].count_ones() == 1).then(|| pf.views.iter().position(|&(c, _)| seen[j] & (1 << c) != 0)).flatten();
+            if let Some(vi) = single {
+                draws.along_single_view(j, vi, predicted[j], &mut hyps[..from_views]);
+            } else {
+                draws.from_subsets(j, seen[j], from_views, hyps);
+            }
+            if let Some(pred) = predicted[j] {
+                draws.around_prediction(j, &pred, seen[j], hyps);
+            }
+        }
+    });
+}
+
+/// What every joint's draws of one person-frame share.
+struct PersonFrameDraws<'a> {
+    scene: &'a Scene,
+    heat: &'a HeatMaps,
+    pf: &'a PersonFrame,
+    cfg: &'a HypConfig,
+    /// The frame's index in `heat`, and its absolute number (a key of the randomness).
+    hf: usize,
+    frame_abs: u64,
+    /// The person's region in each of its views.
+    regions: Vec<[f32; 4]>,
+    /// Where the person is, for the rare sample whose rays are parallel.
+    centre: DVec3,
+}
+
+impl<'a> PersonFrameDraws<'a> {
+    fn new(scene: &'a Scene, heat: &'a HeatMaps, pf: &'a PersonFrame, cfg: &'a HypConfig) -> Self {
         let f = pf.frame;
-        let hf = f - base;
-        let frame_abs = (scene.first_frame + f) as u64;
         let regions: Vec<[f32; 4]> = pf.views.iter().map(|&(c, k)| region(scene, f, c, k, cfg.region_margin)).collect();
-        // Where the person is, for the rare sample whose rays are parallel.
         let centre_rays: Vec<Ray> = pf
             .views
             .iter()
@@ -308,113 +339,134 @@ pub fn generate_into(scene: &Scene, heat: &HeatMaps, pfs: &[PersonFrame], seen: 
             .map(|(&(c, _), r)| scene.cameras[c].ray(DVec2::new(((r[0] + r[2]) / 2.0) as f64, ((r[1] + r[3]) / 2.0) as f64)))
             .collect();
         let centre = triangulate(&centre_rays).unwrap_or(DVec3::ZERO);
-        for j in 0..NUM_JOINTS {
-            // The views that saw the joint, where two or more did (`evidence`); else every view.
-            let detected: Vec<bool> = pf.views.iter().map(|&(c, _)| seen[j] & (1 << c) != 0).collect();
-            let use_detected = seen[j].count_ones() >= 2;
-            // A joint one view saw: on that view's rays (`RayDraw`).
-            let single = (seen[j].count_ones() == 1).then(|| detected.iter().position(|&d| d)).flatten();
-            if let Some(vi) = single {
-                let ((cam, det), region) = (pf.views[vi], regions[vi]);
-                let (around, reach_m) = predicted[j].map_or((centre, SINGLE_VIEW_DEPTH_M), |p| (p.centre, (RAY_REACH_SPREADS * p.spread_m).clamp(MIN_RAY_REACH_M, SINGLE_VIEW_DEPTH_M)));
-                let along = RayDraw { cam, kp: scene.detections[cam][f][det].joints[j], region, around, reach_m, person: pf.person, joint: j, frame_abs };
-                let n = if predicted[j].is_some() { m / 2 } else { m };
-                along.draw(scene, heat, hf, cfg.seed, &mut chunk[j * m..j * m + n]);
-            } else {
-                // (view index, pmf or None for "no evidence: sample uniformly in the region")
-                let mut ranked: Vec<(usize, Option<RegionPmf>)> = pf
-                    .views
-                    .iter()
-                    .enumerate()
-                    .filter(|(vi, _)| !use_detected || detected[*vi])
-                    .map(|(vi, &(c, det))| {
-                        (vi, RegionPmf::masked(heat.map(hf, c, j), heat.layouts[c], regions[vi], others_mask(scene, f, c, det, j, regions[vi])))
-                    })
-                    .collect();
-                ranked.sort_by(|a, b| {
-                    let pa = a.1.as_ref().map_or(0.0, |p| p.peak);
-                    let pb = b.1.as_ref().map_or(0.0, |p| p.peak);
-                    pb.total_cmp(&pa).then(a.0.cmp(&b.0))
-                });
-                let subs = subsets(ranked.len(), cfg.max_pair_cameras);
-                let (base, extra) = (m / subs.len(), m % subs.len());
-                let mut s_idx = 0usize;
-                for (si, sub) in subs.iter().enumerate() {
-                    let n = base + usize::from(si < extra);
-                    // Per camera of the subset, the order in which its draws take the CDF's slices.
-                    let strata: Vec<Vec<usize>> = sub
+        let hf = f - (heat.first_frame - scene.first_frame);
+        PersonFrameDraws { scene, heat, pf, cfg, hf, frame_abs: (scene.first_frame + f) as u64, regions, centre }
+    }
+
+    /// A joint one view (view index `vi`) saw: on that view's rays (`RayDraw`).
+    fn along_single_view(&self, j: usize, vi: usize, predicted: Option<Predicted>, out: &mut [[f32; 4]]) {
+        let ((cam, det), region) = (self.pf.views[vi], self.regions[vi]);
+        let (around, reach_m) =
+            predicted.map_or((self.centre, SINGLE_VIEW_DEPTH_M), |p| (p.centre, (RAY_REACH_SPREADS * p.spread_m).clamp(MIN_RAY_REACH_M, SINGLE_VIEW_DEPTH_M)));
+        let kp = self.scene.detections[cam][self.pf.frame][det].joints[j];
+        let along = RayDraw { cam, kp, region, around, reach_m, person: self.pf.person, joint: j, frame_abs: self.frame_abs };
+        along.draw(self.scene, self.heat, self.hf, self.cfg.seed, out);
+    }
+
+    /// A joint two or more views saw (from those views) or none saw (from every view of the
+    /// person): triangulated from the camera subsets of the views ranked by their strongest
+    /// cell (`subsets`), the m draws dealt among the subsets; the first `keep` are written (the
+    /// rest belong to a prediction's draws, and the subsets' shares stay those of m).
+    fn from_subsets(&self, j: usize, seen: u32, keep: usize, out: &mut [[f32; 4]]) {
+        let (scene, heat, pf, m) = (self.scene, self.heat, self.pf, self.cfg.m);
+        let detected: Vec<bool> = pf.views.iter().map(|&(c, _)| seen & (1 << c) != 0).collect();
+        let use_detected = seen.count_ones() >= 2;
+        // (view index, pmf or None for "no evidence: sample uniformly in the region")
+        let mut ranked: Vec<(usize, Option<RegionPmf>)> = pf
+            .views
+            .iter()
+            .enumerate()
+            .filter(|(vi, _)| !use_detected || detected[*vi])
+            .map(|(vi, &(c, det))| {
+                (vi, RegionPmf::masked(heat.map(self.hf, c, j), heat.layouts[c], self.regions[vi], others_mask(scene, pf.frame, c, det, j, self.regions[vi])))
+            })
+            .collect();
+        ranked.sort_by(|a, b| {
+            let pa = a.1.as_ref().map_or(0.0, |p| p.peak);
+            let pb = b.1.as_ref().map_or(0.0, |p| p.peak);
+            pb.total_cmp(&pa).then(a.0.cmp(&b.0))
+        });
+        let subs = subsets(ranked.len(), self.cfg.max_pair_cameras);
+        let (base, extra) = (m / subs.len(), m % subs.len());
+        let mut s_idx = 0usize;
+        for (si, sub) in subs.iter().enumerate() {
+            let n = base + usize::from(si < extra);
+            // Per camera of the subset, the order in which its draws take the CDF's slices.
+            let strata: Vec<Vec<usize>> = sub
+                .iter()
+                .map(|&r| {
+                    let cam = pf.views[ranked[r].0].0 as u64;
+                    let mut order: Vec<usize> = (0..n.saturating_sub(1)).collect();
+                    order.sort_by_key(|&i| rng::hash(self.cfg.seed, &[self.frame_abs, pf.person as u64, j as u64, si as u64, cam, i as u64, 0x5354_5241]));
+                    order
+                })
+                .collect();
+            for k in 0..n {
+                if s_idx == keep {
+                    return;
+                }
+                let mut point = None;
+                for attempt in 0..4u64 {
+                    let rays: Vec<Ray> = sub
                         .iter()
-                        .map(|&r| {
-                            let cam = pf.views[ranked[r].0].0 as u64;
-                            let mut order: Vec<usize> = (0..n.saturating_sub(1)).collect();
-                            order.sort_by_key(|&i| rng::hash(cfg.seed, &[frame_abs, pf.person as u64, j as u64, si as u64, cam, i as u64, 0x5354_5241]));
-                            order
+                        .zip(&strata)
+                        .map(|(&r, order)| {
+                            let (vi, pmf) = &ranked[r];
+                            let px = self.subset_pixel(j, *vi, pmf.as_ref(), detected[*vi], [s_idx, k, n], order, attempt);
+                            scene.cameras[pf.views[*vi].0].ray(DVec2::new(px[0], px[1]))
                         })
                         .collect();
-                    for k in 0..n {
-                        let mut point = None;
-                        for attempt in 0..4u64 {
-                            let rays: Vec<Ray> = sub
-                                .iter()
-                                .zip(&strata)
-                                .map(|(&r, order)| {
-                                    let (vi, pmf) = &ranked[r];
-                                    let cam = pf.views[*vi].0;
-                                    let key = |w: u64| [frame_abs, pf.person as u64, j as u64, s_idx as u64, attempt, cam as u64, w];
-                                    let u = |w: u64| rng::uniform(cfg.seed, &key(w));
-                                    let layout: MapLayout = heat.layouts[cam];
-                                    let px = match pmf {
-                                        // The view's own detection where it holds the joint: the
-                                        // peak its detector gave this person, where the region's
-                                        // strongest cell can be another person's (a bystander
-                                        // behind, an occluder's limb).
-                                        Some(_) if k == 0 && attempt == 0 && detected[*vi] => {
-                                            let (c, det) = pf.views[*vi];
-                                            let kp = scene.detections[c][f][det].joints[j];
-                                            [kp[0] as f64, kp[1] as f64]
-                                        }
-                                        Some(p) if k == 0 && attempt == 0 => p.mode,
-                                        // Stratified: the subset's n - 1 draws from a camera
-                                        // take one slice of its CDF each, the slices dealt to the
-                                        // draws in a random order per camera (a Latin hypercube), so
-                                        // that each camera's draws cover its map evenly and the
-                                        // cameras still pair up at random.
-                                        Some(p) if attempt == 0 => {
-                                            let stratum = order[k - 1] as f64;
-                                            p.sample(layout, (stratum + u(0)) / (n - 1) as f64, u(1), u(2))
-                                        }
-                                        Some(p) => p.sample(layout, u(0), u(1), u(2)),
-                                        None => {
-                                            let g = regions[*vi];
-                                            [g[0] as f64 + (g[2] - g[0]) as f64 * u(1), g[1] as f64 + (g[3] - g[1]) as f64 * u(2)]
-                                        }
-                                    };
-                                    scene.cameras[cam].ray(DVec2::new(px[0], px[1]))
-                                })
-                                .collect();
-                            point = triangulate(&rays);
-                            if point.is_some() {
-                                break;
-                            }
-                        }
-                        let p = point.unwrap_or(centre);
-                        chunk[j * m + s_idx] = [p.x as f32, p.y as f32, p.z as f32, 0.0];
-                        s_idx += 1;
+                    point = triangulate(&rays);
+                    if point.is_some() {
+                        break;
                     }
                 }
-            }
-            if let Some(pred) = predicted[j] {
-                for k in m / 2..m {
-                    let g = |axis: u64| if k == m / 2 { 0.0 } else { pred.spread_m * rng::normal(cfg.seed, &[frame_abs, pf.person as u64, j as u64, k as u64, axis, 0x5052_4544]) };
-                    let mut p = pred.centre + DVec3::new(g(0), g(1), g(2));
-                    if let Some((c, l)) = pred.bone.filter(|_| seen[j] == 0 && (k % 2 == 1 || pred.around_parent)) {
-                        p = c + (p - c).normalize_or(DVec3::Z) * l;
-                    }
-                    chunk[j * m + k] = [p.x as f32, p.y as f32, p.z as f32, 0.0];
-                }
+                let p = point.unwrap_or(self.centre);
+                out[s_idx] = [p.x as f32, p.y as f32, p.z as f32, 0.0];
+                s_idx += 1;
             }
         }
-    });
+    }
+
+    /// The pixel of view `vi` for draw k of n of a subset (s_idx: the draw's index among the
+    /// joint's), on its `attempt`.
+    #[allow(clippy::too_many_arguments)]
+    fn subset_pixel(&self, j: usize, vi: usize, pmf: Option<&RegionPmf>, detected: bool, [s_idx, k, n]: [usize; 3], order: &[usize], attempt: u64) -> [f64; 2] {
+        let (c, det) = self.pf.views[vi];
+        let key = |w: u64| [self.frame_abs, self.pf.person as u64, j as u64, s_idx as u64, attempt, c as u64, w];
+        let u = |w: u64| rng::uniform(self.cfg.seed, &key(w));
+        let layout: MapLayout = self.heat.layouts[c];
+        match pmf {
+            // The view's own detection where it holds the joint: the peak its detector gave
+            // this person, where the region's strongest cell can be another person's (a
+            // bystander behind, an occluder's limb).
+            Some(_) if k == 0 && attempt == 0 && detected => {
+                let kp = self.scene.detections[c][self.pf.frame][det].joints[j];
+                [kp[0] as f64, kp[1] as f64]
+            }
+            Some(p) if k == 0 && attempt == 0 => p.mode,
+            // Stratified: the subset's n - 1 draws from a camera take one slice of its CDF
+            // each, the slices dealt to the draws in a random order per camera (a Latin
+            // hypercube), so that each camera's draws cover its map evenly and the cameras
+            // still pair up at random.
+            Some(p) if attempt == 0 => {
+                let stratum = order[k - 1] as f64;
+                p.sample(layout, (stratum + u(0)) / (n - 1) as f64, u(1), u(2))
+            }
+            Some(p) => p.sample(layout, u(0), u(1), u(2)),
+            None => {
+                let g = self.regions[vi];
+                [g[0] as f64 + (g[2] - g[0]) as f64 * u(1), g[1] as f64 + (g[3] - g[1]) as f64 * u(2)]
+            }
+        }
+    }
+
+    /// The second half of a predicted joint's hypotheses: around the prediction (the first
+    /// at it), and for a joint no view saw, every other one (or all, around the parent) at
+    /// the bone's length from its parent.
+    fn around_prediction(&self, j: usize, pred: &Predicted, seen: u32, out: &mut [[f32; 4]]) {
+        let m = out.len();
+        for (k, o) in out.iter_mut().enumerate().skip(m / 2) {
+            let g = |axis: u64| {
+                if k == m / 2 { 0.0 } else { pred.spread_m * rng::normal(self.cfg.seed, &[self.frame_abs, self.pf.person as u64, j as u64, k as u64, axis, 0x5052_4544]) }
+            };
+            let mut p = pred.centre + DVec3::new(g(0), g(1), g(2));
+            if let Some((c, l)) = pred.bone.filter(|_| seen == 0 && (k % 2 == 1 || pred.around_parent)) {
+                p = c + (p - c).normalize_or(DVec3::Z) * l;
+            }
+            *o = [p.x as f32, p.y as f32, p.z as f32, 0.0];
+        }
+    }
 }
 
 #[cfg(test)]
@@ -423,9 +475,17 @@ mod tests {
 
     #[test]
     fn subsets_follow_the_paper_and_stay_bounded() {
+        let pairs_of_best_4 = [[0, 1], [0, 2], [0, 3], [1, 2], [1, 3], [2, 3]].map(|p| p.to_vec());
         assert_eq!(subsets(2, 4), vec![vec![0, 1]]);
-        assert_eq!(subsets(3, 4).len(), 4); // three pairs and the triple
-        assert_eq!(subsets(5, 4).len(), 7);
-        assert_eq!(subsets(16, 4).len(), 7);
+        // The paper's three pairs and the triple.
+        assert_eq!(subsets(3, 4), vec![vec![0, 1], vec![0, 2], vec![1, 2], vec![0, 1, 2]]);
+        // More cameras: the pairs of the best four, and all of them together.
+        for n in [4, 5, 16] {
+            let mut want = pairs_of_best_4.to_vec();
+            want.push((0..n).collect());
+            assert_eq!(subsets(n, 4), want, "{n} cameras");
+        }
+        // A smaller bound on the paired cameras: the pairs of the best two.
+        assert_eq!(subsets(5, 2), vec![vec![0, 1], (0..5).collect()]);
     }
 }
