@@ -190,7 +190,6 @@ pub fn track(poses: Vec<PoseFrame>, fps: f32, clip_frames: usize, cfg: &TrackCon
     for (i, p) in poses.iter().enumerate() {
         by_id.entry(p.person).or_default().push(i);
     }
-    let mut ghosts: Vec<(Vec<usize>, GhostReason)> = Vec::new();
     // Pieces that are not a person's on most frames take no part in duplicates (a mixture of
     // two people's views is near both) but may continue a person, position and bones fitting.
     let (mut pieces, mut odd) = (Vec::new(), Vec::new());
@@ -198,22 +197,8 @@ pub fn track(poses: Vec<PoseFrame>, fps: f32, clip_frames: usize, cfg: &TrackCon
         let piece = Piece::new(&poses, idx, fps);
         if piece.is_a_person() { pieces.push(piece) } else { odd.push(piece) }
     }
-
-    // Duplicates: one piece per group, each frame's pose the best-seen of the group's.
-    let mut uf = UnionFind((0..pieces.len()).collect());
-    for (a, b) in link::duplicates(&pieces) {
-        let (ra, rb) = (uf.find(a), uf.find(b));
-        if ra != rb {
-            uf.0[ra.max(rb)] = ra.min(rb);
-        }
-    }
-    let mut groups: BTreeMap<usize, BTreeMap<usize, usize>> = BTreeMap::new();
     let mut duplicate_poses = 0;
-    for (k, piece) in pieces.iter().enumerate() {
-        let frames = groups.entry(uf.find(k)).or_default();
-        duplicate_poses += keep_best(&poses, frames, &piece.poses);
-    }
-    let mut pieces: Vec<Piece> = groups.into_values().map(|f| Piece::new(&poses, f.into_values().collect(), fps)).collect();
+    let mut pieces = merge_duplicates(&poses, pieces, fps, &mut duplicate_poses);
     pieces.append(&mut odd);
 
     // Continuations among the major pieces, short gaps first, so that a person back after
@@ -231,39 +216,10 @@ pub fn track(poses: Vec<PoseFrame>, fps: f32, clip_frames: usize, cfg: &TrackCon
         pieces = join(&poses, &pieces, &link::continuations(&pieces, fps, gap), fps, &mut duplicate_poses);
     }
     // Pieces still shorter than an identity may go into a gap of a long one.
-    let (mut pieces, short): (Vec<Piece>, Vec<Piece>) = pieces.into_iter().partition(|p| p.len() >= min_frames);
-    let chains = pieces.len();
-    let mut centres: Vec<BTreeMap<usize, glam::DVec3>> = pieces.iter().map(|p| p.frames.iter().copied().zip(p.centres.iter().copied()).collect()).collect();
-    let mut into: Vec<Vec<usize>> = vec![Vec::new(); chains];
-    let mut rest: Vec<Piece> = short.into_iter().chain(minor).collect();
-    rest.sort_by_key(|p| (p.first(), p.last()));
-    // In frame order, and again while any went in: a piece before a chain's start is judged
-    // against the chain's first pose, which the short pieces between may still have to bring
-    // closer.
-    loop {
-        let mut left = Vec::new();
-        let before = rest.len();
-        for m in rest {
-            match (max_gap > 0 && m.is_a_person()).then(|| link::fill(&centres, &m, fps, short_gap)).flatten() {
-                Some(k) => {
-                    centres[k].extend(m.frames.iter().copied().zip(m.centres.iter().copied()));
-                    into[k].extend(m.poses);
-                }
-                None => left.push(m),
-            }
-        }
-        rest = left;
-        if rest.len() == before {
-            break;
-        }
-    }
-    pieces.append(&mut rest);
-    for (k, extra) in into.into_iter().enumerate().filter(|(_, e)| !e.is_empty()) {
-        let mut frames = BTreeMap::new();
-        duplicate_poses += keep_best(&poses, &mut frames, &pieces[k].poses) + keep_best(&poses, &mut frames, &extra);
-        pieces[k] = Piece::new(&poses, frames.into_values().collect(), fps);
-    }
-    let mut people: Vec<Vec<usize>> = Vec::new();
+    let (long, short): (Vec<Piece>, Vec<Piece>) = pieces.into_iter().partition(|p| p.len() >= min_frames);
+    let gaps = Gaps { fps, max_gap, short_gap };
+    let pieces = gaps.fill(&poses, long, short.into_iter().chain(minor).collect(), &mut duplicate_poses);
+    let (mut people, mut ghosts) = (Vec::new(), Vec::new());
     for piece in pieces {
         if !piece.is_a_person() {
             ghosts.push((piece.poses, GhostReason::NotAPerson));
@@ -273,8 +229,76 @@ pub fn track(poses: Vec<PoseFrame>, fps: f32, clip_frames: usize, cfg: &TrackCon
             people.push(piece.poses);
         }
     }
+    let people_count = people.len();
+    let (out, ghosts) = number(poses, people, ghosts, cfg.keep_ghosts);
+    (out, Tracked { people: people_count, ghosts, duplicate_poses })
+}
 
-    // Numbering: people by first frame, then the ghosts by first frame.
+/// Duplicates: one piece per group of pieces that are one person, each frame's pose the
+/// best-seen of the group's (`keep_best`, its poses counted in `duplicate_poses`).
+fn merge_duplicates(poses: &[PoseFrame], pieces: Vec<Piece>, fps: f64, duplicate_poses: &mut usize) -> Vec<Piece> {
+    let mut uf = UnionFind((0..pieces.len()).collect());
+    for (a, b) in link::duplicates(&pieces) {
+        let (ra, rb) = (uf.find(a), uf.find(b));
+        if ra != rb {
+            uf.0[ra.max(rb)] = ra.min(rb);
+        }
+    }
+    let mut groups: BTreeMap<usize, BTreeMap<usize, usize>> = BTreeMap::new();
+    for (k, piece) in pieces.iter().enumerate() {
+        let frames = groups.entry(uf.find(k)).or_default();
+        *duplicate_poses += keep_best(poses, frames, &piece.poses);
+    }
+    groups.into_values().map(|f| Piece::new(poses, f.into_values().collect(), fps)).collect()
+}
+
+/// The gaps of the long pieces, and how far a short piece may lie from them (frames).
+struct Gaps {
+    fps: f64,
+    max_gap: usize,
+    short_gap: usize,
+}
+
+impl Gaps {
+    /// The long pieces with the short ones that fit their gaps put in (`link::fill`), then the
+    /// short ones left.
+    fn fill(&self, poses: &[PoseFrame], mut long: Vec<Piece>, mut rest: Vec<Piece>, duplicate_poses: &mut usize) -> Vec<Piece> {
+        let mut centres: Vec<BTreeMap<usize, glam::DVec3>> = long.iter().map(|p| p.frames.iter().copied().zip(p.centres.iter().copied()).collect()).collect();
+        let mut into: Vec<Vec<usize>> = vec![Vec::new(); long.len()];
+        rest.sort_by_key(|p| (p.first(), p.last()));
+        // In frame order, and again while any went in: a piece before a chain's start is judged
+        // against the chain's first pose, which the short pieces between may still have to bring
+        // closer.
+        loop {
+            let mut left = Vec::new();
+            let before = rest.len();
+            for m in rest {
+                match (self.max_gap > 0 && m.is_a_person()).then(|| link::fill(&centres, &m, self.fps, self.short_gap)).flatten() {
+                    Some(k) => {
+                        centres[k].extend(m.frames.iter().copied().zip(m.centres.iter().copied()));
+                        into[k].extend(m.poses);
+                    }
+                    None => left.push(m),
+                }
+            }
+            rest = left;
+            if rest.len() == before {
+                break;
+            }
+        }
+        for (k, extra) in into.into_iter().enumerate().filter(|(_, e)| !e.is_empty()) {
+            let mut frames = BTreeMap::new();
+            *duplicate_poses += keep_best(poses, &mut frames, &long[k].poses) + keep_best(poses, &mut frames, &extra);
+            long[k] = Piece::new(poses, frames.into_values().collect(), self.fps);
+        }
+        long.append(&mut rest);
+        long
+    }
+}
+
+/// The poses of `people` numbered 0.. by first frame, then the ghosts by first frame (their
+/// poses kept only with `keep_ghosts`), sorted by (frame, person); and the ghosts' report.
+fn number(poses: Vec<PoseFrame>, mut people: Vec<Vec<usize>>, mut ghosts: Vec<(Vec<usize>, GhostReason)>, keep_ghosts: bool) -> (Vec<PoseFrame>, Vec<Ghost>) {
     let first = |idx: &Vec<usize>| idx.iter().map(|&i| (poses[i].frame, poses[i].person)).min().unwrap();
     people.sort_by_key(first);
     ghosts.sort_by_key(|g| first(&g.0));
@@ -286,7 +310,7 @@ pub fn track(poses: Vec<PoseFrame>, fps: f32, clip_frames: usize, cfg: &TrackCon
     }
     let mut report = Vec::new();
     for (k, (idx, reason)) in ghosts.iter().enumerate() {
-        let id = cfg.keep_ghosts.then_some(people.len() + k);
+        let id = keep_ghosts.then_some(people.len() + k);
         for &i in idx {
             id_of[i] = id;
         }
@@ -301,7 +325,7 @@ pub fn track(poses: Vec<PoseFrame>, fps: f32, clip_frames: usize, cfg: &TrackCon
         }
     }
     out.sort_by_key(|p| (p.frame, p.person));
-    (out, Tracked { people: people.len(), ghosts: report, duplicate_poses })
+    (out, report)
 }
 
 #[cfg(test)]
