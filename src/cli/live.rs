@@ -1,7 +1,7 @@
 //! `posefuse live`: follow a keypoint folder while a detector writes it, and append each frame's
 //! poses to `poses.jsonl` as soon as they are final: `--latency` frames behind the newest frame
 //! every camera has delivered (`posefuse::modes::live::Arrivals`). Each step reconstructs a sliding
-//! window: `--context` frames already written (their identities carry over, as between the
+//! window (`posefuse::modes::live::Window`): `--context` frames already written (their identities carry over, as between the
 //! batch pipeline's windows), the frames that become final, and the newer ones as look-ahead.
 //! At the end (`--until`, `--idle`, Ctrl-C) every frame that has arrived is final and written.
 //! Rerun on the same `--out-dir`, it resumes after the last frame written.
@@ -16,6 +16,7 @@ use clap::Args;
 use posefuse::PoseFrame;
 use posefuse::bp::Backend;
 use posefuse::input::{Input, Keypoints};
+use posefuse::modes::live::{Arrivals, Window};
 use std::io::Write;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -146,7 +147,7 @@ pub fn run(a: LiveArgs) -> Result<()> {
     std::fs::create_dir_all(&a.out_dir)?;
     let path = a.out_dir.join("poses.jsonl");
     outputs.check(&path, false)?;
-    let (mut last, mut tail, mut next_id) = resume(&path, a.context)?;
+    let (last, tail, next_id) = resume(&path, a.context)?;
     if let Some(l) = last {
         log::info!("{}: resuming after frame {l}", path.display());
     }
@@ -156,31 +157,13 @@ pub fn run(a: LiveArgs) -> Result<()> {
             return Ok(());
         }
     }
-    let mut file = std::fs::OpenOptions::new().create(true).append(true).open(&path).with_context(|| format!("opening {}", path.display()))?;
-    let mut csv = match a.csv {
-        true => Some(open_csv(&a.out_dir.join("poses.csv"), last)?),
-        false => None,
+    let mut window = Window::new(latency, a.context, a.until, last, tail, next_id);
+    let mut sink = Sink {
+        jsonl: std::fs::OpenOptions::new().create(true).append(true).open(&path).with_context(|| format!("opening {}", path.display()))?,
+        csv: if a.csv { Some(open_csv(&a.out_dir.join("poses.csv"), last)?) } else { None },
     };
     let mut engine = posefuse::bp::open_engine(a.backend)?;
-
-    let start = last.map_or(0, |l| l + 1);
-    // The detector may not have made its folders yet: wait for them as for files, up to --idle.
-    let (waiting, mut said) = (Instant::now(), false);
-    let mut arrivals = loop {
-        match posefuse::modes::live::Arrivals::new(&a.detections, start) {
-            Ok(r) => break r,
-            Err(e) if stop.load(Ordering::SeqCst) => return Err(e.into()),
-            Err(e) if waiting.elapsed().as_secs_f64() >= a.idle => {
-                return Err(anyhow::Error::from(e).context(format!("no camera folder appeared in {} s (--idle)", a.idle)));
-            }
-            Err(e) => {
-                if !std::mem::replace(&mut said, true) {
-                    log::info!("{e}: waiting for the detector's folders (up to --idle {} s)", a.idle);
-                }
-                std::thread::sleep(Duration::from_millis(100));
-            }
-        }
-    };
+    let mut arrivals = wait_for_folders(&a.detections, last.map_or(0, |l| l + 1), a.idle, &stop)?;
     let timeout = Duration::from_secs_f64(a.camera_timeout);
     let (mut lags, mut written, mut steps) = (Vec::new(), 0usize, 0usize);
     let mut last_news = Instant::now();
@@ -191,81 +174,50 @@ pub fn run(a: LiveArgs) -> Result<()> {
             last_news = now;
         }
         let ready = arrivals.ready(now, timeout);
-        let ended = stop.load(Ordering::SeqCst) || last_news.elapsed().as_secs_f64() >= a.idle || a.until.is_some_and(|u| ready.last().is_some_and(|r| r.0 >= u));
-        // Final: all but the newest `latency` ready frames; at the end all of them.
-        let keep = if ended { ready.len() } else { ready.len().saturating_sub(latency) };
-        let mut finals: Vec<(usize, Instant)> = ready[..keep].to_vec();
-        if let Some(u) = a.until {
-            finals.retain(|f| f.0 <= u);
-        }
+        let ended = stop.load(Ordering::SeqCst) || last_news.elapsed().as_secs_f64() >= a.idle || window.reached_until(&ready);
         // A detector that removes old files may remove some before they are written: those
         // frames are said and left out, and the window starts at the earliest file left.
         for (first, last) in runs(&arrivals.take_lost()) {
             log::warn!("frames {first}..{last}: their files were removed before they were written: left out");
         }
-        let earliest = arrivals.earliest.unwrap_or(0);
-        if let (Some(&(first_final, _)), Some(&(last_final, _)), Some(&(newest, _))) = (finals.first(), finals.last(), ready.last()) {
-            let from = tail.iter().map(|p| p.frame).min().unwrap_or(first_final).min(first_final).max(earliest);
-            let to = a.until.map_or(newest, |u| newest.min(u));
-            // Notices of the reader and the pipeline are said at the first step, not every step.
-            let level = log::max_level();
-            if steps > 0 {
-                log::set_max_level(log::LevelFilter::Error);
-            }
+        if let Some(step) = window.plan(&ready, ended, arrivals.earliest.unwrap_or(0)) {
             let step_clock = Instant::now();
-            let read = posefuse::input::open(&input, Some((from, to)));
+            // Notices of the reader and the pipeline are said at the first step, not every step.
+            let read = quiet_after_first(steps, || posefuse::input::open(&input, Some((step.from, step.to))));
             // A file seen whole can still be one a detector writes in pieces: read again until
             // it has had --camera-timeout to be finished; then its error ends the run.
             if let Err(e @ (posefuse::Error::Input { .. } | posefuse::Error::Io { .. })) = &read {
                 if unreadable_since.get_or_insert(step_clock).elapsed() < timeout {
-                    log::set_max_level(level);
                     log::debug!("{e}: reading again");
                     std::thread::sleep(Duration::from_millis(50));
                     continue;
                 }
             }
             unreadable_since = None;
-            let result = read.and_then(|scene| posefuse::reconstruct(&scene, &cfg, engine.as_mut()));
-            log::set_max_level(level);
+            let result = quiet_after_first(steps, || read.and_then(|scene| posefuse::reconstruct(&scene, &cfg, engine.as_mut())));
             steps += 1;
             let poses = match result {
                 Ok(r) => r.poses,
                 Err(posefuse::Error::EmptyScene(_)) => Vec::new(),
                 Err(e) => return Err(e.into()),
             };
-            log::debug!("step {steps}: frames {from}..{to} reconstructed in {:.2} s, {first_final}..{last_final} final", step_clock.elapsed().as_secs_f64());
-            let ids = posefuse::identities::carry(&tail, &poses, &mut next_id);
-            let global: Vec<PoseFrame> = poses.into_iter().map(|p| PoseFrame { person: ids[&p.person], ..p }).collect();
-            for &(f, arrived) in &finals {
-                let of_frame: Vec<&PoseFrame> = global.iter().filter(|p| p.frame == f).collect();
-                writeln!(file, "{}", posefuse::output::poses_json::frame_line(f, &of_frame))?;
-                file.flush()?;
-                if let Some(csv) = csv.as_mut() {
-                    for p in &of_frame {
-                        csv.write_all(posefuse::output::export::csv_row(p.person, p.frame, Some(&p.joints), None).as_bytes())?;
-                    }
-                    csv.flush()?;
-                }
+            log::debug!("step {steps}: frames {}..{} reconstructed in {:.2} s, {} final", step.from, step.to, step_clock.elapsed().as_secs_f64(), step.finals.len());
+            for ((f, of_frame), &(_, arrived)) in window.commit(&step, poses).iter().zip(&step.finals) {
+                sink.write(*f, of_frame)?;
                 lags.push(arrived.elapsed().as_secs_f64());
                 written += 1;
             }
-            last = Some(last_final);
-            // The next step's context: the last `context` frames written.
-            let mut recent: Vec<usize> = tail.iter().map(|p| p.frame).chain(finals.iter().map(|f| f.0)).collect();
-            recent.sort();
-            recent.dedup();
-            let keep_from = recent[recent.len().saturating_sub(a.context.max(1))];
-            tail = global.into_iter().filter(|p| p.frame >= keep_from && p.frame <= last_final).collect();
-            arrivals.drop_before(last_final + 1);
+            arrivals.drop_before(window.last.map_or(0, |l| l + 1));
         }
         if ended {
             break;
         }
         std::thread::sleep(Duration::from_millis(20));
     }
-    file.sync_all()?;
+    sink.jsonl.sync_all()?;
     lags.sort_by(f64::total_cmp);
     let (median, p99) = (percentile(&lags, 0.5), percentile(&lags, 0.99));
+    let last = window.last;
     if a.json {
         println!("{}", serde_json::json!({"written_frames": written, "last_frame": last, "steps": steps, "latency_frames": latency, "lag_s": {"median": median, "p99": p99}, "out": path}));
     } else {
@@ -273,4 +225,57 @@ pub fn run(a: LiveArgs) -> Result<()> {
         println!("  lag from a frame's last file to its poses line: median {:.3} s, p99 {:.3} s", median, p99);
     }
     Ok(())
+}
+
+/// `f` with only errors logged, after the first step.
+fn quiet_after_first<T>(steps: usize, f: impl FnOnce() -> T) -> T {
+    let level = log::max_level();
+    if steps > 0 {
+        log::set_max_level(log::LevelFilter::Error);
+    }
+    let out = f();
+    log::set_max_level(level);
+    out
+}
+
+/// The detector may not have made its folders yet: they are waited for as files are, up to
+/// `idle` seconds.
+fn wait_for_folders(dir: &std::path::Path, start: usize, idle: f64, stop: &AtomicBool) -> Result<Arrivals> {
+    let (waiting, mut said) = (Instant::now(), false);
+    loop {
+        match Arrivals::new(dir, start) {
+            Ok(r) => return Ok(r),
+            Err(e) if stop.load(Ordering::SeqCst) => return Err(e.into()),
+            Err(e) if waiting.elapsed().as_secs_f64() >= idle => {
+                return Err(anyhow::Error::from(e).context(format!("no camera folder appeared in {idle} s (--idle)")));
+            }
+            Err(e) => {
+                if !std::mem::replace(&mut said, true) {
+                    log::info!("{e}: waiting for the detector's folders (up to --idle {idle} s)");
+                }
+                std::thread::sleep(Duration::from_millis(100));
+            }
+        }
+    }
+}
+
+/// Where final frames are appended: poses.jsonl, and poses.csv with `--csv`.
+struct Sink {
+    jsonl: std::fs::File,
+    csv: Option<std::fs::File>,
+}
+
+impl Sink {
+    fn write(&mut self, f: usize, poses: &[PoseFrame]) -> Result<()> {
+        let of_frame: Vec<&PoseFrame> = poses.iter().collect();
+        writeln!(self.jsonl, "{}", posefuse::output::poses_json::frame_line(f, &of_frame))?;
+        self.jsonl.flush()?;
+        if let Some(csv) = self.csv.as_mut() {
+            for p in poses {
+                csv.write_all(posefuse::output::export::csv_row(p.person, p.frame, Some(&p.joints), None).as_bytes())?;
+            }
+            csv.flush()?;
+        }
+        Ok(())
+    }
 }

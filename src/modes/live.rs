@@ -8,7 +8,12 @@
 //! waited for like the others rather than read unawaited by each step's reader; a file that
 //! is gone at a look (a detector removing old files) no longer counts, and a frame left with
 //! none is lost (`take_lost`).
+//!
+//! `Window` is the sliding window over the ready frames: which frames a step reconstructs
+//! (the context already written, the frames that become final, the newer ones as look-ahead)
+//! and the identities carried from step to step.
 
+use crate::PoseFrame;
 use crate::error::{Error, Result};
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::PathBuf;
@@ -177,6 +182,73 @@ impl Arrivals {
     }
 }
 
+/// One step of the window: reconstruct frames `from..=to`; `finals` (with when each one's last
+/// file arrived) are written after it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Step {
+    pub from: usize,
+    pub to: usize,
+    pub finals: Vec<(usize, Instant)>,
+}
+
+/// The sliding window of `posefuse live` (module doc).
+pub struct Window {
+    /// Ready frames that wait behind the newest before they are final.
+    pub latency: usize,
+    /// Frames already written that each step reconstructs again (at least 1 kept).
+    pub context: usize,
+    /// The last frame to write.
+    pub until: Option<usize>,
+    /// The last frame written.
+    pub last: Option<usize>,
+    /// The poses of the last `context` frames written, with their global identities.
+    tail: Vec<PoseFrame>,
+    next_id: usize,
+}
+
+impl Window {
+    /// A window after frame `last` (`None`: nothing written yet), whose last frames held `tail`
+    /// and whose identities so far are below `next_id`.
+    pub fn new(latency: usize, context: usize, until: Option<usize>, last: Option<usize>, tail: Vec<PoseFrame>, next_id: usize) -> Window {
+        Window { latency, context, until, last, tail, next_id }
+    }
+
+    /// Whether frame `until` is among the ready ones (the run can end).
+    pub fn reached_until(&self, ready: &[(usize, Instant)]) -> bool {
+        self.until.is_some_and(|u| ready.last().is_some_and(|r| r.0 >= u))
+    }
+
+    /// The next step over the `ready` frames (`Arrivals::ready`), none while no frame is final:
+    /// all but the newest `latency` are final, all of them once the run `ended`; the window
+    /// starts at the context (never before `earliest`, the earliest file left) and ends at the
+    /// newest ready frame (at most `until`).
+    pub fn plan(&self, ready: &[(usize, Instant)], ended: bool, earliest: usize) -> Option<Step> {
+        let keep = if ended { ready.len() } else { ready.len().saturating_sub(self.latency) };
+        let finals: Vec<(usize, Instant)> = ready[..keep].iter().copied().filter(|f| self.until.is_none_or(|u| f.0 <= u)).collect();
+        let (&(first_final, _), &(newest, _)) = (finals.first()?, ready.last()?);
+        let from = self.tail.iter().map(|p| p.frame).min().unwrap_or(first_final).min(first_final).max(earliest);
+        let to = self.until.map_or(newest, |u| newest.min(u));
+        Some(Step { from, to, finals })
+    }
+
+    /// Takes a step's poses (the window's own identities) and returns the final frames' poses
+    /// with the identities carried over from the frames written (`identities::carry`), frame by
+    /// frame in `step.finals`' order; the context moves on to the last `context` frames written.
+    pub fn commit(&mut self, step: &Step, poses: Vec<PoseFrame>) -> Vec<(usize, Vec<PoseFrame>)> {
+        let ids = crate::identities::carry(&self.tail, &poses, &mut self.next_id);
+        let global: Vec<PoseFrame> = poses.into_iter().map(|p| PoseFrame { person: ids[&p.person], ..p }).collect();
+        let out = step.finals.iter().map(|&(f, _)| (f, global.iter().filter(|p| p.frame == f).cloned().collect())).collect();
+        let Some(&(last_final, _)) = step.finals.last() else { return out };
+        self.last = Some(last_final);
+        let mut recent: Vec<usize> = self.tail.iter().map(|p| p.frame).chain(step.finals.iter().map(|f| f.0)).collect();
+        recent.sort();
+        recent.dedup();
+        let keep_from = recent[recent.len().saturating_sub(self.context.max(1))];
+        self.tail = global.into_iter().filter(|p| p.frame >= keep_from && p.frame <= last_final).collect();
+        out
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -218,5 +290,42 @@ mod tests {
         assert_eq!(arrivals.take_lost(), [2]);
         assert_eq!(arrivals.ready(t0 + timeout, timeout).iter().map(|r| r.0).collect::<Vec<_>>(), [1]);
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    fn pose(person: usize, frame: usize, x: f32) -> PoseFrame {
+        PoseFrame { person, frame, joints: [[x, 0.0, 1.0, 1.0]; crate::model::body::NUM_JOINTS], views: [2; crate::model::body::NUM_JOINTS] }
+    }
+
+    /// The window makes all but the newest `latency` ready frames final (all at the end, none
+    /// past `until`), reconstructs from its context on, and carries identities across steps.
+    #[test]
+    fn the_window_holds_back_latency_frames_and_carries_identities() {
+        let t0 = Instant::now();
+        let ready = |r: std::ops::RangeInclusive<usize>| r.map(|f| (f, t0)).collect::<Vec<_>>();
+        let mut w = Window::new(3, 2, Some(20), None, Vec::new(), 0);
+        assert_eq!(w.plan(&ready(0..=2), false, 0), None, "three ready frames are all look-ahead");
+        let step = w.plan(&ready(0..=5), false, 0).unwrap();
+        assert_eq!((step.from, step.to, step.finals.iter().map(|f| f.0).collect::<Vec<_>>()), (0, 5, vec![0, 1, 2]));
+        // Two people in the window's own numbering, 7 and 9.
+        let poses: Vec<PoseFrame> = (0..=5).flat_map(|f| [pose(7, f, 0.0), pose(9, f, 2.0)]).collect();
+        let written = w.commit(&step, poses);
+        assert_eq!(written.iter().map(|w| w.0).collect::<Vec<_>>(), [0, 1, 2]);
+        let id_at = |frames: &[(usize, Vec<PoseFrame>)], x: f32| frames[0].1.iter().find(|p| p.joints[0][0] == x).unwrap().person;
+        let (a, b) = (id_at(&written, 0.0), id_at(&written, 2.0));
+        assert_ne!(a, b);
+        assert_eq!(w.last, Some(2));
+        // The next step starts at the context (the last 2 frames written) and keeps the ids,
+        // whatever the window numbers its people.
+        let step = w.plan(&ready(3..=7), false, 0).unwrap();
+        assert_eq!((step.from, step.to, step.finals.iter().map(|f| f.0).collect::<Vec<_>>()), (1, 7, vec![3, 4]));
+        let poses: Vec<PoseFrame> = (1..=7).flat_map(|f| [pose(0, f, 2.0), pose(1, f, 0.0)]).collect();
+        let written = w.commit(&step, poses);
+        assert_eq!((id_at(&written, 0.0), id_at(&written, 2.0)), (a, b));
+        // At the end every ready frame is final, but none past `until`; a frame before the
+        // earliest file left is not read.
+        let step = w.plan(&ready(5..=25), true, 4).unwrap();
+        assert_eq!((step.from, step.to), (4, 20));
+        assert_eq!(step.finals.last().unwrap().0, 20);
+        assert!(w.reached_until(&ready(5..=25)) && !w.reached_until(&ready(5..=19)));
     }
 }
