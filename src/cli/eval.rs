@@ -119,31 +119,54 @@ pub fn run(a: EvalArgs) -> Result<()> {
             ablation.push((f, posefuse::eval::score(&gt, &r.poses, range, paper_dz)));
         }
     }
-    if a.json {
-        let timings: serde_json::Map<String, serde_json::Value> = rec.timings.iter().map(|(n, s)| (n.to_string(), (*s).into())).collect();
-        let mut v = serde_json::json!({
-            "dataset": dataset,
-            "evidence": if simulated { "SIMULATED by the synthetic detector model: not comparable with published numbers" } else { "real OpenPose BODY_25 detections" },
-            "frames_evaluated": [range.0, range.1],
-            "frames": s.written.frames,
-            "people": rec.people,
-            "backend": rec.backend,
-            "head_convention": "the head rule (docs/DESIGN.md): bottom and top head 10 cm above the detected neck and head centre along the torso, 4 cm forward",
-            "pcp": eval_json(&s.written)["mean_endpoint"].clone(),
-            "mpjpe_m": s.written.mpjpe_m,
-            "learned_head_offset": {"offsets_m": {"bottom_head": s.learned_offsets[0], "top_head": s.learned_offsets[1]}, "scores": eval_json(&s.learned)},
-            "paper_convention": s.paper.as_ref().map(eval_json),
-            "identity": identity,
-            "tracking": rec.tracking,
-            "timings_s": timings,
-        });
-        v["pcp"] = serde_json::json!({"mean_endpoint": eval_json(&s.written)["mean_endpoint"], "strict": eval_json(&s.written)["strict"]});
-        if a.ablation {
-            v["ablation"] = ablation.iter().map(|(f, sc)| (format!("{f:?}").to_lowercase(), eval_json(&sc.written))).collect::<serde_json::Map<_, _>>().into();
-        }
-        println!("{v}");
-        return Ok(());
+    let e = Evaluated { dataset, simulated, range, scene_frames: (s0, s1), rec, s, identity, ablation };
+    if a.json { print_json(&e, a.ablation) } else { print_text(&e, a.ablation) }
+    Ok(())
+}
+
+/// What `eval` found, for printing.
+struct Evaluated {
+    dataset: &'static str,
+    simulated: bool,
+    /// The frames scored, and those reconstructed.
+    range: (usize, usize),
+    scene_frames: (usize, usize),
+    rec: posefuse::Reconstruction,
+    s: posefuse::eval::Scored,
+    identity: posefuse::eval::identity::IdentityEvaluation,
+    ablation: Vec<(Factors, posefuse::eval::Scored)>,
+}
+
+fn print_json(e: &Evaluated, with_ablation: bool) {
+    let Evaluated { dataset, simulated, range, rec, s, identity, ablation, .. } = e;
+    let simulated = *simulated;
+    let timings: serde_json::Map<String, serde_json::Value> = rec.timings.iter().map(|(n, s)| (n.to_string(), (*s).into())).collect();
+    let mut v = serde_json::json!({
+        "dataset": dataset,
+        "evidence": if simulated { "SIMULATED by the synthetic detector model: not comparable with published numbers" } else { "real OpenPose BODY_25 detections" },
+        "frames_evaluated": [range.0, range.1],
+        "frames": s.written.frames,
+        "people": rec.people,
+        "backend": rec.backend,
+        "head_convention": "the head rule (docs/DESIGN.md): bottom and top head 10 cm above the detected neck and head centre along the torso, 4 cm forward",
+        "pcp": eval_json(&s.written)["mean_endpoint"].clone(),
+        "mpjpe_m": s.written.mpjpe_m,
+        "learned_head_offset": {"offsets_m": {"bottom_head": s.learned_offsets[0], "top_head": s.learned_offsets[1]}, "scores": eval_json(&s.learned)},
+        "paper_convention": s.paper.as_ref().map(eval_json),
+        "identity": identity,
+        "tracking": rec.tracking,
+        "timings_s": timings,
+    });
+    v["pcp"] = serde_json::json!({"mean_endpoint": eval_json(&s.written)["mean_endpoint"], "strict": eval_json(&s.written)["strict"]});
+    if with_ablation {
+        v["ablation"] = ablation.iter().map(|(f, sc)| (format!("{f:?}").to_lowercase(), eval_json(&sc.written))).collect::<serde_json::Map<_, _>>().into();
     }
+    println!("{v}");
+}
+
+fn print_text(e: &Evaluated, with_ablation: bool) {
+    let Evaluated { dataset, simulated, range, scene_frames: (s0, s1), rec, s, identity, ablation } = e;
+    let simulated = *simulated;
     if simulated {
         println!("NOTE: the 2D evidence is SIMULATED (synthetic detector model on Campus's real cameras and ground truth); these numbers are not comparable with published Campus results.");
     }
@@ -169,7 +192,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
     }
     let stages: Vec<String> = rec.timings.iter().map(|(n, t)| format!("{n} {t:.2}")).collect();
     println!("seconds: {}", stages.join("   "));
-    if a.ablation {
+    if with_ablation {
         println!("Table II (mean-endpoint PCP, all parts):");
         println!("  {:<8}{:>9}{:>14}{:>14}{:>15}{:>9}", "", "Data", "Temp + Data", "Col + Data", "Limb + Data", "All");
         let ids: Vec<usize> = ablation[0].1.written.actors.iter().map(|x| x.id).collect();
@@ -180,5 +203,4 @@ pub fn run(a: EvalArgs) -> Result<()> {
         let v: Vec<f64> = ablation.iter().map(|(_, sc)| sc.written.mean_endpoint_average).collect();
         println!("  {:<8}{:>9.2}{:>14.2}{:>14.2}{:>15.2}{:>9.2}", "Average", v[0], v[1], v[2], v[3], v[4]);
     }
-    Ok(())
 }
