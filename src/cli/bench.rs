@@ -64,34 +64,7 @@ fn gpu_to_time(backend: Backend) -> Result<posefuse::bp::gpu::GpuEngine, String>
 pub fn run(a: BenchArgs) -> Result<()> {
     let machine = posefuse::modes::bench::machine();
     if let Some(path) = &a.instance {
-        let inst = posefuse::input::bench_instance::read(path)?;
-        let reference = a.reference.as_ref().map(|r| posefuse::input::bench_instance::read_reference(r, &inst)).transpose()?;
-        let mut engine = match a.backend {
-            Backend::Gpu => open_engine(Backend::Gpu)?,
-            _ => open_engine(Backend::Cpu)?,
-        };
-        let run = posefuse::modes::bench::run_instance(&inst, a.instance_schedule, engine.as_mut(), a.repeat.max(1), reference.as_deref())?;
-        // Named as the options record it (serde's lowercase names).
-        let schedule = serde_json::to_value(a.instance_schedule)?.as_str().unwrap_or_default().to_string();
-        if a.json {
-            let mut v = serde_json::to_value(&run)?;
-            v["machine"] = machine.into();
-            v["schedule"] = schedule.into();
-            v["backend"] = engine.backend().into();
-            println!("{v}");
-        } else {
-            println!("posefuse bench --instance {} ({} frames, {schedule} schedule, {})", path.display(), inst.frames, engine.backend());
-            println!("  bp_s {:.3} (median of {}: {:?})   evaluations {:.3e}   {:.2e} evaluations/s", run.bp_s, run.runs_s.len(), run.runs_s.iter().map(|s| (s * 1000.0).round() / 1000.0).collect::<Vec<_>>(), run.evaluations, run.evaluations / run.bp_s);
-            println!("  mean_error_m {:.4}", run.mean_error_m);
-            if let (Some(d), Some(g)) = (run.max_abs_belief_diff, run.argmax_agreement) {
-                println!("  max_abs_belief_diff {d:.2e}   argmax_agreement {:.4}", g);
-                if a.instance_schedule != posefuse::crf::Schedule::Flooding {
-                    println!("  (the reference is flooding's fixed point: the chains' beliefs are not meant to match it)");
-                }
-            }
-            println!("  machine: {machine}");
-        }
-        return Ok(());
+        return instance(&a, path, &machine);
     }
     // Reading the input is part of end to end (heat-map images are decoded inside the stages).
     let started = std::time::Instant::now();
@@ -117,23 +90,10 @@ pub fn run(a: BenchArgs) -> Result<()> {
             },
             _ => Box::new(posefuse::bp::cpu::CpuEngine::new()),
         };
-        posefuse::reconstruct(&scene, &cfg, e.as_mut())?; // warm-up: pipeline compilation, caches
-        let runs: Vec<_> = (0..a.repeat.max(1)).map(|_| posefuse::reconstruct(&scene, &cfg, e.as_mut())).collect::<Result<_, _>>()?;
-        let stages = median_stages(&runs);
-        // One more run, each engine call timed on its own (data term and BP kernels).
-        let mut timer = posefuse::bp::stage_timer::StageTimer::new(e.as_mut());
-        posefuse::reconstruct(&scene, &cfg, &mut timer)?;
-        let kernels: Vec<(&'static str, f64, usize)> = timer.stages.into_iter().filter(|s| !matches!(s.0, "prepare" | "reset")).collect();
-        let pfs = posefuse::associate::associate(&scene, &cfg.association);
-        let graph = posefuse::crf::Graph::build(&pfs, scene.frames, cfg.hypotheses.m, cfg.crf.factors);
-        evals = posefuse::modes::bench::evaluations(&graph, &cfg.crf);
-        let total: f64 = stages.iter().map(|s| s.1).sum();
-        let bp = stages.iter().find(|s| s.0 == "bp").map_or(0.0, |s| s.1);
-        let key = if which == Backend::Cpu { "cpu" } else { "gpu" };
-        let st: serde_json::Map<String, serde_json::Value> = stages.iter().map(|(n, s)| (n.to_string(), (*s).into())).collect();
-        let ks: serde_json::Map<String, serde_json::Value> = kernels.iter().map(|(n, s, calls)| (n.to_string(), serde_json::json!({"s": s, "calls": calls}))).collect();
-        report.insert(key.into(), serde_json::json!({"backend": e.backend(), "bp_s": bp, "total_s": total, "stages_s": st, "kernels": ks, "frames_per_s": scene.frames as f64 / total, "evaluations_per_s": evals / bp}));
-        rows.push((e.backend(), stages, total, bp, kernels));
+        let (row, json, e_evals) = time_engine(&scene, &cfg, e.as_mut(), a.repeat.max(1))?;
+        evals = e_evals;
+        report.insert(if which == Backend::Cpu { "cpu" } else { "gpu" }.into(), json);
+        rows.push(row);
     }
     let floor = posefuse::modes::bench::measure_floor();
     let ops = evals * posefuse::modes::bench::ops_per_evaluation(cfg.crf.schedule);
@@ -171,4 +131,60 @@ pub fn run(a: BenchArgs) -> Result<()> {
         println!("  CPU BP takes {:.2}x the floor's time ({:.3} s vs {:.3} s)", bp / (ops / floor), bp, ops / floor);
     }
     Ok(())
+}
+
+/// BP on a shared/bench instance, timed and compared with its reference beliefs.
+fn instance(a: &BenchArgs, path: &std::path::Path, machine: &str) -> Result<()> {
+    let inst = posefuse::input::bench_instance::read(path)?;
+    let reference = a.reference.as_ref().map(|r| posefuse::input::bench_instance::read_reference(r, &inst)).transpose()?;
+    let mut engine = match a.backend {
+        Backend::Gpu => open_engine(Backend::Gpu)?,
+        _ => open_engine(Backend::Cpu)?,
+    };
+    let run = posefuse::modes::bench::run_instance(&inst, a.instance_schedule, engine.as_mut(), a.repeat.max(1), reference.as_deref())?;
+    // Named as the options record it (serde's lowercase names).
+    let schedule = serde_json::to_value(a.instance_schedule)?.as_str().unwrap_or_default().to_string();
+    if a.json {
+        let mut v = serde_json::to_value(&run)?;
+        v["machine"] = machine.into();
+        v["schedule"] = schedule.into();
+        v["backend"] = engine.backend().into();
+        println!("{v}");
+    } else {
+        println!("posefuse bench --instance {} ({} frames, {schedule} schedule, {})", path.display(), inst.frames, engine.backend());
+        println!("  bp_s {:.3} (median of {}: {:?})   evaluations {:.3e}   {:.2e} evaluations/s", run.bp_s, run.runs_s.len(), run.runs_s.iter().map(|s| (s * 1000.0).round() / 1000.0).collect::<Vec<_>>(), run.evaluations, run.evaluations / run.bp_s);
+        println!("  mean_error_m {:.4}", run.mean_error_m);
+        if let (Some(d), Some(g)) = (run.max_abs_belief_diff, run.argmax_agreement) {
+            println!("  max_abs_belief_diff {d:.2e}   argmax_agreement {:.4}", g);
+            if a.instance_schedule != posefuse::crf::Schedule::Flooding {
+                println!("  (the reference is flooding's fixed point: the chains' beliefs are not meant to match it)");
+            }
+        }
+        println!("  machine: {machine}");
+    }
+    Ok(())
+}
+
+/// One engine's timing row: (backend, median stage seconds, total, BP, per-kernel seconds and calls).
+type Row = (String, Vec<(&'static str, f64)>, f64, f64, Vec<(&'static str, f64, usize)>);
+
+/// `repeat` timed runs of one engine after a warm-up, and one more with each engine call timed:
+/// its row, its JSON, and the BP evaluations of a run.
+fn time_engine(scene: &posefuse::Scene, cfg: &posefuse::Config, e: &mut dyn posefuse::bp::Engine, repeat: usize) -> Result<(Row, serde_json::Value, f64)> {
+    posefuse::reconstruct(scene, cfg, e)?; // warm-up: pipeline compilation, caches
+    let runs: Vec<_> = (0..repeat).map(|_| posefuse::reconstruct(scene, cfg, e)).collect::<Result<_, _>>()?;
+    let stages = median_stages(&runs);
+    // One more run, each engine call timed on its own (data term and BP kernels).
+    let mut timer = posefuse::bp::stage_timer::StageTimer::new(e);
+    posefuse::reconstruct(scene, cfg, &mut timer)?;
+    let kernels: Vec<(&'static str, f64, usize)> = timer.stages.into_iter().filter(|s| !matches!(s.0, "prepare" | "reset")).collect();
+    let pfs = posefuse::associate::associate(scene, &cfg.association);
+    let graph = posefuse::crf::Graph::build(&pfs, scene.frames, cfg.hypotheses.m, cfg.crf.factors);
+    let evals = posefuse::modes::bench::evaluations(&graph, &cfg.crf);
+    let total: f64 = stages.iter().map(|s| s.1).sum();
+    let bp = stages.iter().find(|s| s.0 == "bp").map_or(0.0, |s| s.1);
+    let st: serde_json::Map<String, serde_json::Value> = stages.iter().map(|(n, s)| (n.to_string(), (*s).into())).collect();
+    let ks: serde_json::Map<String, serde_json::Value> = kernels.iter().map(|(n, s, calls)| (n.to_string(), serde_json::json!({"s": s, "calls": calls}))).collect();
+    let json = serde_json::json!({"backend": e.backend(), "bp_s": bp, "total_s": total, "stages_s": st, "kernels": ks, "frames_per_s": scene.frames as f64 / total, "evaluations_per_s": evals / bp});
+    Ok(((e.backend(), stages, total, bp, kernels), json, evals))
 }
