@@ -183,30 +183,7 @@ fn split_p2<V: F8, const FORWARD: bool>(p: &Points, m: usize, coef: f32, msg: &[
         for k0 in (0..m).step_by(8) {
             V::load(&u[k0..]).sub(V::splat(top)).exp_fused().store(&mut u[k0..]);
         }
-        // 64 outputs at a time in eight registers, over every k (the same sums, in the same
-        // order, as one output at a time; a store per multiply-add was the loop's cost).
-        for o0 in (0..m).step_by(64) {
-            if m - o0 >= 64 {
-                let mut a8 = [V::splat(0.0); 8];
-                for (k, row) in kb.chunks_exact(m).enumerate() {
-                    let uk = V::splat(u[k]);
-                    for (v, x) in a8.iter_mut().enumerate() {
-                        *x = uk.mul_add(V::load(&row[o0 + 8 * v..]), *x);
-                    }
-                }
-                for (v, x) in a8.iter().enumerate() {
-                    x.store(&mut acc[o0 + 8 * v..]);
-                }
-            } else {
-                acc[o0..m].fill(0.0);
-                for (k, row) in kb.chunks_exact(m).enumerate() {
-                    let uk = V::splat(u[k]);
-                    for c0 in (o0..m).step_by(8) {
-                        uk.mul_add(V::load(&row[c0..]), V::load(&acc[c0..])).store(&mut acc[c0..]);
-                    }
-                }
-            }
-        }
+        product_row::<V>(&kb, &u, m, &mut acc);
         let top = V::splat(top);
         for o in (0..m).step_by(8) {
             let e = [sb[0].sub(V::load(&half_o[0][o..])), sb[1].sub(V::load(&half_o[1][o..])), sb[2].sub(V::load(&half_o[2][o..]))];
@@ -224,6 +201,35 @@ fn split_p2<V: F8, const FORWARD: bool>(p: &Points, m: usize, coef: f32, msg: &[
     }
     shift_to_max_zero(out);
     groups
+}
+
+/// acc[o] = sum_k u[k] kb[k][o], 64 outputs at a time in eight registers, over every k (the
+/// same sums, in the same order, as one output at a time; a store per multiply-add was the
+/// loop's cost).
+#[inline(always)]
+fn product_row<V: F8>(kb: &[f32], u: &[f32], m: usize, acc: &mut [f32]) {
+    for o0 in (0..m).step_by(64) {
+        if m - o0 >= 64 {
+            let mut a8 = [V::splat(0.0); 8];
+            for (k, row) in kb.chunks_exact(m).enumerate() {
+                let uk = V::splat(u[k]);
+                for (v, x) in a8.iter_mut().enumerate() {
+                    *x = uk.mul_add(V::load(&row[o0 + 8 * v..]), *x);
+                }
+            }
+            for (v, x) in a8.iter().enumerate() {
+                x.store(&mut acc[o0 + 8 * v..]);
+            }
+        } else {
+            acc[o0..m].fill(0.0);
+            for (k, row) in kb.chunks_exact(m).enumerate() {
+                let uk = V::splat(u[k]);
+                for c0 in (o0..m).step_by(8) {
+                    uk.mul_add(V::load(&row[c0..]), V::load(&acc[c0..])).store(&mut acc[c0..]);
+                }
+            }
+        }
+    }
 }
 
 /// a . b per lane, x x' + (y y' + z z'), fused as the scalar products were.
