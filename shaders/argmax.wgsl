@@ -10,7 +10,7 @@
 // (x, y, z of the local mean, confidence)
 @group(0) @binding(4) var<storage, read_write> estimate: array<vec4<f32>>;
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (gid.x >= params.count) { return; }
     let v = params.start + gid.x;

@@ -8,7 +8,7 @@
 @group(0) @binding(3) var<storage, read> messages: array<f32>;
 @group(0) @binding(4) var<storage, read_write> beliefs: array<f32>;
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (gid.x >= params.count) { return; }
     let v = params.start + gid.x;

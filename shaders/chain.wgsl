@@ -299,7 +299,7 @@ fn chain_step(step: u32, blk: u32, n: u32, left: u32, right: u32, first: u32, re
     workgroupBarrier();
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
     let blk = params.start + wid.x;
     if (lid == 0u) {

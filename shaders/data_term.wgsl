@@ -67,9 +67,9 @@ fn sample_map(base: u32, mi: MapInfo, u: f32, v: f32) -> f32 {
     return (1.0 - fy) * top + fy * bottom;
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let i = gid.x + gid.y * nwg.x * 64u;
+    let i = gid.x + gid.y * nwg.x * WG;
     let m = params.m;
     if (i >= params.var_count * m) { return; }
     let v = params.var_start + i / m;

@@ -49,7 +49,7 @@ fn entry(r: u32, a: u32, m: u32, bone: LimbBone) -> f32 {
     return mx + fast_ln(lanes(a0, a1, a2, a3, a4, a5, a6, a7));
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
     let f = params.start + wid.x;
     let m = params.m;

@@ -5,6 +5,7 @@
 //! struct shared with WGSL has the size and field offsets naga lays out for its declaration.
 
 use posefuse::bp::gpu::{Access, STAGES, shader_source};
+use posefuse::bp::types::WG;
 use std::mem::{offset_of, size_of};
 
 const ROOT: &str = env!("CARGO_MANIFEST_DIR");
@@ -39,6 +40,15 @@ fn every_shader_is_a_registered_stage_and_validates() {
         assert_eq!(on_disk, stage.source, "{}: the engine compiles another source", stage.name);
         let m = validate(stage.name, &shader_source(stage.source));
         assert!(m.entry_points.iter().any(|e| e.name == "main"), "shaders/{}.wgsl has no main", stage.name);
+        // Every entry point runs WG invocations, the size the host's dispatch counts assume,
+        // named, not written as a number: a literal would not follow a change of WG.
+        for e in &m.entry_points {
+            assert_eq!(e.workgroup_size, [WG, 1, 1], "shaders/{}.wgsl: {}'s workgroup size", stage.name, e.name);
+        }
+        for (i, _) in on_disk.match_indices("@workgroup_size(") {
+            let arg: String = on_disk[i + "@workgroup_size(".len()..].chars().take_while(|&c| c != ')').collect();
+            assert_eq!(arg, "WG", "shaders/{}.wgsl: @workgroup_size({arg}) is not the emitted WG", stage.name);
+        }
     }
     validate("common", &shader_source(""));
 }
