@@ -186,12 +186,45 @@ impl CrfParams {
     }
 }
 
+/// Where the factors' messages live: one buffer of slots of M floats, temporal factor f sending
+/// slot 3f + role (role 0: t-1, 1: t, 2: t+1); collision factor g slot 3 * n_temporal + 2g +
+/// role (role 0: right joint, 1: left joint); limb factor l slot 3 * n_temporal + 2 *
+/// n_collision + 2l + role (role 0: the bone's first joint, 1: its second). The layout's one
+/// statement: the graph's incoming slots, the chain blocks' and the kernels' `slot_base` all
+/// come from it.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SlotLayout {
+    pub temporal: usize,
+    pub collision: usize,
+    pub limb: usize,
+}
+
+impl SlotLayout {
+    pub fn temporal(&self, f: usize, role: usize) -> usize {
+        3 * f + role
+    }
+    /// The first collision slot (the end of the temporal ones).
+    pub fn collision_base(&self) -> usize {
+        3 * self.temporal
+    }
+    pub fn collision(&self, g: usize, role: usize) -> usize {
+        self.collision_base() + 2 * g + role
+    }
+    /// The first limb slot.
+    pub fn limb_base(&self) -> usize {
+        self.collision_base() + 2 * self.collision
+    }
+    pub fn limb(&self, l: usize, role: usize) -> usize {
+        self.limb_base() + 2 * l + role
+    }
+    pub fn total(&self) -> usize {
+        self.limb_base() + 2 * self.limb
+    }
+}
+
 /// The factor graph. Variable v = pf * NUM_JOINTS + joint, person-frames sorted by frame, so
-/// the variables of a range of frames are contiguous. Messages live in one buffer of slots of
-/// M floats: temporal factor f sends slot 3f + role (role 0: t-1, 1: t, 2: t+1); collision
-/// factor g sends slot 3 * n_temporal + 2g + role (role 0: right joint, 1: left joint); limb
-/// factor l sends slot 3 * n_temporal + 2 * n_collision + 2l + role (role 0: the bone's first
-/// joint, 1: its second).
+/// the variables of a range of frames are contiguous; its messages are laid out by
+/// `SlotLayout`.
 #[derive(Clone, Debug, Default)]
 pub struct Graph {
     pub m: usize,
@@ -260,14 +293,11 @@ impl Blocks {
 }
 
 impl Graph {
+    pub fn slots(&self) -> SlotLayout {
+        SlotLayout { temporal: self.temporal.len(), collision: self.collision.len(), limb: self.limb.len() }
+    }
     pub fn num_slots(&self) -> usize {
-        3 * self.temporal.len() + 2 * self.collision.len() + 2 * self.limb.len()
-    }
-    pub fn collision_slot(&self, g: usize, role: usize) -> usize {
-        3 * self.temporal.len() + 2 * g + role
-    }
-    pub fn limb_slot(&self, l: usize, role: usize) -> usize {
-        3 * self.temporal.len() + 2 * self.collision.len() + 2 * l + role
+        self.slots().total()
     }
 
     /// The temporal chains cut into blocks of at most `max_factors` factors (at least 1).
@@ -299,20 +329,21 @@ impl Graph {
         // Stable: right and unpaired joints first, in order of their first factor.
         chains.sort_by_key(|c| left.contains(&t[c[0]][1]));
         let mut out = Blocks::default();
+        let slot = |f: usize, role: usize| self.slots().temporal(f, role) as u32;
         for chain in &chains {
             let runs: Vec<&[usize]> = chain.chunks(max_factors.max(1)).collect();
             let first_block = out.blocks.len() as u32;
             for (k, run) in runs.iter().enumerate() {
                 let first = out.vars.len() as u32;
-                out.vars.push([t[run[0]][0], 3 * run[0] as u32]);
-                out.vars.extend(run.iter().map(|&f| [t[f][1], 3 * f as u32 + 1]));
+                out.vars.push([t[run[0]][0], slot(run[0], 0)]);
+                out.vars.extend(run.iter().map(|&f| [t[f][1], slot(f, 1)]));
                 let last = run[run.len() - 1];
-                out.vars.push([t[last][2], 3 * last as u32 + 2]);
+                out.vars.push([t[last][2], slot(last, 2)]);
                 let n = out.vars.len();
                 if let Some(next) = runs.get(k + 1) {
                     // The next block owns the shared pair: its first factor's role-0, role-1 slots.
-                    out.vars[n - 2][1] = 3 * next[0] as u32;
-                    out.vars[n - 1][1] = 3 * next[0] as u32 + 1;
+                    out.vars[n - 2][1] = slot(next[0], 0);
+                    out.vars[n - 1][1] = slot(next[0], 1);
                 }
                 let id = first_block + k as u32;
                 let left_n = if k == 0 { NO_BLOCK } else { id - 1 };
@@ -378,21 +409,20 @@ impl Graph {
             let s = incoming[v as usize].iter_mut().find(|s| **s == NO_SLOT).expect("at most MAX_FACTORS_PER_VAR factors per variable");
             *s = slot as u32;
         };
+        let slots = SlotLayout { temporal: temporal.len(), collision: collision.len(), limb: limb.len() };
         for (f, vars) in temporal.iter().enumerate() {
             for (role, &v) in vars.iter().enumerate() {
-                add(v, 3 * f + role);
+                add(v, slots.temporal(f, role));
             }
         }
-        let base = 3 * temporal.len();
         for (g, vars) in collision.iter().enumerate() {
             for (role, &v) in vars.iter().enumerate() {
-                add(v, base + 2 * g + role);
+                add(v, slots.collision(g, role));
             }
         }
-        let base = base + 2 * collision.len();
         for (l, vars) in limb.iter().enumerate() {
             for (role, &v) in vars.iter().enumerate() {
-                add(v, base + 2 * l + role);
+                add(v, slots.limb(l, role));
             }
         }
         Graph { m, num_vars, temporal, collision, limb, limb_bone, incoming, frame_vars }

@@ -9,7 +9,7 @@ use posefuse::bp::Engine;
 use posefuse::bp::engine::Problem;
 use posefuse::bp::types::LimbBone;
 use posefuse::bp::schedule;
-use posefuse::crf::{CrfParams, Factors, Graph, MAX_FACTORS_PER_VAR, NO_SLOT, Schedule};
+use posefuse::crf::{CrfParams, Factors, Graph, MAX_FACTORS_PER_VAR, NO_SLOT, Schedule, SlotLayout};
 use posefuse::rng::uniform;
 
 /// Largest difference of normalised distributions given as logs, compared as probabilities
@@ -52,30 +52,30 @@ fn random_graph(n: usize, m: usize, seed: u64) -> Graph {
         let f = temporal.len();
         if (0..3).all(|r| incoming[t[r] as usize].iter().filter(|s| **s == NO_SLOT).count() >= 2) {
             for (r, &v) in t.iter().enumerate() {
-                assert!(free(&mut incoming, v, 3 * f + r));
+                assert!(free(&mut incoming, v, SlotLayout::default().temporal(f, r)));
             }
             temporal.push(t);
         }
     }
-    let base = 3 * temporal.len();
+    // The slots as the graph lays them out, the counts of the factor types before known.
+    let slots = |collision: usize| SlotLayout { temporal: temporal.len(), collision, limb: 0 };
     let mut collision = Vec::new();
     for k in 0..n as u64 {
         let p = [u(k, 7), u(k, 8)];
         if p[0] != p[1] && (0..2).all(|r| incoming[p[r] as usize].contains(&NO_SLOT)) && collision.len() < 29 {
             let g = collision.len();
-            assert!(free(&mut incoming, p[0], base + 2 * g));
-            assert!(free(&mut incoming, p[1], base + 2 * g + 1));
+            assert!(free(&mut incoming, p[0], slots(0).collision(g, 0)));
+            assert!(free(&mut incoming, p[1], slots(0).collision(g, 1)));
             collision.push(p);
         }
     }
-    let base = base + 2 * collision.len();
     let (mut limb, mut limb_bone) = (Vec::new(), Vec::new());
     for k in 0..n as u64 {
         let p = [u(k, 11), u(k, 12)];
         if p[0] != p[1] && (0..2).all(|r| incoming[p[r] as usize].contains(&NO_SLOT)) && limb.len() < 37 {
             let l = limb.len();
-            assert!(free(&mut incoming, p[0], base + 2 * l));
-            assert!(free(&mut incoming, p[1], base + 2 * l + 1));
+            assert!(free(&mut incoming, p[0], slots(collision.len()).limb(l, 0)));
+            assert!(free(&mut incoming, p[1], slots(collision.len()).limb(l, 1)));
             limb.push(p);
             limb_bone.push(l as u32);
         }

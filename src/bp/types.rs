@@ -199,7 +199,7 @@ pub fn temporal_params(graph: &Graph, params: &CrfParams, factors: Range<usize>)
 
 pub fn chain_params(graph: &Graph, params: &CrfParams, all: &Blocks, blocks: Range<usize>, parity: u32) -> BpParams {
     // slot_base: the first collision slot, where a block's evidence starts.
-    BpParams { parity, total: all.blocks.len() as u32, slot_base: 3 * graph.temporal.len() as u32, ..temporal_params(graph, params, blocks) }
+    BpParams { parity, total: all.blocks.len() as u32, slot_base: graph.slots().collision_base() as u32, ..temporal_params(graph, params, blocks) }
 }
 
 pub fn collision_params(graph: &Graph, params: &CrfParams, factors: Range<usize>) -> BpParams {
@@ -210,7 +210,7 @@ pub fn collision_params(graph: &Graph, params: &CrfParams, factors: Range<usize>
         power: 0,
         coef: params.collision_sharpness_per_m,
         centre: params.collision_centre_m,
-        slot_base: 3 * graph.temporal.len() as u32,
+        slot_base: graph.slots().collision_base() as u32,
         damping: params.effective_damping(),
         ..Default::default()
     }
@@ -222,7 +222,7 @@ pub fn limb_params(graph: &Graph, params: &CrfParams, factors: Range<usize>) -> 
         count: factors.len() as u32,
         m: graph.m as u32,
         coef: params.limb_cap_nats,
-        slot_base: (3 * graph.temporal.len() + 2 * graph.collision.len()) as u32,
+        slot_base: graph.slots().limb_base() as u32,
         damping: params.effective_damping(),
         ..Default::default()
     }
