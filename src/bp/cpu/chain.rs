@@ -539,9 +539,8 @@ mod tests {
     #[cfg(target_arch = "x86_64")]
     #[test]
     fn both_lane_kinds_give_the_same_bits() {
-        use crate::bp::cpu::simd::{has_avx2, run_avx2};
-        if !has_avx2() {
-            eprintln!("no AVX2+FMA on this CPU: the portable lanes are the only ones used");
+        use crate::bp::cpu::simd::{avx2_for_test, run_avx2};
+        if !avx2_for_test() {
             return;
         }
         let m = 24;

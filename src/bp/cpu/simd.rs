@@ -26,6 +26,19 @@ pub(crate) fn has_avx2() -> bool {
     false
 }
 
+/// Whether a test of the AVX2 kernels can run here: on a CPU without AVX2 and FMA it says so
+/// and the test passes on the portable lanes alone, unless `POSEFUSE_REQUIRE_AVX2=1` (as
+/// `.ci/run` sets), which makes that a failure, so that the AVX2 kernels cannot go untested.
+#[cfg(test)]
+pub(crate) fn avx2_for_test() -> bool {
+    if has_avx2() {
+        return true;
+    }
+    assert!(std::env::var("POSEFUSE_REQUIRE_AVX2").ok().is_none_or(|v| v != "1"), "POSEFUSE_REQUIRE_AVX2=1 but this CPU has no AVX2+FMA: the AVX2 kernels are not tested");
+    eprintln!("no AVX2+FMA on this CPU: the portable lanes are the only ones used");
+    false
+}
+
 /// Runs `k` with the `Avx2` lanes where the CPU has them, else with the portable ones: the
 /// same bits either way.
 #[inline(always)]
@@ -465,9 +478,7 @@ mod tests {
 
     #[test]
     fn the_lanes_this_cpu_runs_give_the_scalar_bits() {
-        if !has_avx2() {
-            eprintln!("no AVX2+FMA on this CPU: the portable lanes are the only ones used");
-        }
+        avx2_for_test();
         dispatch(AllFunctions);
     }
 }

@@ -311,8 +311,7 @@ mod tests {
     #[cfg(target_arch = "x86_64")]
     #[test]
     fn both_lane_kinds_give_the_same_bits() {
-        if !crate::bp::cpu::simd::has_avx2() {
-            eprintln!("no AVX2+FMA on this CPU: the portable lanes are the only ones used");
+        if !crate::bp::cpu::simd::avx2_for_test() {
             return;
         }
         let m = 32;
