@@ -135,7 +135,15 @@ fn keypoint_and_pose_readers_survive_corruption() {
     let mmpose = r#"[{"keypoints": [[1.5, 2.5], [3.0, 4.0], [5, 6], [7, 8], [9, 10], [11, 12], [13, 14], [15, 16], [17, 18], [19, 20], [21, 22], [23, 24], [25, 26], [27, 28], [29, 30], [31, 32], [33, 34]], "keypoint_scores": [0.9, 0.8, 0.7, 0.6, 0.5, 0.4, 0.3, 0.9, 0.8, 0.7, 0.6, 0.5, 0.4, 0.3, 0.9, 0.8, 0.7], "bbox": [[0, 0, 40, 40]]}]"#;
     let mm = tmp("mmpose");
     std::fs::create_dir_all(mm.join("a_json")).unwrap();
-    survive(&mm.join("a_json/x_0.json"), mmpose, |_| posefuse::input::openpose_json::read_folder(&mm, None), |_| {});
+    // What an accepted variant reads as: one camera, one frame, keypoints that are numbers with
+    // scores in [0, 1].
+    let n = survive(&mm.join("a_json/x_0.json"), mmpose, |_| posefuse::input::openpose_json::read_folder(&mm, None), |k| {
+        assert_eq!((k.people.len(), k.people[0].len()), (1, 1));
+        for kp in k.people[0][0].iter().flatten() {
+            assert!(kp.iter().all(|v| v.is_finite()) && (0.0..=1.0).contains(&kp[2]), "keypoint {kp:?}");
+        }
+    });
+    assert!(n > 0, "no MMPose variant read, so none was checked");
 
     let cfg = config(Factors::Data, 16);
     let poses = run_cpu(&scene, &cfg).poses;
@@ -146,10 +154,19 @@ fn keypoint_and_pose_readers_survive_corruption() {
 #[test]
 fn scene_folder_survives_corruption() {
     let scene = small_scene(2, 9);
+    let cfg = config(Factors::All, 16);
     let dir = tmp("scene");
     posefuse::input::scene_dir::write(&dir, &scene).unwrap();
     for f in ["scene.json", "detections.json", "gt.json"] {
         let good = std::fs::read_to_string(dir.join(f)).unwrap();
-        survive(&dir.join(f), &good, posefuse::input::scene_dir::read, |s| assert!(s.validate("x").is_ok()));
+        // An accepted variant is a scene of the shape written, which the pipeline runs: to poses
+        // or to an error, never a panic or a non-finite joint.
+        let n = survive(&dir.join(f), &good, |_| posefuse::input::scene_dir::read(&dir), |s| {
+            assert_eq!((s.cameras.len(), s.frames, s.detections.len()), (scene.cameras.len(), scene.frames, scene.cameras.len()));
+            if let Ok(r) = posefuse::reconstruct(s, &cfg, &mut posefuse::bp::cpu::CpuEngine::new()) {
+                assert!(r.poses.iter().all(|p| p.joints.iter().flatten().all(|v| v.is_finite())), "{f}: a non-finite joint");
+            }
+        });
+        assert!(n > 0, "{f}: no variant read, so no accepted scene was checked");
     }
 }

@@ -173,20 +173,36 @@ fn sweep_and_parallel_both_reconstruct_well() {
     }
 }
 
-/// Windows: one covering the clip is exactly the single-window run; short windows (with their
-/// overlap) stay within a point of PCP of it on the synthetic scene and keep identities.
+/// Windows: a clip at most a window long is one window (the single-window run); longer clips
+/// are cut into windows of `window` frames that cover it, each starting `overlap` frames before
+/// the previous ends; short windows stay within a point of PCP of the whole clip on the
+/// synthetic scene, write every person-frame once and keep identities.
 #[test]
 fn windowed_reconstruction_matches_the_whole_clip() {
     let scene = small_scene(60, 13);
     let gt = scene.gt.as_ref().unwrap();
     let mut cfg = config(Factors::All, 32);
+    for (window, frames) in [(0, 60), (60, 60), (64, 60)] {
+        cfg.window = window;
+        assert_eq!(posefuse::pipeline::windows(&cfg, frames), [(0, frames)], "window {window}, {frames} frames");
+    }
+    for (window, frames) in [(16, 17), (24, 60), (59, 60), (300, 1000)] {
+        cfg.window = window;
+        let spans = posefuse::pipeline::windows(&cfg, frames);
+        assert!(spans.len() >= 2, "window {window}, {frames} frames: {spans:?}");
+        assert_eq!((spans[0].0, spans.last().unwrap().1), (0, frames), "{spans:?} covers the clip");
+        for w in spans.windows(2) {
+            assert_eq!(w[0].1 - w[1].0, cfg.overlap(), "{spans:?}: consecutive windows share the overlap");
+            assert!(w[0].1 - w[0].0 == window && w[1].1 <= frames, "{spans:?}");
+        }
+    }
     cfg.window = 0;
     let whole = run_cpu(&scene, &cfg);
-    cfg.window = 60;
-    let covering = run_cpu(&scene, &cfg);
-    assert_eq!(whole.poses, covering.poses);
     cfg.window = 24;
+    assert_eq!(posefuse::pipeline::windows(&cfg, scene.frames).len(), 3, "the windowed run takes the windows' path");
     let windowed = run_cpu(&scene, &cfg);
+    let frames_of = |poses: &[posefuse::PoseFrame]| poses.iter().map(|p| p.frame).collect::<std::collections::BTreeSet<_>>();
+    assert_eq!(frames_of(&windowed.poses), frames_of(&whole.poses), "the same frames");
     assert_eq!(windowed.poses.len(), whole.poses.len(), "every person-frame once");
     let (a, b) = (evaluate(gt, &whole.poses, None, None), evaluate(gt, &windowed.poses, None, None));
     assert!((a.mean_endpoint_average - b.mean_endpoint_average).abs() <= 1.0, "whole {} vs windowed {}", a.mean_endpoint_average, b.mean_endpoint_average);
