@@ -28,6 +28,8 @@ var<workgroup> wg_n: u32;
 var<workgroup> wg_left: u32;
 var<workgroup> wg_right: u32;
 
+// Where variable i of the block whose first entry is `first` starts in the block table
+// (`crf::Blocks::table`; `crf::Blocks::table_var` on the CPU).
 fn var_entry(first: u32, i: u32) -> u32 {
     return 4u * params.total + 2u * (first + i);
 }

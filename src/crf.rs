@@ -290,6 +290,19 @@ impl Blocks {
             Side::Left => self.left_start..self.blocks.len(),
         }
     }
+
+    /// The blocks as one u32 table, as `shaders/chain.wgsl` reads it: block b's four entries
+    /// at 4b (`blocks`), then every variable entry's two (`vars`), variable i of the block whose
+    /// first entry is `first` at `table_var(first, i)`.
+    pub fn table(&self) -> Vec<u32> {
+        self.blocks.iter().flatten().chain(self.vars.iter().flatten()).copied().collect()
+    }
+
+    /// Where variable i of a block (first entry `first`) starts in `table`: chain.wgsl's
+    /// `var_entry`.
+    pub fn table_var(&self, first: usize, i: usize) -> usize {
+        4 * self.blocks.len() + 2 * (first + i)
+    }
 }
 
 impl Graph {
@@ -443,6 +456,16 @@ mod tests {
             (0..23).flat_map(|frame| (0..2).map(move |person| PersonFrame { person, frame, views: Vec::new() })).filter(|pf| !(pf.person == 1 && pf.frame == 10)).collect();
         let graph = Graph::build_with(&pfs, 23, 8, Factors::All, 3, &[(1, 2)], &[(0, 1)]);
         for max in [1, 4, usize::MAX] {
+            // The GPU's flattened table reads back as the blocks and their variables.
+            let b = graph.temporal_blocks(max);
+            let table = b.table();
+            for (k, block) in b.blocks.iter().enumerate() {
+                assert_eq!(&table[4 * k..4 * k + 4], block);
+                for i in 0..block[1] as usize {
+                    let at = b.table_var(block[0] as usize, i);
+                    assert_eq!([table[at], table[at + 1]], b.vars[block[0] as usize + i]);
+                }
+            }
             let b = graph.temporal_blocks(max);
             let factors: usize = b.blocks.iter().map(|k| k[1] as usize - 2).sum();
             assert_eq!(factors, graph.temporal.len(), "every factor in one block");

@@ -96,10 +96,18 @@ fn auto_prefers_the_cpu_engine_over_a_software_adapter() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let stdout = String::from_utf8_lossy(&o.stdout);
     let stderr = String::from_utf8_lossy(&o.stderr);
-    // Either a hardware GPU was used, or the CPU with a one-line reason.
-    assert!(stdout.contains("backend gpu") || (stdout.contains("backend cpu") && stderr.contains("using the CPU engine")), "{stdout}\n{stderr}");
-    if stdout.contains("backend gpu") {
-        assert!(!stdout.contains("llvmpipe"), "{stdout}");
+    // The adapter `reconstruct` would pick, as `posefuse info` marks it: "* [i] name (backend,
+    // device type) ...", the device type Cpu for a software one (lavapipe in CI).
+    let info = posefuse(&["info"], &[]);
+    let info = String::from_utf8_lossy(&info.stdout);
+    match info.lines().find(|l| l.starts_with("* ")) {
+        Some(l) if !l.contains(", Cpu)") => assert!(stdout.contains("backend gpu"), "a hardware adapter ({l}) was not used:\n{stdout}\n{stderr}"),
+        picked => {
+            assert!(stdout.contains("backend cpu"), "{picked:?}: {stdout}");
+            let reason = stderr.lines().find(|l| l.contains("using the CPU engine")).unwrap_or_else(|| panic!("no reason given: {stderr}"));
+            let why = if picked.is_some() { "software" } else { "no GPU adapter" };
+            assert!(reason.contains(why), "{picked:?}: {reason}");
+        }
     }
 }
 
@@ -175,8 +183,10 @@ fn verify_passes_on_the_built_in_scene_and_on_shelf() {
         let o = posefuse(&args, &[]);
         let err = String::from_utf8_lossy(&o.stderr);
         if !require && err.contains("no GPU adapter") {
-            eprintln!("skipping: {err}");
-            return;
+            // Without an adapter verify cannot compare; it says so in one line and fails.
+            assert!(!o.status.success() && err.trim().lines().count() == 1, "{args:?}: {err}");
+            eprintln!("not compared: {err}");
+            continue;
         }
         assert!(o.status.success(), "{args:?}: {err}\n{}", String::from_utf8_lossy(&o.stdout));
         let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
@@ -225,7 +235,10 @@ fn quiet_silences_notices_and_progress() {
     let quiet = posefuse(&q, &[]);
     assert!(quiet.status.success());
     assert_eq!(String::from_utf8_lossy(&quiet.stderr), "");
-    assert_eq!(loud.stdout.len(), quiet.stdout.len());
+    // The same summary, but for the seconds each stage took.
+    let summary = |o: &std::process::Output| String::from_utf8_lossy(&o.stdout).lines().filter(|l| !l.trim_start().starts_with("seconds:")).map(String::from).collect::<Vec<_>>();
+    assert_eq!(summary(&loud), summary(&quiet));
+    assert!(summary(&quiet).iter().any(|l| l.contains("written:")), "{:?}", summary(&quiet));
 }
 
 /// A given `--up` that the reconstruction's torsos contradict is warned about (the built-in

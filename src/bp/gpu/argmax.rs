@@ -28,7 +28,7 @@ pub(super) fn run(e: &mut GpuEngine) -> Result<(Vec<u32>, Vec<[f32; 4]>)> {
     let n = e.graph.num_vars;
     let p = var_params(&e.graph, 0..0);
     e.record_per_var(&STAGE, 0..n, p);
-    let chosen: Vec<u32> = e.read_f32("chosen", n)?.into_iter().map(f32::to_bits).collect();
+    let chosen: Vec<u32> = e.read("chosen", n)?;
     let estimate = e.read_f32("estimate", 4 * n)?.chunks_exact(4).map(|x| [x[0], x[1], x[2], x[3]]).collect();
     Ok((chosen, estimate))
 }

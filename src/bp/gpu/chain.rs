@@ -48,8 +48,7 @@ pub(super) fn prepare(e: &mut GpuEngine, p: &Problem) -> Result<()> {
     e.blocks = p.graph.temporal_blocks(p.params.block_factors());
     let (blocks, m) = (&e.blocks, p.graph.m);
     let mm = m * m;
-    let mut table: Vec<u32> = blocks.blocks.iter().flatten().copied().collect();
-    table.extend(blocks.vars.iter().flatten());
+    let table = blocks.table();
     e.chain_stride = (blocks.max_vars + 1) * mm + blocks.max_vars * m;
     let region_bytes = (e.chain_stride * 4) as u64;
     let binding = e.gpu.limits.max_storage_buffer_binding_size as u64;

@@ -12,6 +12,8 @@ pub struct AdapterSummary {
     pub name: String,
     pub backend: String,
     pub device_type: String,
+    /// A software rasteriser's adapter (lavapipe, llvmpipe, WARP): CPU code.
+    pub software: bool,
     pub driver: String,
     pub max_storage_buffer_binding_size: u64,
     pub max_buffer_size: u64,
@@ -26,6 +28,7 @@ fn summary(a: &wgpu::Adapter) -> AdapterSummary {
         name: i.name,
         backend: format!("{:?}", i.backend),
         device_type: format!("{:?}", i.device_type),
+        software: i.device_type == wgpu::DeviceType::Cpu,
         driver: format!("{} {}", i.driver, i.driver_info).trim().to_string(),
         max_storage_buffer_binding_size: l.max_storage_buffer_binding_size as u64,
         max_buffer_size: l.max_buffer_size,

@@ -202,7 +202,7 @@ impl GpuEngine {
 
     /// A software rasteriser's adapter (lavapipe, llvmpipe, WARP): CPU code, for tests.
     pub fn is_software(&self) -> bool {
-        self.gpu.info.device_type == format!("{:?}", wgpu::DeviceType::Cpu)
+        self.gpu.info.software
     }
 
     fn buffer(&self, name: &str) -> Result<&wgpu::Buffer> {
@@ -297,11 +297,16 @@ impl GpuEngine {
         })?
     }
 
-    /// Submit what is recorded, then read `n` floats of buffer `name` back.
-    fn read_f32(&mut self, name: &str, n: usize) -> Result<Vec<f32>> {
+    /// Submit what is recorded, then read `n` values of buffer `name` back, as the type the
+    /// buffer holds (f32, or u32 for indices).
+    fn read<T: bytemuck::Pod>(&mut self, name: &str, n: usize) -> Result<Vec<T>> {
         self.flush()?;
-        let bytes = self.gpu.read(self.buffer(name)?, (n * 4) as u64)?;
-        Ok(bytemuck::cast_slice(&bytes).to_vec())
+        let bytes = self.gpu.read(self.buffer(name)?, (n * std::mem::size_of::<T>()) as u64)?;
+        Ok(bytemuck::pod_collect_to_vec(&bytes))
+    }
+
+    fn read_f32(&mut self, name: &str, n: usize) -> Result<Vec<f32>> {
+        self.read(name, n)
     }
 
     /// Overwrite the start of buffer `name` (after what is recorded runs).
