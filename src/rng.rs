@@ -61,14 +61,54 @@ impl Stream {
 mod tests {
     use super::*;
 
+    /// The mixer is SplitMix64's: with no keys, seed 0 hashes to that generator's published
+    /// first output for seed 0 (so every run, machine and build draws the same numbers).
     #[test]
-    fn uniform_is_deterministic_and_roughly_uniform() {
-        assert_eq!(uniform(7, &[1, 2, 3]), uniform(7, &[1, 2, 3]));
-        assert_ne!(uniform(7, &[1, 2, 3]), uniform(8, &[1, 2, 3]));
+    fn the_mixer_is_splitmix64() {
+        assert_eq!(hash(0, &[]), 0xe220_a839_7b1d_cdaf);
+    }
+
+    /// Every key of the path, its order and the seed change the number, and distinct key paths
+    /// do not collide.
+    #[test]
+    fn every_key_counts() {
+        assert_ne!(hash(7, &[1, 2]), hash(7, &[2, 1]));
+        assert_ne!(hash(7, &[1]), hash(7, &[1, 0]));
+        assert_ne!(hash(7, &[1, 2, 3]), hash(8, &[1, 2, 3]));
+        let mut all: Vec<u64> = (0..100u64).flat_map(|a| (0..200u64).map(move |b| hash(3, &[a, b]))).collect();
+        all.sort();
+        all.dedup();
+        assert_eq!(all.len(), 20_000);
+    }
+
+    #[test]
+    fn uniform_and_normal_have_their_moments() {
         let n = 20_000;
-        let mean: f64 = (0..n).map(|i| uniform(1, &[i])).sum::<f64>() / n as f64;
+        let u: Vec<f64> = (0..n).map(|i| uniform(1, &[i])).collect();
+        assert!(u.iter().all(|x| (0.0..1.0).contains(x)));
+        let mean = u.iter().sum::<f64>() / n as f64;
         assert!((mean - 0.5).abs() < 0.01, "{mean}");
-        let var: f64 = (0..n).map(|i| normal(1, &[i]).powi(2)).sum::<f64>() / n as f64;
-        assert!((var - 1.0).abs() < 0.05, "{var}");
+        let below_tenth = u.iter().filter(|&&x| x < 0.1).count() as f64 / n as f64;
+        assert!((below_tenth - 0.1).abs() < 0.01, "{below_tenth}");
+        let z: Vec<f64> = (0..n).map(|i| normal(1, &[i])).collect();
+        let (zm, var) = (z.iter().sum::<f64>() / n as f64, z.iter().map(|x| x * x).sum::<f64>() / n as f64);
+        assert!(zm.abs() < 0.03 && (var - 1.0).abs() < 0.05, "mean {zm}, variance {var}");
+    }
+
+    /// A stream's k-th number does not depend on what else was drawn before it elsewhere: two
+    /// streams under different keys interleaved give what each gives alone.
+    #[test]
+    fn streams_are_independent_of_interleaving() {
+        let mut s = Stream::new(5, &[1]);
+        let alone: Vec<f64> = (0..50).map(|_| s.uniform()).collect();
+        let (mut a, mut b) = (Stream::new(5, &[1]), Stream::new(5, &[2]));
+        let mixed: Vec<f64> = (0..50)
+            .map(|_| {
+                b.normal();
+                a.uniform()
+            })
+            .collect();
+        assert_eq!(alone, mixed);
+        assert_ne!(alone[0], Stream::new(5, &[2]).uniform());
     }
 }

@@ -106,12 +106,20 @@ fn a_shard_killed_in_an_entry_finishes_it_when_rerun() {
     let dir = tmp("killed");
     let m = setup(&dir, 1, 200);
     let manifest = m.to_str().unwrap();
-    let mut child = posefuse(&["batch", "--manifest", manifest, "--threads", "1"], &[]).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null()).spawn().unwrap();
-    std::thread::sleep(std::time::Duration::from_millis(1500));
+    // Not --quiet: its notices say when the shard starts.
+    let mut child = Command::new(BIN).args(["batch", "--manifest", manifest, "--threads", "1"]).env_remove("SLURM_ARRAY_TASK_ID").env_remove("JOB_COMPLETION_INDEX").stdout(std::process::Stdio::null()).stderr(std::process::Stdio::piped()).spawn().unwrap();
+    // Killed as soon as the shard has said which entries it runs (its entry starts after that
+    // line): the entry of 200 frames takes seconds, the kill a moment.
+    let mut stderr = std::io::BufReader::new(child.stderr.take().unwrap());
+    let mut line = String::new();
+    while !line.contains("entries") {
+        line.clear();
+        assert!(std::io::BufRead::read_line(&mut stderr, &mut line).unwrap() > 0, "the shard ended before saying its entries");
+    }
     let still_running = child.try_wait().unwrap().is_none();
     child.kill().unwrap();
     child.wait().unwrap();
-    assert!(still_running, "the entry took under 1.5 s: make the recording longer");
+    assert!(still_running, "the shard finished before it was killed");
     let out = dir.join("out/s0");
     assert!(!out.join("posefuse-batch.json").exists(), "a killed entry has no record");
     let rerun = posefuse(&["batch", "--manifest", manifest, "--json"], &[]).output().unwrap();
