@@ -1,5 +1,5 @@
-//! The posefuse command line: reconstruct | verify | synth | eval | bench | info. It parses
-//! options and prints; the library decides. Library notices arrive through `log`: shown as
+//! The posefuse command line: reconstruct | batch | live | verify | info | bench | eval | synth.
+//! It parses options and prints; the library decides. Library notices arrive through `log`: shown as
 //! `posefuse: ...` lines, the informational ones hidden by `--quiet`. An error is one line,
 //! whatever RUST_BACKTRACE says; POSEFUSE_BACKTRACE=1 adds the backtrace.
 

@@ -16,7 +16,8 @@ pub struct Problem<'a> {
     /// The frame of each person-frame, relative to the scene's first.
     pub pf_frames: &'a [u32],
     /// Per variable, the cameras whose data term counts (bit c for camera c): those whose
-    /// detection of the person holds the joint. None: a flat data term.
+    /// detection of the person holds the joint. A variable no camera saw (0) has a flat data
+    /// term (every hypothesis at the floor).
     pub joint_cams: &'a [u32],
     pub params: &'a CrfParams,
 }
