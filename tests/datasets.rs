@@ -166,10 +166,10 @@ fn tf_pose_heat_maps_as_modes_beat_the_raw_maps() {
 /// sees) is the guard: with hypotheses drawn from every person's peaks in his region his
 /// thighs and shanks varied by 200-300 mm (a knee on the neighbour's knee), longest bone 2.8x
 /// its median; measured now: his worst bone std 25 mm, longest 1.36x; the other four at most
-/// 21 mm and 1.23x (docs/DESIGN.md, "Hypotheses and camera subsets"); without the skeleton's
+/// 21 mm and 1.23x (docs/DESIGN.md, "Hypotheses"); without the skeleton's
 /// check on the evidence (his knee on the neighbour's, two views disagreeing), his 47 mm and
 /// 2.00x; with bone lengths learned from joints one view saw, 70 mm and 2.11x (docs/DESIGN.md,
-/// "Limb"). The bounds are the skeleton's bars: 35 mm and 1.5x. And every
+/// "Factors and their defaults"). The bounds are the skeleton's bars: 35 mm and 1.5x. And every
 /// ankle stands below its knee: without the shins' rise term his ankles stood at knee height in
 /// most frames (the other point where the overhead camera's ray meets the shin's sphere).
 #[test]
