@@ -73,6 +73,8 @@ pub fn run(a: BenchArgs) -> Result<()> {
     let cfg = a.method.config(scene.fps);
     let mut report = serde_json::Map::new();
     let mut rows = Vec::new();
+    // The CPU engine's BP seconds, for the floor's ratio (a GPU run alone has none).
+    let mut cpu_bp = None;
     let mut evals = 0.0;
     for which in [Backend::Cpu, Backend::Gpu] {
         if a.backend != Backend::Auto && a.backend != which {
@@ -92,12 +94,14 @@ pub fn run(a: BenchArgs) -> Result<()> {
         };
         let (row, json, e_evals) = time_engine(&scene, &cfg, e.as_mut(), a.repeat.max(1))?;
         evals = e_evals;
+        if which == Backend::Cpu {
+            cpu_bp = Some(row.3);
+        }
         report.insert(if which == Backend::Cpu { "cpu" } else { "gpu" }.into(), json);
         rows.push(row);
     }
     let floor = posefuse::modes::bench::measure_floor();
     let ops = evals * posefuse::modes::bench::ops_per_evaluation(cfg.crf.schedule);
-    let cpu_bp = rows.first().map(|r| r.3);
     report.insert("frames".into(), scene.frames.into());
     report.insert("evaluations".into(), evals.into());
     report.insert("ops".into(), ops.into());
