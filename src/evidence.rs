@@ -128,7 +128,7 @@ pub const BONE_BAND_LO: f64 = 0.6;
 pub const BONE_BAND_HI: f64 = 1.5;
 /// A blamed joint that two views saw is cleared where their rays pass at least this far
 /// apart: one of them is on something else (where they meet, both saw the same point).
-pub const CLEAR_RAY_DISTANCE_M: f64 = 0.05;
+const CLEAR_RAY_DISTANCE_M: f64 = 0.05;
 
 /// The skeleton's check on the evidence: per person, bone lengths from the joints two or more
 /// views triangulated (`skeleton::lengths`); in each person-frame, a limb bone far off its

@@ -28,9 +28,9 @@ use crate::model::body::{HEAD_TOP, L_HIP, L_SHOULDER, NECK, NUM_JOINTS, R_HIP, R
 use glam::DVec3;
 
 /// From the detected neck to the annotated bottom_head: (up the torso, forward), metres.
-pub const BOTTOM: (f64, f64) = (0.10, 0.07);
+const BOTTOM: (f64, f64) = (0.10, 0.07);
 /// From the detected head centre to the annotated top_head.
-pub const TOP: (f64, f64) = (0.07, 0.06);
+const TOP: (f64, f64) = (0.07, 0.06);
 
 /// The face and shoulder keypoints of one detected person, (x px, y px, score), where found.
 #[derive(Clone, Copy, Debug, Default)]

@@ -49,7 +49,7 @@ impl Default for HypConfig {
 }
 
 /// Camera subsets (as indices into `ranked`, best first).
-pub fn subsets(ranked: usize, max_pair: usize) -> Vec<Vec<usize>> {
+fn subsets(ranked: usize, max_pair: usize) -> Vec<Vec<usize>> {
     let k = ranked.min(max_pair);
     let mut out = Vec::new();
     for a in 0..k {

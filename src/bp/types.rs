@@ -94,14 +94,14 @@ pub const MAX_M: usize = 128;
 /// Invocations per workgroup of every kernel.
 pub const WG: u32 = 64;
 /// Variables of one factor kernel's workgroup arrays: the three of a temporal factor.
-pub const FACTOR_ROLES: usize = 3;
+const FACTOR_ROLES: usize = 3;
 
 /// Radius of the confidence mass around the chosen hypothesis, metres.
 pub const CONFIDENCE_RADIUS_M: f32 = 0.05;
 /// Radius of the belief-weighted mean around the chosen hypothesis, metres. 10 cm by
 /// measurement (docs/DESIGN.md): on the Pose2Sim demo 5 cm leaves a longer worst bone (1.27x
 /// vs 1.17x its median); half a forearm keeps a left/right ghost out.
-pub const MEAN_RADIUS_M: f32 = 0.10;
+const MEAN_RADIUS_M: f32 = 0.10;
 
 /// The flooding kernel's trust bounds (`bp/cpu/temporal.rs` says why each holds).
 /// e^-64: a scaled sum at least this large of its scale is exact to f32's rounding.

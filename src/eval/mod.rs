@@ -7,14 +7,14 @@ pub mod identity;
 pub mod motion;
 pub mod plot;
 
-use crate::model::body::{Endpoint, NUM_JOINTS, PCP_PARTS, PartGroup};
+use crate::model::body::{Endpoint, NUM_JOINTS, PCP_PARTS};
 use crate::poses::PoseFrame;
 use crate::input::scene::GroundTruth;
 use glam::DVec3;
 use serde::Serialize;
 use std::collections::BTreeMap;
 
-pub const ALPHA: f64 = 0.5;
+const ALPHA: f64 = 0.5;
 
 /// Percent correct per group (Table I order) and over all parts.
 #[derive(Clone, Debug, Default, Serialize)]
@@ -167,7 +167,7 @@ pub fn evaluate(gt: &GroundTruth, poses: &[PoseFrame], frames: Option<(usize, us
 }
 
 /// The poses with `offset[j]` added to joint j (for the head/neck conventions).
-pub fn with_offsets(poses: &[PoseFrame], offset: &[[f64; 3]; NUM_JOINTS]) -> Vec<PoseFrame> {
+fn with_offsets(poses: &[PoseFrame], offset: &[[f64; 3]; NUM_JOINTS]) -> Vec<PoseFrame> {
     poses
         .iter()
         .map(|p| {
@@ -184,7 +184,7 @@ pub fn with_offsets(poses: &[PoseFrame], offset: &[[f64; 3]; NUM_JOINTS]) -> Vec
 
 /// The paper's convention on the detected head joints: both raised by `dz` metres along z (10 cm
 /// in the paper).
-pub fn head_shift(dz: f64) -> [[f64; 3]; NUM_JOINTS] {
+fn head_shift(dz: f64) -> [[f64; 3]; NUM_JOINTS] {
     let mut o = [[0.0; 3]; NUM_JOINTS];
     o[crate::model::body::NECK] = [0.0, 0.0, dz];
     o[crate::model::body::HEAD_TOP] = [0.0, 0.0, dz];
@@ -193,7 +193,7 @@ pub fn head_shift(dz: f64) -> [[f64; 3]; NUM_JOINTS] {
 
 /// The mean offset (ground truth - estimate) of `joints`, over the actor-frames of `frames`
 /// matched as in `evaluate`: a head/neck convention learned from data.
-pub fn learn_offsets(gt: &GroundTruth, poses: &[PoseFrame], frames: (usize, usize), joints: &[usize]) -> [[f64; 3]; NUM_JOINTS] {
+fn learn_offsets(gt: &GroundTruth, poses: &[PoseFrame], frames: (usize, usize), joints: &[usize]) -> [[f64; 3]; NUM_JOINTS] {
     let mut sum = [[0.0f64; 3]; NUM_JOINTS];
     let mut n = 0usize;
     let by_frame = poses_by_frame(poses);
@@ -273,11 +273,6 @@ pub fn score(gt: &GroundTruth, poses: &[PoseFrame], range: (usize, usize), paper
     let learned = evaluate(gt, &adjusted, Some(range), Some(actors));
     let mean = |j: usize| std::array::from_fn(|k| (oa[j][k] + ob[j][k]) / 2.0);
     Scored { written, learned, paper, learned_offsets: [mean(joints[0]), mean(joints[1])] }
-}
-
-/// Group labels in Table I order.
-pub fn group_names() -> [&'static str; 6] {
-    PartGroup::ALL.map(|g| g.name())
 }
 
 #[cfg(test)]

@@ -10,7 +10,7 @@ use glam::{DVec2, DVec3};
 use serde::Serialize;
 use std::collections::BTreeMap;
 
-pub const BONES_REPORTED: [(&str, usize, usize); 8] = [
+const BONES_REPORTED: [(&str, usize, usize); 8] = [
     ("thigh_r", R_HIP, R_KNEE),
     ("thigh_l", L_HIP, L_KNEE),
     ("shank_r", R_KNEE, R_ANKLE),
@@ -109,8 +109,8 @@ impl Reprojection {
     }
 }
 
-pub const SUSPECT_FACTOR: f64 = 5.0;
-pub const SUSPECT_MIN_PX: f64 = 30.0;
+const SUSPECT_FACTOR: f64 = 5.0;
+const SUSPECT_MIN_PX: f64 = 30.0;
 
 /// In camera `c`: the 2D person (of frame index `f`) nearest to `pose` projected, by mean
 /// distance over its limb joints (0..11) detected with a score of at least `min_score`, and

@@ -18,29 +18,29 @@ pub const MAJOR_S: f64 = 0.5;
 /// of a track, where the poses are the worst of it.
 pub const REACH_M: f64 = 0.3;
 /// How far a person out of sight may have gone, per second.
-pub const WALK_M_S: f64 = 1.5;
+const WALK_M_S: f64 = 1.5;
 /// The end velocities extrapolate a piece at most this long: people stop and turn.
-pub const HORIZON_S: f64 = 0.5;
+const HORIZON_S: f64 = 0.5;
 /// A piece may continue another from a frame this close to its end (seconds): where a window's
 /// identities change hands, the last frames of one piece and the first of the next can share
 /// frames, one of the two poses poor.
-pub const OVERLAP_S: f64 = 0.2;
+const OVERLAP_S: f64 = 0.2;
 /// Beyond this gap (seconds) where a person reappears says little about who it is: a link
 /// needs `MIN_SHARED_BONES` bones measured on both pieces (so does one with a piece that is not
 /// a person's on most frames).
 pub const LONG_GAP_S: f64 = 1.0;
-pub const MIN_SHARED_BONES: usize = 4;
+const MIN_SHARED_BONES: usize = 4;
 /// Two measurements of one bone differ by more than their standard errors: the pose estimate
 /// on one stretch of frames is not that on another (other views, other motion).
-pub const BONE_FLOOR_M: f64 = 0.015;
+const BONE_FLOOR_M: f64 = 0.015;
 /// A link's bones agree when the mean over shared bones of (difference / its error)^2 is at
 /// most this (3 sigma, root mean square); within it, their sum weighs the link.
-pub const BONE_GATE: f64 = 9.0;
+const BONE_GATE: f64 = 9.0;
 /// What an unlinked end costs, against a link's cost (`continuation`): above any link the
 /// gates allow at the default link gap (at most about 75): every link is worth making, and a
 /// set of links with one fewer wins only where it costs this much less. Measured on the hour
 /// clip: 6 identities, where 25 (a costly link rather left unmade) gave 11.
-pub const LINK_REWARD: f64 = 100.0;
+const LINK_REWARD: f64 = 100.0;
 
 /// The pairs of pieces (indices, lower first) that are duplicates, nearest first: on their
 /// shared frames the torso centres are within `DUPLICATE_M` on more than half.

@@ -9,19 +9,19 @@ use crate::model::skeleton::{BONES, BoneKind, NUM_BONES, STATURE_M};
 use glam::DVec3;
 
 /// Seconds at each end of a piece over which its position and velocity there are fitted.
-pub const END_S: f64 = 0.3;
+const END_S: f64 = 0.3;
 /// A fitted velocity is held to this: a person's torso does not move faster, a fit over a few
 /// poor frames at a piece's end may.
 pub const MAX_SPEED_M_S: f64 = 3.0;
 /// A torso centre this far from the line fitted at a piece's end is an outlier (`fit`): a
 /// walking torso sways a few centimetres about it.
-pub const OUTLIER_M: f64 = 0.15;
+const OUTLIER_M: f64 = 0.15;
 /// A limb (shin, thigh, forearm, upper arm) is a person's when its length is within
 /// [1 / BONE_BAND, BONE_BAND] of its share of a `STATURE_M` stature: statures from 1.1 to 2.7 m
 /// for a body of average proportions; a pose made of two people's joints is far outside.
-pub const BONE_BAND: f64 = 1.6;
+const BONE_BAND: f64 = 1.6;
 /// A frame is seen when at least this many of its joints were seen by two or more cameras.
-pub const SEEN_JOINTS: usize = NUM_JOINTS / 2;
+const SEEN_JOINTS: usize = NUM_JOINTS / 2;
 
 /// Position and velocity (m, m/s) at one end of a piece.
 #[derive(Clone, Copy, Debug)]

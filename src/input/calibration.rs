@@ -15,7 +15,7 @@ use crate::error::{Error, Result};
 use std::path::Path;
 
 /// Median camera distance from the origin above which a unitless calibration is millimetres.
-pub const MM_IF_FARTHER: f64 = 50.0;
+const MM_IF_FARTHER: f64 = 50.0;
 
 /// Read cameras from `path`; `image_size` is used where the format does not hold it.
 pub fn read(path: &Path, image_size: Option<(u32, u32)>) -> Result<Vec<Camera>> {

@@ -12,8 +12,8 @@ use std::path::Path;
 
 /// Image pixels per heat-map cell, and the Gaussian radius of a rendered peak, for keypoint
 /// inputs of about 1000 px wide images.
-pub const KEYPOINT_MAP_SCALE: f32 = 4.0;
-pub const KEYPOINT_SIGMA_PX: f32 = 8.0;
+const KEYPOINT_MAP_SCALE: f32 = 4.0;
+const KEYPOINT_SIGMA_PX: f32 = 8.0;
 
 /// A scene from BODY_25 peaks and cameras: 2D people assembled from part affinities, heat maps
 /// rendered (on demand) from every peak of each joint type, and a top-of-head peak per person.

@@ -142,8 +142,8 @@ pub struct Keypoints {
 /// Frame numbers may run at most this many times the frames that have files (plus
 /// `SPAN_SLACK`): a stray file numbered by a timestamp would otherwise make every frame from
 /// the first to it a frame of the scene.
-pub const MAX_SPAN_PER_FRAME: usize = 4;
-pub const SPAN_SLACK: usize = 1000;
+const MAX_SPAN_PER_FRAME: usize = 4;
+const SPAN_SLACK: usize = 1000;
 
 /// The keypoint files of `dir`'s camera folders, restricted to `frames` (absolute, inclusive)
 /// when given, before any is read.

@@ -10,7 +10,7 @@ use std::sync::Arc;
 
 /// Frame numbers at or above this are refused: no recording has that many frames (a day at 1000
 /// fps is 8.6e7), and a number near the integer limit would wrap.
-pub const MAX_FRAME_NUMBER: usize = 1 << 40;
+const MAX_FRAME_NUMBER: usize = 1 << 40;
 
 /// One detected 2D person: per joint (x px, y px, score); score 0 means not detected.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -203,7 +203,7 @@ fn occluded(eye: DVec3, poses: &[[DVec3; NUM_JOINTS]], p: usize, j: usize) -> bo
 }
 
 /// Cameras on a ring around the floor, looking in at chest height.
-pub fn ring_cameras(n: usize, seed: u64, image: (u32, u32)) -> Vec<Camera> {
+fn ring_cameras(n: usize, seed: u64, image: (u32, u32)) -> Vec<Camera> {
     (0..n)
         .map(|c| {
             let mut s = Stream::new(seed, &[0x4341_4d, c as u64]);

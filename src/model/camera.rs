@@ -28,12 +28,12 @@ pub struct Camera {
 
 /// The largest image side a calibration may give (pixels): beyond any camera's, and the heat
 /// maps of a larger one would not fit in memory.
-pub const MAX_IMAGE_PX: u32 = 32768;
+const MAX_IMAGE_PX: u32 = 32768;
 /// Two cameras whose centres are closer than this (metres) are one camera listed twice.
-pub const SAME_PLACE_M: f64 = 0.01;
+const SAME_PLACE_M: f64 = 0.01;
 /// A camera this many times farther from its nearest other camera than the median camera is
 /// from its own is in other units than the rest (millimetres among metres: a thousand).
-pub const FAR_FROM_RIG: f64 = 100.0;
+const FAR_FROM_RIG: f64 = 100.0;
 
 /// What is wrong with `cameras` as a rig, naming the camera: two at one place (the same
 /// camera twice: no depth from their views), or one far out of scale with the others (its

@@ -87,16 +87,16 @@ pub fn parent(j: usize) -> Option<usize> {
 }
 
 /// Frames of the mirrored bone's median that a side's median is drawn towards.
-pub const POOL_FRAMES: f64 = 20.0;
+const POOL_FRAMES: f64 = 20.0;
 /// Fewest frames for a bone's own median to count ...
 pub const MIN_FRAMES: usize = 5;
 /// ... and the least share of the person's frames: a bone measured on a few frames of hundreds
 /// is measured where its joints were seen unusually, often wrongly (on the Panoptic clip, a
 /// man whose ankles two views saw in 12 of 600 frames, on a neighbour's, shins of 0.28 m
 /// against thighs of 0.38 m); it takes its mirror's or its share of the stature instead.
-pub const MIN_FRAME_SHARE: f64 = 0.1;
+const MIN_FRAME_SHARE: f64 = 0.1;
 /// A length stays within [1 / PRIOR_BAND, PRIOR_BAND] of share x stature.
-pub const PRIOR_BAND: f64 = 1.35;
+const PRIOR_BAND: f64 = 1.35;
 /// The stature of a person with no well-measured bone, metres.
 pub const STATURE_M: f64 = 1.70;
 

@@ -128,7 +128,7 @@ pub struct InstanceRun {
 /// collision -softplus(15 - 100 d), no damping, 5 iterations, run with `schedule` (flooding is
 /// the README's, which its reference beliefs are of; the chains solve the same graph's blocks
 /// exactly and converge elsewhere).
-pub fn instance_params(schedule: Schedule) -> CrfParams {
+fn instance_params(schedule: Schedule) -> CrfParams {
     CrfParams {
         factors: Factors::All,
         schedule,
@@ -143,7 +143,7 @@ pub fn instance_params(schedule: Schedule) -> CrfParams {
     }
 }
 
-pub fn instance_graph(inst: &Instance) -> Graph {
+fn instance_graph(inst: &Instance) -> Graph {
     let pfs: Vec<PersonFrame> = (0..inst.frames).map(|t| PersonFrame { person: 0, frame: t, views: Vec::new() }).collect();
     Graph::build_with(&pfs, inst.frames, inst.m, Factors::All, inst.joints, &inst.pairs, &[])
 }

@@ -208,7 +208,7 @@ fn rotations(p: &[DVec3; NUM_JOINTS]) -> [DMat3; TREE.len()] {
 }
 
 /// Z, X, Y angles (radians) of R = Rz Rx Ry.
-pub fn zxy_angles(r: &DMat3) -> [f64; 3] {
+fn zxy_angles(r: &DMat3) -> [f64; 3] {
     let e = |i: usize, j: usize| r.col(j)[i];
     let x = e(2, 1).clamp(-1.0, 1.0).asin();
     if e(2, 1).abs() < 1.0 - 1e-9 {
@@ -218,8 +218,10 @@ pub fn zxy_angles(r: &DMat3) -> [f64; 3] {
     }
 }
 
-/// R = Rz Rx Ry of Z, X, Y angles (radians): what a BVH reader does with the channels.
-pub fn zxy_matrix(a: [f64; 3]) -> DMat3 {
+/// R = Rz Rx Ry of Z, X, Y angles (radians): what a BVH reader does with the channels (the
+/// tests' inverse of `zxy_angles`).
+#[cfg(test)]
+fn zxy_matrix(a: [f64; 3]) -> DMat3 {
     DMat3::from_rotation_z(a[0]) * DMat3::from_rotation_x(a[1]) * DMat3::from_rotation_y(a[2])
 }
 

@@ -15,7 +15,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
 /// The list of the files posefuse wrote into a folder, one name per line.
-pub const MANIFEST: &str = ".posefuse-written";
+const MANIFEST: &str = ".posefuse-written";
 
 /// The names a folder's `MANIFEST` lists: the files posefuse wrote there.
 pub fn written_by_posefuse(dir: &Path) -> BTreeSet<String> {

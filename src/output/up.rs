@@ -18,19 +18,19 @@ use glam::{DMat3, DQuat, DVec3};
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
 /// A floor normal within this angle of a world axis is that axis.
-pub const SNAP_DEG: f64 = 10.0;
+const SNAP_DEG: f64 = 10.0;
 /// The torsos' axis within this angle of a world axis is that axis (the Pose2Sim demo's one
 /// person, bending forward, gives 24 degrees off its world's z).
-pub const SNAP_TORSO_DEG: f64 = 30.0;
+const SNAP_TORSO_DEG: f64 = 30.0;
 /// The feet span a floor when their spread (std) along the plane's second direction is at
 /// least this (metres) and the normal's at most `FLAT_RATIO` of it.
 /// (One person stepping in place spreads their ankles by 0.23 m, too little to fit a floor
 /// to: the Pose2Sim demo's plane is 18 degrees off; people walking about spread them metres.)
-pub const MIN_FLOOR_SPREAD_M: f64 = 0.5;
-pub const FLAT_RATIO: f64 = 0.25;
+const MIN_FLOOR_SPREAD_M: f64 = 0.5;
+const FLAT_RATIO: f64 = 0.25;
 /// A floor normal more than this from the torsos' axis is not the floor (the feet of one
 /// walk along a line, a staircase): the torsos' axis is taken.
-pub const FLOOR_VS_TORSO_DEG: f64 = 30.0;
+const FLOOR_VS_TORSO_DEG: f64 = 30.0;
 /// `reconstruct` warns where a given `--up` is further than this from the detected one.
 pub const GIVEN_VS_DETECTED_DEG: f64 = 45.0;
 /// Joints below this confidence are not used to find up.

@@ -423,7 +423,7 @@ fn block_fn(power: u32) -> BlockFn {
 
 /// Offset of a separator message in the separator buffer: [parity][block][0: to the right, 1:
 /// to the left], M^2 floats each.
-pub fn separator_offset(params: &BpParams, parity: u32, block: u32, dir: u32) -> usize {
+fn separator_offset(params: &BpParams, parity: u32, block: u32, dir: u32) -> usize {
     (((parity * params.total + block) * 2 + dir) as usize) * (params.m * params.m) as usize
 }
 

@@ -16,7 +16,7 @@ use crate::bp::types::BpParams;
 use crate::fastmath::ln;
 
 /// The widest table (largest minus smallest log factor, nats) summed in the scaled domain.
-pub const MAX_SCALED_SPAN: f32 = 60.0;
+const MAX_SCALED_SPAN: f32 = 60.0;
 
 /// One pairwise factor: its variables, and its two message slots in `out`.
 pub struct Pair<'a> {
