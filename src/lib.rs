@@ -4,16 +4,18 @@
 //! CRF (data, temporal, collision and limb factors) -> sum-product BP on the GPU or CPU ->
 //! 3D poses -> identities over the whole recording.
 //!
-//! The stages are the files at this level, in order: `associate`, `evidence`, `hypotheses`,
-//! `crf`, `bp` (the schedule and its two engines), `pipeline` (windows of frames, `head`'s
-//! rule), `identities`. `model` holds what they share (body, skeleton, cameras, heat maps),
-//! `input` what a user points posefuse at, `output` what it writes, `eval` the scores and
-//! motion figures, `modes` the runs beyond one reconstruction (batch, live, bench, verify).
+//! The stages, in order: `detect` (the 2D network on every camera's video), then the files at
+//! this level: `associate`, `evidence`, `hypotheses`, `crf`, `bp` (the schedule and its two
+//! engines), `pipeline` (windows of frames, `head`'s rule), `identities`. `model` holds what
+//! they share (body, skeleton, cameras, heat maps), `input` what a user points posefuse at,
+//! `output` what it writes, `eval` the scores and motion figures, `modes` the runs beyond one
+//! reconstruction (batch, live, bench, verify).
 
 pub mod associate;
 pub mod bp;
 pub mod config;
 pub mod crf;
+pub mod detect;
 pub mod error;
 pub mod eval;
 pub mod evidence;

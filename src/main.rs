@@ -1,4 +1,5 @@
-//! The posefuse command line: reconstruct | batch | live | verify | info | bench | eval | synth.
+//! The posefuse command line: reconstruct | batch | detect | live | verify | info | bench | eval |
+//! synth.
 //! It parses options and prints; the library decides. Library notices arrive through `log`: shown as
 //! `posefuse: ...` lines, the informational ones hidden by `--quiet`. An error is one line,
 //! whatever RUST_BACKTRACE says; POSEFUSE_BACKTRACE=1 adds the backtrace.
@@ -28,6 +29,8 @@ enum Command {
     Reconstruct(cli::reconstruct::ReconstructArgs),
     /// Reconstruct the recordings of a manifest, or a cluster job's shard of them.
     Batch(cli::batch::BatchArgs),
+    /// Run only the 2D network on every camera's video; write the keypoint folders --detections reads.
+    Detect(cli::detect::DetectArgs),
     /// Follow a keypoint folder while a detector writes it; append each frame's poses when final.
     Live(cli::live::LiveArgs),
     /// Run the CPU and GPU engines on the same input and check that they agree.
@@ -91,6 +94,7 @@ fn run(cli: Cli) -> Result<bool> {
     match cli.command {
         Command::Reconstruct(a) => cli::reconstruct::run(a)?,
         Command::Batch(a) => return cli::batch::run(a),
+        Command::Detect(a) => cli::detect::run(a)?,
         Command::Live(a) => cli::live::run(a)?,
         Command::Verify(a) => return cli::verify::run(a),
         Command::Info => info()?,

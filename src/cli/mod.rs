@@ -2,6 +2,7 @@
 
 pub mod batch;
 pub mod bench;
+pub mod detect;
 pub mod eval;
 pub mod live;
 pub mod reconstruct;

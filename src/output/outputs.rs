@@ -39,6 +39,8 @@ pub struct Outputs {
     staged: Vec<(PathBuf, PathBuf)>,
     /// The folders the run writes as a whole (`own`), whose `MANIFEST` it keeps.
     owned: BTreeSet<PathBuf>,
+    /// Folders `stage` made, outermost first: a run that fails removes them again (when empty).
+    created: Vec<PathBuf>,
 }
 
 /// `path` made absolute with its folder resolved (the file itself need not exist).
@@ -62,7 +64,7 @@ impl Outputs {
     /// `inputs`: what the run reads.
     pub fn new(inputs: &InputPaths) -> Outputs {
         let resolve = |v: &[PathBuf]| v.iter().map(|p| p.canonicalize().unwrap_or_else(|_| resolved(p))).collect();
-        Outputs { files: resolve(&inputs.files), folders: resolve(&inputs.folders), staged: Vec::new(), owned: BTreeSet::new() }
+        Outputs { files: resolve(&inputs.files), folders: resolve(&inputs.folders), staged: Vec::new(), owned: BTreeSet::new(), created: Vec::new() }
     }
 
     /// Can the run write `path` (`is_dir`: a folder it writes into)? Errors name the path and
@@ -98,7 +100,9 @@ impl Outputs {
     pub fn stage(&mut self, path: &Path, bytes: &[u8]) -> Result<()> {
         self.check(path, false)?;
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            let missing: Vec<PathBuf> = dir.ancestors().take_while(|d| !d.as_os_str().is_empty() && !d.exists()).map(Path::to_path_buf).collect();
             std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+            self.created.extend(missing.into_iter().rev());
         }
         let tmp = super::temporary_name(path);
         std::fs::write(&tmp, bytes).map_err(|e| Error::io(&tmp, e))?;
@@ -111,6 +115,7 @@ impl Outputs {
     /// Returns the files, in the order staged.
     pub fn commit(mut self) -> Result<Vec<PathBuf>> {
         let staged = std::mem::take(&mut self.staged);
+        self.created.clear();
         let mut by_folder: BTreeMap<PathBuf, BTreeSet<String>> = BTreeMap::new();
         for dir in &self.owned {
             by_folder.insert(dir.clone(), BTreeSet::new());
@@ -142,6 +147,19 @@ impl Outputs {
     }
 }
 
+/// A run that ends without `commit` (an error) leaves nothing of its own: its temporaries
+/// removed, and the folders it made for them where they are empty.
+impl Drop for Outputs {
+    fn drop(&mut self) {
+        for (tmp, _) in &self.staged {
+            let _ = std::fs::remove_file(tmp);
+        }
+        for dir in self.created.iter().rev() {
+            let _ = std::fs::remove_dir(dir);
+        }
+    }
+}
+
 /// The pid in a temporary name of `super::temporary_name` (`.poses.json.posefuse-123.tmp`).
 fn temporary_pid(name: &str) -> Option<u32> {
     let rest = name.strip_prefix('.')?.strip_suffix(".tmp")?;
@@ -164,11 +182,3 @@ fn remove_dead_runs_temporaries(dir: &Path) {
     }
 }
 
-impl Drop for Outputs {
-    /// Not committed: the run failed, and leaves nothing of its own.
-    fn drop(&mut self) {
-        for (tmp, _) in &self.staged {
-            let _ = std::fs::remove_file(tmp);
-        }
-    }
-}
