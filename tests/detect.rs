@@ -126,3 +126,44 @@ fn bad_inputs_are_one_line_errors_and_write_nothing() {
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+fn reconstruct_videos(calib: &Path, videos: &Path, model: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
+    Command::new(BIN)
+        .args(["reconstruct", "--calib", calib.to_str().unwrap(), "--videos", videos.to_str().unwrap(), "--model", model.to_str().unwrap(), "--out-dir", out.to_str().unwrap(), "--json"])
+        .args(extra)
+        .output()
+        .unwrap()
+}
+
+/// `reconstruct --videos`: the network's people straight into the reconstruction, the frame
+/// rate from the videos (60 fps); the participant one identity over the frames; a calibration
+/// camera with no video, or a video of another size than its camera's, is a one-line error
+/// naming it, before the network runs.
+#[test]
+fn reconstruct_from_videos_follows_the_participant_and_checks_the_rig() {
+    let Some((videos, model, pose)) = inputs() else { return };
+    let calib = pose.parent().unwrap().join("calibration/Calib_qualisys.toml");
+    let out = tmp("videos");
+    let o = reconstruct_videos(&calib, &videos, &model, &out, &["--frames-range", "20..39"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["frames"], 20);
+    let ids = v["identities"].as_array().unwrap();
+    assert!(ids.iter().any(|i| i["frames"] == 20 && i["first_frame"] == 20 && i["last_frame"] == 39), "{ids:?}");
+    assert!(ids.len() <= 2, "the participant and at most the bystander: {ids:?}");
+
+    let dir = tmp("rig");
+    std::fs::create_dir_all(&dir).unwrap();
+    for cam in ["cam01", "cam02", "cam03"] {
+        std::fs::copy(videos.join(format!("{cam}.mp4")), dir.join(format!("{cam}.mp4"))).unwrap();
+    }
+    let o = reconstruct_videos(&calib, &dir, &model, &out, &[]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.trim().lines().count() == 1 && err.contains("no video: cam04"), "{err}");
+    assert!(Command::new("ffmpeg").args(["-v", "error", "-i"]).arg(videos.join("cam04.mp4")).args(["-vf", "scale=544:960", "-frames:v", "5"]).arg(dir.join("cam04.mp4")).status().unwrap().success());
+    let o = reconstruct_videos(&calib, &dir, &model, &out, &[]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.trim().lines().count() == 1 && err.contains("cam04.mp4: 544x960 pixels, but calibration camera cam04 is 1088x1920"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+    std::fs::remove_dir_all(&out).unwrap();
+}

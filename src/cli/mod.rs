@@ -88,13 +88,24 @@ pub struct InputArgs {
     pub scene: Option<PathBuf>,
     /// A calibration (VoxelPose .json, Anipose/Pose2Sim .toml, Qualisys .qca.txt, EasyMocap
     /// intri.yml / extri.yml, CMU Panoptic .json or a folder of camera*_calibration.json),
-    /// with --detections.
-    #[arg(long, requires = "detections")]
+    /// with --detections or --videos.
+    #[arg(long, requires = "recording")]
     pub calib: Option<PathBuf>,
     /// A keypoint folder: one sub-folder per camera, one file per frame (OpenPose JSON with
     /// BODY_25, COCO-18, COCO-17 or BlazePose 33; MMPose / RTMPose COCO-17 predictions).
-    #[arg(long, requires = "calib")]
+    #[arg(long, requires = "calib", group = "recording")]
     pub detections: Option<PathBuf>,
+    /// One video per camera (or one folder of numbered images per camera), named after the
+    /// calibration's cameras: the 2D network (`posefuse detect`) runs on them first.
+    #[arg(long, requires = "calib", group = "recording", conflicts_with_all = ["detections", "scene"])]
+    pub videos: Option<PathBuf>,
+    /// With --videos: the pose network as ONNX (default: POSEFUSE_MODEL, else MoveNet
+    /// MultiPose Lightning from ../shared/models).
+    #[arg(long, requires = "videos")]
+    pub model: Option<PathBuf>,
+    /// With --videos: the network input's long side, pixels (a multiple of 32).
+    #[arg(long, requires = "videos", default_value_t = posefuse::detect::DEFAULT_INPUT_SIZE)]
+    pub input_size: usize,
     /// With --detections: OpenPose's --write_heatmaps PNGs of the same run (one sub-folder per
     /// camera), used as the data term's evidence instead of Gaussians at the keypoints.
     #[arg(long, requires = "detections")]
@@ -106,13 +117,13 @@ pub struct InputArgs {
     /// Frame rate of a keypoint recording, frames per second (the temporal prior and the TRC
     /// timestamps follow it). Default: from a video_info.json or a Pose2Sim Config.toml in
     /// the detections folder or its parent, else 25 (with a notice). Scenes carry their own.
-    #[arg(long, requires = "detections")]
+    #[arg(long, requires = "calib")]
     pub fps: Option<f32>,
     /// Keypoint inputs: image pixels per heat-map cell.
-    #[arg(long, requires = "detections", default_value_t = posefuse::input::datasets::VIDEO_MAP_SCALE)]
+    #[arg(long, requires = "calib", default_value_t = posefuse::input::datasets::VIDEO_MAP_SCALE)]
     pub map_scale: f32,
     /// Keypoint inputs: Gaussian radius of a rendered keypoint, image pixels.
-    #[arg(long, requires = "detections", default_value_t = posefuse::input::datasets::VIDEO_SIGMA_PX)]
+    #[arg(long, requires = "calib", default_value_t = posefuse::input::datasets::VIDEO_SIGMA_PX)]
     pub peak_sigma: f32,
     /// Reconstruct only frames A..B (inclusive, absolute frame numbers).
     #[arg(long, value_parser = parse_range)]
@@ -133,6 +144,14 @@ impl InputArgs {
                 map_scale: self.map_scale,
                 peak_sigma_px: self.peak_sigma,
             }),
+            (Some(calib), None, _) if self.videos.is_some() => Input::Videos(posefuse::input::videos::Videos {
+                calib: calib.clone(),
+                videos: self.videos.clone().unwrap_or_default(),
+                detect: posefuse::detect::DetectOptions { model: self.model.clone(), input_size: self.input_size, frames: None },
+                fps: self.fps,
+                map_scale: self.map_scale,
+                peak_sigma_px: self.peak_sigma,
+            }),
             (_, _, Some(dir)) => Input::Folder(dir.clone()),
             _ => Input::Synthetic(self.synth.config()),
         }
@@ -140,7 +159,7 @@ impl InputArgs {
 
     pub fn open(&self) -> posefuse::Result<Scene> {
         // The built-in scene's options, given with another input, would be ignored.
-        if self.scene.is_some() || self.detections.is_some() {
+        if self.scene.is_some() || self.detections.is_some() || self.videos.is_some() {
             let (given, default) = (&self.synth, SynthConfig::default());
             let set: Vec<&str> = [
                 ("--people", given.people != default.people),
@@ -154,7 +173,7 @@ impl InputArgs {
             .collect();
             if !set.is_empty() {
                 let (list, are) = (set.join(", "), if set.len() == 1 { "is an option" } else { "are options" });
-                return Err(posefuse::Error::Config(format!("{list} {are} of the built-in scene; with --scene or --detections, --frames-range chooses the frames")));
+                return Err(posefuse::Error::Config(format!("{list} {are} of the built-in scene; with --scene, --detections or --videos, --frames-range chooses the frames")));
             }
         }
         posefuse::input::open(&self.input(), self.frames_range)

@@ -60,7 +60,7 @@ fn image_folder(dir: &Path, camera: &str) -> Result<Recording> {
         let ext = p.extension().map(|x| x.to_string_lossy().to_lowercase()).unwrap_or_default();
         if IMAGE_EXTENSIONS.contains(&ext.as_str()) {
             let name = p.file_name().unwrap_or_default().to_string_lossy().into_owned();
-            let n = crate::input::last_number(&name).ok_or_else(|| Error::input(p.display(), "no frame number in the image's name"))?;
+            let n = crate::input::names::last_number(&name).ok_or_else(|| Error::input(p.display(), "no frame number in the image's name"))?;
             files.push((n, p));
         }
     }

@@ -134,7 +134,7 @@ pub fn keypoint_scene(calib: &Path, detections: &Path, fps: f32, map_scale: f32,
 }
 
 /// `keypoint_scene`, with the data term on OpenPose's own heat-map PNGs from `heatmaps` (see
-/// `io/openpose_heatmaps.rs`; with `true`, the maps as they are, else their modes) instead of
+/// `input/openpose_heatmaps.rs`; with `true`, the maps as they are, else their modes) instead of
 /// Gaussians rendered at the keypoints, on the absolute
 /// frames `frames` (inclusive) when given: files outside them are not read.
 pub fn keypoint_scene_with_heatmaps(calib: &Path, detections: &Path, heatmaps: Option<(&Path, bool)>, fps: f32, map_scale: f32, sigma_px: f32, frames: Option<(usize, usize)>) -> Result<Scene> {
@@ -148,6 +148,21 @@ pub fn keypoint_scene_with_heatmaps(calib: &Path, detections: &Path, heatmaps: O
     }
     // Camera c of the scene is camera folder c.
     let cameras: Vec<crate::model::camera::Camera> = crate::input::match_cameras(&kp.camera_folders, &cameras, detections).into_iter().map(|i| cameras[i].clone()).collect();
+    scene_of_keypoints(cameras, kp, detections, heatmaps, fps, map_scale, sigma_px)
+}
+
+/// The scene of keypoints `kp` seen by `cameras` (camera c sees `kp`'s camera c); `origin`
+/// names where they came from in messages and the scene's name.
+pub fn scene_of_keypoints(
+    cameras: Vec<crate::model::camera::Camera>,
+    kp: crate::input::openpose_json::Keypoints,
+    origin: &Path,
+    heatmaps: Option<(&Path, bool)>,
+    fps: f32,
+    map_scale: f32,
+    sigma_px: f32,
+) -> Result<Scene> {
+    let detections = origin;
     let frames = kp.people[0].len();
     let mut detections_out = vec![Vec::with_capacity(frames); cameras.len()];
     let mut peaks = vec![vec![vec![Vec::new(); NUM_JOINTS]; cameras.len()]; frames];

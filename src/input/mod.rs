@@ -8,6 +8,7 @@ pub mod body25_peaks;
 pub mod calib_toml;
 pub mod calibration;
 pub mod datasets;
+pub mod names;
 pub mod frame_rate;
 pub mod opencv_yml;
 pub mod openpose_heatmaps;
@@ -17,12 +18,14 @@ pub mod qualisys;
 pub mod scene;
 pub mod scene_dir;
 pub mod synth;
+pub mod videos;
 pub mod voxelpose;
 
 use crate::error::{Error, Result};
 use crate::input::scene::Scene;
 use crate::input::synth::SynthConfig;
 use crate::output::outputs::InputPaths;
+pub(crate) use names::last_number;
 use std::path::{Path, PathBuf};
 
 /// A keypoint recording: calibration, keypoint folder, and how to render its evidence.
@@ -47,6 +50,8 @@ pub enum Input {
     Synthetic(SynthConfig),
     Folder(PathBuf),
     Keypoints(Keypoints),
+    /// One video (or image folder) per camera, through the 2D network (`detect`).
+    Videos(crate::input::videos::Videos),
 }
 
 /// The frame rate of a keypoint folder: `given`, else the recording's metadata
@@ -102,6 +107,11 @@ impl Input {
                 }
                 InputPaths { files, folders: [Some(k.detections.clone()), k.heatmaps.clone(), calib_dir].into_iter().flatten().collect() }
             }
+            Input::Videos(v) => {
+                let mut paths = Input::Keypoints(Keypoints { calib: v.calib.clone(), detections: v.videos.clone(), heatmaps: None, raw_heatmaps: false, fps: None, map_scale: 1.0, peak_sigma_px: 1.0 }).paths();
+                paths.files.extend(v.detect.model.iter().cloned());
+                paths
+            }
         }
     }
 }
@@ -119,6 +129,7 @@ pub fn open(input: &Input, frames: Option<(usize, usize)>) -> Result<Scene> {
             let fps = keypoint_fps(k.fps, &k.detections)?;
             crate::input::datasets::keypoint_scene_with_heatmaps(&k.calib, &k.detections, k.heatmaps.as_deref().map(|h| (h, k.raw_heatmaps)), fps, k.map_scale, k.peak_sigma_px, frames)?
         }
+        Input::Videos(v) => crate::input::videos::scene(&crate::input::videos::Videos { detect: crate::detect::DetectOptions { frames, ..v.detect.clone() }, ..v.clone() })?,
     };
     match frames {
         Some((first, last)) => scene.select_frames(first, last),
@@ -176,16 +187,4 @@ pub(crate) fn match_cameras(folders: &[std::path::PathBuf], cameras: &[crate::mo
         cams.join(", ")
     );
     (0..folders.len()).collect()
-}
-
-/// The last number in a name (`cam03_json` -> 3, `cam03_000000000041_keypoints.json` -> 41).
-pub(crate) fn last_number(s: &str) -> Option<usize> {
-    let digits: Vec<(usize, char)> = s.char_indices().filter(|(_, c)| c.is_ascii_digit()).collect();
-    let &(end, _) = digits.last()?;
-    let mut start = end;
-    let b = s.as_bytes();
-    while start > 0 && b[start - 1].is_ascii_digit() {
-        start -= 1;
-    }
-    s[start..=end].parse().ok()
 }

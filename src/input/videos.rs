@@ -1,0 +1,101 @@
+//! A recording's videos with their calibration (`reconstruct --videos`): the 2D network
+//! (`detect`) on every camera, its people straight into the keypoint path.
+
+use crate::detect::{DetectOptions, Plan, plan, run};
+use crate::detect::video::Recording;
+use crate::error::{Error, Result};
+use std::path::PathBuf;
+
+/// The people of every camera's frames as a keypoint recording (COCO-17), as `--detections`
+/// reads `posefuse detect`'s folders: camera c is recording c.
+pub fn keypoints(plan: &Plan, progress: &(dyn Fn(u64) + Sync)) -> Result<crate::input::openpose_json::Keypoints> {
+    let mut people: Vec<Vec<Vec<Vec<[f32; 3]>>>> = vec![Vec::new(); plan.recordings.len()];
+    run(
+        plan,
+        &mut |_, per_camera| {
+            for (c, found) in per_camera.into_iter().enumerate() {
+                people[c].push(found.into_iter().map(|p| p.keypoints.to_vec()).collect());
+            }
+            Ok(())
+        },
+        progress,
+    )?;
+    if people.first().is_none_or(|p| p.is_empty()) {
+        return Err(Error::input(plan.recordings[0].path.display(), format!("no frame from frame {} on", plan.first)));
+    }
+    let camera_folders = plan.recordings.iter().map(|r| PathBuf::from(&r.camera)).collect();
+    Ok(crate::input::openpose_json::Keypoints { camera_folders, layout: crate::input::openpose_json::Layout::Coco17, first_frame: plan.first, people, missing: Vec::new() })
+}
+
+/// A recording's videos with their calibration: what `reconstruct --videos` reads.
+#[derive(Clone, Debug)]
+pub struct Videos {
+    pub calib: PathBuf,
+    pub videos: PathBuf,
+    pub detect: DetectOptions,
+    /// Frames per second; `None`: the videos' own rate, else 25 (with a notice).
+    pub fps: Option<f32>,
+    /// Image pixels per heat-map cell, and the Gaussian radius of a rendered keypoint.
+    pub map_scale: f32,
+    pub peak_sigma_px: f32,
+}
+
+/// A video up to this many pixels larger or smaller than its calibration's image is that image:
+/// H.264 codes 1080 rows as 1088 (whole 16-pixel macroblocks), and calibrations take either.
+const CODEC_PADDING_PX: usize = 16;
+
+/// The scene of a recording's videos: the network's people of every frame (`frames`: A..B of
+/// the videos, inclusive), each video matched to its calibration camera by name.
+pub fn scene(v: &Videos) -> Result<crate::Scene> {
+    let cameras = crate::input::calibration::read(&v.calib, None)?;
+    let plan = plan(&v.videos, &v.detect)?;
+    let order = match_recordings(&plan.recordings, &cameras, v)?;
+    let cameras: Vec<crate::model::camera::Camera> = order.iter().map(|&i| cameras[i].clone()).collect();
+    for (r, c) in plan.recordings.iter().zip(&cameras) {
+        let (cw, ch) = (c.width as usize, c.height as usize);
+        if r.width.abs_diff(cw) > CODEC_PADDING_PX || r.height.abs_diff(ch) > CODEC_PADDING_PX {
+            return Err(Error::input(r.path.display(), format!("{}x{} pixels, but calibration camera {} is {cw}x{ch}", r.width, r.height, c.name)));
+        }
+    }
+    let fps = match v.fps {
+        Some(f) => f,
+        None => {
+            let rates: Vec<f64> = plan.recordings.iter().filter_map(|r| r.fps).collect();
+            match rates.first() {
+                Some(&f) if rates.len() == plan.recordings.len() && rates.iter().all(|&g| (g - f).abs() < 0.01) => f as f32,
+                _ => {
+                    log::info!("{}: the videos do not agree on a frame rate; assuming 25 fps (pass --fps)", v.videos.display());
+                    25.0
+                }
+            }
+        }
+    };
+    let started = std::time::Instant::now();
+    let kp = keypoints(&plan, &|_| {})?;
+    let done = kp.people[0].len() * kp.people.len();
+    log::info!("2D network: {done} camera-frames in {:.1} s ({:.1} camera-frames/s)", started.elapsed().as_secs_f64(), done as f64 / started.elapsed().as_secs_f64());
+    crate::input::datasets::scene_of_keypoints(cameras, kp, &v.videos, None, fps, v.map_scale, v.peak_sigma_px)
+}
+
+/// For each recording, its calibration camera: by name where every name matches, else (as many
+/// of each) by the numbers in the names or by position, as keypoint folders are matched.
+fn match_recordings(recordings: &[Recording], cameras: &[crate::model::camera::Camera], v: &Videos) -> Result<Vec<usize>> {
+    let by_name: Vec<Option<usize>> = recordings.iter().map(|r| cameras.iter().position(|c| c.name == r.camera)).collect();
+    if let Some(order) = by_name.iter().copied().collect::<Option<Vec<usize>>>().filter(|_| recordings.len() == cameras.len()) {
+        return Ok(order);
+    }
+    if recordings.len() != cameras.len() {
+        let missing: Vec<&str> = cameras.iter().filter(|c| !recordings.iter().any(|r| r.camera == c.name)).map(|c| c.name.as_str()).collect();
+        let extra: Vec<String> = recordings.iter().filter(|r| !cameras.iter().any(|c| c.name == r.camera)).map(|r| r.path.display().to_string()).collect();
+        let mut why = Vec::new();
+        if !missing.is_empty() {
+            why.push(format!("calibration cameras with no video: {}", missing.join(", ")));
+        }
+        if !extra.is_empty() {
+            why.push(format!("videos of no calibration camera: {}", extra.join(", ")));
+        }
+        return Err(Error::input(v.videos.display(), format!("{} videos for {} calibration cameras ({})", recordings.len(), cameras.len(), why.join("; "))));
+    }
+    let names: Vec<PathBuf> = recordings.iter().map(|r| PathBuf::from(&r.camera)).collect();
+    Ok(crate::input::match_cameras(&names, cameras, &v.videos))
+}
