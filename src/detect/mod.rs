@@ -56,10 +56,8 @@ pub fn plan(dir: &Path, opts: &DetectOptions) -> Result<Plan> {
     if !model.is_file() {
         return Err(Error::input(model.display(), format!("no such model file: {}", network::WHERE_MODELS_COME_FROM)));
     }
-    let mut networks = Vec::new();
-    for r in &recordings {
-        networks.push(Network::load(&model, Letterbox::new((r.width, r.height), opts.input_size)?)?);
-    }
+    let letterboxes: Vec<Letterbox> = recordings.iter().map(|r| Letterbox::new((r.width, r.height), opts.input_size)).collect::<Result<_>>()?;
+    let networks = Network::load(&model, &letterboxes)?;
     let known: Vec<usize> = recordings.iter().filter_map(|r| r.frames).collect();
     let shortest = known.iter().min().map(|&n| n.saturating_sub(1));
     let (first, last) = match opts.frames {
