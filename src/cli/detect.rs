@@ -8,9 +8,7 @@ use anyhow::Result;
 use clap::Args;
 use posefuse::detect::{DEFAULT_INPUT_SIZE, DetectOptions};
 use posefuse::output::outputs::{InputPaths, Outputs};
-use std::io::IsTerminal;
 use std::path::PathBuf;
-use std::sync::atomic::Ordering;
 
 #[derive(Args)]
 pub struct DetectArgs {
@@ -49,12 +47,7 @@ pub fn run(a: DetectArgs) -> Result<()> {
         outputs.own(f)?;
     }
     let total = plan.last.map(|l| (l + 1 - plan.first) as u64 * plan.recordings.len() as u64);
-    let bar = if super::QUIET.load(Ordering::Relaxed) || !std::io::stdout().is_terminal() {
-        indicatif::ProgressBar::hidden()
-    } else {
-        indicatif::ProgressBar::new(total.unwrap_or(0))
-    };
-    bar.set_style(indicatif::ProgressStyle::with_template("{spinner} 2D network [{bar:30}] {pos}/{len} camera-frames, {per_sec}, {elapsed} (eta {eta})").unwrap().progress_chars("=> "));
+    let bar = super::progress_bar(false, total.unwrap_or(0), "{spinner} 2D network [{bar:30}] {pos}/{len} camera-frames, {per_sec}, {elapsed} (eta {eta})");
     let started = std::time::Instant::now();
     let frames = posefuse::detect::run(
         &plan,

@@ -23,13 +23,7 @@ pub static QUIET: AtomicBool = AtomicBool::new(false);
 /// `posefuse::reconstruct` with a progress bar on stderr, labelled `what` (may be empty);
 /// hidden with --quiet, with --json, and when stdout is not a terminal (a pipe, a log, CI).
 pub fn reconstruct_shown(scene: &Scene, cfg: &Config, engine: &mut dyn posefuse::bp::Engine, json: bool, what: &str) -> posefuse::Result<posefuse::Reconstruction> {
-    let bar = if json || QUIET.load(Ordering::Relaxed) || !std::io::stdout().is_terminal() {
-        indicatif::ProgressBar::hidden()
-    } else {
-        let bar = indicatif::ProgressBar::new(1);
-        bar.set_style(indicatif::ProgressStyle::with_template("{spinner} {msg} [{bar:30}] {pos}/{len} steps, {elapsed} (eta {eta})").unwrap().progress_chars("=> "));
-        bar
-    };
+    let bar = progress_bar(json, 1, "{spinner} {msg} [{bar:30}] {pos}/{len} steps, {elapsed} (eta {eta})");
     let label = if what.is_empty() { String::new() } else { format!("{what}, ") };
     let rec = posefuse::reconstruct_with_progress(scene, cfg, engine, &mut |p| {
         bar.set_length(p.total);
@@ -38,6 +32,17 @@ pub fn reconstruct_shown(scene: &Scene, cfg: &Config, engine: &mut dyn posefuse:
     });
     bar.finish_and_clear();
     rec
+}
+
+/// A progress bar of `len` steps on stderr drawn by `template`; hidden with `json`, with --quiet,
+/// and when stdout is not a terminal (a pipe, a log, CI).
+pub fn progress_bar(json: bool, len: u64, template: &str) -> indicatif::ProgressBar {
+    if json || QUIET.load(Ordering::Relaxed) || !std::io::stdout().is_terminal() {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::new(len);
+    bar.set_style(indicatif::ProgressStyle::with_template(template).unwrap().progress_chars("=> "));
+    bar
 }
 
 /// "A..B" (inclusive) or a single frame "A".

@@ -98,22 +98,28 @@ impl Input {
                 InputPaths { files, folders: Vec::new() }
             }
             Input::Keypoints(k) => {
-                // A calibration folder (Panoptic's one file per camera) is read by listing it.
-                let calib_dir = k.calib.is_dir().then(|| k.calib.clone());
-                let mut files: Vec<PathBuf> = calib_dir.is_none().then(|| k.calib.clone()).into_iter().collect();
-                // EasyMocap's calibration is a pair of files.
-                if k.calib.file_name().is_some_and(|n| n == "intri.yml" || n == "extri.yml") {
-                    files.extend(["intri.yml", "extri.yml"].map(|n| k.calib.with_file_name(n)));
-                }
-                InputPaths { files, folders: [Some(k.detections.clone()), k.heatmaps.clone(), calib_dir].into_iter().flatten().collect() }
+                let calib = calibration_paths(&k.calib);
+                InputPaths { files: calib.files, folders: [Some(k.detections.clone()), k.heatmaps.clone()].into_iter().flatten().chain(calib.folders).collect() }
             }
             Input::Videos(v) => {
-                let mut paths = Input::Keypoints(Keypoints { calib: v.calib.clone(), detections: v.videos.clone(), heatmaps: None, raw_heatmaps: false, fps: None, map_scale: 1.0, peak_sigma_px: 1.0 }).paths();
-                paths.files.extend(v.detect.model.iter().cloned());
-                paths
+                let calib = calibration_paths(&v.calib);
+                InputPaths { files: calib.files.into_iter().chain(v.detect.model.clone()).collect(), folders: std::iter::once(v.videos.clone()).chain(calib.folders).collect() }
             }
         }
     }
+}
+
+/// What a calibration reads: its file, EasyMocap's pair of files, or a folder (Panoptic's one
+/// file per camera, read by listing it).
+fn calibration_paths(calib: &Path) -> InputPaths {
+    if calib.is_dir() {
+        return InputPaths { files: Vec::new(), folders: vec![calib.to_path_buf()] };
+    }
+    let mut files = vec![calib.to_path_buf()];
+    if calib.file_name().is_some_and(|n| n == "intri.yml" || n == "extri.yml") {
+        files.extend(["intri.yml", "extri.yml"].map(|n| calib.with_file_name(n)));
+    }
+    InputPaths { files, folders: Vec::new() }
 }
 
 /// The scene of `input`, restricted to the absolute frames `frames` (inclusive) when given.
