@@ -11,6 +11,14 @@ use serde::{Deserialize, Serialize};
 /// Frames of a temporal window unless `Config::window` says otherwise (see `reconstruct`).
 pub const DEFAULT_WINDOW: usize = 512;
 
+/// At this frame rate or more a joint moves a few millimetres between frames, less than the
+/// spacing of 64 hypotheses, so the chosen one's spacing is the jitter: with 128 the Pose2Sim
+/// demo (60 fps) has 2.97 mm of jitter against 3.62 from its BlazePose keypoints, 3.63 against
+/// 4.49 from MoveNet's maps (means over seeds 0-3); on Shelf (25 fps) 128 changed PCP by -0.13
+/// (docs/DESIGN.md). The BP's time doubles.
+pub const HIGH_FRAME_RATE: f32 = 50.0;
+pub const HIGH_RATE_HYPOTHESES: usize = 128;
+
 /// Frames of heat maps per chunk unless `Config::chunk_frames` says otherwise.
 pub const DEFAULT_CHUNK_FRAMES: usize = 64;
 
@@ -50,10 +58,14 @@ impl Default for Config {
 
 impl Config {
     /// The defaults for a clip recorded at `fps` frames per second: the temporal sigma (5 cm
-    /// of second difference at 25 fps) scales with the square of the frame interval.
+    /// of second difference at 25 fps) scales with the square of the frame interval, and at
+    /// `HIGH_FRAME_RATE` or more each joint gets `HIGH_RATE_HYPOTHESES`.
     pub fn for_frame_rate(fps: f32) -> Config {
         let mut c = Config::default();
         c.crf.temporal_sigma_m *= (25.0 / fps).powi(2);
+        if fps >= HIGH_FRAME_RATE {
+            c.hypotheses.m = HIGH_RATE_HYPOTHESES;
+        }
         c
     }
 

@@ -79,6 +79,20 @@ fn detect_writes_keypoint_folders_that_land_on_the_participant() {
     }
     all.sort_by(f64::total_cmp);
     assert!(all[all.len() / 2] < 20.0, "median over cameras and frames {:.1} px", all[all.len() / 2]);
+    // The part candidates (every peak of the heat maps) are placed as MoveNet places its
+    // people's keypoints: most confident keypoints are one of their part's candidates.
+    let (mut on, mut confident) = (0, 0);
+    for (c, frames) in read.candidates.iter().enumerate() {
+        for (k, parts) in frames.iter().enumerate() {
+            let parts = parts.as_ref().expect("detect writes part candidates");
+            assert_eq!(parts.len(), 17);
+            for (part, kp) in read.people[c][k].iter().flat_map(|person| person.iter().enumerate()).filter(|(_, kp)| kp[2] >= 0.5) {
+                confident += 1;
+                on += parts[part].iter().any(|p| (p[0] - kp[0]).abs() <= 0.011 && (p[1] - kp[1]).abs() <= 0.011 && p[2] > 0.0) as usize;
+            }
+        }
+    }
+    assert!(confident > 100 && on * 10 >= confident * 7, "{on} of {confident} keypoints scored 0.5 or more are a part candidate");
     let info: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("video_info.json")).unwrap()).unwrap();
     assert_eq!(info["cam02"]["fps"], 60.0);
     std::fs::remove_dir_all(&out).unwrap();
@@ -151,6 +165,23 @@ fn reconstruct_from_videos_follows_the_participant_and_checks_the_rig() {
     let ids = v["identities"].as_array().unwrap();
     assert!(ids.iter().any(|i| i["frames"] == 20 && i["first_frame"] == 20 && i["last_frame"] == 39), "{ids:?}");
     assert!(ids.len() <= 2, "the participant and at most the bystander: {ids:?}");
+    // What detect writes, read back with --evidence peaks, is the same reconstruction.
+    let det = tmp("videos-detect");
+    assert!(detect(&videos, &model, &det, &["--frames-range", "20..39"]).status.success());
+    let again = tmp("videos-again");
+    let o = Command::new(BIN)
+        .args(["reconstruct", "--quiet", "--calib", calib.to_str().unwrap(), "--detections", det.to_str().unwrap(), "--evidence", "peaks", "--fps", "60", "--out-dir", again.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(std::fs::read(again.join("poses.json")).unwrap() == std::fs::read(out.join("poses.json")).unwrap(), "detect + --detections --evidence peaks differs from --videos");
+    // A keypoint folder without part candidates (BlazePose's) cannot give peaks.
+    let o = Command::new(BIN).args(["reconstruct", "--calib", calib.to_str().unwrap(), "--detections", pose.to_str().unwrap(), "--evidence", "peaks", "--out-dir", again.to_str().unwrap()]).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    let last = err.trim().lines().last().unwrap_or_default();
+    assert!(!o.status.success() && last.starts_with("posefuse: error:") && last.contains("no part candidates"), "{err}");
+    std::fs::remove_dir_all(&det).unwrap();
+    std::fs::remove_dir_all(&again).unwrap();
 
     let dir = tmp("rig");
     std::fs::create_dir_all(&dir).unwrap();

@@ -293,7 +293,7 @@ fn malformed_keypoint_files_name_the_file_and_the_person() {
 fn openpose_heatmap_pngs_feed_the_data_term() {
     let (scene, root, calib, det) = recording("heatmap-pngs", 6, &FORMATS[0]);
     write_heat_pngs(&root, &scene, None);
-    let open = |raw: bool| posefuse::input::datasets::keypoint_scene_with_heatmaps(&calib, &det, Some((&root.join("heat"), raw)), 25.0, 4.0, 6.0, None).unwrap();
+    let open = |raw: bool| posefuse::input::datasets::keypoint_scene_with_heatmaps(&calib, &det, &posefuse::input::datasets::Maps::Pngs(root.join("heat"), raw), 25.0, 4.0, 6.0, None).unwrap();
     let s = open(true);
     let heat = s.heat_chunk(0, s.frames).unwrap();
     for c in 0..scene.cameras.len() {
@@ -316,7 +316,7 @@ fn openpose_heatmap_pngs_feed_the_data_term() {
     }
     // One PNG of another size, then a camera whose PNGs hold no whole number of maps of its
     // aspect: refused when the folder is read, naming the file.
-    let read = || posefuse::input::datasets::keypoint_scene_with_heatmaps(&calib, &det, Some((&root.join("heat"), false)), 25.0, 4.0, 6.0, None).err().expect("an error").to_string();
+    let read = || posefuse::input::datasets::keypoint_scene_with_heatmaps(&calib, &det, &posefuse::input::datasets::Maps::Pngs(root.join("heat"), false), 25.0, 4.0, 6.0, None).err().expect("an error").to_string();
     let frame = |f: usize| root.join(format!("heat/cam01/cam01_{f:012}_pose_heatmaps.png"));
     image::GrayImage::new(101, 7).save(frame(2)).unwrap();
     let err = read();
@@ -373,7 +373,7 @@ fn empty_heat_maps_are_not_views() {
     let cfg = config(Factors::All, 16);
     let views_and_confidence = |blank: Option<usize>| {
         write_heat_pngs(&root, &scene, blank);
-        let s = posefuse::input::datasets::keypoint_scene_with_heatmaps(&calib, &det, Some((&root.join("heat"), false)), 25.0, 4.0, 6.0, None).unwrap();
+        let s = posefuse::input::datasets::keypoint_scene_with_heatmaps(&calib, &det, &posefuse::input::datasets::Maps::Pngs(root.join("heat"), false), 25.0, 4.0, 6.0, None).unwrap();
         let poses = run_cpu(&s, &cfg).poses;
         let most = poses.iter().flat_map(|p| p.views).max().unwrap();
         let confidence = poses.iter().flat_map(|p| p.joints.iter().map(|j| j[3] as f64)).sum::<f64>() / (14 * poses.len()) as f64;

@@ -51,9 +51,9 @@ pub fn run(a: DetectArgs) -> Result<()> {
     let started = std::time::Instant::now();
     let frames = posefuse::detect::run(
         &plan,
-        &mut |f, people| {
-            for ((r, dir), p) in plan.recordings.iter().zip(&folders).zip(&people) {
-                outputs.stage(&dir.join(format!("{}_{f:012}_keypoints.json", r.camera)), posefuse::detect::openpose_json(p).as_bytes())?;
+        &mut |f, seen| {
+            for ((r, dir), s) in plan.recordings.iter().zip(&folders).zip(&seen) {
+                outputs.stage(&dir.join(format!("{}_{f:012}_keypoints.json", r.camera)), posefuse::detect::openpose_json(s).as_bytes())?;
             }
             Ok(())
         },

@@ -141,7 +141,7 @@ pub fn run(a: LiveArgs) -> Result<()> {
     // Tracks are written as they grow: none is too short to be a person yet.
     cfg.tracking.min_duration_s = 0.0;
     cfg.check()?;
-    let input = Input::Keypoints(Keypoints { calib: a.calib.clone(), detections: a.detections.clone(), heatmaps: None, raw_heatmaps: false, fps: Some(fps), map_scale: posefuse::input::datasets::VIDEO_MAP_SCALE, peak_sigma_px: posefuse::input::datasets::VIDEO_SIGMA_PX });
+    let input = Input::Keypoints(Keypoints { calib: a.calib.clone(), detections: a.detections.clone(), heatmaps: None, raw_heatmaps: false, part_candidates: false, fps: Some(fps), map_scale: posefuse::input::datasets::VIDEO_MAP_SCALE, peak_sigma_px: posefuse::input::datasets::VIDEO_SIGMA_PX });
     let mut outputs = posefuse::output::outputs::Outputs::new(&input.paths());
     outputs.own(&a.out_dir)?;
     std::fs::create_dir_all(&a.out_dir)?;

@@ -119,6 +119,12 @@ pub struct InputArgs {
     /// as Gaussians of --peak-sigma (the default; docs/DESIGN.md has both measured).
     #[arg(long, requires = "heatmaps")]
     pub raw_heatmaps: bool,
+    /// What the data term draws: `keypoints`, the people's keypoints as Gaussians of
+    /// --peak-sigma (the default with --detections); `peaks`, every peak of the network's heat
+    /// maps near a person (the default with --videos; with --detections, the files' OpenPose
+    /// `part_candidates`, which `posefuse detect` writes).
+    #[arg(long, value_enum, conflicts_with = "heatmaps")]
+    pub evidence: Option<EvidenceArg>,
     /// Frame rate of a keypoint recording, frames per second (the temporal prior and the TRC
     /// timestamps follow it). Default: from a video_info.json or a Pose2Sim Config.toml in
     /// the detections folder or its parent, else 25 (with a notice). Scenes carry their own.
@@ -137,6 +143,13 @@ pub struct InputArgs {
     pub synth: SynthArgs,
 }
 
+/// `--evidence`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum EvidenceArg {
+    Keypoints,
+    Peaks,
+}
+
 impl InputArgs {
     pub fn input(&self) -> Input {
         match (&self.calib, &self.detections, &self.scene) {
@@ -145,6 +158,7 @@ impl InputArgs {
                 detections: detections.clone(),
                 heatmaps: self.heatmaps.clone(),
                 raw_heatmaps: self.raw_heatmaps,
+                part_candidates: self.evidence == Some(EvidenceArg::Peaks),
                 fps: self.fps,
                 map_scale: self.map_scale,
                 peak_sigma_px: self.peak_sigma,
@@ -153,6 +167,10 @@ impl InputArgs {
                 calib: calib.clone(),
                 videos: self.videos.clone().unwrap_or_default(),
                 detect: posefuse::detect::DetectOptions { model: self.model.clone(), input_size: self.input_size, frames: None },
+                maps: match self.evidence {
+                    Some(EvidenceArg::Keypoints) => posefuse::input::datasets::Maps::Keypoints,
+                    Some(EvidenceArg::Peaks) | None => posefuse::input::datasets::Maps::Peaks,
+                },
                 fps: self.fps,
                 map_scale: self.map_scale,
                 peak_sigma_px: self.peak_sigma,
@@ -197,9 +215,10 @@ pub struct MethodArgs {
     /// BP iterations.
     #[arg(long, default_value_t = 5)]
     pub iterations: usize,
-    /// Hypotheses per joint and frame (M), a multiple of 8 up to 128.
-    #[arg(long, default_value_t = 64)]
-    pub hypotheses: usize,
+    /// Hypotheses per joint and frame (M), a multiple of 8 up to 128. Default: 64, and 128 at
+    /// 50 fps or more (docs/DESIGN.md, "Hypotheses").
+    #[arg(long)]
+    pub hypotheses: Option<usize>,
     /// Seed of the hypothesis sampling.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -291,7 +310,7 @@ impl MethodArgs {
         c.crf.limb_rounds = self.limb_rounds;
         c.crf.limb_cap_nats = self.limb_cap;
         c.crf.shin_rise_coef = self.shin_rise;
-        c.hypotheses.m = self.hypotheses;
+        c.hypotheses.m = self.hypotheses.unwrap_or(c.hypotheses.m);
         c.hypotheses.seed = self.seed;
         c.association.iou_min = self.iou;
         c.association.ray_distance_m = self.ray_distance;

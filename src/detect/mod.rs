@@ -9,7 +9,7 @@ pub mod video;
 
 use crate::error::{Error, Result};
 use letterbox::Letterbox;
-use network::{Network, Person2D};
+use network::{Candidates, Network, Person2D};
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 use video::{Frames, Recording};
@@ -72,10 +72,18 @@ pub fn plan(dir: &Path, opts: &DetectOptions) -> Result<Plan> {
     Ok(Plan { recordings, networks, model, first, last })
 }
 
-/// Runs `plan`: `each(frame, people per camera)` in frame order, on the calling thread;
+/// What the network found in one camera's frame.
+#[derive(Clone, Debug)]
+pub struct Seen {
+    pub people: Vec<Person2D>,
+    /// The peaks of its keypoint heat maps.
+    pub candidates: Candidates,
+}
+
+/// Runs `plan`: `each(frame, what each camera saw)` in frame order, on the calling thread;
 /// `progress(camera-frames done)` as it goes. Stops at the end of the shortest recording (said,
 /// with every camera's length, where they differ). Returns the frames run.
-pub fn run(plan: &Plan, each: &mut dyn FnMut(usize, Vec<Vec<Person2D>>) -> Result<()>, progress: &(dyn Fn(u64) + Sync)) -> Result<usize> {
+pub fn run(plan: &Plan, each: &mut dyn FnMut(usize, Vec<Seen>) -> Result<()>, progress: &(dyn Fn(u64) + Sync)) -> Result<usize> {
     let mut streams: Vec<Frames> = plan.recordings.iter().zip(&plan.networks).map(|(r, n)| r.frames(n.letterbox, plan.first)).collect::<Result<_>>()?;
     let done = std::sync::atomic::AtomicU64::new(0);
     let mut frame = plan.first;
@@ -84,23 +92,24 @@ pub fn run(plan: &Plan, each: &mut dyn FnMut(usize, Vec<Vec<Person2D>>) -> Resul
         if want == 0 {
             break;
         }
-        let batches: Vec<Vec<Vec<Person2D>>> = streams
+        let batches: Vec<Vec<Seen>> = streams
             .par_iter_mut()
             .zip(plan.networks.par_iter())
             .map(|(s, net)| {
                 let mut out = Vec::with_capacity(want);
                 while out.len() < want {
                     let Some(input) = s.next_frame()? else { break };
-                    out.push(net.people(&input)?);
+                    let (people, maps) = net.run(&input)?;
+                    out.push(Seen { people, candidates: net.candidates(&maps) });
                     progress(done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1);
                 }
                 Ok(out)
             })
             .collect::<Result<_>>()?;
         let n = batches.iter().map(Vec::len).min().unwrap_or(0);
-        let mut per_camera: Vec<std::vec::IntoIter<Vec<Person2D>>> = batches.into_iter().map(|b| b.into_iter()).collect();
+        let mut per_camera: Vec<std::vec::IntoIter<Seen>> = batches.into_iter().map(|b| b.into_iter()).collect();
         for k in 0..n {
-            each(frame + k, per_camera.iter_mut().map(|c| c.next().unwrap_or_default()).collect())?;
+            each(frame + k, per_camera.iter_mut().map(|c| c.next().expect("n frames from every camera")).collect())?;
         }
         frame += n;
         if n < want {
@@ -120,17 +129,37 @@ fn say_lengths(plan: &Plan, extra: &[usize], end: usize) {
     log::warn!("the cameras' recordings differ in length (frames: {}): frames {}..{} are the ones all have, and were used", lengths.join(", "), plan.first, end.saturating_sub(1));
 }
 
-/// One frame's people as OpenPose JSON with COCO-17 keypoints, as `--detections` reads it.
-pub fn openpose_json(people: &[Person2D]) -> String {
-    let people: Vec<serde_json::Value> = people
+/// One frame's people as OpenPose JSON with COCO-17 keypoints, and its heat maps' peaks as
+/// OpenPose's `--part_candidates`, as `--detections` reads them: positions to 0.01 px, scores
+/// to 1e-4.
+pub fn openpose_json(seen: &Seen) -> String {
+    let triple = |k: &[f32; 3]| [round(k[0], POSITION), round(k[1], POSITION), round(k[2], SCORE)];
+    let people: Vec<serde_json::Value> = seen
+        .people
         .iter()
         .map(|p| {
-            let kp: Vec<f64> = p.keypoints.iter().flat_map(|k| [round(k[0], 100.0), round(k[1], 100.0), round(k[2], 10000.0)]).collect();
-            serde_json::json!({"person_id": [-1], "pose_keypoints_2d": kp, "person_score": round(p.score, 10000.0)})
+            let kp: Vec<f64> = p.keypoints.iter().flat_map(triple).collect();
+            serde_json::json!({"person_id": [-1], "pose_keypoints_2d": kp, "person_score": round(p.score, SCORE)})
         })
         .collect();
-    serde_json::json!({"version": 1.3, "people": people}).to_string()
+    let parts: serde_json::Map<String, serde_json::Value> = seen.candidates.iter().enumerate().map(|(k, list)| (k.to_string(), list.iter().flat_map(triple).collect::<Vec<f64>>().into())).collect();
+    serde_json::json!({"version": 1.3, "people": people, "part_candidates": [parts]}).to_string()
 }
+
+/// `seen` with the numbers `openpose_json` writes, as `--detections` reads them back: the
+/// videos' run in memory gives what `detect` and `--detections` give.
+pub fn rounded(mut seen: Seen) -> Seen {
+    let r = |k: &mut [f32; 3]| *k = [round(k[0], POSITION) as f32, round(k[1], POSITION) as f32, round(k[2], SCORE) as f32];
+    for p in &mut seen.people {
+        p.keypoints.iter_mut().for_each(r);
+        p.score = round(p.score, SCORE) as f32;
+    }
+    seen.candidates.iter_mut().flatten().for_each(r);
+    seen
+}
+
+const POSITION: f64 = 100.0;
+const SCORE: f64 = 10000.0;
 
 fn round(v: f32, by: f64) -> f64 {
     (v as f64 * by).round() / by

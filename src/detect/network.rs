@@ -20,6 +20,8 @@ const MOVENET_INPUT: &str = "serving_default_input:0";
 const MOVENET_PEOPLE: &str = "StatefulPartitionedCall:0";
 /// MoveNet's keypoint heat maps, every person's in one map per joint, at stride 4.
 const MOVENET_KEYPOINT_MAPS: &str = "Sigmoid_1";
+/// MoveNet's sub-cell keypoint offsets: per cell, (y, x) for each keypoint, in cells.
+const MOVENET_KEYPOINT_OFFSETS: &str = "kpt_offset_0/conv2d_9/BiasAdd;kpt_regress_0/conv2d_8/Conv2D;kpt_offset_0/conv2d_9/Conv2D;conv2d_9/bias1";
 const TFPOSE_INPUT: &str = "image:0";
 const TFPOSE_OUTPUT: &str = "Openpose/concat_stage7:0";
 
@@ -49,6 +51,38 @@ pub struct Person2D {
     pub keypoints: [[f32; 3]; 17],
     pub score: f32,
 }
+
+/// MoveNet's heat maps' cells, input pixels.
+pub const MOVENET_STRIDE: usize = 4;
+
+/// One frame's keypoint heat maps as the network gave them: a map per COCO-17 keypoint of
+/// `width x height` cells (row-major), every person's peaks in it, values in [0, 1].
+#[derive(Clone, Debug)]
+pub struct KeypointMaps {
+    pub width: usize,
+    pub height: usize,
+    pub data: Vec<f32>,
+    /// Per keypoint k, maps 2k and 2k + 1: the sub-cell (y, x) offset of k from a cell, cells.
+    pub offsets: Vec<f32>,
+}
+
+impl KeypointMaps {
+    /// Keypoint k's offset (x, y) at cell (x, y), cells.
+    pub fn offset(&self, keypoint: usize, x: usize, y: usize) -> (f32, f32) {
+        let n = self.width * self.height;
+        let at = y * self.width + x;
+        (self.offsets[(2 * keypoint + 1) * n + at], self.offsets[2 * keypoint * n + at])
+    }
+
+    pub fn map(&self, keypoint: usize) -> &[f32] {
+        let n = self.width * self.height;
+        &self.data[keypoint * n..(keypoint + 1) * n]
+    }
+}
+
+/// Per COCO-17 keypoint, the peaks of its heat map: (x, y image pixels, the map's value),
+/// strongest first; OpenPose's JSON calls them part candidates.
+pub type Candidates = Vec<Vec<[f32; 3]>>;
 
 /// MoveNet's people below this score are not people (its own demo's threshold is 0.11-0.2).
 pub const MIN_PERSON_SCORE: f32 = 0.2;
@@ -97,6 +131,7 @@ impl Network {
                     let (w, h) = letterbox.input;
                     let mut sized = model.clone();
                     sized.set_input_fact(0, u8::fact([1, h, w, 3]).into()).map_err(|e| model_error(path, e))?;
+                    sized.select_outputs_by_name([MOVENET_PEOPLE, MOVENET_KEYPOINT_MAPS, MOVENET_KEYPOINT_OFFSETS]).map_err(|e| model_error(path, e))?;
                     sized.into_optimized().and_then(|m| m.into_runnable()).map_err(|e| model_error(path, format!("{e:#}")))?
                 }
             };
@@ -105,16 +140,50 @@ impl Network {
         Ok(out)
     }
 
-    /// The people of one frame (`Letterbox::pad`'s RGB input), best first.
-    pub fn people(&self, input: &[u8]) -> Result<Vec<Person2D>> {
+    /// The people of one frame (`Letterbox::pad`'s RGB input), best first, and the network's
+    /// keypoint heat maps of the frame.
+    pub fn run(&self, input: &[u8]) -> Result<(Vec<Person2D>, KeypointMaps)> {
         let (w, h) = self.letterbox.input;
         let tensor = tract_ndarray::Array4::from_shape_vec((1, h, w, 3), input.to_vec()).map_err(|e| Error::Config(format!("a frame of the wrong size: {e}")))?;
         let out = self.plan.run(tvec!(Tensor::from(tensor).into())).map_err(|e| Error::input(self.path.display(), format!("the network failed on a frame: {e:#}")))?;
-        let people = out[0].to_plain_array_view::<f32>().map_err(|e| Error::input(self.path.display(), format!("unexpected output: {e}")))?;
-        let rows = people.as_slice().ok_or_else(|| Error::input(self.path.display(), "unexpected output layout"))?;
+        let unexpected = |what: &str| Error::input(self.path.display(), format!("unexpected {what} output"));
+        let people = out[0].to_plain_array_view::<f32>().map_err(|_| unexpected("people"))?;
+        let rows = people.as_slice().ok_or_else(|| unexpected("people"))?;
         let mut found: Vec<Person2D> = rows.chunks_exact(56).filter(|r| r[55] >= MIN_PERSON_SCORE).map(|r| self.decode(r)).collect();
         found.sort_by(|a, b| b.score.total_cmp(&a.score));
-        Ok(found)
+        let maps = out[1].to_plain_array_view::<f32>().map_err(|_| unexpected("heat-map"))?;
+        let (mw, mh) = (w / MOVENET_STRIDE, h / MOVENET_STRIDE);
+        if maps.shape() != [1, 17, mh, mw] {
+            return Err(Error::input(self.path.display(), format!("heat maps of shape {:?}, expected [1, 17, {mh}, {mw}]", maps.shape())));
+        }
+        let offsets = out[2].to_plain_array_view::<f32>().map_err(|_| unexpected("offset"))?;
+        if offsets.shape() != [1, 34, mh, mw] {
+            return Err(Error::input(self.path.display(), format!("keypoint offsets of shape {:?}, expected [1, 34, {mh}, {mw}]", offsets.shape())));
+        }
+        let data = maps.as_slice().ok_or_else(|| unexpected("heat-map"))?.to_vec();
+        let offsets = offsets.as_slice().ok_or_else(|| unexpected("offset"))?.to_vec();
+        Ok((found, KeypointMaps { width: mw, height: mh, data, offsets }))
+    }
+
+    /// Every peak of each keypoint's heat map (`heatmap::peaks`: a cell of at least 0.1 that no
+    /// neighbour exceeds) placed as MoveNet places its people's keypoints, cell + the offset
+    /// head's sub-cell offset, times the stride (checked: 1715 of the demo's 2104 keypoints
+    /// scored 0.5 or more are a peak so placed to 0.05 input pixels; the others MoveNet took
+    /// from a cell nearer the person's centre), in image pixels, with the map's value there.
+    pub fn candidates(&self, maps: &KeypointMaps) -> Candidates {
+        let stride = MOVENET_STRIDE as f64;
+        (0..17)
+            .map(|k| {
+                crate::model::heatmap::peaks(maps.map(k), maps.width as u32, maps.height as u32)
+                    .into_iter()
+                    .map(|(v, x, y)| {
+                        let (ox, oy) = maps.offset(k, x as usize, y as usize);
+                        let (ix, iy) = self.letterbox.to_image((x as f64 + ox as f64) * stride, (y as f64 + oy as f64) * stride);
+                        [ix as f32, iy as f32, v]
+                    })
+                    .collect()
+            })
+            .collect()
     }
 
     /// One row of MoveNet's people: 17 (y, x, score) as fractions of the input, a box, a score.

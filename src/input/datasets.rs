@@ -126,18 +126,31 @@ pub fn campus_simulated(dir: &Path, calib: Option<&Path>, gt: Option<&Path>, see
 pub const VIDEO_MAP_SCALE: f32 = 8.0;
 pub const VIDEO_SIGMA_PX: f32 = 12.0;
 
+/// What a keypoint recording's data term draws.
+#[derive(Clone, Debug)]
+pub enum Maps {
+    /// Each person's keypoints as Gaussians of `sigma_px`.
+    Keypoints,
+    /// The keypoint files' part candidates (every peak of the network's maps: OpenPose's
+    /// `--part_candidates`, `posefuse detect`'s) near a person of the frame, as Gaussians of
+    /// `sigma_px` with the peak's height; the neck and top_head (no part of every network) as
+    /// `Keypoints` draws them.
+    Peaks,
+    /// OpenPose's heat-map PNGs of this folder (`input/openpose_heatmaps.rs`); with `true` the
+    /// maps as they are, else their modes.
+    Pngs(std::path::PathBuf, bool),
+}
+
 /// A scene from an OpenPose JSON folder (any of its layouts) and a calibration: the 2D people
 /// are the file's people mapped to the 14-joint model, and each joint's heat map holds every
 /// person's keypoint of that joint.
 pub fn keypoint_scene(calib: &Path, detections: &Path, fps: f32, map_scale: f32, sigma_px: f32) -> Result<Scene> {
-    keypoint_scene_with_heatmaps(calib, detections, None, fps, map_scale, sigma_px, None)
+    keypoint_scene_with_heatmaps(calib, detections, &Maps::Keypoints, fps, map_scale, sigma_px, None)
 }
 
-/// `keypoint_scene`, with the data term on OpenPose's own heat-map PNGs from `heatmaps` (see
-/// `input/openpose_heatmaps.rs`; with `true`, the maps as they are, else their modes) instead of
-/// Gaussians rendered at the keypoints, on the absolute
-/// frames `frames` (inclusive) when given: files outside them are not read.
-pub fn keypoint_scene_with_heatmaps(calib: &Path, detections: &Path, heatmaps: Option<(&Path, bool)>, fps: f32, map_scale: f32, sigma_px: f32, frames: Option<(usize, usize)>) -> Result<Scene> {
+/// `keypoint_scene`, with the data term drawn from `maps`, on the absolute frames `frames`
+/// (inclusive) when given: files outside them are not read.
+pub fn keypoint_scene_with_heatmaps(calib: &Path, detections: &Path, maps: &Maps, fps: f32, map_scale: f32, sigma_px: f32, frames: Option<(usize, usize)>) -> Result<Scene> {
     let cameras = crate::input::calibration::read(calib, None)?;
     let kp = crate::input::openpose_json::read_folder(detections, frames)?;
     if kp.people.len() != cameras.len() {
@@ -148,7 +161,7 @@ pub fn keypoint_scene_with_heatmaps(calib: &Path, detections: &Path, heatmaps: O
     }
     // Camera c of the scene is camera folder c.
     let cameras: Vec<crate::model::camera::Camera> = crate::input::match_cameras(&kp.camera_folders, &cameras, detections).into_iter().map(|i| cameras[i].clone()).collect();
-    scene_of_keypoints(cameras, kp, detections, heatmaps, fps, map_scale, sigma_px)
+    scene_of_keypoints(cameras, kp, detections, maps, fps, map_scale, sigma_px)
 }
 
 /// The scene of keypoints `kp` seen by `cameras` (camera c sees `kp`'s camera c); `origin`
@@ -157,7 +170,7 @@ pub fn scene_of_keypoints(
     cameras: Vec<crate::model::camera::Camera>,
     kp: crate::input::openpose_json::Keypoints,
     origin: &Path,
-    heatmaps: Option<(&Path, bool)>,
+    maps: &Maps,
     fps: f32,
     map_scale: f32,
     sigma_px: f32,
@@ -199,14 +212,17 @@ pub fn scene_of_keypoints(
         return Err(Error::Config(format!("--map-scale must be >= 1 and --peak-sigma positive, got {map_scale} and {sigma_px}")));
     }
     let layouts = cameras.iter().map(|c| MapLayout::for_image(c.width, c.height, map_scale)).collect();
-    let (layouts, evidence) = match heatmaps {
-        Some((dir, raw)) => {
+    if let Maps::Peaks = maps {
+        use_part_candidates(&kp, origin, &mut peaks)?;
+    }
+    let (layouts, evidence) = match maps {
+        Maps::Pngs(dir, raw) => {
             let heads = (0..frames).map(|f| peaks[f].iter().map(|joints| joints[crate::model::body::HEAD_TOP].clone()).collect()).collect();
             let people = (0..frames).map(|f| kp.people.iter().map(|per_cam| per_cam[f].clone()).collect()).collect();
-            let pngs = crate::input::openpose_heatmaps::scan(dir, &cameras, kp.layout, kp.first_frame, crate::input::openpose_heatmaps::People { heads, keypoints: people }, sigma_px, !raw)?;
+            let pngs = crate::input::openpose_heatmaps::scan(dir, &cameras, kp.layout, kp.first_frame, crate::input::openpose_heatmaps::People { heads, keypoints: people }, sigma_px, !*raw)?;
             (pngs.layouts.clone(), Evidence::Files(std::sync::Arc::new(pngs)))
         }
-        None => (layouts, Evidence::Keypoints(Peaks { sigma_px, peaks })),
+        Maps::Keypoints | Maps::Peaks => (layouts, Evidence::Keypoints(Peaks { sigma_px, peaks })),
     };
     let scene = Scene {
         name: format!("{} ({:?} keypoints, {} cameras)", detections.display(), kp.layout, cameras.len()),
@@ -224,4 +240,33 @@ pub fn scene_of_keypoints(
         log::warn!("{} (camera, frame) files missing in {}, read as no person seen", kp.missing.len(), detections.display());
     }
     Ok(scene)
+}
+
+/// `peaks[frame][camera][joint]` of the limb joints from `kp`'s part candidates near a person
+/// of the frame (`openpose_heatmaps::near_a_person`: a bystander the detector did not group is
+/// not evidence), where the frame's file has candidates; the others keep their keypoints.
+fn use_part_candidates(kp: &crate::input::openpose_json::Keypoints, origin: &Path, peaks: &mut [Vec<Vec<Vec<[f32; 3]>>>]) -> Result<()> {
+    let limbs = kp.layout.limb_sources();
+    let mut without = 0;
+    for (c, per_frame) in kp.candidates.iter().enumerate() {
+        for (f, candidates) in per_frame.iter().enumerate() {
+            let Some(parts) = candidates else {
+                without += 1;
+                continue;
+            };
+            let people = &kp.people[c][f];
+            for (j, &part) in limbs.iter().enumerate() {
+                let near = parts.get(part).map_or(&[][..], |v| v.as_slice());
+                peaks[f][c][j] = near.iter().filter(|p| crate::input::openpose_heatmaps::near_a_person(people, p)).copied().collect();
+            }
+        }
+    }
+    let all = kp.candidates.iter().map(Vec::len).sum::<usize>();
+    if without == all {
+        return Err(Error::input(origin.display(), "no part candidates in the keypoint files (OpenPose writes them with --part_candidates, posefuse detect always): leave out --evidence peaks"));
+    }
+    if without > 0 {
+        log::warn!("{}: {without} of {all} (camera, frame) files hold no part candidates: their keypoints are drawn instead", origin.display());
+    }
+    Ok(())
 }

@@ -38,6 +38,9 @@ pub struct Keypoints {
     /// Those maps as they are, instead of their modes drawn at the keypoints' width
     /// (`input::openpose_heatmaps`).
     pub raw_heatmaps: bool,
+    /// The files' part candidates (every peak of the network's maps) as the data term's
+    /// evidence instead of the keypoints (`datasets::Maps::Peaks`).
+    pub part_candidates: bool,
     /// Frames per second; `None`: from the recording's metadata, else 25 (with a notice).
     pub fps: Option<f32>,
     /// Image pixels per heat-map cell, and the Gaussian radius of a rendered keypoint.
@@ -52,6 +55,18 @@ pub enum Input {
     Keypoints(Keypoints),
     /// One video (or image folder) per camera, through the 2D network (`detect`).
     Videos(crate::input::videos::Videos),
+}
+
+impl Keypoints {
+    /// What the data term draws.
+    pub fn maps(&self) -> crate::input::datasets::Maps {
+        use crate::input::datasets::Maps;
+        match (&self.heatmaps, self.part_candidates) {
+            (Some(dir), _) => Maps::Pngs(dir.clone(), self.raw_heatmaps),
+            (None, true) => Maps::Peaks,
+            (None, false) => Maps::Keypoints,
+        }
+    }
 }
 
 /// The frame rate of a keypoint folder: `given`, else the recording's metadata
@@ -133,7 +148,7 @@ pub fn open(input: &Input, frames: Option<(usize, usize)>) -> Result<Scene> {
         Input::Folder(dir) => crate::input::scene_dir::read(dir)?,
         Input::Keypoints(k) => {
             let fps = keypoint_fps(k.fps, &k.detections)?;
-            crate::input::datasets::keypoint_scene_with_heatmaps(&k.calib, &k.detections, k.heatmaps.as_deref().map(|h| (h, k.raw_heatmaps)), fps, k.map_scale, k.peak_sigma_px, frames)?
+            crate::input::datasets::keypoint_scene_with_heatmaps(&k.calib, &k.detections, &k.maps(), fps, k.map_scale, k.peak_sigma_px, frames)?
         }
         Input::Videos(v) => crate::input::videos::scene(&crate::input::videos::Videos { detect: crate::detect::DetectOptions { frames, ..v.detect.clone() }, ..v.clone() })?,
     };

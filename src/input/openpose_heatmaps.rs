@@ -162,7 +162,7 @@ fn map_scale(image_w: u32, image_h: u32, map_w: u32, map_h: u32) -> f32 {
 }
 
 /// Whether image point `m` lies within `MODE_REACH` of one of `people`'s keypoints.
-fn near_a_person(people: &[Vec<[f32; 3]>], m: &[f32; 3]) -> bool {
+pub(crate) fn near_a_person(people: &[Vec<[f32; 3]>], m: &[f32; 3]) -> bool {
     people.iter().any(|person| {
         let seen = || person.iter().filter(|k| k[2] > 0.0);
         let (x0, x1) = seen().fold((f32::MAX, f32::MIN), |(a, b), k| (a.min(k[0]), b.max(k[0])));

@@ -29,6 +29,16 @@ pub enum Layout {
 }
 
 impl Layout {
+    /// Keypoints per person.
+    pub fn parts(self) -> usize {
+        match self {
+            Layout::Body25 => 25,
+            Layout::Coco18 => 18,
+            Layout::Coco17 => 17,
+            Layout::BlazePose33 => 33,
+        }
+    }
+
     pub fn from_count(n: usize) -> Option<Layout> {
         match n {
             25 => Some(Layout::Body25),
@@ -85,6 +95,31 @@ pub fn to_detection(layout: Layout, kp: &[[f32; 3]], min_conf: f32) -> Detection
 #[derive(Deserialize)]
 struct FileJson {
     people: Vec<PersonJson>,
+    /// OpenPose's `--part_candidates`: per body part (keys "0", "1", ...), every peak of its
+    /// heat map as flat [x, y, score, ...].
+    #[serde(default)]
+    part_candidates: Option<Vec<std::collections::BTreeMap<String, Vec<f32>>>>,
+}
+
+/// One frame's people (flat [x, y, score, ...] each) and, where the file has them, its part
+/// candidates (per part, (x, y, score)).
+type Frame = (Vec<Vec<f32>>, Option<Vec<Vec<[f32; 3]>>>);
+
+/// OpenPose's part candidates as lists per part, in part order.
+fn part_candidates(c: Vec<std::collections::BTreeMap<String, Vec<f32>>>) -> std::result::Result<Option<Vec<Vec<[f32; 3]>>>, String> {
+    let Some(parts) = c.into_iter().next() else { return Ok(None) };
+    let mut out: Vec<Vec<[f32; 3]>> = Vec::new();
+    for (key, flat) in parts {
+        let part: usize = key.parse().map_err(|_| format!("part_candidates: key {key:?} is not a part number"))?;
+        if part > 200 || flat.len() % 3 != 0 || flat.iter().any(|v| !v.is_finite()) {
+            return Err(format!("part_candidates: part {key} is not a list of finite (x, y, score) triples"));
+        }
+        if out.len() <= part {
+            out.resize(part + 1, Vec::new());
+        }
+        out[part] = flat.chunks_exact(3).map(|c| [c[0], c[1], c[2].clamp(0.0, 1.0)]).collect();
+    }
+    Ok(Some(out))
 }
 
 #[derive(Deserialize)]
@@ -99,12 +134,13 @@ struct InstanceJson {
     keypoint_scores: Option<Vec<f32>>,
 }
 
-/// Each person's keypoints as a flat [x, y, score, ...], from either file layout.
-fn parse_frame(text: &str) -> std::result::Result<Vec<Vec<f32>>, String> {
+/// Each person's keypoints as a flat [x, y, score, ...], from either file layout, and the part
+/// candidates an OpenPose file may hold.
+fn parse_frame(text: &str) -> std::result::Result<Frame, String> {
     let value: serde_json::Value = serde_json::from_str(text).map_err(|e| format!("invalid JSON: {e}"))?;
     if value.is_array() {
         let instances: Vec<InstanceJson> = serde_json::from_value(value).map_err(|e| format!("invalid MMPose predictions: {e}"))?;
-        return instances
+        let people = instances
             .into_iter()
             .enumerate()
             .map(|(k, inst)| match (inst.keypoints, inst.keypoint_scores) {
@@ -122,10 +158,12 @@ fn parse_frame(text: &str) -> std::result::Result<Vec<Vec<f32>>, String> {
                 (flat, None) => serde_json::from_value(flat).map_err(|_| format!("instance {k}: keypoints is neither [[x, y], ...] with keypoint_scores nor [x, y, s, ...]")),
                 _ => Err(format!("instance {k}: keypoints must be [[x, y], ...] when keypoint_scores is given")),
             })
-            .collect();
+            .collect::<std::result::Result<_, String>>()?;
+        return Ok((people, None));
     }
     let file: FileJson = serde_json::from_value(value).map_err(|e| format!("invalid OpenPose JSON: {e}"))?;
-    Ok(file.people.into_iter().map(|p| p.pose_keypoints_2d).collect())
+    let candidates = file.part_candidates.map(part_candidates).transpose()?.flatten();
+    Ok((file.people.into_iter().map(|p| p.pose_keypoints_2d).collect(), candidates))
 }
 
 pub struct Keypoints {
@@ -136,6 +174,9 @@ pub struct Keypoints {
     pub people: Vec<Vec<Vec<Vec<[f32; 3]>>>>,
     /// (camera, frame) pairs with no file, read as no person.
     pub missing: Vec<(usize, usize)>,
+    /// `candidates[camera][frame]`: the file's part candidates, per part of `layout`, where it
+    /// has them (OpenPose's `--part_candidates`, `posefuse detect`'s).
+    pub candidates: Vec<Vec<Option<Vec<Vec<[f32; 3]>>>>>,
 }
 
 
@@ -193,12 +234,12 @@ pub fn read_folder(dir: &Path, frames: Option<(usize, usize)>) -> Result<Keypoin
     }
     check_span(dir, &listed)?;
     let mut layout = None;
-    let mut per_cam: Vec<std::collections::BTreeMap<usize, Vec<Vec<[f32; 3]>>>> = Vec::new();
+    let mut per_cam: Vec<std::collections::BTreeMap<usize, (Vec<Vec<[f32; 3]>>, Option<Vec<Vec<[f32; 3]>>>)>> = Vec::new();
     for files in listed {
         let mut frames = std::collections::BTreeMap::new();
         for (f, p) in files {
             let text = std::fs::read_to_string(&p).map_err(|e| Error::io(&p, e))?;
-            let found = parse_frame(&text).map_err(|m| bad(&p, m))?;
+            let (found, candidates) = parse_frame(&text).map_err(|m| bad(&p, m))?;
             let mut people = Vec::new();
             for (k, v) in found.iter().enumerate() {
                 let l = Layout::from_count(v.len() / 3).filter(|_| v.len() % 3 == 0).ok_or_else(|| {
@@ -212,29 +253,34 @@ pub fn read_folder(dir: &Path, frames: Option<(usize, usize)>) -> Result<Keypoin
                 }
                 people.push(v.chunks_exact(3).map(|c| [c[0], c[1], c[2].clamp(0.0, 1.0)]).collect());
             }
-            frames.insert(f, people);
+            frames.insert(f, (people, candidates));
         }
         per_cam.push(frames);
     }
     let layout = layout.ok_or_else(|| bad(dir, "no person in any file: the keypoint layout cannot be recognised".into()))?;
+    for (frames, cdir) in per_cam.iter().zip(&cams) {
+        let parts = layout.parts();
+        if let Some((f, c)) = frames.iter().find_map(|(f, (_, c))| c.as_ref().filter(|c| c.len() > parts).map(|c| (f, c))) {
+            return Err(bad(cdir, format!("frame {f}: part candidates of {} parts, but the keypoints are {layout:?} ({parts} parts)", c.len())));
+        }
+    }
     let first = per_cam.iter().filter_map(|m| m.keys().next().copied()).min().unwrap_or(0);
     let last = per_cam.iter().filter_map(|m| m.keys().last().copied()).max().unwrap_or(0);
     let mut missing = Vec::new();
-    let people = per_cam
-        .into_iter()
-        .enumerate()
-        .map(|(c, mut m)| {
-            (first..=last)
-                .map(|f| {
-                    m.remove(&f).unwrap_or_else(|| {
-                        missing.push((c, f));
-                        Vec::new()
-                    })
+    let (mut people, mut candidates) = (Vec::new(), Vec::new());
+    for (c, mut m) in per_cam.into_iter().enumerate() {
+        let (p, k): (Vec<_>, Vec<_>) = (first..=last)
+            .map(|f| {
+                m.remove(&f).unwrap_or_else(|| {
+                    missing.push((c, f));
+                    (Vec::new(), None)
                 })
-                .collect()
-        })
-        .collect();
-    Ok(Keypoints { camera_folders: cams, layout, first_frame: first, people, missing })
+            })
+            .unzip();
+        people.push(p);
+        candidates.push(k);
+    }
+    Ok(Keypoints { camera_folders: cams, layout, first_frame: first, people, missing, candidates })
 }
 
 /// The listed frames span no more than `MAX_SPAN_PER_FRAME` times the frames with files (plus
@@ -256,4 +302,25 @@ fn check_span(dir: &Path, listed: &[std::collections::BTreeMap<usize, PathBuf>])
             all.len()
         ),
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn part_candidates_are_read_per_part_and_checked() {
+        let file = r#"{"people": [], "part_candidates": [{"0": [1.5, 2.5, 0.9, 3, 4, 0.2], "2": [], "10": [5, 6, 1.5]}]}"#;
+        let (people, parts) = super::parse_frame(file).unwrap();
+        let parts = parts.expect("candidates");
+        assert!(people.is_empty());
+        // Parts in number order ("10" after "2"), missing ones empty, scores clamped to 1.
+        assert_eq!(parts.len(), 11);
+        assert_eq!(parts[0], vec![[1.5, 2.5, 0.9], [3.0, 4.0, 0.2]]);
+        assert!(parts[1].is_empty() && parts[2].is_empty());
+        assert_eq!(parts[10], vec![[5.0, 6.0, 1.0]]);
+        assert!(super::parse_frame(r#"{"people": []}"#).unwrap().1.is_none());
+        for bad in [r#"{"0": [1, 2]}"#, r#"{"x": [1, 2, 3]}"#, r#"{"999": [1, 2, 3]}"#] {
+            let err = super::parse_frame(&format!(r#"{{"people": [], "part_candidates": [{bad}]}}"#)).unwrap_err();
+            assert!(err.starts_with("part_candidates:"), "{bad}: {err}");
+        }
+    }
 }

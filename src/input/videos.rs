@@ -7,14 +7,18 @@ use crate::error::{Error, Result};
 use std::path::PathBuf;
 
 /// The people of every camera's frames as a keypoint recording (COCO-17), as `--detections`
-/// reads `posefuse detect`'s folders: camera c is recording c.
+/// reads `posefuse detect`'s folders (the same rounding: `detect::rounded`), with their maps'
+/// peaks as part candidates: camera c is recording c.
 pub fn keypoints(plan: &Plan, progress: &(dyn Fn(u64) + Sync)) -> Result<crate::input::openpose_json::Keypoints> {
     let mut people: Vec<Vec<Vec<Vec<[f32; 3]>>>> = vec![Vec::new(); plan.recordings.len()];
+    let mut candidates = vec![Vec::new(); plan.recordings.len()];
     run(
         plan,
         &mut |_, per_camera| {
-            for (c, found) in per_camera.into_iter().enumerate() {
-                people[c].push(found.into_iter().map(|p| p.keypoints.to_vec()).collect());
+            for (c, seen) in per_camera.into_iter().enumerate() {
+                let seen = crate::detect::rounded(seen);
+                people[c].push(seen.people.into_iter().map(|p| p.keypoints.to_vec()).collect());
+                candidates[c].push(Some(seen.candidates));
             }
             Ok(())
         },
@@ -24,7 +28,7 @@ pub fn keypoints(plan: &Plan, progress: &(dyn Fn(u64) + Sync)) -> Result<crate::
         return Err(Error::input(plan.recordings[0].path.display(), format!("no frame from frame {} on", plan.first)));
     }
     let camera_folders = plan.recordings.iter().map(|r| PathBuf::from(&r.camera)).collect();
-    Ok(crate::input::openpose_json::Keypoints { camera_folders, layout: crate::input::openpose_json::Layout::Coco17, first_frame: plan.first, people, missing: Vec::new() })
+    Ok(crate::input::openpose_json::Keypoints { camera_folders, layout: crate::input::openpose_json::Layout::Coco17, first_frame: plan.first, people, missing: Vec::new(), candidates })
 }
 
 /// A recording's videos with their calibration: what `reconstruct --videos` reads.
@@ -33,6 +37,8 @@ pub struct Videos {
     pub calib: PathBuf,
     pub videos: PathBuf,
     pub detect: DetectOptions,
+    /// What the data term draws: the network's heat-map peaks by default.
+    pub maps: crate::input::datasets::Maps,
     /// Frames per second; `None`: the videos' own rate, else 25 (with a notice).
     pub fps: Option<f32>,
     /// Image pixels per heat-map cell, and the Gaussian radius of a rendered keypoint.
@@ -74,7 +80,8 @@ pub fn scene(v: &Videos) -> Result<crate::Scene> {
     let kp = keypoints(&plan, &|_| {})?;
     let done = kp.people[0].len() * kp.people.len();
     log::info!("2D network: {done} camera-frames in {:.1} s ({:.1} camera-frames/s)", started.elapsed().as_secs_f64(), done as f64 / started.elapsed().as_secs_f64());
-    crate::input::datasets::scene_of_keypoints(cameras, kp, &v.videos, None, fps, v.map_scale, v.peak_sigma_px)
+    crate::input::datasets::scene_of_keypoints(cameras, kp, &v.videos, &v.maps, fps, v.map_scale, v.peak_sigma_px)
+
 }
 
 /// For each recording, its calibration camera: by name where every name matches, else (as many
