@@ -5,6 +5,12 @@
 //! whatever RUST_BACKTRACE says; POSEFUSE_BACKTRACE=1 adds the backtrace.
 
 use anyhow::Result;
+
+/// glibc's allocator kept the 2D network's per-frame outputs (1.5 MB a camera-frame, freed after
+/// their peaks are read) as heap it never reused or returned: `detect` grew by that much a
+/// frame (374 MB at 100 camera-frames, 520 MB at 200); mimalloc stays flat.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 use clap::{Parser, Subcommand};
 use std::io::Write;
 use std::path::PathBuf;

@@ -108,6 +108,10 @@ pub fn run(a: BenchArgs) -> Result<()> {
     report.insert("floor_ops_per_s".into(), floor.into());
     report.insert("machine".into(), machine.clone().into());
     report.insert("read_s".into(), read_s.into());
+    // From videos, reading is the 2D stage: decoding and the network on every camera-frame.
+    let camera_frames = scene.frames * scene.cameras.len();
+    let network = a.input.videos.is_some().then(|| camera_frames as f64 / read_s);
+    report.insert("network_camera_frames_per_s".into(), network.into());
     if let Some(first) = rows.first() {
         report.insert("frames_per_s".into(), (scene.frames as f64 / first.2).into());
         report.insert("end_to_end_frames_per_s".into(), (scene.frames as f64 / (read_s + first.2)).into());
@@ -120,7 +124,8 @@ pub fn run(a: BenchArgs) -> Result<()> {
         println!("{}", serde_json::Value::Object(report));
         return Ok(());
     }
-    println!("posefuse bench: {} ({} frames), {machine}; reading {read_s:.3} s", scene.name, scene.frames);
+    let stage_2d = network.map_or(String::new(), |r| format!(" (the 2D network and decoding: {camera_frames} camera-frames, {r:.1}/s)"));
+    println!("posefuse bench: {} ({} frames), {machine}; reading {read_s:.3} s{stage_2d}", scene.name, scene.frames);
     for (name, stages, total, bp, kernels) in &rows {
         let s: Vec<String> = stages.iter().map(|(n, t)| format!("{n} {t:.3}")).collect();
         println!("  {name}: {}   total {total:.3} s   {:.1} frames/s ({:.1} with reading)   BP {:.2e} evaluations/s", s.join("   "), scene.frames as f64 / total, scene.frames as f64 / (read_s + total), evals / bp);

@@ -47,7 +47,7 @@ pub fn run(a: DetectArgs) -> Result<()> {
         outputs.own(f)?;
     }
     let total = plan.last.map(|l| (l + 1 - plan.first) as u64 * plan.recordings.len() as u64);
-    let bar = super::progress_bar(false, total.unwrap_or(0), "{spinner} 2D network [{bar:30}] {pos}/{len} camera-frames, {per_sec}, {elapsed} (eta {eta})");
+    let bar = super::progress_bar(false, total.unwrap_or(0), super::NETWORK_BAR);
     let started = std::time::Instant::now();
     let frames = posefuse::detect::run(
         &plan,

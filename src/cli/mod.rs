@@ -45,6 +45,9 @@ pub fn progress_bar(json: bool, len: u64, template: &str) -> indicatif::Progress
     bar
 }
 
+/// The 2D network's progress bar (`detect`, `reconstruct --videos`).
+pub const NETWORK_BAR: &str = "{spinner} 2D network [{bar:30}] {pos}/{len} camera-frames, {per_sec}, {elapsed} (eta {eta})";
+
 /// "A..B" (inclusive) or a single frame "A".
 pub fn parse_range(s: &str) -> Result<(usize, usize), String> {
     let num = |t: &str| t.trim().parse::<usize>().map_err(|_| format!("{s:?} is not a frame range like 300..449"));
@@ -199,7 +202,13 @@ impl InputArgs {
                 return Err(posefuse::Error::Config(format!("{list} {are} of the built-in scene; with --scene, --detections or --videos, --frames-range chooses the frames")));
             }
         }
-        posefuse::input::open(&self.input(), self.frames_range)
+        let bar = progress_bar(false, 0, NETWORK_BAR);
+        let scene = posefuse::input::open_with_progress(&self.input(), self.frames_range, &|done, total| {
+            bar.set_length(total);
+            bar.set_position(done);
+        });
+        bar.finish_and_clear();
+        scene
     }
 }
 

@@ -99,8 +99,8 @@ pub fn run(plan: &Plan, each: &mut dyn FnMut(usize, Vec<Seen>) -> Result<()>, pr
                 let mut out = Vec::with_capacity(want);
                 while out.len() < want {
                     let Some(input) = s.next_frame()? else { break };
-                    let (people, maps) = net.run(&input)?;
-                    out.push(Seen { people, candidates: net.candidates(&maps) });
+                    let (people, candidates) = net.run(&input)?;
+                    out.push(Seen { people, candidates });
                     progress(done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1);
                 }
                 Ok(out)

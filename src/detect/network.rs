@@ -58,15 +58,15 @@ pub const MOVENET_STRIDE: usize = 4;
 /// One frame's keypoint heat maps as the network gave them: a map per COCO-17 keypoint of
 /// `width x height` cells (row-major), every person's peaks in it, values in [0, 1].
 #[derive(Clone, Debug)]
-pub struct KeypointMaps {
+pub struct KeypointMaps<'a> {
     pub width: usize,
     pub height: usize,
-    pub data: Vec<f32>,
+    pub data: &'a [f32],
     /// Per keypoint k, maps 2k and 2k + 1: the sub-cell (y, x) offset of k from a cell, cells.
-    pub offsets: Vec<f32>,
+    pub offsets: &'a [f32],
 }
 
-impl KeypointMaps {
+impl KeypointMaps<'_> {
     /// Keypoint k's offset (x, y) at cell (x, y), cells.
     pub fn offset(&self, keypoint: usize, x: usize, y: usize) -> (f32, f32) {
         let n = self.width * self.height;
@@ -140,9 +140,9 @@ impl Network {
         Ok(out)
     }
 
-    /// The people of one frame (`Letterbox::pad`'s RGB input), best first, and the network's
-    /// keypoint heat maps of the frame.
-    pub fn run(&self, input: &[u8]) -> Result<(Vec<Person2D>, KeypointMaps)> {
+    /// The people of one frame (`Letterbox::pad`'s RGB input), best first, and the peaks of
+    /// the network's keypoint heat maps (`candidates`).
+    pub fn run(&self, input: &[u8]) -> Result<(Vec<Person2D>, Candidates)> {
         let (w, h) = self.letterbox.input;
         let tensor = tract_ndarray::Array4::from_shape_vec((1, h, w, 3), input.to_vec()).map_err(|e| Error::Config(format!("a frame of the wrong size: {e}")))?;
         let out = self.plan.run(tvec!(Tensor::from(tensor).into())).map_err(|e| Error::input(self.path.display(), format!("the network failed on a frame: {e:#}")))?;
@@ -160,9 +160,9 @@ impl Network {
         if offsets.shape() != [1, 34, mh, mw] {
             return Err(Error::input(self.path.display(), format!("keypoint offsets of shape {:?}, expected [1, 34, {mh}, {mw}]", offsets.shape())));
         }
-        let data = maps.as_slice().ok_or_else(|| unexpected("heat-map"))?.to_vec();
-        let offsets = offsets.as_slice().ok_or_else(|| unexpected("offset"))?.to_vec();
-        Ok((found, KeypointMaps { width: mw, height: mh, data, offsets }))
+        let data = maps.as_slice().ok_or_else(|| unexpected("heat-map"))?;
+        let offsets = offsets.as_slice().ok_or_else(|| unexpected("offset"))?;
+        Ok((found, self.candidates(&KeypointMaps { width: mw, height: mh, data, offsets })))
     }
 
     /// Every peak of each keypoint's heat map (`heatmap::peaks`: a cell of at least 0.1 that no

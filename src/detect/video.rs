@@ -77,7 +77,7 @@ fn image_folder(dir: &Path, camera: &str) -> Result<Recording> {
 /// A video's size, frame count and rate (`ffprobe`).
 fn probe(path: &Path, camera: String) -> Result<Recording> {
     let out = Command::new("ffprobe")
-        .args(["-v", "error", "-select_streams", "v:0", "-show_entries", "stream=width,height,nb_frames,avg_frame_rate", "-of", "default=noprint_wrappers=1"])
+        .args(["-v", "error", "-select_streams", "v:0", "-show_entries", "stream=width,height,nb_frames,avg_frame_rate,r_frame_rate", "-of", "default=noprint_wrappers=1"])
         .arg(path)
         .output()
         .map_err(|e| no_ffmpeg("ffprobe", e))?;
@@ -89,11 +89,19 @@ fn probe(path: &Path, camera: String) -> Result<Recording> {
         return Err(Error::input(path.display(), format!("not a readable video ({why})")));
     };
     let frames = field("nb_frames").and_then(|v| v.parse().ok());
-    let fps = field("avg_frame_rate").and_then(|r| {
-        let (a, b) = r.split_once('/')?;
-        let (a, b): (f64, f64) = (a.parse().ok()?, b.parse().ok()?);
-        (b > 0.0 && a > 0.0).then_some(a / b)
-    });
+    let rate = |k: &str| {
+        field(k).and_then(|r| {
+            let (a, b) = r.split_once('/')?;
+            let (a, b): (f64, f64) = (a.parse().ok()?, b.parse().ok()?);
+            (b > 0.0 && a > 0.0).then_some(a / b)
+        })
+    };
+    // The stream's nominal rate where the mean over its timestamps is within 5% of it: a
+    // looped or re-muxed VP9 stream of 60 fps averages 58.37 over its timestamps.
+    let fps = match (rate("avg_frame_rate"), rate("r_frame_rate")) {
+        (Some(avg), Some(nominal)) if (avg - nominal).abs() <= 0.05 * nominal => Some(nominal),
+        (avg, nominal) => avg.or(nominal),
+    };
     Ok(Recording { camera, path: path.to_path_buf(), width: w, height: h, frames, fps, images: None })
 }
 

@@ -139,6 +139,11 @@ fn calibration_paths(calib: &Path) -> InputPaths {
 
 /// The scene of `input`, restricted to the absolute frames `frames` (inclusive) when given.
 pub fn open(input: &Input, frames: Option<(usize, usize)>) -> Result<Scene> {
+    open_with_progress(input, frames, &|_, _| {})
+}
+
+/// `open`, saying `progress(camera-frames done, of how many)` while a 2D network runs.
+pub fn open_with_progress(input: &Input, frames: Option<(usize, usize)>, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<Scene> {
     let scene = match input {
         Input::Synthetic(cfg) => {
             cfg.check()?;
@@ -150,7 +155,7 @@ pub fn open(input: &Input, frames: Option<(usize, usize)>) -> Result<Scene> {
             let fps = keypoint_fps(k.fps, &k.detections)?;
             crate::input::datasets::keypoint_scene_with_heatmaps(&k.calib, &k.detections, &k.maps(), fps, k.map_scale, k.peak_sigma_px, frames)?
         }
-        Input::Videos(v) => crate::input::videos::scene(&crate::input::videos::Videos { detect: crate::detect::DetectOptions { frames, ..v.detect.clone() }, ..v.clone() })?,
+        Input::Videos(v) => crate::input::videos::scene(&crate::input::videos::Videos { detect: crate::detect::DetectOptions { frames, ..v.detect.clone() }, ..v.clone() }, progress)?,
     };
     match frames {
         Some((first, last)) => scene.select_frames(first, last),

@@ -52,7 +52,9 @@ const CODEC_PADDING_PX: usize = 16;
 
 /// The scene of a recording's videos: the network's people of every frame (`frames`: A..B of
 /// the videos, inclusive), each video matched to its calibration camera by name.
-pub fn scene(v: &Videos) -> Result<crate::Scene> {
+/// `progress(camera-frames done, of how many)` as the network runs (0 of them where the videos do
+/// not say their length).
+pub fn scene(v: &Videos, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<crate::Scene> {
     let cameras = crate::input::calibration::read(&v.calib, None)?;
     let plan = plan(&v.videos, &v.detect)?;
     let order = match_recordings(&plan.recordings, &cameras, v)?;
@@ -65,23 +67,30 @@ pub fn scene(v: &Videos) -> Result<crate::Scene> {
     }
     let fps = match v.fps {
         Some(f) => f,
-        None => {
-            let rates: Vec<f64> = plan.recordings.iter().filter_map(|r| r.fps).collect();
-            match rates.first() {
-                Some(&f) if rates.len() == plan.recordings.len() && rates.iter().all(|&g| (g - f).abs() < 0.01) => f as f32,
-                _ => {
-                    log::info!("{}: the videos do not agree on a frame rate; assuming 25 fps (pass --fps)", v.videos.display());
-                    25.0
-                }
-            }
-        }
+        None => frame_rate(&plan.recordings, &v.videos)?,
     };
     let started = std::time::Instant::now();
-    let kp = keypoints(&plan, &|_| {})?;
+    let total = plan.last.map_or(0, |l| (l + 1 - plan.first) as u64 * plan.recordings.len() as u64);
+    let kp = keypoints(&plan, &|done| progress(done, total))?;
     let done = kp.people[0].len() * kp.people.len();
     log::info!("2D network: {done} camera-frames in {:.1} s ({:.1} camera-frames/s)", started.elapsed().as_secs_f64(), done as f64 / started.elapsed().as_secs_f64());
     crate::input::datasets::scene_of_keypoints(cameras, kp, &v.videos, &v.maps, fps, v.map_scale, v.peak_sigma_px)
 
+}
+
+/// The videos' frame rate: the one they agree on (an image folder has none), else an error
+/// naming them, as a `video_info.json` whose cameras disagree is; 25 with a notice where none
+/// says.
+fn frame_rate(recordings: &[Recording], dir: &std::path::Path) -> Result<f32> {
+    let rates: Vec<(&str, f64)> = recordings.iter().filter_map(|r| r.fps.map(|f| (r.camera.as_str(), f))).collect();
+    let Some(&(first_cam, first)) = rates.first() else {
+        log::info!("{}: no video says its frame rate; assuming 25 fps (pass --fps)", dir.display());
+        return Ok(25.0);
+    };
+    if let Some((cam, fps)) = rates.iter().find(|r| (r.1 - first).abs() > 0.01) {
+        return Err(Error::input(dir.display(), format!("the videos disagree on the frame rate ({first_cam} {first:.3} fps, {cam} {fps:.3} fps); pass --fps")));
+    }
+    Ok(first as f32)
 }
 
 /// For each recording, its calibration camera: by name where every name matches, else (as many

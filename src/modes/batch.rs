@@ -57,6 +57,7 @@ struct EntryFile {
     scene: Option<PathBuf>,
     calib: Option<PathBuf>,
     detections: Option<PathBuf>,
+    videos: Option<PathBuf>,
     heatmaps: Option<PathBuf>,
     #[serde(default)]
     options: Vec<String>,
@@ -71,6 +72,7 @@ struct CsvRow {
     scene: Option<PathBuf>,
     calib: Option<PathBuf>,
     detections: Option<PathBuf>,
+    videos: Option<PathBuf>,
     heatmaps: Option<PathBuf>,
     options: Option<String>,
 }
@@ -82,7 +84,7 @@ fn read_csv(path: &Path, text: &str) -> Result<ManifestFile> {
         // Row numbers as a spreadsheet shows them: the header is row 1.
         let out_dir = row.out_dir.ok_or_else(|| Error::input(path.display(), format!("row {} (recording {k}): no out_dir", k + 2)))?;
         let options = row.options.map(|o| o.split_whitespace().map(String::from).collect()).unwrap_or_default();
-        recording.push(EntryFile { name: row.name, out_dir, scene: row.scene, calib: row.calib, detections: row.detections, heatmaps: row.heatmaps, options });
+        recording.push(EntryFile { name: row.name, out_dir, scene: row.scene, calib: row.calib, detections: row.detections, videos: row.videos, heatmaps: row.heatmaps, options });
     }
     Ok(ManifestFile { options: Vec::new(), recording })
 }
@@ -137,13 +139,14 @@ pub fn read_manifest(path: &Path, shared: &[String]) -> Result<Vec<Entry>> {
         let name = e.name.clone().unwrap_or_else(|| e.out_dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| format!("entry {index}")));
         let bad = |msg: &str| Err(Error::input(path.display(), format!("recording {index} ({name}): {msg}")));
         let mut args: Vec<String> = m.options.iter().chain(&e.options).cloned().collect();
-        if let Some(flag) = args.iter().find(|a| ["--out-dir", "--out", "--scene", "--calib", "--detections", "--heatmaps", "--threads"].contains(&a.split('=').next().unwrap_or(""))) {
+        if let Some(flag) = args.iter().find(|a| ["--out-dir", "--out", "--scene", "--calib", "--detections", "--videos", "--heatmaps", "--threads"].contains(&a.split('=').next().unwrap_or(""))) {
             return bad(&format!("{flag} is not an option here: give inputs and out_dir as the entry's keys, --threads to batch"));
         }
-        match (&e.scene, &e.calib, &e.detections) {
-            (Some(s), None, None) => args.extend(["--scene".into(), at(s)]),
-            (None, Some(c), Some(d)) => args.extend(["--calib".into(), at(c), "--detections".into(), at(d)]),
-            _ => return bad("give either scene, or calib and detections"),
+        match (&e.scene, &e.calib, &e.detections, &e.videos) {
+            (Some(s), None, None, None) => args.extend(["--scene".into(), at(s)]),
+            (None, Some(c), Some(d), None) => args.extend(["--calib".into(), at(c), "--detections".into(), at(d)]),
+            (None, Some(c), None, Some(v)) => args.extend(["--calib".into(), at(c), "--videos".into(), at(v)]),
+            _ => return bad("give either scene, or calib and detections, or calib and videos"),
         }
         if let Some(h) = &e.heatmaps {
             args.extend(["--heatmaps".into(), at(h)]);
@@ -241,12 +244,14 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("posefuse-manifest-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let m = dir.join("m.toml");
-        std::fs::write(&m, "options = [\"--export\", \"json,csv\"]\n[[recording]]\nscene = \"a\"\nout_dir = \"out/a\"\n[[recording]]\nname = \"b\"\ncalib = \"b/Calib.toml\"\ndetections = \"b/pose\"\nout_dir = \"out/b\"\noptions = [\"--fps\", \"30\"]\n").unwrap();
+        std::fs::write(&m, "options = [\"--export\", \"json,csv\"]\n[[recording]]\nscene = \"a\"\nout_dir = \"out/a\"\n[[recording]]\nname = \"b\"\ncalib = \"b/Calib.toml\"\ndetections = \"b/pose\"\nout_dir = \"out/b\"\noptions = [\"--fps\", \"30\"]\n[[recording]]\ncalib = \"c/Calib.toml\"\nvideos = \"c/videos\"\nout_dir = \"out/c\"\n").unwrap();
         let e = read_manifest(&m, &[]).unwrap();
         assert_eq!(e[0].name, "a");
         assert_eq!(e[1].args, ["--export", "json,csv", "--fps", "30", "--calib", &dir.join("b/Calib.toml").to_string_lossy(), "--detections", &dir.join("b/pose").to_string_lossy(), "--out-dir", &dir.join("out/b").to_string_lossy()]);
+        assert_eq!(e[2].args[2..], ["--calib", &dir.join("c/Calib.toml").to_string_lossy(), "--videos", &dir.join("c/videos").to_string_lossy(), "--out-dir", &dir.join("out/c").to_string_lossy()]);
         assert_ne!(e[0].options_hash(), e[1].options_hash());
         for (body, says) in [
+            ("[[recording]]\ncalib = \"c\"\ndetections = \"d\"\nvideos = \"v\"\nout_dir = \"o\"\n", "or calib and videos"),
             ("[[recording]]\nscene = \"a\"\nout_dir = \"o\"\n[[recording]]\nscene = \"b\"\nout_dir = \"o\"\n", "recording 0's too"),
             ("[[recording]]\nout_dir = \"o\"\n", "give either scene, or calib and detections"),
             ("[[recording]]\nscene = \"a\"\nout_dir = \"o\"\noptions = [\"--out-dir\", \"x\"]\n", "--out-dir is not an option here"),
@@ -259,7 +264,7 @@ mod tests {
         }
         // The same entries as CSV, columns in another order, shared options from the command line.
         let c = dir.join("m.csv");
-        std::fs::write(&c, "out_dir,name,scene,calib,detections,options\nout/a,,a,,,\nout/b, b ,,b/Calib.toml,b/pose,--fps   30\n").unwrap();
+        std::fs::write(&c, "out_dir,name,scene,calib,detections,videos,options\nout/a,,a,,,,\nout/b, b ,,b/Calib.toml,b/pose,,--fps   30\nout/c,,,c/Calib.toml,,c/videos,\n").unwrap();
         let shared = ["--export".to_string(), "json,csv".to_string()];
         assert_eq!(read_manifest(&c, &shared).unwrap(), e);
         for (body, says) in [
