@@ -231,3 +231,59 @@ fn a_rerun_replaces_its_own_files_and_names_a_positional_match() {
     assert!(o.status.success() && err.contains("by position") && err.contains("front_json"), "{err}");
     std::fs::remove_dir_all(&root).unwrap();
 }
+
+/// Numeric options at NaN, infinity, below or far above their range: an error naming the
+/// option, never a panic, a hang or a run that fills the machine (each is given 60 s).
+#[test]
+fn out_of_range_numbers_are_errors_naming_the_option() {
+    let root = std::env::temp_dir().join(format!("posefuse-hostile-numbers-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    std::fs::create_dir_all(&root).unwrap();
+    recording(&root);
+    let cases: &[(&str, &str, &str)] = &[
+        ("live", "--camera-timeout", "nan"),
+        ("live", "--camera-timeout", "-1"),
+        ("live", "--camera-timeout", "1e300"),
+        ("live", "--idle", "nan"),
+        ("live", "--idle", "inf"),
+        ("live", "--fps", "nan"),
+        ("reconstruct", "--fps", "inf"),
+        ("reconstruct", "--map-scale", "inf"),
+        ("reconstruct", "--peak-sigma", "nan"),
+        ("reconstruct", "--temporal-sigma", "nan"),
+        ("reconstruct", "--damping", "nan"),
+        ("reconstruct", "--iou", "inf"),
+        ("reconstruct", "--limb-cap", "inf"),
+        ("reconstruct", "--min-confidence", "nan"),
+        ("reconstruct", "--link-gap", "1e300"),
+        ("built-in", "--frames", "10000000"),
+        ("built-in", "--away", "nan"),
+    ];
+    for &(how, flag, value) in cases {
+        let mut args: Vec<&str> = match how {
+            "live" => vec!["live", "--calib", "Calib.toml", "--detections", "pose", "--idle", "1", "--out-dir", "live-out"],
+            "reconstruct" => vec!["reconstruct", "--calib", "Calib.toml", "--detections", "pose", "--out-dir", "out"],
+            _ => vec!["reconstruct", "--out-dir", "out"],
+        };
+        let given = format!("{flag}={value}");
+        args.push(&given);
+        let mut child = Command::new(env!("CARGO_BIN_EXE_posefuse")).args(&args).current_dir(&root).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::piped()).spawn().unwrap();
+        let started = std::time::Instant::now();
+        let status = loop {
+            if let Some(s) = child.try_wait().unwrap() {
+                break s;
+            }
+            if started.elapsed().as_secs() > 60 {
+                child.kill().unwrap();
+                panic!("{how} {flag} {value}: still running after 60 s");
+            }
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        };
+        let mut err = String::new();
+        std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut err).unwrap();
+        assert!(!status.success() && status.code() != Some(101) && !err.contains("panicked"), "{how} {flag} {value}: {status:?} {err}");
+        assert!(err.contains(flag), "{how} {flag} {value}: the message does not name the option: {err}");
+        assert!(!root.join("out").exists() && !root.join("live-out").exists(), "{how} {flag} {value}: an output folder was made");
+    }
+    std::fs::remove_dir_all(&root).unwrap();
+}

@@ -47,14 +47,14 @@ pub struct LiveArgs {
     #[arg(long, default_value_t = 16)]
     context: usize,
     /// Seconds a frame waits for a camera's file before it is processed without it.
-    #[arg(long, default_value_t = 2.0)]
+    #[arg(long, default_value_t = 2.0, value_parser = super::parse_seconds)]
     camera_timeout: f64,
     /// Stop once this frame is written.
     #[arg(long)]
     until: Option<usize>,
     /// Stop after this many seconds without a new file (at the start: without a camera
     /// folder in --detections, an error).
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, default_value_t = 10.0, value_parser = super::parse_seconds)]
     idle: f64,
     /// Also append poses.csv (Anipose's columns, as reconstruct's csv export; one row per
     /// person and frame as it is written, `_error` and `_ncams` NaN).

@@ -48,6 +48,17 @@ pub fn progress_bar(json: bool, len: u64, template: &str) -> indicatif::Progress
 /// The 2D network's progress bar (`detect`, `reconstruct --videos`).
 pub const NETWORK_BAR: &str = "{spinner} 2D network [{bar:30}] {pos}/{len} camera-frames, {per_sec}, {elapsed} (eta {eta})";
 
+/// A number of seconds a run waits: finite, from 0 to a day (a Duration of NaN, a negative or
+/// 1e300 seconds cannot be made, and NaN compares false with every elapsed time).
+pub fn parse_seconds(s: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(v) if (0.0..=MAX_WAIT_S).contains(&v) => Ok(v),
+        _ => Err(format!("{s:?} is not a number of seconds from 0 to {MAX_WAIT_S}")),
+    }
+}
+
+const MAX_WAIT_S: f64 = 86_400.0;
+
 /// "A..B" (inclusive) or a single frame "A".
 pub fn parse_range(s: &str) -> Result<(usize, usize), String> {
     let num = |t: &str| t.trim().parse::<usize>().map_err(|_| format!("{s:?} is not a frame range like 300..449"));

@@ -53,28 +53,27 @@ pub struct Person2D {
 }
 
 /// MoveNet's heat maps' cells, input pixels.
-pub const MOVENET_STRIDE: usize = 4;
+const MOVENET_STRIDE: usize = 4;
 
 /// One frame's keypoint heat maps as the network gave them: a map per COCO-17 keypoint of
 /// `width x height` cells (row-major), every person's peaks in it, values in [0, 1].
-#[derive(Clone, Debug)]
-pub struct KeypointMaps<'a> {
-    pub width: usize,
-    pub height: usize,
-    pub data: &'a [f32],
+struct KeypointMaps<'a> {
+    width: usize,
+    height: usize,
+    data: &'a [f32],
     /// Per keypoint k, maps 2k and 2k + 1: the sub-cell (y, x) offset of k from a cell, cells.
-    pub offsets: &'a [f32],
+    offsets: &'a [f32],
 }
 
 impl KeypointMaps<'_> {
     /// Keypoint k's offset (x, y) at cell (x, y), cells.
-    pub fn offset(&self, keypoint: usize, x: usize, y: usize) -> (f32, f32) {
+    fn offset(&self, keypoint: usize, x: usize, y: usize) -> (f32, f32) {
         let n = self.width * self.height;
         let at = y * self.width + x;
         (self.offsets[(2 * keypoint + 1) * n + at], self.offsets[2 * keypoint * n + at])
     }
 
-    pub fn map(&self, keypoint: usize) -> &[f32] {
+    fn map(&self, keypoint: usize) -> &[f32] {
         let n = self.width * self.height;
         &self.data[keypoint * n..(keypoint + 1) * n]
     }
@@ -170,7 +169,7 @@ impl Network {
     /// head's sub-cell offset, times the stride (checked: 1715 of the demo's 2104 keypoints
     /// scored 0.5 or more are a peak so placed to 0.05 input pixels; the others MoveNet took
     /// from a cell nearer the person's centre), in image pixels, with the map's value there.
-    pub fn candidates(&self, maps: &KeypointMaps) -> Candidates {
+    fn candidates(&self, maps: &KeypointMaps) -> Candidates {
         let stride = MOVENET_STRIDE as f64;
         (0..17)
             .map(|k| {

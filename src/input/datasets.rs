@@ -208,8 +208,8 @@ pub fn scene_of_keypoints(
             detections_out[c].push(dets);
         }
     }
-    if !(map_scale >= 1.0 && sigma_px > 0.0) {
-        return Err(Error::Config(format!("--map-scale must be >= 1 and --peak-sigma positive, got {map_scale} and {sigma_px}")));
+    if !((1.0..=1000.0).contains(&map_scale) && sigma_px > 0.0 && sigma_px <= 1000.0) {
+        return Err(Error::Config(format!("--map-scale must be from 1 to 1000 pixels per cell and --peak-sigma above 0 and at most 1000 pixels, got {map_scale} and {sigma_px}")));
     }
     let layouts = cameras.iter().map(|c| MapLayout::for_image(c.width, c.height, map_scale)).collect();
     if let Maps::Peaks = maps {

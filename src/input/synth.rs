@@ -341,6 +341,11 @@ pub fn generate(cfg: &SynthConfig) -> Scene {
     scene
 }
 
+/// The built-in scene's longest clip, two hours at 25 fps: its evidence and output take about
+/// 10 KB a frame beside the window's memory (90,000 frames peaked at 1.08 GB), so a mistyped
+/// length is refused before it fills the machine.
+pub const MAX_FRAMES: usize = 180_000;
+
 impl SynthConfig {
     /// The frames [first, last) person `p` is away (`away_s`); empty when nobody leaves.
     pub fn away(&self, p: usize) -> std::ops::Range<usize> {
@@ -360,8 +365,8 @@ impl SynthConfig {
         if !(2..=16).contains(&self.cameras) {
             return bad("--cameras must be between 2 and 16");
         }
-        if self.frames < 1 {
-            return bad("--frames must be at least 1");
+        if !(1..=MAX_FRAMES).contains(&self.frames) {
+            return Err(crate::error::Error::Config(format!("--frames must be between 1 and {MAX_FRAMES}, got {}", self.frames)));
         }
         if !(self.away_s >= 0.0 && self.away_s.is_finite()) {
             return bad("--away must be a number of seconds, 0 or more");

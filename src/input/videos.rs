@@ -66,7 +66,7 @@ pub fn scene(v: &Videos, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<crate::
         }
     }
     let fps = match v.fps {
-        Some(f) => f,
+        Some(f) => crate::input::keypoint_fps(Some(f), &v.videos)?,
         None => frame_rate(&plan.recordings, &v.videos)?,
     };
     let started = std::time::Instant::now();
