@@ -267,20 +267,8 @@ fn out_of_range_numbers_are_errors_naming_the_option() {
         };
         let given = format!("{flag}={value}");
         args.push(&given);
-        let mut child = Command::new(env!("CARGO_BIN_EXE_posefuse")).args(&args).current_dir(&root).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::piped()).spawn().unwrap();
-        let started = std::time::Instant::now();
-        let status = loop {
-            if let Some(s) = child.try_wait().unwrap() {
-                break s;
-            }
-            if started.elapsed().as_secs() > 60 {
-                child.kill().unwrap();
-                panic!("{how} {flag} {value}: still running after 60 s");
-            }
-            std::thread::sleep(std::time::Duration::from_millis(50));
-        };
-        let mut err = String::new();
-        std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut err).unwrap();
+        let child = Command::new(env!("CARGO_BIN_EXE_posefuse")).args(&args).current_dir(&root).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::piped()).spawn().unwrap();
+        let (status, err) = wait_at_most(child, 60, &format!("{how} {flag} {value}"));
         assert!(!status.success() && status.code() != Some(101) && !err.contains("panicked"), "{how} {flag} {value}: {status:?} {err}");
         assert!(err.contains(flag), "{how} {flag} {value}: the message does not name the option: {err}");
         assert!(!root.join("out").exists() && !root.join("live-out").exists(), "{how} {flag} {value}: an output folder was made");

@@ -219,25 +219,13 @@ fn a_folder_that_never_appears_ends_after_idle() {
     let Some(demo) = common::shared("datasets/pose2sim-demo") else { return };
     let dir = fresh("never");
     let calib = demo.join("calibration/Calib_qualisys.toml");
-    let mut child = Command::new(BIN)
+    let child = Command::new(BIN)
         .args(["live", "--calib", calib.to_str().unwrap(), "--detections", dir.join("never").to_str().unwrap(), "--out-dir", dir.join("out").to_str().unwrap()])
         .args(["--fps", "60", "--idle", "1", "--backend", "cpu"])
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
-    let start = std::time::Instant::now();
-    let status = loop {
-        if let Some(s) = child.try_wait().unwrap() {
-            break s;
-        }
-        if start.elapsed().as_secs() > 60 {
-            child.kill().unwrap();
-            panic!("live still waiting 60 s after --idle 1");
-        }
-        std::thread::sleep(std::time::Duration::from_millis(50));
-    };
-    let mut err = String::new();
-    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
+    let (status, err) = common::wait_at_most(child, 60, "live after --idle 1");
     assert!(!status.success());
     assert!(err.contains("no camera folder appeared in 1 s (--idle)") && err.contains("never"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);

@@ -68,3 +68,22 @@ pub fn shared(rel: &str) -> Option<std::path::PathBuf> {
     eprintln!("skipping: {} is missing", d.display());
     None
 }
+
+/// Waits for `child` (spawned with stderr piped) at most `limit_s` seconds, killing it and
+/// failing the test with `what` past that; its exit status and stderr.
+pub fn wait_at_most(mut child: std::process::Child, limit_s: u64, what: &str) -> (std::process::ExitStatus, String) {
+    let start = std::time::Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if start.elapsed().as_secs() > limit_s {
+            child.kill().unwrap();
+            panic!("{what}: still running after {limit_s} s");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    };
+    let mut err = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
+    (status, err)
+}
