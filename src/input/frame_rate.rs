@@ -42,18 +42,21 @@ fn from_video_info(path: &Path) -> Result<f32> {
     for (camera, info) in &v {
         let fps = info.get("fps").and_then(serde_json::Value::as_f64);
         let fps = fps.ok_or_else(|| Error::input(path.display(), format!("camera {camera}: no numeric \"fps\"")))?;
-        rates.push((camera, checked(path, &format!("camera {camera}"), fps)?));
+        rates.push((camera.as_str(), checked(path, &format!("camera {camera}"), fps)?));
     }
-    let Some(&(first_cam, first)) = rates.first() else {
-        return Err(Error::input(path.display(), "no camera entries"));
-    };
-    if let Some((cam, fps)) = rates.iter().find(|r| r.1 != first) {
-        return Err(Error::input(
-            path.display(),
-            format!("cameras disagree on the frame rate ({first_cam} {first} fps, {cam} {fps} fps); pass --fps"),
-        ));
+    agreed(path, "cameras", &rates, 0.0)?.ok_or_else(|| Error::input(path.display(), "no camera entries"))
+}
+
+/// The frame rate every (camera, fps) of `rates` has, within `tolerance`; `None` for none, and
+/// an error at `source` naming the first and one that differs, to 0.001 fps (`what`: who
+/// disagrees).
+pub(crate) fn agreed<T: Copy + Into<f64>>(source: &Path, what: &str, rates: &[(&str, T)], tolerance: f64) -> Result<Option<T>> {
+    let Some(&(first_cam, first)) = rates.first() else { return Ok(None) };
+    if let Some(&(cam, fps)) = rates.iter().find(|r| (r.1.into() - first.into()).abs() > tolerance) {
+        let show = |v: T| (v.into() * 1000.0).round() / 1000.0;
+        return Err(Error::input(source.display(), format!("{what} disagree on the frame rate ({first_cam} {} fps, {cam} {} fps); pass --fps", show(first), show(fps))));
     }
-    Ok(first)
+    Ok(Some(first))
 }
 
 fn from_pose2sim_config(path: &Path) -> Result<Option<f32>> {

@@ -75,7 +75,6 @@ pub fn scene(v: &Videos, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<crate::
     let done = kp.people[0].len() * kp.people.len();
     log::info!("2D network: {done} camera-frames in {:.1} s ({:.1} camera-frames/s)", started.elapsed().as_secs_f64(), done as f64 / started.elapsed().as_secs_f64());
     crate::input::datasets::scene_of_keypoints(cameras, kp, &v.videos, &v.maps, fps, v.map_scale, v.peak_sigma_px)
-
 }
 
 /// The videos' frame rate: the one they agree on (an image folder has none), else an error
@@ -83,14 +82,13 @@ pub fn scene(v: &Videos, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<crate::
 /// says.
 fn frame_rate(recordings: &[Recording], dir: &std::path::Path) -> Result<f32> {
     let rates: Vec<(&str, f64)> = recordings.iter().filter_map(|r| r.fps.map(|f| (r.camera.as_str(), f))).collect();
-    let Some(&(first_cam, first)) = rates.first() else {
-        log::info!("{}: no video says its frame rate; assuming 25 fps (pass --fps)", dir.display());
-        return Ok(25.0);
-    };
-    if let Some((cam, fps)) = rates.iter().find(|r| (r.1 - first).abs() > 0.01) {
-        return Err(Error::input(dir.display(), format!("the videos disagree on the frame rate ({first_cam} {first:.3} fps, {cam} {fps:.3} fps); pass --fps")));
+    match crate::input::frame_rate::agreed(dir, "the videos", &rates, 0.01)? {
+        Some(fps) => Ok(fps as f32),
+        None => {
+            log::info!("{}: no video says its frame rate; assuming 25 fps (pass --fps)", dir.display());
+            Ok(25.0)
+        }
     }
-    Ok(first as f32)
 }
 
 /// For each recording, its calibration camera: by name where every name matches, else (as many
