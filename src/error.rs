@@ -36,4 +36,19 @@ impl Error {
     }
 }
 
+/// A TOML error's reason, where it is (line and column of `text`) first: toml's own text
+/// quotes the line over several lines before it says what is wrong.
+pub fn toml_reason(text: &str, e: &toml::de::Error) -> String {
+    let reason = e.message().trim().replace('\n', " ");
+    match e.span() {
+        Some(span) => {
+            let before = &text[..span.start.min(text.len())];
+            let line = before.matches('\n').count() + 1;
+            let column = before.rfind('\n').map_or(before.chars().count(), |i| before[i + 1..].chars().count()) + 1;
+            format!("line {line}, column {column}: {reason}")
+        }
+        None => reason,
+    }
+}
+
 pub type Result<T, E = Error> = std::result::Result<T, E>;

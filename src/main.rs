@@ -128,14 +128,21 @@ fn main() -> ExitCode {
         }
         std::env::set_var("RUST_LIB_BACKTRACE", if backtrace { "1" } else { "0" });
     }
-    let cli = Cli::parse();
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) if !e.use_stderr() => e.exit(),
+        Err(e) => {
+            eprintln!("posefuse: error: {} (posefuse --help lists the commands and options)", cli::one_line(&cli::clap_message(&e)));
+            return ExitCode::from(2);
+        }
+    };
     cli::QUIET.store(cli.quiet, Ordering::Relaxed);
     init_logging(cli.quiet);
     match run(cli) {
         Ok(true) => ExitCode::SUCCESS,
         Ok(false) => ExitCode::FAILURE,
         Err(e) => {
-            eprintln!("posefuse: error: {e:#}");
+            eprintln!("posefuse: error: {}", cli::one_line(&format!("{e:#}")));
             if backtrace {
                 eprintln!("{}", e.backtrace());
             }

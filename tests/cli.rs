@@ -3,8 +3,13 @@
 use std::process::Command;
 
 fn posefuse(args: &[&str], envs: &[(&str, &str)]) -> std::process::Output {
+    // Each run in a folder of its own: runs at once into one default --out-dir would be
+    // refused (one writer per folder).
+    static RUN: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let cwd = tmp(&format!("cwd-{}", RUN.fetch_add(1, std::sync::atomic::Ordering::Relaxed)));
+    std::fs::create_dir_all(&cwd).unwrap();
     let mut c = Command::new(env!("CARGO_BIN_EXE_posefuse"));
-    c.args(args).env("NODEVICE_SELECT", "1");
+    c.args(args).current_dir(&cwd).env("NODEVICE_SELECT", "1");
     for (k, v) in envs {
         c.env(k, v);
     }

@@ -238,7 +238,7 @@ fn outputs_are_one_transaction() {
     // user's files stay.
     let one: Vec<posefuse::PoseFrame> = poses.iter().filter(|p| p.person == 0).cloned().collect();
     export(&dir, "json,trc", &one, None, &cfg);
-    let mut expect: Vec<String> = [".posefuse-written", "person_0.trc", "poses.json"].iter().chain(&mine).map(|s| s.to_string()).collect();
+    let mut expect: Vec<String> = [".posefuse-lock", ".posefuse-written", "person_0.trc", "poses.json"].iter().chain(&mine).map(|s| s.to_string()).collect();
     expect.sort();
     assert_eq!(listing(&dir), expect);
     for name in mine {

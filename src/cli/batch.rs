@@ -56,8 +56,39 @@ fn done_before(entry: &Entry) -> Option<Value> {
     (same && files.iter().all(|f| f.as_str().is_some_and(|p| std::path::Path::new(p).exists()))).then_some(record)
 }
 
+fn parse_entry(entry: &Entry) -> Result<EntryArgs> {
+    EntryArgs::try_parse_from(std::iter::once("reconstruct".to_string()).chain(entry.args.iter().cloned())).map_err(|e| anyhow::anyhow!("its options: {}", super::clap_message(&e)))
+}
+
+/// Entries that would write into one another: two writing one folder (named alike or through
+/// a link), or one writing into what another reads. Checked over the whole manifest (every
+/// shard runs at once), paths resolved, before any entry runs; an entry whose options do not
+/// parse fails on its own.
+fn check_overlaps(entries: &[Entry]) -> Result<()> {
+    use posefuse::output::outputs::resolved;
+    let parsed: Vec<(&Entry, (posefuse::output::outputs::InputPaths, Vec<PathBuf>))> = entries.iter().filter_map(|e| parse_entry(e).ok().map(|p| (e, p.args.paths()))).collect();
+    let name = |e: &Entry| format!("entry {} ({})", e.index, e.name);
+    for (i, (a, (_, writes_a))) in parsed.iter().enumerate() {
+        for (b, (reads_b, writes_b)) in &parsed {
+            if std::ptr::eq(*a, *b) {
+                continue;
+            }
+            for w in writes_a.iter().map(|w| resolved(w)) {
+                let later = parsed[i + 1..].iter().any(|(e, _)| std::ptr::eq(*e, *b));
+                if later && writes_b.iter().any(|x| resolved(x) == w) {
+                    anyhow::bail!("{} and {} both write {}: give each entry its own out_dir", name(a), name(b), w.display());
+                }
+                if let Some(r) = reads_b.files.iter().chain(&reads_b.folders).map(|r| resolved(r)).find(|r| w == *r || w.starts_with(r)) {
+                    anyhow::bail!("{} writes {}, inside what {} reads ({}): give it an out_dir outside the other's input", name(a), w.display(), name(b), r.display());
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
 fn run_entry(entry: &Entry, shard: &Shard) -> Result<Value> {
-    let parsed = EntryArgs::try_parse_from(std::iter::once("reconstruct".to_string()).chain(entry.args.iter().cloned())).map_err(|e| anyhow::anyhow!("its options: {}", e.render().to_string().trim()))?;
+    let parsed = parse_entry(entry)?;
     let start = std::time::Instant::now();
     let summary = super::reconstruct::reconstruct(parsed.args)?;
     let record = json!({
@@ -78,7 +109,14 @@ pub fn run(a: BatchArgs) -> Result<bool> {
     if let Some(t) = a.threads {
         super::set_threads(t)?;
     }
-    let entries = posefuse::modes::batch::read_manifest(&a.manifest, &a.shared)?;
+    // posefuse's own global option among the shared ones is understood as given before them.
+    let (global, shared): (Vec<String>, Vec<String>) = a.shared.iter().cloned().partition(|s| s == "--quiet" || s == "-q");
+    if !global.is_empty() {
+        super::QUIET.store(true, std::sync::atomic::Ordering::Relaxed);
+        log::set_max_level(log::LevelFilter::Warn);
+    }
+    let entries = posefuse::modes::batch::read_manifest(&a.manifest, &shared)?;
+    check_overlaps(&entries).map_err(|e| anyhow::anyhow!("{}: {e}", a.manifest.display()))?;
     let shard = posefuse::modes::batch::shard(a.shard, a.shard_count, &|v| std::env::var(v).ok())?;
     let mine: Vec<&Entry> = entries.iter().filter(|e| shard.runs(e)).collect();
     log::info!("{}: shard {}/{} ({}): {} of {} entries", a.manifest.display(), shard.index, shard.count, shard.from, mine.len(), entries.len());

@@ -80,7 +80,7 @@ fn resume(path: &std::path::Path, context: usize) -> Result<(Option<usize>, Vec<
     let whole = text.rfind('\n').map_or(0, |i| i + 1);
     if whole < text.len() {
         log::warn!("{}: its last line was cut short (a run that was stopped); removed", path.display());
-        std::fs::OpenOptions::new().write(true).open(path)?.set_len(whole as u64)?;
+        posefuse::output::open_in_place(path)?.set_len(whole as u64)?;
     }
     let mut frames = Vec::new();
     for (n, line) in text[..whole].lines().enumerate() {
@@ -96,6 +96,8 @@ fn resume(path: &std::path::Path, context: usize) -> Result<(Option<usize>, Vec<
 /// stopped run wrote beyond poses.jsonl's last line) and a cut last row removed.
 fn open_csv(path: &std::path::Path, last: Option<usize>) -> Result<std::fs::File> {
     let header = posefuse::output::export::csv_header();
+    // Refused where it is a link, before anything is read or rewritten.
+    drop(posefuse::output::open_append(path, true)?);
     let text = std::fs::read_to_string(path).unwrap_or_default();
     let whole = &text[..text.rfind('\n').map_or(0, |i| i + 1)];
     let mut keep = String::from(&header);
@@ -109,7 +111,7 @@ fn open_csv(path: &std::path::Path, last: Option<usize>) -> Result<std::fs::File
     if keep != text {
         posefuse::output::write_file(path, keep.as_bytes())?;
     }
-    Ok(std::fs::OpenOptions::new().append(true).open(path)?)
+    Ok(posefuse::output::open_append(path, false)?)
 }
 
 /// Sorted frame numbers as runs of consecutive ones, (first, last).
@@ -143,10 +145,12 @@ pub fn run(a: LiveArgs) -> Result<()> {
     cfg.check()?;
     let input = Input::Keypoints(Keypoints { calib: a.calib.clone(), detections: a.detections.clone(), heatmaps: None, raw_heatmaps: false, part_candidates: false, fps: Some(fps), map_scale: posefuse::input::datasets::VIDEO_MAP_SCALE, peak_sigma_px: posefuse::input::datasets::VIDEO_SIGMA_PX });
     let mut outputs = posefuse::output::outputs::Outputs::new(&input.paths());
+    // Held for the whole run: one writer appends to the folder's files at a time.
     outputs.own(&a.out_dir)?;
-    std::fs::create_dir_all(&a.out_dir)?;
     let path = a.out_dir.join("poses.jsonl");
     outputs.check(&path, false)?;
+    // Opened before it is read, so that a link there is refused before anything is done.
+    let jsonl = posefuse::output::open_append(&path, true)?;
     let (last, tail, next_id) = resume(&path, a.context)?;
     if let Some(l) = last {
         log::info!("{}: resuming after frame {l}", path.display());
@@ -159,7 +163,7 @@ pub fn run(a: LiveArgs) -> Result<()> {
     }
     let mut window = Window::new(latency, a.context, a.until, last, tail, next_id);
     let mut sink = Sink {
-        jsonl: std::fs::OpenOptions::new().create(true).append(true).open(&path).with_context(|| format!("opening {}", path.display()))?,
+        jsonl,
         csv: if a.csv { Some(open_csv(&a.out_dir.join("poses.csv"), last)?) } else { None },
     };
     let mut engine = posefuse::bp::open_engine(a.backend)?;

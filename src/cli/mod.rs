@@ -50,6 +50,19 @@ pub const NETWORK_BAR: &str = "{spinner} 2D network [{bar:30}] {pos}/{len} camer
 
 /// A number of seconds a run waits: finite, from 0 to a day (a Duration of NaN, a negative or
 /// 1e300 seconds cannot be made, and NaN compares false with every elapsed time).
+/// A clap error as one line: its message without the usage and help lines clap adds.
+pub fn clap_message(e: &clap::Error) -> String {
+    let text = e.render().to_string();
+    let lines: Vec<&str> = text.lines().map(str::trim).filter(|l| !l.is_empty() && !l.starts_with("Usage:") && !l.starts_with("For more information")).collect();
+    let msg = lines.join(" ");
+    msg.strip_prefix("error: ").unwrap_or(&msg).to_string()
+}
+
+/// `msg` on one line: line breaks and other control characters (a path holding one) escaped.
+pub fn one_line(msg: &str) -> String {
+    msg.chars().map(|c| if c.is_control() { c.escape_default().to_string() } else { c.to_string() }).collect()
+}
+
 pub fn parse_seconds(s: &str) -> Result<f64, String> {
     match s.trim().parse::<f64>() {
         Ok(v) if (0.0..=MAX_WAIT_S).contains(&v) => Ok(v),

@@ -76,12 +76,22 @@ pub fn run(a: ReconstructArgs) -> Result<()> {
     Ok(())
 }
 
+impl ReconstructArgs {
+    /// What the run reads, and the folders it writes as a whole and the files it names on
+    /// their own (`--out`): what `batch` compares between entries before any runs.
+    pub fn paths(&self) -> (posefuse::output::outputs::InputPaths, Vec<PathBuf>) {
+        let mut inputs = self.input.input().paths();
+        inputs.folders.extend(self.overlay_images.clone());
+        let written = std::iter::once(self.out_dir.clone()).chain(self.overlay.clone()).chain(self.out.clone()).collect();
+        (inputs, written)
+    }
+}
+
 /// The run `a` asks for, its files written: its summary.
 pub fn reconstruct(a: ReconstructArgs) -> Result<Summary> {
     // Every output path is checked before anything is computed, and the files are renamed
     // into place together at the end (output::outputs): a run that fails leaves the old ones.
-    let mut inputs = a.input.input().paths();
-    inputs.folders.extend(a.overlay_images.clone());
+    let (inputs, _) = a.paths();
     let mut outputs = Outputs::new(&inputs);
     outputs.own(&a.out_dir)?;
     for p in &posefuse::output::export::fixed_paths(&a.out_dir, a.out.as_deref(), a.export) {

@@ -52,7 +52,7 @@ pub fn to_string(cameras: &[Camera]) -> String {
 
 pub fn read(path: &Path) -> Result<Vec<Camera>> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-    let table: toml::Table = text.parse().map_err(|e| Error::input(path.display(), format!("invalid TOML: {e}")))?;
+    let table: toml::Table = text.parse().map_err(|e| Error::input(path.display(), format!("invalid TOML: {}", crate::error::toml_reason(&text, &e))))?;
     let mut out = Vec::new();
     for (key, value) in &table {
         if value.get("matrix").is_none() {

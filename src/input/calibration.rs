@@ -23,7 +23,10 @@ pub fn read(path: &Path, image_size: Option<(u32, u32)>) -> Result<Vec<Camera>> 
     // EasyMocap's pair: the intrinsics are in one file, the pose in the other.
     let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
     let source = if name == "intri.yml" || name == "extri.yml" { format!("{} (intrinsics) and extri.yml (rotation, translation)", path.with_file_name("intri.yml").display()) } else { path.display().to_string() };
-    for c in &cameras {
+    for (i, c) in cameras.iter().enumerate() {
+        if cameras[..i].iter().any(|o| o.name == c.name) {
+            return Err(Error::input(&source, format!("two cameras are named {:?}: camera folders are matched to cameras by name, so each needs its own", c.name)));
+        }
         if let Some(problem) = c.problem() {
             return Err(Error::input(&source, format!("camera {}: {problem}", c.name)));
         }
@@ -32,6 +35,9 @@ pub fn read(path: &Path, image_size: Option<(u32, u32)>) -> Result<Vec<Camera>> 
 }
 
 fn read_format(path: &Path, image_size: Option<(u32, u32)>) -> Result<Vec<Camera>> {
+    if let Err(e) = std::fs::metadata(path) {
+        return Err(Error::io(path, e));
+    }
     if path.is_dir() {
         return super::panoptic::read(&super::panoptic::files_in(path)?);
     }

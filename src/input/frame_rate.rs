@@ -61,7 +61,7 @@ pub(crate) fn agreed<T: Copy + Into<f64>>(source: &Path, what: &str, rates: &[(&
 
 fn from_pose2sim_config(path: &Path) -> Result<Option<f32>> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-    let doc: toml::Table = text.parse().map_err(|e| Error::input(path.display(), format!("invalid TOML: {e}")))?;
+    let doc: toml::Table = text.parse().map_err(|e| Error::input(path.display(), format!("invalid TOML: {}", crate::error::toml_reason(&text, &e))))?;
     let rate = doc.get("project").and_then(|p| p.get("frame_rate"));
     match rate {
         Some(toml::Value::Integer(i)) => checked(path, "[project] frame_rate", *i as f64).map(Some),

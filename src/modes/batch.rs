@@ -123,7 +123,7 @@ pub fn read_manifest(path: &Path, shared: &[String]) -> Result<Vec<Entry>> {
     let mut m = if is_csv {
         read_csv(path, &text)?
     } else {
-        toml::from_str::<ManifestFile>(&text).map_err(|e| Error::input(path.display(), format!("invalid manifest: {e}")))?
+        toml::from_str::<ManifestFile>(&text).map_err(|e| Error::input(path.display(), format!("invalid manifest: {}", crate::error::toml_reason(&text, &e))))?
     };
     if m.recording.is_empty() {
         return Err(Error::input(path.display(), if is_csv { "no rows after the header" } else { "no [[recording]] entries" }));
