@@ -102,8 +102,19 @@ pub fn reconstruct_with_progress(scene: &Scene, cfg: &Config, engine: &mut dyn E
     Ok(rec)
 }
 
-fn no_person(scene: &Scene) -> Error {
-    Error::EmptyScene(format!("{}: no person is seen by two or more cameras in any of its {} frames", scene.name, scene.frames))
+/// Nothing to reconstruct, and why: no detection at all, none with a joint of positive
+/// confidence (scores of 0 or less read as not seen), or no frame where two cameras see one.
+pub fn no_person(scene: &Scene) -> Error {
+    let all: Vec<&crate::input::scene::Detection2D> = scene.detections.iter().flatten().flatten().collect();
+    let seen = all.iter().filter(|d| d.joints.iter().any(|j| j[2] > 0.0)).count();
+    let why = if all.is_empty() {
+        "no camera has a detection in any frame (a person whose keypoints all have confidence 0 or less is read as not seen)".to_string()
+    } else if seen == 0 {
+        format!("none of its {} detections has a joint of positive confidence (scores of 0 or less are read as not seen)", all.len())
+    } else {
+        format!("{seen} detections, but no frame where two or more cameras see one person")
+    };
+    Error::EmptyScene(format!("{}: no person is seen by two or more cameras in any of its {} frames: {why}", scene.name, scene.frames))
 }
 
 /// Overlapping windows (see `reconstruct`), identities carried across them.

@@ -11,52 +11,6 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-/// BODY_25 keypoint of joints 0..11 of the 14-joint model, then the neck and the ears.
-const LIMBS: [usize; 12] = [11, 10, 9, 12, 13, 14, 4, 3, 2, 5, 6, 7];
-
-/// A recording: `root/Calib.toml`, `root/pose/<camera>_json/<camera>_<frame>_keypoints.json`.
-fn recording(root: &Path) {
-    let scene = small_scene(6, 5);
-    std::fs::create_dir_all(root).unwrap();
-    std::fs::write(root.join("Calib.toml"), posefuse::input::calib_toml::to_string(&scene.cameras)).unwrap();
-    for (c, per_frame) in scene.detections.iter().enumerate() {
-        let name = &scene.cameras[c].name;
-        let dir = root.join(format!("pose/{name}_json"));
-        std::fs::create_dir_all(&dir).unwrap();
-        for (t, dets) in per_frame.iter().enumerate() {
-            let people: Vec<serde_json::Value> = dets
-                .iter()
-                .map(|d| {
-                    let mut kp = vec![[0.0f32; 3]; 25];
-                    for (j, &s) in LIMBS.iter().enumerate() {
-                        kp[s] = d.joints[j];
-                    }
-                    kp[1] = d.joints[posefuse::model::body::NECK];
-                    kp[17] = d.joints[posefuse::model::body::HEAD_TOP];
-                    kp[18] = d.joints[posefuse::model::body::HEAD_TOP];
-                    serde_json::json!({ "pose_keypoints_2d": kp.concat() })
-                })
-                .collect();
-            std::fs::write(dir.join(format!("{name}_{t:012}_keypoints.json")), serde_json::json!({ "people": people }).to_string()).unwrap();
-        }
-    }
-}
-
-/// Every regular file under `dir` with its bytes.
-fn snapshot(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
-    let mut out = BTreeMap::new();
-    let Ok(entries) = std::fs::read_dir(dir) else { return out };
-    for e in entries.flatten() {
-        let p = e.path();
-        let t = e.file_type().unwrap();
-        if t.is_dir() {
-            out.extend(snapshot(&p));
-        } else if t.is_file() {
-            out.insert(p.clone(), std::fs::read(&p).unwrap());
-        }
-    }
-    out
-}
 
 struct Case {
     name: &'static str,
@@ -221,7 +175,7 @@ fn a_rerun_replaces_its_own_files_and_names_a_positional_match() {
     let o = posefuse(&root, &["--export", "json"]);
     assert!(o.status.success());
     let left: Vec<String> = snapshot(&root.join("out")).into_keys().map(|p| p.file_name().unwrap().to_string_lossy().into_owned()).collect();
-    assert_eq!(left, [".posefuse-written", "person_77.trc", "poses.json"]);
+    assert_eq!(left, [".posefuse-lock", ".posefuse-written", "person_77.trc", "poses.json"]);
 
     for (c, name) in ["front", "back", "left"].iter().enumerate() {
         std::fs::rename(root.join(format!("pose/cam{c}_json")), root.join(format!("pose/{name}_json"))).unwrap();

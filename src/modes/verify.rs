@@ -166,7 +166,7 @@ pub fn verify(scene: &Scene, cfg: &Config, cpu: &mut dyn Engine, gpu: &mut dyn E
         total.add(compare(&c, &g, tol));
     }
     if total.windows == 0 {
-        return Err(crate::Error::EmptyScene(format!("{}: no person is seen by two or more cameras in any of its {} frames", scene.name, scene.frames)));
+        return Err(crate::pipeline::no_person(scene));
     }
     Ok(total)
 }

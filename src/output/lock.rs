@@ -6,7 +6,6 @@
 
 use crate::error::{Error, Result};
 use std::fs::File;
-use std::io::{Read, Seek, Write};
 use std::path::Path;
 
 pub const LOCK: &str = ".posefuse-lock";
@@ -21,25 +20,21 @@ impl FolderLock {
     pub fn take(dir: &Path) -> Result<FolderLock> {
         let path = dir.join(LOCK);
         let mut o = std::fs::OpenOptions::new();
-        o.read(true).write(true).create(true).truncate(false);
+        o.write(true).create(true).truncate(false);
         #[cfg(unix)]
         {
             use std::os::unix::fs::OpenOptionsExt;
             o.custom_flags(libc::O_NOFOLLOW);
         }
-        let mut file = o.open(&path).map_err(|e| super::link_error(&path, e))?;
+        let file = o.open(&path).map_err(|e| super::link_error(&path, e))?;
         match file.try_lock() {
             Ok(()) => {}
             Err(std::fs::TryLockError::WouldBlock) => {
-                let mut holder = String::new();
-                let _ = file.read_to_string(&mut holder);
-                let who = holder.trim().parse::<u32>().map(|p| format!(" (process {p})")).unwrap_or_default();
-                return Err(Error::input(dir.display(), format!("another posefuse run{who} is writing this folder: wait for it to end, or choose another output folder")));
+                return Err(Error::input(dir.display(), "another posefuse run is writing this folder: wait for it to end, or choose another output folder"));
             }
             Err(std::fs::TryLockError::Error(e)) => return Err(Error::io(&path, e)),
         }
-        // Who holds it, for the message above; the lock itself is what counts.
-        let _ = file.set_len(0).and_then(|_| file.rewind()).and_then(|_| write!(file, "{}", std::process::id()));
+        // The file stays empty: a run that fails changes nothing in the folder.
         Ok(FolderLock { _file: file })
     }
 }

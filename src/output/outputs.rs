@@ -66,21 +66,41 @@ pub struct Outputs {
     fail_rename_at: Option<usize>,
 }
 
-/// `path` made absolute with its folder resolved (the file itself need not exist).
+/// `path` made absolute with every link in it resolved, as far as it exists (a link that
+/// points at nothing yet followed too): two names of one place compare equal.
 pub fn resolved(path: &Path) -> PathBuf {
     let abs = std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf());
-    match (abs.parent(), abs.file_name()) {
-        (Some(dir), Some(name)) => dir.canonicalize().map(|d| d.join(name)).unwrap_or(abs),
-        _ => abs,
+    let (mut p, mut tail) = (abs.clone(), Vec::new());
+    for _ in 0..64 {
+        if let Ok(c) = p.canonicalize() {
+            return tail.iter().rev().fold(c, |acc, n: &std::ffi::OsString| acc.join(n));
+        }
+        match std::fs::read_link(&p) {
+            Ok(target) => p = p.parent().map_or(target.clone(), |d| d.join(&target)),
+            Err(_) => match (p.parent(), p.file_name()) {
+                (Some(d), Some(n)) => {
+                    tail.push(n.to_os_string());
+                    p = d.to_path_buf();
+                }
+                _ => break,
+            },
+        }
     }
+    abs
 }
 
-/// The folder `file` is in, as `resolved` gives it.
+/// The folder `file` is in, every link in its path resolved where it exists.
 fn folder_of(file: &Path) -> PathBuf {
-    match file.parent() {
-        Some(d) if !d.as_os_str().is_empty() => resolved(d),
-        _ => resolved(Path::new(".")),
-    }
+    let dir = match file.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    dir.canonicalize().unwrap_or_else(|_| resolved(dir))
+}
+
+/// The folder entry `path` names: its folder resolved, its name as it is.
+fn entry_of(path: &Path) -> PathBuf {
+    folder_of(path).join(path.file_name().unwrap_or_default())
 }
 
 fn name_of(path: &Path) -> String {
@@ -135,7 +155,8 @@ impl Outputs {
     /// Can the run write `path` (`is_dir`: a folder it writes into)? Errors name the path and
     /// what is wrong, before anything is computed.
     pub fn check(&self, path: &Path, is_dir: bool) -> Result<()> {
-        let at = resolved(path);
+        // A file is its folder's entry (a rename replaces a link there, never follows it).
+        let at = if is_dir { resolved(path) } else { entry_of(path) };
         for input in self.files.iter().chain(&self.folders) {
             if at == *input {
                 return Err(Error::input(path.display(), format!("this output is the input {}: choose another output path", input.display())));
@@ -144,7 +165,10 @@ impl Outputs {
         if let Some(input) = self.folders.iter().find(|f| at.starts_with(f)) {
             return Err(Error::input(path.display(), format!("this output is inside the input folder {}, which is read by listing it: choose another output path", input.display())));
         }
-        if !is_dir && self.staged.iter().any(|s| resolved(&s.target) == at) {
+        if !is_dir {
+            self.owner_of(path, &folder_of(path))?;
+        }
+        if !is_dir && self.staged.iter().any(|s| entry_of(&s.target) == at) {
             return Err(Error::input(path.display(), "this run writes this file twice (an --out that is one of the exports' files?): choose another output path"));
         }
         match (is_dir, std::fs::metadata(path)) {
@@ -169,7 +193,7 @@ impl Outputs {
     pub fn own(&mut self, dir: &Path) -> Result<()> {
         self.check(dir, true)?;
         self.make_folder(dir)?;
-        let key = resolved(dir);
+        let key = dir.canonicalize().map_err(|e| Error::io(dir, e))?;
         if self.owned.contains_key(&key) {
             return Ok(());
         }

@@ -35,11 +35,7 @@ fn a_rename_that_fails_puts_every_old_file_back() {
     for at in [0, 2, 3, 4] {
         let err = run(&dir, &[("a.json", "new a"), ("b.csv", "new b"), ("d.bvh", "new d"), ("c.trc", "new c")], Some(at)).unwrap_err();
         assert!(err.to_string().contains(dir.to_str().unwrap()), "{err}");
-        let lock = before.get(super::super::lock::LOCK).cloned();
-        let mut after = contents(&dir);
-        // The lock file holds the pid of its last holder.
-        after.insert(super::super::lock::LOCK.into(), lock.clone().unwrap_or_default());
-        assert_eq!(after, before, "a failure at rename {at} left the folder changed");
+        assert_eq!(contents(&dir), before, "a failure at rename {at} left the folder changed");
     }
     // And then the run goes through, c.trc of the old record (not written again) removed.
     run(&dir, &[("a.json", "new a"), ("d.bvh", "new d")], None).unwrap();
@@ -112,7 +108,7 @@ fn a_second_writer_is_refused_while_the_first_holds_the_folder() {
     let mut first = Outputs::new(&InputPaths::default());
     first.own(&dir).unwrap();
     let err = run(&dir, &[("poses.json", "second")], None).unwrap_err().to_string();
-    assert!(err.contains("another posefuse run") && err.contains(&format!("process {}", std::process::id())), "{err}");
+    assert!(err.contains("another posefuse run is writing this folder") && err.contains(dir.to_str().unwrap()), "{err}");
     first.stage(&dir.join("poses.json"), b"first").unwrap();
     first.commit().unwrap();
     run(&dir, &[("poses.json", "second")], None).unwrap();
