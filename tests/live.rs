@@ -319,3 +319,22 @@ fn live_on_panoptic_follows_five_people() {
     assert!(s["lag_s"]["p99"].as_f64().unwrap() >= s["lag_s"]["median"].as_f64().unwrap());
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// `--idle 0` on a folder whose files are all there reads them all and ends: every frame
+/// written, none left unsaid.
+#[test]
+fn idle_zero_with_the_files_present_writes_every_frame() {
+    let Some(demo) = common::shared("datasets/pose2sim-demo") else { return };
+    let dir = fresh("idle-zero");
+    let o = Command::new(BIN)
+        .args(["live", "--calib", demo.join("calibration/Calib_qualisys.toml").to_str().unwrap(), "--detections", demo.join("pose").to_str().unwrap(), "--out-dir", dir.to_str().unwrap()])
+        .args(["--fps", "60", "--hypotheses", "16", "--idle", "0"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let lines = std::fs::read_to_string(dir.join("poses.jsonl")).unwrap();
+    let cam = demo.join("pose").join(&camera_folders(&demo.join("pose"))[0]);
+    let frames = std::fs::read_dir(cam).unwrap().filter(|e| e.as_ref().unwrap().file_name().to_string_lossy().ends_with(".json")).count();
+    assert!(frames >= 20 && lines.lines().count() == frames, "{frames} frames: {}", String::from_utf8_lossy(&o.stdout));
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -177,8 +177,14 @@ pub fn run(a: LiveArgs) -> Result<()> {
         if arrivals.poll(now) {
             last_news = now;
         }
-        let ready = arrivals.ready(now, timeout);
-        let ended = stop.load(Ordering::SeqCst) || last_news.elapsed().as_secs_f64() >= a.idle || window.reached_until(&ready);
+        let mut ready = arrivals.ready(now, timeout);
+        // Idle ends the run only once every file seen is whole (--idle 0 with files present
+        // reads them); at the end every frame that has arrived is final, cameras missing or not.
+        let idle = last_news.elapsed().as_secs_f64() >= a.idle && !arrivals.unsettled();
+        let ended = stop.load(Ordering::SeqCst) || idle || window.reached_until(&ready);
+        if ended {
+            ready = arrivals.ready(now, Duration::ZERO);
+        }
         // A detector that removes old files may remove some before they are written: those
         // frames are said and left out, and the window starts at the earliest file left.
         for (first, last) in runs(&arrivals.take_lost()) {

@@ -131,6 +131,12 @@ impl Arrivals {
         news
     }
 
+    /// Whether a file with content has been seen once and not yet again at the same size (a
+    /// poll later it is whole): the run does not end with it unread.
+    pub fn unsettled(&self) -> bool {
+        self.frames.values().flatten().flatten().any(|s| !s.whole && s.size > 0)
+    }
+
     /// The frames lost since the last call (every file removed before it was written), in order.
     pub fn take_lost(&mut self) -> Vec<usize> {
         let mut lost = std::mem::take(&mut self.lost);
