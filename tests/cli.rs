@@ -174,15 +174,19 @@ fn bad_options_are_one_line_errors_not_panics() {
 /// `posefuse verify` on inputs sized for lavapipe: the built-in scene, a few frames of Shelf.
 /// It needs an adapter: with POSEFUSE_REQUIRE_GPU=1 (CI) it must find one.
 #[test]
-fn verify_passes_on_the_built_in_scene_and_on_shelf() {
+fn verify_passes_on_the_built_in_scene_and_on_shelf_for_every_schedule() {
     let require = std::env::var("POSEFUSE_REQUIRE_GPU").is_ok_and(|v| v == "1");
-    let mut runs: Vec<Vec<String>> = vec![["verify", "--frames", "10", "--people", "2", "--cameras", "3", "--hypotheses", "16", "--json"].map(String::from).to_vec()];
+    let mut scenes: Vec<Vec<String>> = vec![["--frames", "10", "--people", "2", "--cameras", "3"].map(String::from).to_vec()];
     let shelf = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/datasets/shelf");
     if shelf.exists() {
-        runs.push(["verify", "--scene", shelf.to_str().unwrap(), "--frames-range", "300..305", "--hypotheses", "16", "--json"].map(String::from).to_vec());
+        scenes.push(["--scene", shelf.to_str().unwrap(), "--frames-range", "300..305"].map(String::from).to_vec());
     } else if std::env::var("POSEFUSE_REQUIRE_DATA").is_ok_and(|v| v == "1") {
         panic!("POSEFUSE_REQUIRE_DATA=1 but {} is missing", shelf.display());
     }
+    // Every schedule: the contract is the engines', whichever order BP runs in.
+    let runs = scenes.iter().flat_map(|scene| {
+        ["sweep", "parallel", "flooding"].map(|schedule| [&["verify", "--schedule", schedule, "--hypotheses", "16", "--json"].map(String::from)[..], scene].concat())
+    });
     for args in runs {
         let args: Vec<&str> = args.iter().map(String::as_str).collect();
         let o = posefuse(&args, &[]);

@@ -10,6 +10,15 @@
 //! - where the chosen hypotheses agree, estimates within `position_m` (each coordinate) and
 //!   confidences within `confidence`.
 //!
+//! The engines are compared on the same problem: the host's own choices between BP
+//! iterations, the limb factors' bone lengths re-estimated from the beliefs
+//! (`Window::solve`), are the CPU run's for both (`SameBones`). Those choices take each
+//! variable's most likely hypothesis: where an intermediate iteration's beliefs tie, the
+//! engines' 1e-6 differences pick different hypotheses, a bone's median moves, and the run
+//! on its own bones differs by far more than the engines do (measured: the built-in scene
+//! under `--schedule sweep`, beliefs 1.04e-2 apart on its own bones against 1.2e-6 on the
+//! CPU's). A GPU reconstruction can therefore differ past these bounds where that happens.
+//!
 //! Bit-for-bit equality is not part of it: GPU compilers may fuse a multiply and an add where
 //! the CPU rounds twice, and other drivers order what the WGSL leaves open differently.
 
@@ -115,6 +124,75 @@ struct Observed {
     solved: Solved,
 }
 
+/// An engine whose limb bones are the ones the host gave the CPU run, call by call: recorded
+/// on the CPU run (`replay` None), replayed on the other.
+struct SameBones<'a> {
+    inner: &'a mut dyn Engine,
+    bones: &'a mut Vec<Vec<crate::bp::types::LimbBone>>,
+    replay: Option<usize>,
+}
+
+impl Engine for SameBones<'_> {
+    fn backend(&self) -> String {
+        self.inner.backend()
+    }
+    fn prepare(&mut self, problem: &crate::bp::engine::Problem) -> Result<()> {
+        self.inner.prepare(problem)
+    }
+    fn data_term(&mut self, vars: std::ops::Range<usize>, first: usize, heat: &[f32], stride: usize) -> Result<()> {
+        self.inner.data_term(vars, first, heat, stride)
+    }
+    fn set_unary(&mut self, unary: &[f32]) -> Result<()> {
+        self.inner.set_unary(unary)
+    }
+    fn reset_messages(&mut self) -> Result<()> {
+        self.inner.reset_messages()
+    }
+    fn beliefs(&mut self, vars: std::ops::Range<usize>) -> Result<()> {
+        self.inner.beliefs(vars)
+    }
+    fn temporal(&mut self, factors: std::ops::Range<usize>) -> Result<()> {
+        self.inner.temporal(factors)
+    }
+    fn collision(&mut self, factors: std::ops::Range<usize>) -> Result<()> {
+        self.inner.collision(factors)
+    }
+    fn limb(&mut self, factors: std::ops::Range<usize>) -> Result<()> {
+        self.inner.limb(factors)
+    }
+    fn set_limb_bones(&mut self, bones: &[crate::bp::types::LimbBone]) -> Result<()> {
+        match &mut self.replay {
+            None => {
+                self.bones.push(bones.to_vec());
+                self.inner.set_limb_bones(bones)
+            }
+            Some(k) => {
+                let same = self.bones.get(*k).map_or(bones, Vec::as_slice);
+                *k += 1;
+                self.inner.set_limb_bones(same)
+            }
+        }
+    }
+    fn chain(&mut self, side: crate::crf::Side, parity: u32) -> Result<()> {
+        self.inner.chain(side, parity)
+    }
+    fn argmax(&mut self) -> Result<(Vec<u32>, Vec<[f32; 4]>)> {
+        self.inner.argmax()
+    }
+    fn read_beliefs(&mut self) -> Result<Vec<f32>> {
+        self.inner.read_beliefs()
+    }
+    fn read_unary(&mut self) -> Result<Vec<f32>> {
+        self.inner.read_unary()
+    }
+    fn read_messages(&mut self) -> Result<Vec<f32>> {
+        self.inner.read_messages()
+    }
+    fn finish(&mut self) -> Result<()> {
+        self.inner.finish()
+    }
+}
+
 fn observe(window: &mut Window, scene: &Scene, cfg: &Config, engine: &mut dyn Engine) -> Result<Observed> {
     let (mut unary, mut beliefs) = (Vec::new(), Vec::new());
     let solved = window.solve(scene, cfg, engine, &mut |_| {}, &mut |at, e| {
@@ -161,8 +239,9 @@ pub fn verify(scene: &Scene, cfg: &Config, cpu: &mut dyn Engine, gpu: &mut dyn E
         // Each engine solves its own copy of the window: the same association, hypotheses and
         // graph (they are deterministic), its own heat-map chunks.
         let (Some(mut wc), Some(mut wg)) = (Window::prepare(&sub, cfg)?, Window::prepare(&sub, cfg)?) else { continue };
-        let c = observe(&mut wc, &sub, cfg, cpu)?;
-        let g = observe(&mut wg, &sub, cfg, gpu)?;
+        let mut bones = Vec::new();
+        let c = observe(&mut wc, &sub, cfg, &mut SameBones { inner: cpu, bones: &mut bones, replay: None })?;
+        let g = observe(&mut wg, &sub, cfg, &mut SameBones { inner: gpu, bones: &mut bones, replay: Some(0) })?;
         total.add(compare(&c, &g, tol));
     }
     if total.windows == 0 {

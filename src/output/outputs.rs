@@ -197,6 +197,8 @@ impl Outputs {
         if self.owned.contains_key(&key) {
             return Ok(());
         }
+        // A folder inside another owned one (detect's camera folders) must not lead out of it.
+        self.owner_of(&dir.join("."), &key)?;
         let lock = FolderLock::take(dir)?;
         if let Some(said) = record::recover(dir)? {
             log::warn!("{said}");
