@@ -229,3 +229,79 @@ fn out_of_range_numbers_are_errors_naming_the_option() {
     }
     std::fs::remove_dir_all(&root).unwrap();
 }
+
+/// Every option that takes a value, of `reconstruct` and of `live` (as their --help lists
+/// them), at NaN, infinity, -1, 1e300 and ten million: the run ends within 60 s with exit 0, 1
+/// or 2 (clap's usage errors), never a panic, and a failure is one `posefuse: error:` line.
+#[test]
+fn every_option_at_extreme_values_ends_cleanly() {
+    let root = std::env::temp_dir().join(format!("posefuse-hostile-every-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    recording(&root);
+    let options = |command: &str| -> Vec<String> {
+        let help = Command::new(env!("CARGO_BIN_EXE_posefuse")).args([command, "--help"]).output().unwrap();
+        let text = String::from_utf8_lossy(&help.stdout).into_owned();
+        text.lines()
+            .filter_map(|l| {
+                let l = l.trim_start();
+                let l = l.strip_prefix("-q, ").or_else(|| l.get(4..).filter(|_| l.as_bytes().get(2) == Some(&b',') && l.starts_with('-'))).unwrap_or(l);
+                let (name, rest) = l.split_once(' ')?;
+                (name.starts_with("--") && rest.starts_with('<')).then(|| name.to_string())
+            })
+            .collect()
+    };
+    let (reconstruct, live) = (options("reconstruct"), options("live"));
+    assert!(reconstruct.len() > 40 && live.len() > 25 && reconstruct.iter().any(|o| o == "--limb-rounds"), "{reconstruct:?} {live:?}");
+    let mut cases = Vec::new();
+    for value in ["nan", "inf", "-1", "1e300", "10000000"] {
+        for o in &reconstruct {
+            // The built-in scene, small; an option of the base given again replaces it.
+            let mut args = vec!["reconstruct".to_string(), "--backend".into(), "cpu".into(), "--out-dir".into(), "r-out".into()];
+            for (k, v) in [("--frames", "4"), ("--people", "1"), ("--hypotheses", "8")] {
+                if k != o {
+                    args.extend([k.to_string(), v.to_string()]);
+                }
+            }
+            args.push(format!("{o}={value}"));
+            cases.push(args);
+        }
+        for o in &live {
+            let mut args: Vec<String> = ["live", "--backend", "cpu", "--out-dir", "l-out", "--idle", "0", "--until", "5"].map(String::from).to_vec();
+            let (calib, pose) = (root.join("Calib.toml").display().to_string(), root.join("pose").display().to_string());
+            for (k, v) in [("--calib", calib.as_str()), ("--detections", pose.as_str()), ("--fps", "25"), ("--hypotheses", "8")] {
+                if k != o {
+                    args.extend([k.to_string(), v.to_string()]);
+                }
+            }
+            args.push(format!("{o}={value}"));
+            cases.push(args);
+        }
+    }
+    let failures: Vec<String> = std::thread::scope(|s| {
+        let chunks: Vec<&[Vec<String>]> = cases.chunks(cases.len().div_ceil(2)).collect();
+        let handles: Vec<_> = chunks
+            .into_iter()
+            .enumerate()
+            .map(|(t, chunk)| {
+                let dir = root.join(format!("t{t}"));
+                std::fs::create_dir_all(&dir).unwrap();
+                s.spawn(move || {
+                    let mut bad = Vec::new();
+                    for args in chunk {
+                        let child = Command::new(env!("CARGO_BIN_EXE_posefuse")).args(args).current_dir(&dir).env("NODEVICE_SELECT", "1").stdout(std::process::Stdio::null()).stderr(std::process::Stdio::piped()).spawn().unwrap();
+                        let (status, err) = wait_at_most(child, 60, &args.join(" "));
+                        let error_lines = err.lines().filter(|l| l.starts_with("posefuse: error:")).count();
+                        let clean = matches!(status.code(), Some(0..=2)) && !err.contains("panicked") && (status.success() || (error_lines == 1 && err.lines().last().is_some_and(|l| l.starts_with("posefuse: error:"))));
+                        if !clean {
+                            bad.push(format!("{}: {status:?} {err:?}", args.join(" ")));
+                        }
+                    }
+                    bad
+                })
+            })
+            .collect();
+        handles.into_iter().flat_map(|h| h.join().unwrap()).collect()
+    });
+    std::fs::remove_dir_all(&root).unwrap();
+    assert!(failures.is_empty(), "{} of {} runs did not end cleanly:\n{}", failures.len(), cases.len(), failures.join("\n"));
+}
