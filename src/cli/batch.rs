@@ -6,7 +6,7 @@
 //! written: an entry without a record is not done.
 
 use anyhow::Result;
-use clap::{Args, Parser};
+use clap::{Args, CommandFactory, FromArgMatches, Parser};
 use posefuse::modes::batch::{Entry, RECORD, Shard};
 use serde_json::{Value, json};
 use std::path::PathBuf;
@@ -57,30 +57,58 @@ fn done_before(entry: &Entry) -> Option<Value> {
 }
 
 fn parse_entry(entry: &Entry) -> Result<EntryArgs> {
-    EntryArgs::try_parse_from(std::iter::once("reconstruct".to_string()).chain(entry.args.iter().cloned())).map_err(|e| anyhow::anyhow!("its options: {}", super::clap_message(&e)))
+    parse_entry_with(&mut EntryArgs::command(), entry)
+}
+
+/// `parse_entry` with a command built once (building it is most of a parse's cost).
+fn parse_entry_with(command: &mut clap::Command, entry: &Entry) -> Result<EntryArgs> {
+    let args = std::iter::once("reconstruct".to_string()).chain(entry.args.iter().cloned());
+    let parsed = command.try_get_matches_from_mut(args).and_then(|m| EntryArgs::from_arg_matches(&m));
+    parsed.map_err(|e| anyhow::anyhow!("its options: {}", super::clap_message(&e)))
+}
+
+/// `outputs::resolved`, each folder resolved once: a manifest's entries share their folders.
+fn resolved_in(cache: &mut std::collections::HashMap<PathBuf, PathBuf>, path: &std::path::Path) -> PathBuf {
+    let abs = std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf());
+    match (abs.parent(), abs.file_name()) {
+        (Some(dir), Some(name)) if !std::fs::symlink_metadata(&abs).is_ok_and(|m| m.file_type().is_symlink()) => {
+            let dir = cache.entry(dir.to_path_buf()).or_insert_with(|| posefuse::output::outputs::resolved(dir));
+            dir.join(name)
+        }
+        _ => posefuse::output::outputs::resolved(&abs),
+    }
 }
 
 /// Entries that would write into one another: two writing one folder (named alike or through
 /// a link), or one writing into what another reads. Checked over the whole manifest (every
-/// shard runs at once), paths resolved, before any entry runs; an entry whose options do not
-/// parse fails on its own.
+/// shard runs at once), paths resolved, before any entry runs, in one pass over each written
+/// path's folders; an entry whose options do not parse fails on its own.
 fn check_overlaps(entries: &[Entry]) -> Result<()> {
-    use posefuse::output::outputs::resolved;
-    let parsed: Vec<(&Entry, (posefuse::output::outputs::InputPaths, Vec<PathBuf>))> = entries.iter().filter_map(|e| parse_entry(e).ok().map(|p| (e, p.args.paths()))).collect();
+    use std::collections::HashMap;
+    let mut cache = HashMap::new();
+    let mut resolved = |p: &std::path::Path| resolved_in(&mut cache, p);
+    let mut command = EntryArgs::command();
     let name = |e: &Entry| format!("entry {} ({})", e.index, e.name);
-    for (i, (a, (_, writes_a))) in parsed.iter().enumerate() {
-        for (b, (reads_b, writes_b)) in &parsed {
-            if std::ptr::eq(*a, *b) {
-                continue;
+    let (mut written, mut read): (HashMap<PathBuf, &Entry>, HashMap<PathBuf, Vec<&Entry>>) = (HashMap::new(), HashMap::new());
+    let mut writes = Vec::new();
+    for e in entries {
+        let Ok(parsed) = parse_entry_with(&mut command, e) else { continue };
+        let (reads, w) = parsed.args.paths();
+        for r in reads.files.iter().chain(&reads.folders) {
+            read.entry(resolved(r)).or_default().push(e);
+        }
+        for w in w {
+            let w = resolved(&w);
+            if let Some(other) = written.insert(w.clone(), e).filter(|o| !std::ptr::eq(*o, e)) {
+                anyhow::bail!("{} and {} both write {}: give each entry its own out_dir", name(other), name(e), w.display());
             }
-            for w in writes_a.iter().map(|w| resolved(w)) {
-                let later = parsed[i + 1..].iter().any(|(e, _)| std::ptr::eq(*e, *b));
-                if later && writes_b.iter().any(|x| resolved(x) == w) {
-                    anyhow::bail!("{} and {} both write {}: give each entry its own out_dir", name(a), name(b), w.display());
-                }
-                if let Some(r) = reads_b.files.iter().chain(&reads_b.folders).map(|r| resolved(r)).find(|r| w == *r || w.starts_with(r)) {
-                    anyhow::bail!("{} writes {}, inside what {} reads ({}): give it an out_dir outside the other's input", name(a), w.display(), name(b), r.display());
-                }
+            writes.push((e, w));
+        }
+    }
+    for (e, w) in &writes {
+        for r in w.ancestors() {
+            if let Some(other) = read.get(r).and_then(|v| v.iter().find(|o| !std::ptr::eq(**o, *e))) {
+                anyhow::bail!("{} writes {}, inside what {} reads ({}): give it an out_dir outside the other's input", name(e), w.display(), name(other), r.display());
             }
         }
     }
