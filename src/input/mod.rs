@@ -95,22 +95,12 @@ impl Input {
     pub fn paths(&self) -> InputPaths {
         match self {
             Input::Synthetic(_) => InputPaths::default(),
-            // A scene folder is read by name: its files are protected, but a result may be
-            // written beside them (and rewritten: what posefuse wrote there is its own).
+            // A scene folder is read by name (`scene_dir`): those files are protected, and a
+            // result may be written beside them.
             Input::Folder(dir) => {
-                let ours = crate::output::outputs::written_by_posefuse(dir);
-                let mut files = Vec::new();
-                let mut stack = vec![dir.clone()];
-                while let Some(d) = stack.pop() {
-                    for e in std::fs::read_dir(&d).into_iter().flatten().flatten() {
-                        match e.file_type() {
-                            Ok(t) if t.is_dir() && d == *dir => stack.push(e.path()),
-                            Ok(t) if t.is_file() && !(d == *dir && ours.contains(&e.file_name().to_string_lossy().into_owned())) => files.push(e.path()),
-                            _ => {}
-                        }
-                    }
-                }
-                InputPaths { files, folders: Vec::new() }
+                let named = ["scene.json", "detections.json", "gt.json"].map(|n| dir.join(n));
+                let maps = std::fs::read_dir(dir.join("heatmaps")).into_iter().flatten().flatten().map(|e| e.path());
+                InputPaths { files: named.into_iter().chain(maps).collect(), folders: Vec::new() }
             }
             Input::Keypoints(k) => {
                 let calib = calibration_paths(&k.calib);

@@ -41,7 +41,12 @@ struct CameraDetections {
     frames: Vec<Vec<[[f32; 3]; NUM_JOINTS]>>,
 }
 
+/// Writes `scene` as a scene folder at `dir`, as one transaction (`output::outputs`: the
+/// folder held while written, its files in place all or none).
 pub fn write(dir: &Path, scene: &Scene) -> Result<()> {
+    let mut out = crate::output::outputs::Outputs::new(&Default::default());
+    out.own(dir)?;
+    out.own(&dir.join("heatmaps"))?;
     let Some(maps) = scene.maps() else {
         return Err(Error::Config("only a scene with its heat maps in memory can be written as a scene folder (a keypoint scene would render every map)".into()));
     };
@@ -54,7 +59,7 @@ pub fn write(dir: &Path, scene: &Scene) -> Result<()> {
         cameras: scene.cameras.clone(),
         map_scales: scene.layouts.iter().map(|l| l.scale).collect(),
     };
-    crate::output::write_file(&dir.join("scene.json"), serde_json::to_string_pretty(&file).unwrap().as_bytes())?;
+    out.stage(&dir.join("scene.json"), serde_json::to_string_pretty(&file).unwrap().as_bytes())?;
     let dets = DetectionsFile {
         cameras: scene
             .cameras
@@ -63,7 +68,7 @@ pub fn write(dir: &Path, scene: &Scene) -> Result<()> {
             .map(|(c, per)| CameraDetections { name: c.name.clone(), frames: per.iter().map(|ps| ps.iter().map(|d| d.joints).collect()).collect() })
             .collect(),
     };
-    crate::output::write_file(&dir.join("detections.json"), serde_json::to_string(&dets).unwrap().as_bytes())?;
+    out.stage(&dir.join("detections.json"), serde_json::to_string(&dets).unwrap().as_bytes())?;
     for (c, cam) in scene.cameras.iter().enumerate() {
         let l = scene.layouts[c];
         let mut buf = Vec::new();
@@ -77,12 +82,12 @@ pub fn write(dir: &Path, scene: &Scene) -> Result<()> {
             }
             w.finish().map_err(|e| Error::io(dir, e))?;
         }
-        crate::output::write_file(&dir.join("heatmaps").join(format!("{}.npy", cam.name)), &buf)?;
+        out.stage(&dir.join("heatmaps").join(format!("{}.npy", cam.name)), &buf)?;
     }
     if let Some(gt) = &scene.gt {
-        crate::output::write_file(&dir.join("gt.json"), serde_json::to_string(gt).unwrap().as_bytes())?;
+        out.stage(&dir.join("gt.json"), serde_json::to_string(gt).unwrap().as_bytes())?;
     }
-    Ok(())
+    out.commit().map(drop)
 }
 
 fn read_npy(path: &Path, frames: usize) -> Result<(MapLayout, Vec<f32>)> {

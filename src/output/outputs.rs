@@ -17,14 +17,9 @@
 use super::lock::FolderLock;
 use super::record::{self, Entry, Journal, RECORD, Written};
 use crate::error::{Error, Result};
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
-
-/// The names of the files posefuse wrote into a folder, as its record lists them.
-pub fn written_by_posefuse(dir: &Path) -> BTreeSet<String> {
-    record::read_record(dir).into_keys().collect()
-}
 
 /// What an input reads: files no output may overwrite, folders no output may be written
 /// into (a keypoint folder is read by listing it).
