@@ -88,10 +88,12 @@ impl Journal {
         Ok(Journal { file, path })
     }
 
-    /// Appends `entry`, on disk before the step it announces is taken.
+    /// Appends `entry` before the step it announces is taken. Written, not synced: what it
+    /// guards against is a run killed, whose writes the system keeps (not a power cut), and a
+    /// sync per file would cost `detect` seconds over thousands of files.
     pub fn add(&mut self, entry: &Entry) -> Result<()> {
         let line = serde_json::to_string(entry).expect("an entry serialises") + "\n";
-        self.file.write_all(line.as_bytes()).and_then(|_| self.file.sync_data()).map_err(|e| Error::io(&self.path, e))
+        self.file.write_all(line.as_bytes()).map_err(|e| Error::io(&self.path, e))
     }
 
     pub fn remove(self) {
