@@ -114,18 +114,6 @@ fn open_csv(path: &std::path::Path, last: Option<usize>) -> Result<std::fs::File
     Ok(posefuse::output::open_append(path, false)?)
 }
 
-/// Sorted frame numbers as runs of consecutive ones, (first, last).
-fn runs(frames: &[usize]) -> Vec<(usize, usize)> {
-    let mut out: Vec<(usize, usize)> = Vec::new();
-    for &f in frames {
-        match out.last_mut() {
-            Some(r) if r.1 + 1 == f => r.1 = f,
-            _ => out.push((f, f)),
-        }
-    }
-    out
-}
-
 fn percentile(sorted: &[f64], q: f64) -> f64 {
     sorted.get(((sorted.len() as f64 - 1.0) * q).round() as usize).copied().unwrap_or(f64::NAN)
 }
@@ -187,7 +175,7 @@ pub fn run(a: LiveArgs) -> Result<()> {
         }
         // A detector that removes old files may remove some before they are written: those
         // frames are said and left out, and the window starts at the earliest file left.
-        for (first, last) in runs(&arrivals.take_lost()) {
+        for (first, last) in posefuse::eval::motion::runs(arrivals.take_lost()) {
             log::warn!("frames {first}..{last}: their files were removed before they were written: left out");
         }
         if let Some(step) = window.plan(&ready, ended, arrivals.earliest.unwrap_or(0)) {

@@ -147,6 +147,13 @@ pub fn reconstruct(a: ReconstructArgs) -> Result<Summary> {
     Ok(summary)
 }
 
+/// Runs of frames as `a..b, c` (at most eight runs, then how many more).
+fn frame_runs(runs: &[(usize, usize)]) -> String {
+    let shown: Vec<String> = runs.iter().take(8).map(|&(a, b)| if a == b { a.to_string() } else { format!("{a}..{b}") }).collect();
+    let more = runs.len().saturating_sub(8);
+    if more > 0 { format!("{} and {more} more runs", shown.join(", ")) } else { shown.join(", ") }
+}
+
 fn print_table(s: &Summary) {
     println!("posefuse reconstruct: {}", s.scene);
     println!("  people {}   frames {}   cameras {}   backend {}", s.people, s.frames, s.cameras, s.backend);
@@ -180,6 +187,11 @@ fn print_table(s: &Summary) {
             let worst = m.bones.iter().map(|b| b.max_over_median).fold(0.0, f64::max);
             println!("  person {} ({} frames): bones (median+-std mm) {}", m.person, m.frames, bones.join(", "));
             println!("    jitter {:.2} mm (median |second difference|), longest bone {:.2}x its median", m.jitter_mm, worst);
+            let outside: Vec<String> = m.bones.iter().filter(|b| !b.outside_frames.is_empty()).map(|b| format!("{} in frames {}", b.name, frame_runs(&b.outside_frames))).collect();
+            if !outside.is_empty() {
+                let r = posefuse::eval::motion::USUAL_RANGE;
+                println!("    bones outside 1/{r}-{r}x their median: {}", outside.join("; "));
+            }
         }
         let cams: Vec<String> = reproj.per_camera_median_px.iter().map(|e| format!("{e:.1}")).collect();
         println!(

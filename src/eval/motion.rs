@@ -1,7 +1,8 @@
 //! Measures of a reconstruction that need no ground truth, as compared with Pose2Sim: bone
 //! lengths over frames (median and standard deviation), jitter (median |second difference| of
-//! joint positions between consecutive frames), gross outliers (bones longer than 1.5x their
-//! median), and the reprojection error against the 2D detections.
+//! joint positions between consecutive frames), gross outliers (the frames where a bone is
+//! longer than 1.5x its median or shorter than 1/1.5 of it), and the reprojection error
+//! against the 2D detections.
 
 use crate::model::body::*;
 use crate::poses::PoseFrame;
@@ -21,12 +22,19 @@ const BONES_REPORTED: [(&str, usize, usize); 8] = [
     ("forearm_l", L_ELBOW, L_WRIST),
 ];
 
+/// A bone leaves its usual range beyond this factor of its median, either way (the gross
+/// outliers above: a limb that stretches or folds).
+pub const USUAL_RANGE: f64 = 1.5;
+
 #[derive(Clone, Debug, Serialize)]
 pub struct Bone {
     pub name: &'static str,
     pub median_mm: f64,
     pub std_mm: f64,
     pub max_over_median: f64,
+    /// The frames (absolute, as runs first..=last) where it is longer than `USUAL_RANGE` times
+    /// its median or shorter than its median over `USUAL_RANGE`.
+    pub outside_frames: Vec<(usize, usize)>,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -59,13 +67,15 @@ pub fn motion(poses: &[PoseFrame]) -> Vec<Motion> {
             let bones = BONES_REPORTED
                 .iter()
                 .map(|&(name, a, b)| {
-                    let mut len: Vec<f64> = frames.values().map(|p| (point(p.joints[a]) - point(p.joints[b])).length() * 1000.0).collect();
+                    let by_frame: Vec<(usize, f64)> = frames.iter().map(|(&f, p)| (f, (point(p.joints[a]) - point(p.joints[b])).length() * 1000.0)).collect();
+                    let mut len: Vec<f64> = by_frame.iter().map(|&(_, l)| l).collect();
                     let n = len.len() as f64;
                     let mean = len.iter().sum::<f64>() / n;
                     let std = (len.iter().map(|l| (l - mean).powi(2)).sum::<f64>() / n).sqrt();
                     let max = len.iter().cloned().fold(0.0, f64::max);
                     let med = median(&mut len);
-                    Bone { name, median_mm: med, std_mm: std, max_over_median: max / med }
+                    let outside = by_frame.iter().filter(|&&(_, l)| l > USUAL_RANGE * med || l * USUAL_RANGE < med).map(|&(f, _)| f);
+                    Bone { name, median_mm: med, std_mm: std, max_over_median: max / med, outside_frames: runs(outside) }
                 })
                 .collect();
             let mut second = Vec::new();
@@ -79,6 +89,18 @@ pub fn motion(poses: &[PoseFrame]) -> Vec<Motion> {
             Motion { person, frames: frames.len(), bones, jitter_mm: median(&mut second) }
         })
         .collect()
+}
+
+/// Increasing frame numbers as runs of consecutive ones, (first, last).
+pub fn runs(frames: impl IntoIterator<Item = usize>) -> Vec<(usize, usize)> {
+    let mut out: Vec<(usize, usize)> = Vec::new();
+    for f in frames {
+        match out.last_mut() {
+            Some(r) if r.1 + 1 == f => r.1 = f,
+            _ => out.push((f, f)),
+        }
+    }
+    out
 }
 
 /// Distances (px) between reconstructed joints, projected, and their 2D detections.
@@ -174,4 +196,37 @@ pub fn reprojection(scene: &Scene, poses: &[PoseFrame], min_score: f32, lag: isi
     let count = all.len();
     let mean_px = if count > 0 { all.iter().sum::<f64>() / count as f64 } else { f64::NAN };
     Reprojection { mean_px, median_px: median(&mut all), per_camera_median_px: per_cam.iter_mut().map(|e| median(e)).collect(), count }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A standing pose whose left forearm is stretched to 1.6x in frames 13-14 and folded to
+    /// half in frame 20: those frames and no others are outside its usual range.
+    #[test]
+    fn a_bone_outside_its_usual_range_is_named_with_its_frames() {
+        let poses: Vec<PoseFrame> = (10..30)
+            .map(|frame| {
+                let mut joints = [[0.0f32, 0.0, 1.0, 1.0]; NUM_JOINTS];
+                for (j, p) in joints.iter_mut().enumerate() {
+                    p[0] = 0.05 * j as f32;
+                    p[2] = 0.06 * j as f32;
+                }
+                let forearm = match frame {
+                    13 | 14 => 0.25 * 1.6,
+                    20 => 0.125,
+                    _ => 0.25 + 0.001 * (frame % 3) as f32,
+                };
+                joints[L_WRIST] = [joints[L_ELBOW][0], joints[L_ELBOW][1] + forearm, joints[L_ELBOW][2], 1.0];
+                PoseFrame { person: 4, frame, joints, views: [2; NUM_JOINTS] }
+            })
+            .collect();
+        let m = &motion(&poses)[0];
+        for b in &m.bones {
+            let expected: &[(usize, usize)] = if b.name == "forearm_l" { &[(13, 14), (20, 20)] } else { &[] };
+            assert_eq!(b.outside_frames, expected, "{}", b.name);
+        }
+        assert_eq!(runs([1, 2, 3, 7, 9, 10]), [(1, 3), (7, 7), (9, 10)]);
+    }
 }
