@@ -48,8 +48,6 @@ pub fn progress_bar(json: bool, len: u64, template: &str) -> indicatif::Progress
 /// The 2D network's progress bar (`detect`, `reconstruct --videos`).
 pub const NETWORK_BAR: &str = "{spinner} 2D network [{bar:30}] {pos}/{len} camera-frames, {per_sec}, {elapsed} (eta {eta})";
 
-/// A number of seconds a run waits: finite, from 0 to a day (a Duration of NaN, a negative or
-/// 1e300 seconds cannot be made, and NaN compares false with every elapsed time).
 /// A clap error as one line: its message without the usage and help lines clap adds.
 pub fn clap_message(e: &clap::Error) -> String {
     let text = e.render().to_string();
@@ -63,6 +61,8 @@ pub fn one_line(msg: &str) -> String {
     msg.chars().map(|c| if c.is_control() { c.escape_default().to_string() } else { c.to_string() }).collect()
 }
 
+/// A number of seconds a run waits: finite, from 0 to a day (a Duration of NaN, a negative or
+/// 1e300 seconds cannot be made, and NaN compares false with every elapsed time).
 pub fn parse_seconds(s: &str) -> Result<f64, String> {
     match s.trim().parse::<f64>() {
         Ok(v) if (0.0..=MAX_WAIT_S).contains(&v) => Ok(v),

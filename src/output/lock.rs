@@ -1,6 +1,6 @@
 //! One writer per output folder: a run holds an advisory lock on the folder's `LOCK` file from
 //! before it writes there until it ends (the operating system releases it when the process
-//! ends, however it ends). A second run into the folder is refused, naming the first. Whether
+//! ends, however it ends). A second run into the folder is refused. Whether
 //! the writer of a staging journal is alive is the lock's to say, not a process id's (a run in
 //! another pid namespace, a container sharing the folder, has ids this one cannot look up).
 
@@ -16,16 +16,12 @@ pub struct FolderLock {
 }
 
 impl FolderLock {
-    /// Takes `dir`'s lock (the folder must exist), or says who holds it.
+    /// Takes `dir`'s lock (the folder must exist), or says that another run holds it.
     pub fn take(dir: &Path) -> Result<FolderLock> {
         let path = dir.join(LOCK);
         let mut o = std::fs::OpenOptions::new();
         o.write(true).create(true).truncate(false);
-        #[cfg(unix)]
-        {
-            use std::os::unix::fs::OpenOptionsExt;
-            o.custom_flags(libc::O_NOFOLLOW);
-        }
+        super::no_follow(&mut o);
         let file = o.open(&path).map_err(|e| super::link_error(&path, e))?;
         match file.try_lock() {
             Ok(()) => {}

@@ -37,14 +37,20 @@ pub fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
 /// exclusively: never an existing file and never through a link planted under that name
 /// (O_EXCL); a name that is taken is passed over for the next `n`.
 pub(crate) fn create_beside(path: &Path, ext: &str) -> Result<(PathBuf, File)> {
+    make_beside(path, ext, |candidate| std::fs::OpenOptions::new().write(true).create_new(true).open(candidate))
+}
+
+/// `make` of the first free name `.<name>.posefuse-<pid>-<n>.<ext>` beside `path`: `make` must
+/// fail with AlreadyExists where the name is taken (an exclusive create, a hard link).
+pub(crate) fn make_beside<T>(path: &Path, ext: &str, mut make: impl FnMut(&Path) -> std::io::Result<T>) -> Result<(PathBuf, T)> {
     static NEXT: AtomicU64 = AtomicU64::new(0);
     let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     let mut last = None;
     for _ in 0..1000 {
         let n = NEXT.fetch_add(1, Ordering::Relaxed);
         let candidate = path.with_file_name(format!(".{name}.posefuse-{}-{n}.{ext}", std::process::id()));
-        match std::fs::OpenOptions::new().write(true).create_new(true).open(&candidate) {
-            Ok(f) => return Ok((candidate, f)),
+        match make(&candidate) {
+            Ok(made) => return Ok((candidate, made)),
             Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => last = Some((candidate, e)),
             Err(e) => return Err(Error::io(candidate, e)),
         }
@@ -73,13 +79,13 @@ pub fn open_in_place(path: &Path) -> Result<File> {
 }
 
 #[cfg(unix)]
-fn no_follow(o: &mut std::fs::OpenOptions) {
+pub(crate) fn no_follow(o: &mut std::fs::OpenOptions) {
     use std::os::unix::fs::OpenOptionsExt;
     o.custom_flags(libc::O_NOFOLLOW);
 }
 
 #[cfg(not(unix))]
-fn no_follow(_: &mut std::fs::OpenOptions) {}
+pub(crate) fn no_follow(_: &mut std::fs::OpenOptions) {}
 
 /// Where the open cannot refuse a link itself, it is looked up first.
 fn refuse_link(path: &Path) -> Result<()> {

@@ -113,23 +113,13 @@ struct Backup {
 /// Keeps the file at `path` under a new hidden name beside it: a hard link where the file
 /// system makes one (`path` stays in place until the new file replaces it), else moved there.
 fn keep_backup(path: &Path) -> Result<Backup> {
-    for _ in 0..1000 {
-        let (candidate, file) = super::create_beside(path, "old")?;
-        drop(file);
-        let _ = std::fs::remove_file(&candidate);
-        match std::fs::hard_link(path, &candidate) {
-            Ok(()) => return Ok(Backup { backup: candidate, of: path.to_path_buf(), linked: true }),
-            // Another process took the name between: another name.
-            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
-            Err(_) => {
-                let (candidate, file) = super::create_beside(path, "old")?;
-                drop(file);
-                std::fs::rename(path, &candidate).map_err(|e| Error::io(path, e))?;
-                return Ok(Backup { backup: candidate, of: path.to_path_buf(), linked: false });
-            }
-        }
+    if let Ok((backup, ())) = super::make_beside(path, "old", |candidate| std::fs::hard_link(path, candidate)) {
+        return Ok(Backup { backup, of: path.to_path_buf(), linked: true });
     }
-    Err(Error::input(path.display(), "no free name beside it for a backup"))
+    let (backup, file) = super::create_beside(path, "old")?;
+    drop(file);
+    std::fs::rename(path, &backup).map_err(|e| Error::io(path, e))?;
+    Ok(Backup { backup, of: path.to_path_buf(), linked: false })
 }
 
 impl Outputs {
