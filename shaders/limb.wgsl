@@ -1,13 +1,12 @@
 // Messages of the limb factors, log f = -min(coef (d - L)^2 + rise^2, cap) with the bone's
 // length L, coef = 1 / (2 sigma^2) and the rise term (an ankle kept below its knee; 0 for other
-// bones) per factor (src/bp/types.rs: LimbBone) and the cap in params.coef (CPU twin:
-// src/bp/cpu/limb.rs). One workgroup per factor, the phases of collision.wgsl.
+// bones) and the cap per factor (src/bp/types.rs: LimbBone; CPU twin: src/bp/cpu/limb.rs). One workgroup per factor, the phases of collision.wgsl.
 
 struct LimbBone {
     length: f32,
     coef: f32,
     rise_margin: f32,
-    pad: f32,
+    cap: f32,
     rise: vec4<f32>,
 }
 
@@ -28,7 +27,7 @@ fn term(r: u32, a: u32, b: u32, m: u32, bone: LimbBone) -> f32 {
     let e = sqrt(dx * dx + dy * dy + dz * dz) - bone.length;
     let rise = max(0.0, bone.rise_margin - (dx * bone.rise.x + dy * bone.rise.y + dz * bone.rise.z));
     let o = (1u - r) * m + b;
-    return -min(bone.coef * (e * e) + rise * rise, params.coef) + mu[o];
+    return -min(bone.coef * (e * e) + rise * rise, bone.cap) + mu[o];
 }
 
 fn entry(r: u32, a: u32, m: u32, bone: LimbBone) -> f32 {

@@ -76,7 +76,8 @@ pub struct CrfParams {
     /// ... and of the torso and head links, which bend and twist.
     pub torso_sigma_m: f32,
     /// The most a limb factor takes off (nats): a length that is wrong (a bone estimated on a
-    /// mixture of frames) cannot outweigh a data term that places both joints.
+    /// mixture of frames) cannot outweigh a data term that places both joints. Not for a bone
+    /// to a joint no view saw (`UNSEEN_LIMB_CAP_NATS`).
     pub limb_cap_nats: f32,
     /// Rounds of limb messages after each collision update (a round moves evidence one bone
     /// along the skeleton).
@@ -87,6 +88,12 @@ pub struct CrfParams {
     /// height in front: for an ankle one view saw, nothing else tells them apart.
     pub shin_rise_coef: f32,
 }
+
+/// The cap of a limb factor one of whose joints no view saw (`Window::limb_bones`): none.
+/// The cap lets a joint's evidence outweigh a wrong length; such a joint has no evidence, and
+/// capped, its bone lost to the temporal term wherever a path of hypotheses off the bone's
+/// length was smoother (Panoptic 1200..1818: a hidden shank's std 202 mm capped, 51 without).
+pub const UNSEEN_LIMB_CAP_NATS: f32 = f32::MAX;
 
 /// The knee's least height above its ankle, metres, before the shin's rise term counts.
 pub const SHIN_RISE_MARGIN_M: f64 = 0.1;

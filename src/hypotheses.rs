@@ -290,15 +290,20 @@ pub fn generate(scene: &Scene, pfs: &[PersonFrame], cfg: &HypConfig) -> crate::R
 /// A joint that two or more views saw is sampled from those views, one that a single view saw
 /// on that view's rays (`RayDraw`), one that none saw from every view of the person; where a
 /// joint has a prediction (fewer than two views), the second half of its hypotheses is drawn
-/// around it.
+/// around it, all of them for a joint no view saw that has a bone to its parent.
 pub fn generate_into(scene: &Scene, heat: &HeatMaps, pfs: &[PersonFrame], seen: &[u32], predicted: &[Option<Predicted>], cfg: &HypConfig, out: &mut [[f32; 4]]) {
     let m = cfg.m;
     let per_pf = pfs.par_iter().zip(seen.par_chunks(NUM_JOINTS)).zip(predicted.par_chunks(NUM_JOINTS));
     out.par_chunks_mut(NUM_JOINTS * m).zip(per_pf).for_each(|(chunk, ((pf, seen), predicted))| {
         let draws = PersonFrameDraws::new(scene, heat, pf, cfg);
         for (j, hyps) in chunk.chunks_exact_mut(m).enumerate() {
-            // With a prediction, its draws take the second half.
-            let from_views = if predicted[j].is_some() { m / 2 } else { m };
+            // With a prediction, its draws take the second half; all of them for a joint no view
+            // saw with a bone to a parent (`around_prediction`).
+            let from_views = match predicted[j] {
+                Some(p) if seen[j] == 0 && p.bone.is_some() => 0,
+                Some(_) => m / 2,
+                None => m,
+            };
             // The views that saw the joint (`evidence`), as a camera bit mask.
             let single = (seen[j].count_ones() == 1).then(|| pf.views.iter().position(|&(c, _)| seen[j] & (1 << c) != 0)).flatten();
             if let Some(vi) = single {
@@ -307,7 +312,7 @@ pub fn generate_into(scene: &Scene, heat: &HeatMaps, pfs: &[PersonFrame], seen: 
                 draws.from_subsets(j, seen[j], from_views, hyps);
             }
             if let Some(pred) = predicted[j] {
-                draws.around_prediction(j, &pred, seen[j], hyps);
+                draws.around_prediction(j, &pred, seen[j], from_views, hyps);
             }
         }
     });
@@ -451,14 +456,16 @@ impl<'a> PersonFrameDraws<'a> {
         }
     }
 
-    /// The second half of a predicted joint's hypotheses: around the prediction (the first
-    /// at it), and for a joint no view saw, every other one (or all, around the parent) at
-    /// the bone's length from its parent.
-    fn around_prediction(&self, j: usize, pred: &Predicted, seen: u32, out: &mut [[f32; 4]]) {
-        let m = out.len();
-        for (k, o) in out.iter_mut().enumerate().skip(m / 2) {
+    /// A predicted joint's hypotheses from `first` on: around the prediction (the first at
+    /// it), and for a joint no view saw, every other one (or all, around the parent) at the
+    /// bone's length from its parent. Such a joint has all its hypotheses here: the views'
+    /// maps near it hold other people's peaks or nothing, and the peaks, triangulated alike
+    /// frame after frame, made a path the temporal term preferred to any at the bone's length
+    /// (Panoptic: a hidden shank at 0.9 m).
+    fn around_prediction(&self, j: usize, pred: &Predicted, seen: u32, first: usize, out: &mut [[f32; 4]]) {
+        for (k, o) in out.iter_mut().enumerate().skip(first) {
             let g = |axis: u64| {
-                if k == m / 2 { 0.0 } else { pred.spread_m * rng::normal(self.cfg.seed, &[self.frame_abs, self.pf.person as u64, j as u64, k as u64, axis, 0x5052_4544]) }
+                if k == first { 0.0 } else { pred.spread_m * rng::normal(self.cfg.seed, &[self.frame_abs, self.pf.person as u64, j as u64, k as u64, axis, 0x5052_4544]) }
             };
             let mut p = pred.centre + DVec3::new(g(0), g(1), g(2));
             if let Some((c, l)) = pred.bone.filter(|_| seen == 0 && (k % 2 == 1 || pred.around_parent)) {

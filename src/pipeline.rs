@@ -371,7 +371,9 @@ impl Window {
     /// the priors, the limb factors among them: its beliefs are sharp, but counting it would
     /// let the lengths follow where the priors put it (on the Panoptic clip, a man's ankles
     /// seen only from overhead held at the point of the ray nearest the knee, shins 0.28 m).
-    /// The shins' rise term (`CrfParams::shin_rise_coef`) where `up` is known.
+    /// The shins' rise term (`CrfParams::shin_rise_coef`) where `up` is known. The cap
+    /// (`CrfParams::limb_cap_nats`) is lifted where a joint of the bone no view saw
+    /// (`crf::UNSEEN_LIMB_CAP_NATS`).
     fn limb_bones(&self, logs: &[f32], cfg: &Config, reliable: Reliable, up: Option<glam::DVec3>) -> Vec<LimbBone> {
         let m = self.graph.m;
         let r2 = crate::bp::types::CONFIDENCE_RADIUS_M * crate::bp::types::CONFIDENCE_RADIUS_M;
@@ -401,9 +403,16 @@ impl Window {
                 Some(u) if matches!(b.b, crate::model::body::R_ANKLE | crate::model::body::L_ANKLE) => ((u * k).as_vec3().extend(0.0).to_array(), (k * crate::crf::SHIN_RISE_MARGIN_M) as f32),
                 _ => ([0.0; 4], 0.0),
             };
-            LimbBone { length: 0.0, coef: cfg.crf.limb_coef(&b), rise_margin, _pad: 0.0, rise }
+            LimbBone { length: 0.0, coef: cfg.crf.limb_coef(&b), rise_margin, cap: cfg.crf.limb_cap_nats, rise }
         });
-        self.graph.limb_bone.iter().map(|&i| LimbBone { length: lengths[i as usize], ..shape[i as usize % crate::model::skeleton::NUM_BONES] }).collect()
+        let unseen = |v: u32| self.views.count(v as usize) == 0;
+        let cap = |f: &[u32; 2]| if unseen(f[0]) || unseen(f[1]) { crate::crf::UNSEEN_LIMB_CAP_NATS } else { cfg.crf.limb_cap_nats };
+        self.graph
+            .limb_bone
+            .iter()
+            .zip(&self.graph.limb)
+            .map(|(&i, f)| LimbBone { length: lengths[i as usize], cap: cap(f), ..shape[i as usize % crate::model::skeleton::NUM_BONES] })
+            .collect()
     }
 
     /// The poses of `estimate`, the head joints as the datasets annotate them (`head`),

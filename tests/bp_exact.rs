@@ -152,12 +152,13 @@ fn limb_factors_on_a_tree_give_exact_marginals() {
     let graph = Graph::build_with(&pfs, 1, M, Factors::Limb, 4, &[], &[(0, 1), (1, 2), (2, 3)]);
     assert_eq!((graph.limb.len(), graph.limb_bone.clone()), (3, vec![0, 1, 2]));
     let (pos, unary) = random_problem(4, 31);
-    // The middle bone with a rise term (as a shin's: k = 200 along z, h = 10 cm).
+    // The middle bone with a rise term (as a shin's: k = 200 along z, h = 10 cm), the last
+    // uncapped (as a bone to a joint no camera saw).
     let k = 200.0f32.sqrt();
     let bones = [
-        LimbBone { length: 0.05, coef: 300.0, ..Default::default() },
-        LimbBone { length: 0.03, coef: 500.0, rise_margin: 0.1 * k, rise: [0.0, 0.0, k, 0.0], ..Default::default() },
-        LimbBone { length: 0.08, coef: 200.0, ..Default::default() },
+        LimbBone { length: 0.05, coef: 300.0, cap: 4.0, ..Default::default() },
+        LimbBone { length: 0.03, coef: 500.0, rise_margin: 0.1 * k, cap: 4.0, rise: [0.0, 0.0, k, 0.0] },
+        LimbBone { length: 0.08, coef: 200.0, cap: posefuse::crf::UNSEEN_LIMB_CAP_NATS, ..Default::default() },
     ];
     let params = CrfParams { factors: Factors::Limb, schedule: Schedule::Parallel, iterations: 4, limb_rounds: 1, ..Default::default() };
     let mut e = engine_with(&graph, &pos, &unary, &params);
@@ -171,7 +172,7 @@ fn limb_factors_on_a_tree_give_exact_marginals() {
             let e = dist(a, b) - bone.length as f64;
             let up: f64 = (0..3).map(|i| (a[i] - b[i]) as f64 * bone.rise[i] as f64).sum();
             let rise = (bone.rise_margin as f64 - up).max(0.0);
-            log_p -= (bone.coef as f64 * e * e + rise * rise).min(params.limb_cap_nats as f64);
+            log_p -= (bone.coef as f64 * e * e + rise * rise).min(bone.cap as f64);
         }
         log_p.exp()
     });

@@ -205,6 +205,38 @@ fn panoptic_limbs_keep_their_length_beside_a_neighbour() {
     }
 }
 
+/// A bone to a joint no camera saw keeps its length: on Panoptic 1450..1700 a seated man's
+/// ankles are in no camera's detections for seconds (the knees in one), and 45-49% of those
+/// frames had a shank within 1.25x of his median when the limb factor was capped there and half
+/// the ankle's hypotheses came from maps holding other people's ankles (up to 4.1x); now 94%.
+/// Judged on every person's limbs with 50 or more such frames.
+#[test]
+fn panoptic_bones_to_joints_no_camera_saw_keep_their_length() {
+    let Some(dir) = common::shared("datasets/panoptic-pizza1") else { return };
+    use posefuse::input::datasets::{Maps, VIDEO_MAP_SCALE, VIDEO_SIGMA_PX, keypoint_scene_with_heatmaps};
+    let scene = keypoint_scene_with_heatmaps(&dir.join("calibration/Calib.toml"), &dir.join("pose"), &Maps::Keypoints, 29.97, VIDEO_MAP_SCALE, VIDEO_SIGMA_PX, Some((1450, 1700))).unwrap();
+    let rec = posefuse::reconstruct(&scene, &posefuse::Config::for_frame_rate(29.97), &mut posefuse::bp::cpu::CpuEngine::new()).unwrap();
+    let length = |p: &posefuse::PoseFrame, a: usize, b: usize| (0..3).map(|i| (p.joints[a][i] - p.joints[b][i]).powi(2)).sum::<f32>().sqrt();
+    let mut judged = 0;
+    for person in 0..rec.people {
+        let poses: Vec<_> = rec.poses.iter().filter(|p| p.person == person).collect();
+        for bone in posefuse::model::skeleton::BONES.iter().filter(|b| b.kind == posefuse::model::skeleton::BoneKind::Limb) {
+            let mut all: Vec<f32> = poses.iter().map(|p| length(p, bone.a, bone.b)).collect();
+            all.sort_by(f32::total_cmp);
+            let median = all[all.len() / 2];
+            let unseen: Vec<f32> = poses.iter().filter(|p| p.views[bone.a] == 0 || p.views[bone.b] == 0).map(|p| length(p, bone.a, bone.b) / median).collect();
+            if unseen.len() < 50 {
+                continue;
+            }
+            judged += 1;
+            let within = unseen.iter().filter(|&&r| (1.0 / 1.25..=1.25).contains(&r)).count();
+            eprintln!("person {person} {}: {within} of {} frames with a joint no camera saw within 1.25x of the median {median:.3} m", bone.name, unseen.len());
+            assert!(within as f64 >= 0.85 * unseen.len() as f64, "person {person} {}: {within} of {} frames within 1.25x", bone.name, unseen.len());
+        }
+    }
+    assert!(judged >= 2, "{judged} bones with 50 frames of a joint no camera saw: the clip no longer tests this");
+}
+
 /// Qualisys's own `.qca.txt` and the `Calib.toml` Pose2Sim converted it to describe the same
 /// cameras: known points project to the same pixels (the .toml keeps 6 to 9 significant digits,
 /// hence 1e-3 px rather than 1e-6), and the reconstruction is the same.

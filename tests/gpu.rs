@@ -101,7 +101,7 @@ fn random_bones(graph: &Graph, seed: u64) -> Vec<LimbBone> {
                     ([d[0] * s, d[1] * s, d[2] * s, 0.0], k.sqrt() * 0.1)
                 }
             };
-            LimbBone { length: 0.1 + 0.3 * u(20), coef: 1.0 / (2.0 * sigma * sigma), rise_margin, _pad: 0.0, rise }
+            LimbBone { length: 0.1 + 0.3 * u(20), coef: 1.0 / (2.0 * sigma * sigma), rise_margin, cap: if l % 3 == 2 { f32::MAX } else { 4.0 }, rise }
         })
         .collect()
 }
@@ -225,7 +225,7 @@ fn chain_kernel_case(gpu: &mut posefuse::bp::gpu::GpuEngine, m: usize, block_fac
         }
         let problem = Problem { graph: &graph, positions: &positions, cameras: &[], maps: &[], pf_frames: &[], joint_cams: &[], params: &params };
         let mut cpu = prepare_both(&problem, &unary, gpu);
-        let bones = vec![LimbBone { length: 0.05, coef: 200.0, ..Default::default() }; graph.limb.len()];
+        let bones = vec![LimbBone { length: 0.05, coef: 200.0, cap: 4.0, ..Default::default() }; graph.limb.len()];
         cpu.set_limb_bones(&bones).unwrap();
         gpu.set_limb_bones(&bones).unwrap();
         cpu.beliefs(0..n).unwrap();

@@ -161,7 +161,7 @@ fn shared_structs_match_naga_layouts() {
     let limb = shader_source(&std::fs::read_to_string(format!("{ROOT}/shaders/limb.wgsl")).unwrap());
     let cases: Vec<(&str, &str, usize, Vec<usize>)> = vec![
         (&limb, "LimbBone", size_of::<LimbBone>(), vec![
-            offset_of!(LimbBone, length), offset_of!(LimbBone, coef), offset_of!(LimbBone, rise_margin), offset_of!(LimbBone, _pad), offset_of!(LimbBone, rise),
+            offset_of!(LimbBone, length), offset_of!(LimbBone, coef), offset_of!(LimbBone, rise_margin), offset_of!(LimbBone, cap), offset_of!(LimbBone, rise),
         ]),
         (&common, "BpParams", size_of::<BpParams>(), vec![
             offset_of!(BpParams, start), offset_of!(BpParams, count), offset_of!(BpParams, m), offset_of!(BpParams, power),

@@ -23,7 +23,8 @@ pub struct MapInfo {
 
 /// One limb factor's shape (`struct LimbBone` in limb.wgsl): log f = -min(coef (d - length)^2 +
 /// max(0, rise_margin - (x_first - x_second) . rise.xyz)^2, cap), d the distance between the
-/// bone's joints. The second term keeps an ankle below its knee along the world's up:
+/// bone's joints, cap the most the factor takes off (`CrfParams::limb_cap_nats`, or
+/// `UNSEEN_LIMB_CAP_NATS`). The second term keeps an ankle below its knee along the world's up:
 /// rise = sqrt(k) up and rise_margin = sqrt(k) h, so that it is k (h - height of the knee
 /// above the ankle)^2 where the knee stands less than h above the ankle; 0 for other bones.
 #[repr(C)]
@@ -32,7 +33,7 @@ pub struct LimbBone {
     pub length: f32,
     pub coef: f32,
     pub rise_margin: f32,
-    pub _pad: f32,
+    pub cap: f32,
     /// x, y, z; w unused.
     pub rise: [f32; 4],
 }
@@ -221,7 +222,6 @@ pub fn limb_params(graph: &Graph, params: &CrfParams, factors: Range<usize>) -> 
         start: factors.start as u32,
         count: factors.len() as u32,
         m: graph.m as u32,
-        coef: params.limb_cap_nats,
         slot_base: graph.slots().limb_base() as u32,
         damping: params.effective_damping(),
         ..Default::default()

@@ -283,7 +283,8 @@ pub struct MethodArgs {
     /// Limb factors: sigma of the torso and head links' lengths, metres.
     #[arg(long, default_value_t = posefuse::crf::CrfParams::default().torso_sigma_m)]
     pub torso_sigma: f32,
-    /// Limb factors: the most one takes off, nats (a wrong length cannot outweigh the data).
+    /// Limb factors: the most one takes off, nats (a wrong length cannot outweigh the data); a
+    /// factor with a joint no camera saw has no cap.
     #[arg(long, default_value_t = posefuse::crf::CrfParams::default().limb_cap_nats)]
     pub limb_cap: f32,
     /// Rounds of limb messages after each collision update.

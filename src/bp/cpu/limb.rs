@@ -1,7 +1,7 @@
 //! CPU twin of `shaders/limb.wgsl`: messages of the limb factors, log f = -min(coef (d - L)^2 +
 //! rise^2, cap), d the distance between the bone's two joints, L the person's length of the bone,
-//! coef = 1 / (2 sigma^2) and the rise term (an ankle kept below its knee) per factor
-//! (`types::LimbBone`), the cap in `params.coef` (`CrfParams::limb_cap_nats`). The same phases
+//! coef = 1 / (2 sigma^2), the rise term (an ankle kept below its knee) and the cap per factor
+//! (`types::LimbBone`). The same phases
 //! and summation order as the shader, and as the collision kernel: both run
 //! `pairwise::messages` with their own log factor.
 
@@ -10,7 +10,7 @@ use super::simd::{F8, Kernel, dispatch};
 use crate::bp::types::{BpParams, LimbBone};
 use rayon::prelude::*;
 
-/// A factor's `LimbBone` and the cap, in lanes: splat once per factor, not per 8 pairs.
+/// A factor's `LimbBone`, in lanes: splat once per factor, not per 8 pairs.
 struct Shape<V> {
     length: V,
     coef: V,
@@ -45,7 +45,7 @@ impl Kernel for Factor<'_> {
             coef: V::splat(b.coef),
             rise_margin: V::splat(b.rise_margin),
             rise: [V::splat(b.rise[0]), V::splat(b.rise[1]), V::splat(b.rise[2])],
-            cap: V::splat(self.pair.params.coef),
+            cap: V::splat(b.cap),
         };
         pairwise::messages::<V>(self.pair, |a, b| log_factor(a, b, &shape));
     }
