@@ -3,6 +3,7 @@
 //! that person's bones) and the chain gap a short piece fits (`fill`).
 
 use super::piece::{BoneLength, Piece};
+use crate::poses::PoseFrame;
 use crate::model::skeleton::NUM_BONES;
 use std::collections::BTreeMap;
 
@@ -68,6 +69,31 @@ pub fn duplicates(pieces: &[Piece]) -> Vec<(usize, usize)> {
     let mut pairs: Vec<(f64, usize, usize)> = shared.into_iter().filter(|(_, s)| 2 * s.1 > s.0).map(|((a, b), s)| (s.2 / s.0 as f64, a, b)).collect();
     pairs.sort_by(|x, y| x.0.total_cmp(&y.0).then((x.1, x.2).cmp(&(y.1, y.2))));
     pairs.into_iter().map(|(_, a, b)| (a, b)).collect()
+}
+
+/// For each of `partial` (pieces that are not a person's on most frames), the one piece of
+/// `people` it duplicates: the joints two or more views saw in both poses within `DUPLICATE_M`
+/// of each other (mean) on more than half of its frames, and no other person's piece that near
+/// on any of its frames (a mixture of two people's views lies between both). Joints, not torso
+/// centres: a person half in view has a centre of the joints seen (`piece::centre`).
+pub fn duplicated(poses: &[PoseFrame], people: &[Piece], partial: &[Piece]) -> Vec<Option<usize>> {
+    let at: Vec<BTreeMap<usize, usize>> = people.iter().map(|p| p.frames.iter().copied().zip(p.poses.iter().copied()).collect()).collect();
+    let near = |a: &PoseFrame, b: &PoseFrame| {
+        let seen: Vec<usize> = (0..a.joints.len()).filter(|&j| a.views[j] >= 2 && b.views[j] >= 2).collect();
+        let d = |j: usize| (0..3).map(|i| (a.joints[j][i] as f64 - b.joints[j][i] as f64).powi(2)).sum::<f64>().sqrt();
+        !seen.is_empty() && seen.iter().map(|&j| d(j)).sum::<f64>() / (seen.len() as f64) < DUPLICATE_M
+    };
+    partial
+        .iter()
+        .map(|m| {
+            let close = |k: usize| m.frames.iter().zip(&m.poses).filter(|&(f, &i)| at[k].get(f).is_some_and(|&q| near(&poses[i], &poses[q]))).count();
+            let near: Vec<(usize, usize)> = (0..people.len()).map(|k| (k, close(k))).filter(|&(_, n)| n > 0).collect();
+            match near[..] {
+                [(k, n)] if 2 * n > m.len() => Some(k),
+                _ => None,
+            }
+        })
+        .collect()
 }
 
 /// (difference / error)^2 of each bone both pieces measured, the worst one left out where

@@ -8,8 +8,9 @@
 //! figures):
 //!
 //! 0. an identity is split where its torso jumps further than a person moves (`split_at_jumps`);
-//! 1. a piece most of whose frames are not a person's (`piece::looks_like_a_person`) takes no
-//!    part in duplicates and continues someone only where its bones say so;
+//! 1. a piece most of whose frames are not a person's (`piece::looks_like_a_person`: a person
+//!    half in view, or views of two people joined) is merged only into the one person whose
+//!    duplicate it is (`link::duplicated`) and continues someone only where its bones say so;
 //! 2. duplicates: two pieces in one place on most frames they share (`link::DUPLICATE_M`) are
 //!    one person, each frame keeping the pose more cameras saw;
 //! 3. continuations among pieces of `link::MAJOR_S` or more: a piece that starts where another
@@ -17,7 +18,7 @@
 //!    negative log-likelihood; the set of links of least total cost, `matching`), gaps up to
 //!    `link::LONG_GAP_S` first, then up to `link_gap_s`;
 //! 4. the pieces still shorter than an identity go into a chain's gap where they fit
-//!    (`link::fill`);
+//!    (`link::fill`), those of a person half in view too (legs first, walking in);
 //! 5. an identity not a person's on most frames, or shorter than `min_duration_s` (or half the
 //!    clip), is a ghost.
 //!
@@ -190,8 +191,9 @@ pub fn track(poses: Vec<PoseFrame>, fps: f32, clip_frames: usize, cfg: &TrackCon
     for (i, p) in poses.iter().enumerate() {
         by_id.entry(p.person).or_default().push(i);
     }
-    // Pieces that are not a person's on most frames take no part in duplicates (a mixture of
-    // two people's views is near both) but may continue a person, position and bones fitting.
+    // Pieces that are not a person's on most frames take no part in merging duplicates (a
+    // mixture of two people's views is near both) but may be the duplicate of one person, or
+    // continue one, position and bones fitting.
     let (mut pieces, mut odd) = (Vec::new(), Vec::new());
     for idx in by_id.into_values().flat_map(|idx| split_at_jumps(&poses, idx, fps)) {
         let piece = Piece::new(&poses, idx, fps);
@@ -199,6 +201,7 @@ pub fn track(poses: Vec<PoseFrame>, fps: f32, clip_frames: usize, cfg: &TrackCon
     }
     let mut duplicate_poses = 0;
     let mut pieces = merge_duplicates(&poses, pieces, fps, &mut duplicate_poses);
+    let mut odd = absorb_duplicated(&poses, &mut pieces, odd, fps, &mut duplicate_poses);
     pieces.append(&mut odd);
 
     // Continuations among the major pieces, short gaps first, so that a person back after
@@ -252,6 +255,27 @@ fn merge_duplicates(poses: &[PoseFrame], pieces: Vec<Piece>, fps: f64, duplicate
     groups.into_values().map(|f| Piece::new(poses, f.into_values().collect(), fps)).collect()
 }
 
+/// The pieces of `partial` that duplicate one of `people` (`link::duplicated`: a person seen
+/// twice, once by a few views) put into it, each frame keeping the better-seen pose; returns
+/// the others.
+fn absorb_duplicated(poses: &[PoseFrame], people: &mut [Piece], partial: Vec<Piece>, fps: f64, duplicate_poses: &mut usize) -> Vec<Piece> {
+    let into = link::duplicated(poses, people, &partial);
+    let mut rest = Vec::new();
+    let mut extra: BTreeMap<usize, Vec<usize>> = BTreeMap::new();
+    for (m, k) in partial.into_iter().zip(into) {
+        match k {
+            Some(k) => extra.entry(k).or_default().extend(m.poses),
+            None => rest.push(m),
+        }
+    }
+    for (k, idx) in extra {
+        let mut frames = BTreeMap::new();
+        *duplicate_poses += keep_best(poses, &mut frames, &people[k].poses) + keep_best(poses, &mut frames, &idx);
+        people[k] = Piece::new(poses, frames.into_values().collect(), fps);
+    }
+    rest
+}
+
 /// The gaps of the long pieces, and how far a short piece may lie from them (frames).
 struct Gaps {
     fps: f64,
@@ -273,7 +297,7 @@ impl Gaps {
             let mut left = Vec::new();
             let before = rest.len();
             for m in rest {
-                match (self.max_gap > 0 && m.is_a_person()).then(|| link::fill(&centres, &m, self.fps, self.short_gap)).flatten() {
+                match (self.max_gap > 0).then(|| link::fill(&centres, &m, self.fps, self.short_gap)).flatten() {
                     Some(k) => {
                         centres[k].extend(m.frames.iter().copied().zip(m.centres.iter().copied()));
                         into[k].extend(m.poses);
@@ -400,6 +424,36 @@ mod tests {
         let (out, t) = track(poses, 25.0, 200, &keep);
         assert_eq!(t.ghosts.iter().map(|g| g.id).collect::<Vec<_>>(), vec![Some(2), Some(3)]);
         assert_eq!(out.len(), n - 40);
+    }
+
+    /// A person half in view (legs only, the upper body where the priors put it, 0.6 m off):
+    /// walking in before their identity starts, they are its first frames; seen twice, once
+    /// that way, the better-seen pose stays. Neither is a ghost.
+    #[test]
+    fn a_person_half_in_view_joins_their_identity() {
+        use crate::model::body::{L_ANKLE, L_HIP, R_ANKLE, R_HIP};
+        let legs = [R_ANKLE, crate::model::body::R_KNEE, R_HIP, L_HIP, crate::model::body::L_KNEE, L_ANKLE];
+        let half = |p: &PoseFrame, person: usize| {
+            let mut q = p.clone();
+            q.person = person;
+            q.views = std::array::from_fn(|j| if legs.contains(&j) { 2 } else { 0 });
+            for (_, x) in q.joints.iter_mut().enumerate().filter(|(j, _)| !legs.contains(j)) {
+                x[1] -= 0.6;
+            }
+            q
+        };
+        let mut poses = truth(200, 2);
+        for p in poses.iter_mut().filter(|p| p.person == 0 && p.frame < 8) {
+            *p = half(p, 20);
+        }
+        let doubled: Vec<PoseFrame> = poses.iter().filter(|p| p.person == 1 && (50..56).contains(&p.frame)).map(|p| half(p, 21)).collect();
+        poses.extend(doubled);
+        assert!(poses.iter().filter(|p| p.person >= 20).all(|p| !piece::looks_like_a_person(p)));
+        let (out, t) = track(poses, 25.0, 200, &TrackConfig::default());
+        assert_eq!((t.people, t.ghosts.len(), t.duplicate_poses), (2, 0, 6), "{:?}", t.ghosts);
+        let ids = |id: usize| out.iter().filter(|p| p.person == id).count();
+        assert_eq!((ids(0), ids(1)), (200, 200));
+        assert!(out.iter().filter(|p| (50..56).contains(&p.frame) && p.person == 1).all(|p| p.views[0] == 3));
     }
 
     #[test]

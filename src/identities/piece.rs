@@ -50,10 +50,15 @@ pub struct Piece {
     pub person_frames: usize,
 }
 
-/// The torso's centre: the mean of the hips and shoulders, the joints placed best.
+/// The torso's centre: the mean of the hips and shoulders, the joints placed best; of those
+/// two or more views saw where at least two are (a person half in view, legs first: the
+/// shoulders the priors place say little of where the person is).
 pub fn centre(p: &PoseFrame) -> DVec3 {
     let j = |i: usize| DVec3::new(p.joints[i][0] as f64, p.joints[i][1] as f64, p.joints[i][2] as f64);
-    (j(R_HIP) + j(L_HIP) + j(R_SHOULDER) + j(L_SHOULDER)) * 0.25
+    let torso = [R_HIP, L_HIP, R_SHOULDER, L_SHOULDER];
+    let seen: Vec<usize> = torso.into_iter().filter(|&i| p.views[i] >= 2).collect();
+    let used: &[usize] = if seen.len() >= 2 { &seen } else { &torso };
+    used.iter().map(|&i| j(i)).sum::<DVec3>() / used.len() as f64
 }
 
 fn length(p: &PoseFrame, a: usize, b: usize) -> f64 {
