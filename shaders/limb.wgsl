@@ -1,6 +1,7 @@
 // Messages of the limb factors, log f = -min(coef (d - L)^2 + rise^2, cap) with the bone's
 // length L, coef = 1 / (2 sigma^2) and the rise term (an ankle kept below its knee; 0 for other
-// bones) and the cap per factor (src/bp/types.rs: LimbBone; CPU twin: src/bp/cpu/limb.rs). One workgroup per factor, the phases of collision.wgsl.
+// bones) and the cap per factor (src/bp/types.rs: LimbBone; CPU twin: src/bp/cpu/limb.rs).
+// One workgroup per factor, the phases of collision.wgsl.
 
 struct LimbBone {
     length: f32,

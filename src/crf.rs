@@ -92,7 +92,8 @@ pub struct CrfParams {
 /// The cap of a limb factor one of whose joints no view saw (`Window::limb_bones`): none.
 /// The cap lets a joint's evidence outweigh a wrong length; such a joint has no evidence, and
 /// capped, its bone lost to the temporal term wherever a path of hypotheses off the bone's
-/// length was smoother (Panoptic 1200..1818: a hidden shank's std 202 mm capped, 51 without).
+/// length was smoother (Panoptic 1200..1818, a seated man's hidden shanks: std 133 / 105 mm
+/// capped, 37 / 40 without).
 pub const UNSEEN_LIMB_CAP_NATS: f32 = f32::MAX;
 
 /// The knee's least height above its ankle, metres, before the shin's rise term counts.

@@ -1,9 +1,8 @@
 //! CPU twin of `shaders/limb.wgsl`: messages of the limb factors, log f = -min(coef (d - L)^2 +
 //! rise^2, cap), d the distance between the bone's two joints, L the person's length of the bone,
 //! coef = 1 / (2 sigma^2), the rise term (an ankle kept below its knee) and the cap per factor
-//! (`types::LimbBone`). The same phases
-//! and summation order as the shader, and as the collision kernel: both run
-//! `pairwise::messages` with their own log factor.
+//! (`types::LimbBone`). The same phases and summation order as the shader, and as the
+//! collision kernel: both run `pairwise::messages` with their own log factor.
 
 use super::pairwise::{self, Pair};
 use super::simd::{F8, Kernel, dispatch};
