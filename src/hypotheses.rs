@@ -308,7 +308,7 @@ pub fn generate_into(scene: &Scene, heat: &HeatMaps, pfs: &[PersonFrame], seen: 
             let single = (seen[j].count_ones() == 1).then(|| pf.views.iter().position(|&(c, _)| seen[j] & (1 << c) != 0)).flatten();
             if let Some(vi) = single {
                 draws.along_single_view(j, vi, predicted[j], &mut hyps[..from_views]);
-            } else {
+            } else if from_views > 0 {
                 draws.from_subsets(j, seen[j], from_views, hyps);
             }
             if let Some(pred) = predicted[j] {

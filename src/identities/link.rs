@@ -87,8 +87,8 @@ pub fn duplicated(poses: &[PoseFrame], people: &[Piece], partial: &[Piece]) -> V
         .iter()
         .map(|m| {
             let close = |k: usize| m.frames.iter().zip(&m.poses).filter(|&(f, &i)| at[k].get(f).is_some_and(|&q| near(&poses[i], &poses[q]))).count();
-            let near: Vec<(usize, usize)> = (0..people.len()).map(|k| (k, close(k))).filter(|&(_, n)| n > 0).collect();
-            match near[..] {
+            let close_to: Vec<(usize, usize)> = (0..people.len()).map(|k| (k, close(k))).filter(|&(_, n)| n > 0).collect();
+            match close_to[..] {
                 [(k, n)] if 2 * n > m.len() => Some(k),
                 _ => None,
             }

@@ -269,11 +269,17 @@ fn absorb_duplicated(poses: &[PoseFrame], people: &mut [Piece], partial: Vec<Pie
         }
     }
     for (k, idx) in extra {
-        let mut frames = BTreeMap::new();
-        *duplicate_poses += keep_best(poses, &mut frames, &people[k].poses) + keep_best(poses, &mut frames, &idx);
-        people[k] = Piece::new(poses, frames.into_values().collect(), fps);
+        people[k] = with_poses(poses, &people[k], &idx, fps, duplicate_poses);
     }
     rest
+}
+
+/// `piece` with the poses `extra` put in, each frame keeping the better-seen pose (`keep_best`,
+/// the others counted in `duplicate_poses`).
+fn with_poses(poses: &[PoseFrame], piece: &Piece, extra: &[usize], fps: f64, duplicate_poses: &mut usize) -> Piece {
+    let mut frames = BTreeMap::new();
+    *duplicate_poses += keep_best(poses, &mut frames, &piece.poses) + keep_best(poses, &mut frames, extra);
+    Piece::new(poses, frames.into_values().collect(), fps)
 }
 
 /// The gaps of the long pieces, and how far a short piece may lie from them (frames).
@@ -311,9 +317,7 @@ impl Gaps {
             }
         }
         for (k, extra) in into.into_iter().enumerate().filter(|(_, e)| !e.is_empty()) {
-            let mut frames = BTreeMap::new();
-            *duplicate_poses += keep_best(poses, &mut frames, &long[k].poses) + keep_best(poses, &mut frames, &extra);
-            long[k] = Piece::new(poses, frames.into_values().collect(), self.fps);
+            long[k] = with_poses(poses, &long[k], &extra, self.fps, duplicate_poses);
         }
         long.append(&mut rest);
         long
