@@ -98,6 +98,52 @@ fn detect_writes_keypoint_folders_that_land_on_the_participant() {
     std::fs::remove_dir_all(&out).unwrap();
 }
 
+/// The people posefuse decodes from MoveNet's heads, the network run transposed on the demo's
+/// portrait frames, are the people the model's own graph decodes, run on the frame as it is.
+#[test]
+fn people_decoded_from_the_heads_are_the_graphs_own() {
+    use posefuse::detect::{letterbox::Letterbox, network, video};
+    use tract_onnx::prelude::*;
+    let Some((videos, model, _)) = inputs() else { return };
+    let recordings = video::recordings(&videos).unwrap();
+    let letterboxes: Vec<Letterbox> = recordings.iter().map(|r| Letterbox::new((r.width, r.height), 448).unwrap()).collect();
+    let networks = network::Network::load(&model, &letterboxes).unwrap();
+    let (w, h) = letterboxes[0].input;
+    assert!(letterboxes.iter().all(|l| l.input == (w, h)) && h > w, "the demo's frames are portrait, of one input size");
+    let mut graph = tract_onnx::onnx().model_for_path(&model).unwrap();
+    graph.set_input_fact(0, u8::fact([1, h, w, 3]).into()).unwrap();
+    graph.select_outputs_by_name([network::MOVENET_PEOPLE]).unwrap();
+    let graph = graph.into_optimized().unwrap().into_runnable().unwrap();
+    let (mut people, mut keypoints, mut same) = (0, 0, 0);
+    for ((recording, net), lb) in recordings.iter().zip(&networks).zip(&letterboxes) {
+        let mut frames = recording.frames(*lb, 40).unwrap();
+        for _ in 0..3 {
+            let input = frames.next_frame().unwrap().unwrap();
+            let (found, _) = net.run(&input).unwrap();
+            let tensor = tract_ndarray::Array4::from_shape_vec((1, h, w, 3), input).unwrap();
+            let rows = graph.run(tvec!(Tensor::from(tensor).into())).unwrap();
+            let rows = rows[0].to_plain_array_view::<f32>().unwrap();
+            // Rows of 17 (y, x, score) as fractions of the input, a box, the person's score.
+            let mut own: Vec<&[f32]> = rows.as_slice().unwrap().chunks_exact(56).filter(|r| r[55] >= network::MIN_PERSON_SCORE).collect();
+            own.sort_by(|a, b| b[55].total_cmp(&a[55]));
+            assert_eq!(found.len(), own.len(), "{} frame {}: people", recording.camera, frames.next - 1);
+            for (p, row) in found.iter().zip(&own) {
+                people += 1;
+                assert!((p.score - row[55]).abs() < 1e-4, "{}: person score {} against the graph's {}", recording.camera, p.score, row[55]);
+                for (k, kp) in p.keypoints.iter().enumerate() {
+                    let (x, y) = lb.to_image(row[3 * k + 1] as f64 * w as f64, row[3 * k] as f64 * h as f64);
+                    keypoints += 1;
+                    same += ((kp[0] as f64 - x).abs() < 0.01 && (kp[1] as f64 - y).abs() < 0.01 && (kp[2] - row[3 * k + 2]).abs() < 1e-4) as usize;
+                }
+            }
+        }
+    }
+    assert!(people >= 12, "{people} people over the 12 camera-frames");
+    // A keypoint whose weighted map has two cells within rounding of each other may take the
+    // other cell; nothing else may differ.
+    assert!(same * 100 >= keypoints * 99, "{same} of {keypoints} keypoints where the graph puts them (to 0.01 px)");
+}
+
 /// Each bad input is one line naming the culprit, and the output folder is not made.
 #[test]
 fn bad_inputs_are_one_line_errors_and_write_nothing() {

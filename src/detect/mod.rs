@@ -4,6 +4,7 @@
 //! frame for all cameras together, so memory stays bounded on long recordings.
 
 pub mod letterbox;
+pub mod movenet;
 pub mod network;
 pub mod video;
 
