@@ -6,6 +6,7 @@
 pub mod letterbox;
 pub mod movenet;
 pub mod network;
+pub mod tfpose;
 pub mod video;
 
 use crate::error::{Error, Result};
