@@ -23,21 +23,30 @@ pub enum Backend {
 }
 
 /// The engine `backend` names. Auto takes the GPU engine only on a hardware adapter: a
-/// software one (lavapipe, llvmpipe, WARP) is CPU code slower than the CPU engine.
+/// software one (lavapipe, llvmpipe, WARP) is CPU code slower than the CPU engine. The adapter
+/// is looked at before it is opened: opening lavapipe compiles every kernel through LLVM, 0.3-1.0
+/// s of a run on the 2-core VM for an engine then dropped.
 pub fn open_engine(backend: Backend) -> crate::Result<Box<dyn Engine>> {
+    let software = |name: &str| {
+        log::info!("using the CPU engine: the only GPU adapter is a software one ({name}); --backend gpu uses it anyway");
+        Box::new(cpu::CpuEngine::new())
+    };
     Ok(match backend {
         Backend::Cpu => Box::new(cpu::CpuEngine::new()),
         Backend::Gpu => Box::new(gpu::GpuEngine::new()?),
-        Backend::Auto => match gpu::GpuEngine::new() {
-            Ok(e) if !e.is_software() => Box::new(e),
-            Ok(e) => {
-                log::info!("using the CPU engine: the only GPU adapter is a software one ({}); --backend gpu uses it anyway", e.adapter_name());
-                Box::new(cpu::CpuEngine::new())
+        Backend::Auto => {
+            let (list, pick) = gpu::device::adapters();
+            match pick.map(|i| &list[i]) {
+                Some(adapter) if adapter.software => software(&adapter.name),
+                _ => match gpu::GpuEngine::new() {
+                    Ok(e) if !e.is_software() => Box::new(e),
+                    Ok(e) => software(e.adapter_name()),
+                    Err(e) => {
+                        log::info!("using the CPU engine: {e}");
+                        Box::new(cpu::CpuEngine::new())
+                    }
+                },
             }
-            Err(e) => {
-                log::info!("using the CPU engine: {e}");
-                Box::new(cpu::CpuEngine::new())
-            }
-        },
+        }
     })
 }
