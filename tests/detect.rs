@@ -110,6 +110,7 @@ fn people_decoded_from_the_heads_are_the_graphs_own() {
     let networks = network::Network::load(&model, &letterboxes).unwrap();
     let (w, h) = letterboxes[0].input;
     assert!(letterboxes.iter().all(|l| l.input == (w, h)) && h > w, "the demo's frames are portrait, of one input size");
+    assert!(networks.iter().all(|n| n.transposed()), "portrait frames run through the transposed network");
     let mut graph = tract_onnx::onnx().model_for_path(&model).unwrap();
     graph.set_input_fact(0, u8::fact([1, h, w, 3]).into()).unwrap();
     graph.select_outputs_by_name([network::MOVENET_PEOPLE]).unwrap();

@@ -1,5 +1,6 @@
 //! The 2D network, run by tract (pure Rust ONNX inference): recognised from its inputs and
-//! outputs, loaded for one input size, and its people decoded into image pixels.
+//! outputs, loaded for one input size (transposed for a portrait one), and its people decoded
+//! (`movenet`, `tfpose`) into image pixels.
 
 use super::letterbox::Letterbox;
 use super::movenet::{self, Heads};
@@ -50,7 +51,8 @@ pub struct Person2D {
     pub score: f32,
 }
 
-/// MoveNet's people below this score are not people (its own demo's threshold is 0.11-0.2).
+/// A network's people below this score are not people (MoveNet's own demo's threshold is
+/// 0.11-0.2; tf-pose's grouping keeps people of 0.4 and above).
 pub const MIN_PERSON_SCORE: f32 = 0.2;
 
 /// Per COCO-17 keypoint, the peaks of its heat map: (x, y image pixels, the map's value),
@@ -186,6 +188,11 @@ impl Network {
         Ok(if self.transposed { data.chunks_exact(rows * cols).flat_map(|p| transpose(p, rows, cols, 1)).collect() } else { data.to_vec() })
     }
 
+    /// Whether frames go through the transposed network (`transpose_convolutions`).
+    pub fn transposed(&self) -> bool {
+        self.transposed
+    }
+
     /// A point of the input (pixels) in image pixels, with its score.
     fn to_image(&self, x: f32, y: f32, score: f32) -> [f32; 3] {
         let (ix, iy) = self.letterbox.to_image(x as f64, y as f64);
@@ -220,7 +227,9 @@ fn transpose<T: Copy>(data: &[T], rows: usize, cols: usize, channels: usize) -> 
 /// its "same" padding and resizes follow the shapes. Refused for a graph with an operation that
 /// is not known to commute with the transposition.
 fn transpose_convolutions(proto: &mut tract_onnx::pb::ModelProto, outputs: &[&str]) -> std::result::Result<(), String> {
-    const COMMUTING: [&str; 23] = ["Conv", "MaxPool", "Relu", "Clip", "Add", "Sub", "Mul", "Div", "Sigmoid", "Cast", "Resize", "Shape", "Gather", "Slice", "Concat", "Transpose", "Squeeze", "Unsqueeze", "Reshape", "Constant", "Identity", "Min", "Max"];
+    // The operations MoveNet's and tf-pose's heads depend on: element-wise ones, the layout's
+    // transposes and channel concatenations, and the shape arithmetic of the resizes.
+    const COMMUTING: [&str; 15] = ["Conv", "MaxPool", "Relu", "Clip", "Add", "Sub", "Mul", "Sigmoid", "Cast", "Resize", "Shape", "Gather", "Slice", "Concat", "Transpose"];
     let graph = proto.graph.as_mut().ok_or("no graph")?;
     // The nodes the outputs depend on (MoveNet's own post-processing is not run).
     let producer: std::collections::HashMap<&str, usize> = graph.node.iter().enumerate().flat_map(|(i, n)| n.output.iter().map(move |o| (o.as_str(), i))).collect();
