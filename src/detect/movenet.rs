@@ -81,8 +81,7 @@ impl Heads {
         };
         let mut out = Vec::with_capacity(centres.len());
         for (p, &(centre_score, _, _)) in centres.iter().enumerate() {
-            let [y0, _, y1, _] = boxes[p];
-            let [_, x0, _, x1] = boxes[p];
+            let [y0, x0, y1, x1] = boxes[p];
             let keypoints: [[f32; 3]; 17] = std::array::from_fn(|k| {
                 // The first cell of the highest value in raster order (the graph's argmax); an
                 // empty box or an all-zero map leaves the first cell of the map.
