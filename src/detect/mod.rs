@@ -37,8 +37,8 @@ impl Default for DetectOptions {
     }
 }
 
-/// Frames decoded and run per camera before their people are handed on: each camera's share is
-/// one task, so the cameras run in parallel, and memory stays this many frames.
+/// Frames decoded and run per camera before their people are handed on: memory stays this many
+/// frames per camera.
 const BATCH: usize = 16;
 
 /// The recordings of `dir` and the network that will run on them, checked before any frame is
@@ -94,18 +94,32 @@ pub fn run(plan: &Plan, each: &mut dyn FnMut(usize, Vec<Seen>) -> Result<()>, pr
         if want == 0 {
             break;
         }
-        let batches: Vec<Vec<Seen>> = streams
+        // Each camera's frames decoded in order (the cameras in parallel), then the network on
+        // every camera-frame of the batch at once: with 3 or 5 cameras on 2 cores, one task per
+        // camera left a core idle for a third or a fifth of each batch.
+        let inputs: Vec<Vec<Vec<u8>>> = streams
             .par_iter_mut()
-            .zip(plan.networks.par_iter())
-            .map(|(s, net)| {
+            .map(|s| {
                 let mut out = Vec::with_capacity(want);
                 while out.len() < want {
                     let Some(input) = s.next_frame()? else { break };
-                    let (people, candidates) = net.run(&input)?;
-                    out.push(Seen { people, candidates });
-                    progress(done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1);
+                    out.push(input);
                 }
                 Ok(out)
+            })
+            .collect::<Result<_>>()?;
+        let batches: Vec<Vec<Seen>> = inputs
+            .par_iter()
+            .zip(plan.networks.par_iter())
+            .map(|(frames, net)| {
+                frames
+                    .par_iter()
+                    .map(|input| {
+                        let (people, candidates) = net.run(input)?;
+                        progress(done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1);
+                        Ok(Seen { people, candidates })
+                    })
+                    .collect::<Result<Vec<Seen>>>()
             })
             .collect::<Result<_>>()?;
         let n = batches.iter().map(Vec::len).min().unwrap_or(0);
