@@ -160,7 +160,7 @@ fn tf_pose_people_land_where_the_same_networks_keypoints_are() {
     let ours = posefuse::input::openpose_json::read_folder(&out, None).unwrap();
     let theirs = posefuse::input::openpose_json::read_folder(&reference, Some((40, 42))).unwrap();
     // COCO-18 (the reference) to COCO-17 (what detect writes): the neck has none.
-    const TO_COCO17: [Option<usize>; 18] = [Some(0), None, Some(6), Some(8), Some(10), Some(5), Some(7), Some(9), Some(12), Some(14), Some(16), Some(11), Some(13), Some(15), Some(2), Some(1), Some(4), Some(3)];
+    use posefuse::detect::tfpose::TO_COCO17;
     let (mut medians, mut missed) = (Vec::new(), 0);
     for c in 0..4 {
         for k in 0..3 {

@@ -53,7 +53,7 @@ const LIMBS: [(usize, usize, usize, usize); 19] = [
 const STARTING_LIMBS: usize = 17;
 
 /// COCO-18's part k as COCO-17's (the neck, 1, has none).
-const TO_COCO17: [Option<usize>; PARTS] = [Some(0), None, Some(6), Some(8), Some(10), Some(5), Some(7), Some(9), Some(12), Some(14), Some(16), Some(11), Some(13), Some(15), Some(2), Some(1), Some(4), Some(3)];
+pub const TO_COCO17: [Option<usize>; PARTS] = [Some(0), None, Some(6), Some(8), Some(10), Some(5), Some(7), Some(9), Some(12), Some(14), Some(16), Some(11), Some(13), Some(15), Some(2), Some(1), Some(4), Some(3)];
 
 /// One frame's output: `CHANNELS` planes of `height x width` cells, row-major.
 pub struct Output<'a> {
@@ -208,20 +208,22 @@ impl Output<'_> {
             }
             for (i, j, score) in taken {
                 let holding: Vec<usize> = (0..people.len()).filter(|&p| people[p].0[a] == Some(i) || people[p].0[b] == Some(j)).take(2).collect();
+                // The limb's far part joins `person`.
+                let extend = |person: &mut ([Option<usize>; PARTS], f32, usize)| {
+                    person.0[b] = Some(j);
+                    person.2 += 1;
+                    person.1 += peaks[b][j].score + score;
+                };
                 match holding[..] {
                     [p] => {
                         if people[p].0[b] != Some(j) {
-                            people[p].0[b] = Some(j);
-                            people[p].2 += 1;
-                            people[p].1 += peaks[b][j].score + score;
+                            extend(&mut people[p]);
                         }
                     }
                     [p, q] => {
                         let overlap = (0..PARTS).any(|k| people[p].0[k].is_some() && people[q].0[k].is_some());
                         if overlap {
-                            people[p].0[b] = Some(j);
-                            people[p].2 += 1;
-                            people[p].1 += peaks[b][j].score + score;
+                            extend(&mut people[p]);
                         } else {
                             let other = people.remove(q);
                             for k in 0..PARTS {
