@@ -187,3 +187,49 @@ pub fn check_bones(scene: &Scene, pfs: &[PersonFrame], views: &mut JointViews) -
     }
     cleared
 }
+
+/// A hand or foot further from its shoulder or hip than `REACH_MARGIN` times the two bones
+/// between them (upper arm and forearm, thigh and shank) is on something else (`check_reach`).
+pub const REACH_MARGIN: f64 = 1.25;
+
+/// The limbs' reach on the evidence: where the shoulder (hip) is triangulated, a wrist (ankle)
+/// that one or two views saw, placed further from it than `REACH_MARGIN` times the person's
+/// upper arm plus forearm (thigh plus shank), or whose one view's ray passes that far from it,
+/// is not this person's hand (foot) whether or not the two views agree (both on a neighbour's
+/// hand): its views are cleared, as `check_bones` clears a blamed joint. The bone check needs
+/// the elbow (knee) placed to see a wrong wrist; an elbow one view saw leaves it unchecked, and
+/// the data term then stretched the forearm to what the views saw (Panoptic, a man at the table:
+/// 0.51 m against 0.22, the wrist 0.69 m from his shoulder). Three or more views are left to the
+/// hypotheses' camera pairs, as in `check_bones` (clearing them lost a right wrist on Panoptic).
+/// Returns the number of joints cleared.
+pub fn check_reach(scene: &Scene, pfs: &[PersonFrame], views: &mut JointViews) -> usize {
+    use crate::model::body::*;
+    use crate::model::skeleton::{BONES, NUM_BONES};
+    const CHAINS: [(usize, usize, usize); 4] = [(R_SHOULDER, R_ELBOW, R_WRIST), (L_SHOULDER, L_ELBOW, L_WRIST), (R_HIP, R_KNEE, R_ANKLE), (L_HIP, L_KNEE, L_ANKLE)];
+    let bone = |a: usize, b: usize| BONES.iter().position(|k| (k.a, k.b) == (a, b) || (k.a, k.b) == (b, a)).expect("a limb's bone");
+    let lengths = views.bone_lengths(pfs);
+    let mut cleared = 0;
+    for (i, pf) in pfs.iter().enumerate() {
+        let len = &lengths[pf.person * NUM_BONES..(pf.person + 1) * NUM_BONES];
+        for &(root, mid, end) in &CHAINS {
+            let Some(r) = views.points[i * NUM_JOINTS + root] else { continue };
+            let v = i * NUM_JOINTS + end;
+            if views.count(v) > 2 {
+                continue;
+            }
+            let reach = REACH_MARGIN * (len[bone(root, mid)] + len[bone(mid, end)]) as f64;
+            let distance = match views.points[v] {
+                Some(p) => (p - r).length(),
+                None => match view_rays(scene, pf, end).filter(|&(c, _)| views.cameras[v] & (1 << c) != 0).map(|(_, ray)| ray).collect::<Vec<_>>()[..] {
+                    [ray] => (r - ray.origin).cross(ray.dir).length(),
+                    _ => continue,
+                },
+            };
+            if distance > reach {
+                (views.cameras[v], views.points[v]) = (0, None);
+                cleared += 1;
+            }
+        }
+    }
+    cleared
+}

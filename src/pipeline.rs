@@ -249,8 +249,13 @@ impl Window {
         let mut positions = vec![[0.0f32; 4]; pfs.len() * NUM_JOINTS * m];
         let mut views = crate::evidence::joint_views(scene, &pfs);
         let cleared = crate::evidence::check_bones(scene, &pfs, &mut views);
-        if cleared > 0 {
-            log::debug!("{cleared} joints that two disagreeing views placed off the person's bone lengths left to the skeleton and temporal terms (frames {}..{})", scene.first_frame, scene.first_frame + scene.frames - 1);
+        let out_of_reach = crate::evidence::check_reach(scene, &pfs, &mut views);
+        if cleared + out_of_reach > 0 {
+            log::debug!(
+                "{cleared} joints that two disagreeing views placed off the person's bone lengths, {out_of_reach} hands or feet placed out of their limb's reach, left to the skeleton and temporal terms (frames {}..{})",
+                scene.first_frame,
+                scene.first_frame + scene.frames - 1
+            );
         }
         let predicted = hypotheses::predict(scene, &pfs, &views);
         let mut kept = None;

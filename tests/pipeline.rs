@@ -310,6 +310,71 @@ fn a_knee_two_views_disagree_on_is_left_to_the_priors() {
     assert!((predicted.centre - knee).length() < 0.1, "predicted {} m from the knee", (predicted.centre - knee).length());
 }
 
+/// The limbs' reach on the evidence (`evidence::check_reach`): a wrist that its two views agree
+/// on (both on a neighbour's hand) but that lies 1.5 times the arm's length from the shoulder,
+/// and a wrist one view saw whose ray passes that far from the shoulder, lose their views; the
+/// same wrist where it is, and every other joint, keep theirs. `check_bones` lets both through
+/// when the elbow is not triangulated.
+#[test]
+fn a_hand_out_of_its_arms_reach_is_left_to_the_priors() {
+    use posefuse::evidence::{JointViews, REACH_MARGIN, check_bones, check_reach, joint_views};
+    use posefuse::model::skeleton::{BONES, NUM_BONES};
+    let mut scene = generate(&SynthConfig { frames: 20, ..Default::default() });
+    let pfs = posefuse::associate::associate(&scene, &Default::default());
+    let before = joint_views(&scene, &pfs);
+    let four: Vec<usize> = (0..pfs.len()).filter(|&i| before.count(i * NUM_JOINTS + L_WRIST) == 4 && before.count(i * NUM_JOINTS + L_ELBOW) == 4).collect();
+    assert!(four.len() >= 10, "{} person-frames with a wrist and elbow in four views", four.len());
+    let (two_far, one_far, right) = (four[0], four[1], four[2]);
+    let lengths = before.bone_lengths(&pfs);
+    let arm = |i: usize| {
+        let len = &lengths[pfs[i].person * NUM_BONES..];
+        let bone = |name: &str| len[BONES.iter().position(|b| b.name == name).unwrap()] as f64;
+        bone("upper_arm_l") + bone("forearm_l")
+    };
+    // Each elbow left to one view, each wrist to two (`one_far`: one).
+    for &i in &[two_far, one_far, right] {
+        let det = |n: usize| pfs[i].views[n];
+        for n in 0..3 {
+            let (c, k) = det(n);
+            scene.detections[c][pfs[i].frame][k].joints[L_ELBOW][2] = 0.0;
+        }
+        for n in 0..if i == one_far { 3 } else { 2 } {
+            let (c, k) = det(n);
+            scene.detections[c][pfs[i].frame][k].joints[L_WRIST][2] = 0.0;
+        }
+    }
+    let at = |v: &JointViews, i: usize, j: usize| v.points[i * NUM_JOINTS + j].unwrap();
+    let shoulder = |i: usize| at(&before, i, L_SHOULDER);
+    let far = |i: usize| {
+        let s = shoulder(i);
+        s + (at(&before, i, L_WRIST) - s).normalize() * 1.5 * REACH_MARGIN * arm(i)
+    };
+    let mut project = |i: usize, n: usize, p: DVec3| {
+        let (c, k) = pfs[i].views[n];
+        let q = scene.cameras[c].project(p).unwrap();
+        let kp = &mut scene.detections[c][pfs[i].frame][k].joints[L_WRIST];
+        (kp[0], kp[1]) = (q.x as f32, q.y as f32);
+        scene.cameras[c].ray(glam::DVec2::new(q.x, q.y))
+    };
+    let (p, q) = (far(two_far), far(one_far));
+    project(two_far, 2, p);
+    project(two_far, 3, p);
+    let ray = project(one_far, 3, q);
+    let ray_distance = (shoulder(one_far) - ray.origin).cross(ray.dir).length();
+    assert!(ray_distance > REACH_MARGIN * arm(one_far), "the moved view's ray passes {ray_distance:.2} m from the shoulder");
+
+    let mut views = joint_views(&scene, &pfs);
+    let wrist = |v: &JointViews, i: usize| v.count(i * NUM_JOINTS + L_WRIST);
+    assert_eq!([wrist(&views, two_far), wrist(&views, one_far), wrist(&views, right)], [2, 1, 2]);
+    assert!((at(&views, two_far, L_WRIST) - p).length() < 0.01, "the two moved views meet at the far point");
+    assert_eq!(check_bones(&scene, &pfs, &mut views), 0, "the bone check cannot see these wrists");
+    let unchecked = views.cameras.clone();
+    assert_eq!(check_reach(&scene, &pfs, &mut views), 2);
+    assert_eq!([wrist(&views, two_far), wrist(&views, one_far), wrist(&views, right)], [0, 0, 2]);
+    let moved = [two_far * NUM_JOINTS + L_WRIST, one_far * NUM_JOINTS + L_WRIST];
+    assert!((0..unchecked.len()).filter(|v| !moved.contains(v)).all(|v| views.cameras[v] == unchecked[v]), "only the moved wrists' views are cleared");
+}
+
 /// `--up` given is the up the CRF's shin factors use (not only the exports'): on a z-up scene
 /// with a right ankle one camera sees for eight frames, "+z" gives the same poses as detecting
 /// it, and "-z" (wrong) lifts that ankle along its one ray.
