@@ -233,3 +233,39 @@ pub fn check_reach(scene: &Scene, pfs: &[PersonFrame], views: &mut JointViews) -
     }
     cleared
 }
+
+/// The floor's check (`check_floor`): the level of the ankles is this quantile of the heights
+/// of the ankles three or more views placed, where there are at least `FLOOR_MIN_ANKLES`; a
+/// joint one or two views placed more than `FLOOR_MARGIN_M` below that level is below the floor.
+const FLOOR_QUANTILE: f64 = 0.25;
+const FLOOR_MIN_ANKLES: usize = 20;
+pub const FLOOR_MARGIN_M: f64 = 0.12;
+
+/// Nothing of a person is below the floor: a joint that one or two views triangulated more than
+/// `FLOOR_MARGIN_M` below the level of the well-seen ankles, along the floor's normal `up`, is
+/// not this person's (two views agreeing on a point under the table) and loses its views, as
+/// `check_bones` clears a blamed joint. A quantile, not the lowest ankles, so that a wrong
+/// ankle among them does not lower the floor; `up` the fitted floor's normal, not the axis it
+/// snaps to, since 3 degrees off over a 3 m table is 16 cm of height. Returns the number of
+/// joints cleared.
+pub fn check_floor(pfs: &[PersonFrame], views: &mut JointViews, up: DVec3) -> usize {
+    use crate::model::body::{L_ANKLE, R_ANKLE};
+    let mut heights: Vec<f64> = (0..pfs.len())
+        .flat_map(|i| [R_ANKLE, L_ANKLE].map(|a| i * NUM_JOINTS + a))
+        .filter(|&v| views.count(v) >= 3)
+        .filter_map(|v| views.points[v].map(|p| p.dot(up)))
+        .collect();
+    if heights.len() < FLOOR_MIN_ANKLES {
+        return 0;
+    }
+    heights.sort_by(f64::total_cmp);
+    let floor = heights[(FLOOR_QUANTILE * (heights.len() - 1) as f64) as usize] - FLOOR_MARGIN_M;
+    let mut cleared = 0;
+    for v in 0..views.points.len() {
+        if views.count(v) <= 2 && views.points[v].is_some_and(|p| p.dot(up) < floor) {
+            (views.cameras[v], views.points[v]) = (0, None);
+            cleared += 1;
+        }
+    }
+    cleared
+}

@@ -220,6 +220,8 @@ pub struct Window {
     /// The heat maps, when the window is one chunk (rendered or decoded once, not twice).
     kept: Option<HeatMaps>,
     laps: Laps,
+    /// The world's up (`world_up`), found before the floor's check.
+    up: Option<crate::output::up::Up>,
 }
 
 /// What an engine chose for a window: the chosen hypothesis of every variable and its
@@ -227,6 +229,28 @@ pub struct Window {
 pub struct Solved {
     pub chosen: Vec<u32>,
     pub estimate: Vec<[f32; 4]>,
+}
+
+/// The world's up: what keeps an ankle one view saw below its knee (`LimbBone`) and every joint
+/// above the floor (`evidence::check_floor`). Given, or detected (`up::detect`) from the joints
+/// two or more views triangulated, before any is estimated; None where nothing was given and no
+/// torso was triangulated.
+fn world_up(pfs: &[PersonFrame], views: &JointViews, choice: crate::output::up::UpChoice) -> Option<crate::output::up::Up> {
+    if let crate::output::up::UpChoice::Axis(a) = choice {
+        return Some(crate::output::up::Up::given(a));
+    }
+    let poses: Vec<PoseFrame> = pfs
+        .iter()
+        .enumerate()
+        .map(|(i, pf)| {
+            let joints = std::array::from_fn(|j| match views.points[i * NUM_JOINTS + j] {
+                Some(p) => [p.x as f32, p.y as f32, p.z as f32, 1.0],
+                None => [f32::NAN, f32::NAN, f32::NAN, 0.0],
+            });
+            PoseFrame { person: pf.person, frame: pf.frame, joints, views: [0; NUM_JOINTS] }
+        })
+        .collect();
+    crate::output::up::detect(&poses)
 }
 
 impl Window {
@@ -250,9 +274,11 @@ impl Window {
         let mut views = crate::evidence::joint_views(scene, &pfs);
         let cleared = crate::evidence::check_bones(scene, &pfs, &mut views);
         let out_of_reach = crate::evidence::check_reach(scene, &pfs, &mut views);
-        if cleared + out_of_reach > 0 {
+        let up = world_up(&pfs, &views, cfg.up);
+        let below_floor = up.as_ref().and_then(|u| u.floor).map_or(0, |n| crate::evidence::check_floor(&pfs, &mut views, glam::DVec3::from(n)));
+        if cleared + out_of_reach + below_floor > 0 {
             log::debug!(
-                "{cleared} joints that two disagreeing views placed off the person's bone lengths, {out_of_reach} hands or feet placed out of their limb's reach, left to the skeleton and temporal terms (frames {}..{})",
+                "{cleared} joints that two disagreeing views placed off the person's bone lengths, {out_of_reach} hands or feet placed out of their limb's reach, {below_floor} joints placed below the floor, left to the skeleton and temporal terms (frames {}..{})",
                 scene.first_frame,
                 scene.first_frame + scene.frames - 1
             );
@@ -285,7 +311,7 @@ impl Window {
             );
         }
         laps.lap("hypotheses");
-        Ok(Some(Window { pfs, views, graph, positions, chunks, kept, laps }))
+        Ok(Some(Window { pfs, views, graph, positions, chunks, kept, laps, up }))
     }
 
     /// Data term, BP and argmax on `engine`; `step_done(n)` after step n (1: the data term,
@@ -322,7 +348,7 @@ impl Window {
         // The bones' shapes: lengths from the data term's best hypotheses first, then from the
         // beliefs after each iteration but the last, as BP sharpens them.
         let limbs = !graph.limb.is_empty();
-        let up = self.world_up(cfg.up);
+        let up = self.up.as_ref().map(|u| glam::DVec3::from(u.axis));
         if limbs {
             let unary = engine.read_unary()?;
             engine.set_limb_bones(&self.limb_bones(&unary, cfg, RELIABLE_DATA_TERM, up))?;
@@ -344,28 +370,6 @@ impl Window {
         let (chosen, estimate) = engine.argmax()?;
         self.laps.lap("argmax");
         Ok(Solved { chosen, estimate })
-    }
-
-    /// The world's up: what keeps an ankle one view saw below its knee (`LimbBone`). Given,
-    /// or detected (`up::detect`) from the joints two or more views triangulated, before any
-    /// is estimated; None where nothing was given and no torso was triangulated.
-    fn world_up(&self, choice: crate::output::up::UpChoice) -> Option<glam::DVec3> {
-        if let crate::output::up::UpChoice::Axis(a) = choice {
-            return Some(a);
-        }
-        let poses: Vec<PoseFrame> = self
-            .pfs
-            .iter()
-            .enumerate()
-            .map(|(i, pf)| {
-                let joints = std::array::from_fn(|j| match self.views.points[i * NUM_JOINTS + j] {
-                    Some(p) => [p.x as f32, p.y as f32, p.z as f32, 1.0],
-                    None => [f32::NAN, f32::NAN, f32::NAN, 0.0],
-                });
-                PoseFrame { person: pf.person, frame: pf.frame, joints, views: [0; NUM_JOINTS] }
-            })
-            .collect();
-        crate::output::up::detect(&poses).map(|u| glam::DVec3::from(u.axis))
     }
 
     /// Each limb factor's shape (`LimbBone`) from a log distribution over every variable's

@@ -375,6 +375,54 @@ fn a_hand_out_of_its_arms_reach_is_left_to_the_priors() {
     assert!((0..unchecked.len()).filter(|v| !moved.contains(v)).all(|v| views.cameras[v] == unchecked[v]), "only the moved wrists' views are cleared");
 }
 
+/// The floor's check (`evidence::check_floor`): an ankle whose two views agree on a point 0.3 m
+/// below it (under the floor) loses its views; one moved 0.05 m down, and every other joint,
+/// keep theirs.
+#[test]
+fn an_ankle_below_the_floor_is_left_to_the_priors() {
+    use posefuse::evidence::{FLOOR_MARGIN_M, JointViews, check_floor, joint_views};
+    let mut scene = generate(&SynthConfig { frames: 20, ..Default::default() });
+    let pfs = posefuse::associate::associate(&scene, &Default::default());
+    let before = joint_views(&scene, &pfs);
+    let four: Vec<usize> = (0..pfs.len()).filter(|&i| before.count(i * NUM_JOINTS + L_ANKLE) == 4).collect();
+    assert!(four.len() >= 10, "{} person-frames with an ankle in four views", four.len());
+    // The synthetic world is z-up, its ankles near the floor.
+    let up = DVec3::Z;
+    let mut heights: Vec<f64> = four.iter().map(|&i| before.points[i * NUM_JOINTS + L_ANKLE].unwrap().dot(up)).collect();
+    heights.sort_by(f64::total_cmp);
+    assert!(heights[heights.len() / 2] < 0.2, "ankles' median height {:.2} m", heights[heights.len() / 2]);
+    let (deep, shallow) = (four[0], four[1]);
+    for (i, drop) in [(deep, 0.3), (shallow, 0.05)] {
+        let ankle = before.points[i * NUM_JOINTS + L_ANKLE].unwrap();
+        for n in 0..4 {
+            let (c, k) = pfs[i].views[n];
+            let kp = &mut scene.detections[c][pfs[i].frame][k].joints[L_ANKLE];
+            if n < 2 {
+                kp[2] = 0.0;
+            } else {
+                let q = scene.cameras[c].project(ankle - up * drop).unwrap();
+                (kp[0], kp[1]) = (q.x as f32, q.y as f32);
+            }
+        }
+    }
+    assert!(0.3 > FLOOR_MARGIN_M + (heights[heights.len() - 1] - heights[0]), "0.3 m down is below the floor's margin");
+    let mut views = joint_views(&scene, &pfs);
+    let ankle = |v: &JointViews, i: usize| v.count(i * NUM_JOINTS + L_ANKLE);
+    assert_eq!([ankle(&views, deep), ankle(&views, shallow)], [2, 2]);
+    let unchecked = views.cameras.clone();
+    assert_eq!(check_floor(&pfs, &mut views, up), 1);
+    assert_eq!([ankle(&views, deep), ankle(&views, shallow)], [0, 2]);
+    assert!((0..unchecked.len()).filter(|&v| v != deep * NUM_JOINTS + L_ANKLE).all(|v| views.cameras[v] == unchecked[v]), "only the sunk ankle's views are cleared");
+    // Without ankles three views placed there is no floor to go by: nothing is cleared.
+    let mut two_views = joint_views(&scene, &pfs);
+    for v in (0..two_views.cameras.len()).filter(|v| matches!(v % NUM_JOINTS, L_ANKLE | R_ANKLE)) {
+        while two_views.count(v) > 2 {
+            two_views.cameras[v] &= two_views.cameras[v] - 1;
+        }
+    }
+    assert_eq!(check_floor(&pfs, &mut two_views, up), 0);
+}
+
 /// `--up` given is the up the CRF's shin factors use (not only the exports'): on a z-up scene
 /// with a right ankle one camera sees for eight frames, "+z" gives the same poses as detecting
 /// it, and "-z" (wrong) lifts that ankle along its one ray.

@@ -95,11 +95,15 @@ pub struct Up {
     pub from: &'static str,
     /// Angle between the detected direction and `axis` (0 when given), degrees.
     pub off_axis_deg: f64,
+    /// The floor's own normal (not snapped to an axis): given, or fitted to the feet; None when
+    /// up is the torsos' axis or assumed.
+    #[serde(skip)]
+    pub floor: Option<[f64; 3]>,
 }
 
 impl Up {
     pub fn given(axis: DVec3) -> Up {
-        Up { axis: axis.into(), name: axis_name(axis).unwrap_or_else(|| "tilted".into()), from: "given", off_axis_deg: 0.0 }
+        Up { axis: axis.into(), name: axis_name(axis).unwrap_or_else(|| "tilted".into()), from: "given", off_axis_deg: 0.0, floor: Some(axis.into()) }
     }
 
     /// The rotation taking world coordinates to ones whose +Y is up: the shortest arc from
@@ -165,7 +169,7 @@ pub fn resolve(choice: UpChoice, poses: &[PoseFrame]) -> Up {
             }
             None => {
                 log::warn!("cannot tell which way is up: no pose has confident hips and shoulders; the y-up exports take +z. Pass --up (x, y, z, -x, -y or -z)");
-                Up { from: "assumed", ..Up::given(DVec3::Z) }
+                Up { from: "assumed", floor: None, ..Up::given(DVec3::Z) }
             }
         },
     }
@@ -205,9 +209,10 @@ pub fn detect(poses: &[PoseFrame]) -> Option<Up> {
     };
     let (axis, deg) = nearest_axis(dir)?;
     let snap = if from == "floor" { SNAP_DEG } else { SNAP_TORSO_DEG };
+    let floor = (from == "floor").then(|| dir.into());
     Some(match deg <= snap {
-        true => Up { axis: axis.into(), name: axis_name(axis).expect("a world axis"), from, off_axis_deg: deg },
-        false => Up { axis: dir.into(), name: "tilted".into(), from, off_axis_deg: deg },
+        true => Up { axis: axis.into(), name: axis_name(axis).expect("a world axis"), from, off_axis_deg: deg, floor },
+        false => Up { axis: dir.into(), name: "tilted".into(), from, off_axis_deg: deg, floor },
     })
 }
 
