@@ -36,7 +36,8 @@ pub struct Config {
     pub window: usize,
     /// The exports write joints whose confidence is below this as gaps (`output::export`).
     pub min_confidence: f32,
-    /// The world's up: the shins' rise term of the CRF (`LimbBone`) and the y-up exports.
+    /// The world's up: the shins' rise term of the CRF (`LimbBone`), the floor's check on the
+    /// evidence (`evidence::check_floor`) and the y-up exports.
     /// Auto detects it from the joints two views triangulated (`up::detect`).
     pub up: UpChoice,
 }
