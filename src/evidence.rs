@@ -44,6 +44,12 @@ fn view_rays<'a>(scene: &'a Scene, pf: &'a PersonFrame, j: usize) -> impl Iterat
     pf.views_with(scene, j, crate::evidence::MIN_EVIDENCE_SCORE).map(move |(c, d)| (c, scene.cameras[c].ray(DVec2::new(d.joints[j][0] as f64, d.joints[j][1] as f64))))
 }
 
+/// The rays of joint `j` of `pf` from the views `views` still counts for variable `v` (a check
+/// may have cleared some).
+fn counted_rays(scene: &Scene, pf: &PersonFrame, views: &JointViews, v: usize, j: usize) -> Vec<crate::model::camera::Ray> {
+    view_rays(scene, pf, j).filter(|&(c, _)| views.cameras[v] & (1 << c) != 0).map(|(_, ray)| ray).collect()
+}
+
 pub fn joint_views(scene: &Scene, pfs: &[PersonFrame]) -> JointViews {
     let (cameras, points) = pfs
         .par_iter()
@@ -176,8 +182,7 @@ pub fn check_bones(scene: &Scene, pfs: &[PersonFrame], views: &mut JointViews) -
         }
         for j in (0..NUM_JOINTS).filter(|&j| blamed[j]) {
             let v = i * NUM_JOINTS + j;
-            let rays: Vec<crate::model::camera::Ray> = view_rays(scene, pf, j).filter(|&(c, _)| views.cameras[v] & (1 << c) != 0).map(|(_, ray)| ray).collect();
-            if let [a, b] = rays[..]
+            if let [a, b] = counted_rays(scene, pf, views, v, j)[..]
                 && crate::model::camera::ray_distance(&a, &b) >= CLEAR_RAY_DISTANCE_M
             {
                 (views.cameras[v], views.points[v]) = (0, None);
@@ -204,9 +209,9 @@ pub const REACH_MARGIN: f64 = 1.25;
 /// Returns the number of joints cleared.
 pub fn check_reach(scene: &Scene, pfs: &[PersonFrame], views: &mut JointViews) -> usize {
     use crate::model::body::*;
-    use crate::model::skeleton::{BONES, NUM_BONES};
+    use crate::model::skeleton::{NUM_BONES, bone_between};
     const CHAINS: [(usize, usize, usize); 4] = [(R_SHOULDER, R_ELBOW, R_WRIST), (L_SHOULDER, L_ELBOW, L_WRIST), (R_HIP, R_KNEE, R_ANKLE), (L_HIP, L_KNEE, L_ANKLE)];
-    let bone = |a: usize, b: usize| BONES.iter().position(|k| (k.a, k.b) == (a, b) || (k.a, k.b) == (b, a)).expect("a limb's bone");
+    let bone = |a: usize, b: usize| bone_between(a, b).expect("a limb's bone");
     let lengths = views.bone_lengths(pfs);
     let mut cleared = 0;
     for (i, pf) in pfs.iter().enumerate() {
@@ -220,7 +225,7 @@ pub fn check_reach(scene: &Scene, pfs: &[PersonFrame], views: &mut JointViews) -
             let reach = REACH_MARGIN * (len[bone(root, mid)] + len[bone(mid, end)]) as f64;
             let distance = match views.points[v] {
                 Some(p) => (p - r).length(),
-                None => match view_rays(scene, pf, end).filter(|&(c, _)| views.cameras[v] & (1 << c) != 0).map(|(_, ray)| ray).collect::<Vec<_>>()[..] {
+                None => match counted_rays(scene, pf, views, v, end)[..] {
                     [ray] => (r - ray.origin).cross(ray.dir).length(),
                     _ => continue,
                 },

@@ -121,7 +121,7 @@ fn median_of(side: &[(usize, DVec3)]) -> (f64, DVec3) {
 /// Its hypotheses are drawn around there too, so that the skeleton and temporal
 /// terms have somewhere plausible to put a joint the data term cannot place.
 pub fn predict(scene: &Scene, pfs: &[PersonFrame], views: &JointViews) -> Vec<Option<Predicted>> {
-    use crate::model::skeleton::{BONES, NUM_BONES};
+    use crate::model::skeleton::NUM_BONES;
     let anchors = &views.points;
     // Per person, its person-frames in frame order.
     let mut by_person: std::collections::BTreeMap<usize, Vec<usize>> = Default::default();
@@ -149,7 +149,7 @@ pub fn predict(scene: &Scene, pfs: &[PersonFrame], views: &JointViews) -> Vec<Op
             // joint's own position.
             let parent = crate::model::skeleton::parent(j);
             // The bone to the parent (every parent link is one of `BONES`).
-            let parent_bone = parent.and_then(|q| BONES.iter().position(|b| (b.a, b.b) == (q, j) || (b.a, b.b) == (j, q)));
+            let parent_bone = parent.and_then(|q| crate::model::skeleton::bone_between(q, j));
             let at = |i: usize, j: usize| anchors[i * NUM_JOINTS + j];
             let own: Vec<(usize, DVec3)> = list.iter().filter_map(|&i| at(i, j).map(|p| (pfs[i].frame, p))).collect();
             let relative: Vec<(usize, DVec3)> = parent.map_or(Vec::new(), |q| list.iter().filter_map(|&i| Some((pfs[i].frame, at(i, j)? - at(i, q)?))).collect());

@@ -68,6 +68,11 @@ pub const BONES: [Bone; 14] = {
 
 pub const NUM_BONES: usize = BONES.len();
 
+/// The bone (index into `BONES`) joining joints `a` and `b`, either way round.
+pub fn bone_between(a: usize, b: usize) -> Option<usize> {
+    BONES.iter().position(|k| (k.a, k.b) == (a, b) || (k.a, k.b) == (b, a))
+}
+
 /// The joint next to `j` towards the neck along the bones' tree (None for the neck itself).
 pub fn parent(j: usize) -> Option<usize> {
     Some(match j {
