@@ -46,7 +46,7 @@ fn view_rays<'a>(scene: &'a Scene, pf: &'a PersonFrame, j: usize) -> impl Iterat
 
 /// The rays of joint `j` of `pf` from the views `views` still counts for variable `v` (a check
 /// may have cleared some).
-fn counted_rays(scene: &Scene, pf: &PersonFrame, views: &JointViews, v: usize, j: usize) -> Vec<crate::model::camera::Ray> {
+pub(crate) fn counted_rays(scene: &Scene, pf: &PersonFrame, views: &JointViews, v: usize, j: usize) -> Vec<crate::model::camera::Ray> {
     view_rays(scene, pf, j).filter(|&(c, _)| views.cameras[v] & (1 << c) != 0).map(|(_, ray)| ray).collect()
 }
 
@@ -206,7 +206,11 @@ pub const REACH_MARGIN: f64 = 1.25;
 /// the data term then stretched the forearm to what the views saw (Panoptic, a man at the table:
 /// 0.51 m against 0.22, the wrist 0.69 m from his shoulder). Three or more views are left to the
 /// hypotheses' camera pairs, as in `check_bones` (clearing them lost a right wrist on Panoptic).
-/// Returns the number of joints cleared.
+/// The same holds bone by bone for any limb joint one view saw next to a placed one (an elbow
+/// beside its shoulder or wrist, a wrist beside its elbow): the view's ray passes through the
+/// true joint, one bone from the neighbour, so a ray passing further than `REACH_MARGIN` times
+/// that bone from it is on something else (Panoptic, a knee whose one view's ray passed 0.59 m
+/// from the hip with a 0.42 m thigh: the thigh 0.66 m). Returns the number of joints cleared.
 pub fn check_reach(scene: &Scene, pfs: &[PersonFrame], views: &mut JointViews) -> usize {
     use crate::model::body::*;
     use crate::model::skeleton::{NUM_BONES, bone_between};
@@ -217,22 +221,35 @@ pub fn check_reach(scene: &Scene, pfs: &[PersonFrame], views: &mut JointViews) -
     for (i, pf) in pfs.iter().enumerate() {
         let len = &lengths[pf.person * NUM_BONES..(pf.person + 1) * NUM_BONES];
         for &(root, mid, end) in &CHAINS {
-            let Some(r) = views.points[i * NUM_JOINTS + root] else { continue };
             let v = i * NUM_JOINTS + end;
-            if views.count(v) > 2 {
-                continue;
+            if let Some(r) = views.points[i * NUM_JOINTS + root]
+                && views.count(v) <= 2
+            {
+                let reach = REACH_MARGIN * (len[bone(root, mid)] + len[bone(mid, end)]) as f64;
+                let distance = match (views.points[v], &counted_rays(scene, pf, views, v, end)[..]) {
+                    (Some(p), _) => Some((p - r).length()),
+                    (None, [ray]) => Some((r - ray.origin).cross(ray.dir).length()),
+                    _ => None,
+                };
+                if distance.is_some_and(|d| d > reach) {
+                    (views.cameras[v], views.points[v]) = (0, None);
+                    cleared += 1;
+                }
             }
-            let reach = REACH_MARGIN * (len[bone(root, mid)] + len[bone(mid, end)]) as f64;
-            let distance = match views.points[v] {
-                Some(p) => (p - r).length(),
-                None => match counted_rays(scene, pf, views, v, end)[..] {
-                    [ray] => (r - ray.origin).cross(ray.dir).length(),
-                    _ => continue,
-                },
-            };
-            if distance > reach {
-                (views.cameras[v], views.points[v]) = (0, None);
-                cleared += 1;
+            // Bone by bone, a joint one view saw next to a placed one. (Two views are left to
+            // `check_bones`: dropping each view whose ray passes that far moved a forearm on
+            // Panoptic from 1.78x to 1.84x its median.)
+            for (a, b) in [(root, mid), (mid, end)] {
+                for (placed, one) in [(a, b), (b, a)] {
+                    let Some(p) = views.points[i * NUM_JOINTS + placed] else { continue };
+                    let v = i * NUM_JOINTS + one;
+                    if let [ray] = counted_rays(scene, pf, views, v, one)[..]
+                        && (p - ray.origin).cross(ray.dir).length() > REACH_MARGIN * len[bone(a, b)] as f64
+                    {
+                        views.cameras[v] = 0;
+                        cleared += 1;
+                    }
+                }
             }
         }
     }

@@ -117,7 +117,8 @@ fn median_of(side: &[(usize, DVec3)]) -> (f64, DVec3) {
 /// triangulated joints); with no such frame within `MAX_GAP_S`, around the parent itself.
 /// The parent is placed where two views triangulated it in the frame, else where it was
 /// predicted itself if no view saw it, or if no view saw the joint (a hidden wrist beyond an
-/// elbow one view saw: the elbow's depth is not known, its prediction is the best guess).
+/// elbow one view saw: the elbow's depth is not known, its prediction, moved onto the view's
+/// ray, is the best guess).
 /// Its hypotheses are drawn around there too, so that the skeleton and temporal
 /// terms have somewhere plausible to put a joint the data term cannot place.
 pub fn predict(scene: &Scene, pfs: &[PersonFrame], views: &JointViews) -> Vec<Option<Predicted>> {
@@ -141,6 +142,14 @@ pub fn predict(scene: &Scene, pfs: &[PersonFrame], views: &JointViews) -> Vec<Op
     };
     let mut order: Vec<usize> = (0..NUM_JOINTS).collect();
     order.sort_by_key(|&j| (depth(j), j));
+    // A parent one view saw lies on that view's ray, wherever its prediction put it: a child
+    // that follows it starts from the ray's point nearest the prediction (off the ray, a hidden
+    // ankle's sphere stood around a knee the knee's own view could not reach, and the shank's
+    // factor then dragged the knee along its ray: Panoptic, a thigh of 0.64 m against 0.38).
+    let on_single_ray = |i: usize, q: usize, centre: DVec3| match crate::evidence::counted_rays(scene, &pfs[i], views, i * NUM_JOINTS + q, q)[..] {
+        [ray] => ray.origin + ray.dir * (centre - ray.origin).dot(ray.dir).max(0.0),
+        _ => centre,
+    };
     for list in by_person.values_mut() {
         list.sort_by_key(|&i| pfs[i].frame);
         for &j in &order {
@@ -158,7 +167,7 @@ pub fn predict(scene: &Scene, pfs: &[PersonFrame], views: &JointViews) -> Vec<Op
                 let unseen = |j: usize| views.count(i * NUM_JOINTS + j) == 0;
                 // The parent, placed, and the bone's length.
                 let bone = parent.and_then(|q| {
-                    let placed = at(i, q).or_else(|| out[i * NUM_JOINTS + q].filter(|_| unseen(q) || unseen(j)).map(|p| p.centre))?;
+                    let placed = at(i, q).or_else(|| out[i * NUM_JOINTS + q].filter(|_| unseen(q) || unseen(j)).map(|p| on_single_ray(i, q, p.centre)))?;
                     Some((placed, lengths[pfs[i].person * NUM_BONES + parent_bone?] as f64))
                 });
                 let base = bone.filter(|_| !relative.is_empty());

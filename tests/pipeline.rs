@@ -310,6 +310,53 @@ fn a_knee_two_views_disagree_on_is_left_to_the_priors() {
     assert!((predicted.centre - knee).length() < 0.1, "predicted {} m from the knee", (predicted.centre - knee).length());
 }
 
+/// A hidden ankle beyond a knee one view saw (`hypotheses::predict`): its hypotheses stand on
+/// the shank's sphere about the point of the knee's ray nearest the knee's prediction, not
+/// about the prediction itself, which the knee's own view cannot reach.
+#[test]
+fn a_hidden_ankle_follows_the_ray_of_a_knee_one_view_saw() {
+    use posefuse::evidence::joint_views;
+    let mut scene = generate(&SynthConfig { frames: 20, ..Default::default() });
+    let pfs = posefuse::associate::associate(&scene, &Default::default());
+    let before = joint_views(&scene, &pfs);
+    let i = (0..pfs.len()).find(|&i| pfs[i].frame == 10 && [L_KNEE, L_ANKLE].iter().all(|&j| before.count(i * NUM_JOINTS + j) == 4)).expect("a person-frame with a leg in four views");
+    let kept = nearest_view(&scene, &pfs[i], &before, i, L_KNEE);
+    for (n, &(c, k)) in pfs[i].views.iter().enumerate() {
+        let joints = &mut scene.detections[c][pfs[i].frame][k].joints;
+        joints[L_ANKLE][2] = 0.0;
+        if n != kept {
+            joints[L_KNEE][2] = 0.0;
+        }
+    }
+    let views = joint_views(&scene, &pfs);
+    assert_eq!((views.count(i * NUM_JOINTS + L_KNEE), views.count(i * NUM_JOINTS + L_ANKLE)), (1, 0));
+    let predicted = posefuse::hypotheses::predict(&scene, &pfs, &views);
+    let knee = predicted[i * NUM_JOINTS + L_KNEE].expect("the one-view knee is predicted");
+    let ankle = predicted[i * NUM_JOINTS + L_ANKLE].expect("the hidden ankle is predicted");
+    let (c, k) = pfs[i].views[kept];
+    let kp = scene.detections[c][pfs[i].frame][k].joints[L_KNEE];
+    let ray = scene.cameras[c].ray(glam::DVec2::new(kp[0] as f64, kp[1] as f64));
+    let off_ray = |p: DVec3| (p - ray.origin).cross(ray.dir).length();
+    assert!(off_ray(knee.centre) > 0.001, "the knee's prediction is {:.4} m off its ray: nothing to show", off_ray(knee.centre));
+    let (base, shank) = ankle.bone.expect("the ankle's bone to the knee");
+    assert!(off_ray(base) < 1e-9, "the ankle's sphere stands {:.4} m off the knee's ray", off_ray(base));
+    assert!((base - knee.centre).dot(ray.dir).abs() < 1e-9, "the point of the ray nearest the knee's prediction");
+    assert!(((ankle.centre - base).length() - shank).abs() < 1e-9);
+}
+
+/// The view (index into `pf.views`) whose ray of joint `j` passes nearest where the views
+/// triangulated it (`views`, person-frame `i`).
+fn nearest_view(scene: &posefuse::Scene, pf: &posefuse::associate::PersonFrame, views: &posefuse::evidence::JointViews, i: usize, j: usize) -> usize {
+    let at = views.points[i * NUM_JOINTS + j].unwrap();
+    let distance = |n: usize| {
+        let (c, k) = pf.views[n];
+        let kp = scene.detections[c][pf.frame][k].joints[j];
+        let ray = scene.cameras[c].ray(glam::DVec2::new(kp[0] as f64, kp[1] as f64));
+        (at - ray.origin).cross(ray.dir).length()
+    };
+    (0..pf.views.len()).min_by(|&a, &b| distance(a).total_cmp(&distance(b))).unwrap()
+}
+
 /// The limbs' reach on the evidence (`evidence::check_reach`): a wrist that its two views agree
 /// on (both on a neighbour's hand) but that lies 1.5 times the arm's length from the shoulder,
 /// and a wrist one view saw whose ray passes that far from the shoulder, lose their views; the
@@ -331,10 +378,13 @@ fn a_hand_out_of_its_arms_reach_is_left_to_the_priors() {
         let bone = |name: &str| len[BONES.iter().position(|b| b.name == name).unwrap()] as f64;
         bone("upper_arm_l") + bone("forearm_l")
     };
-    // Each elbow left to one view, each wrist to two (`one_far`: one).
+    // Each elbow left to one view (the one whose ray passes nearest the elbow: a synthetic
+    // view can hold a swapped or noisy elbow, which `check_reach` would rightly clear), each
+    // wrist to two (`one_far`: one).
     for &i in &[two_far, one_far, right] {
         let det = |n: usize| pfs[i].views[n];
-        for n in 0..3 {
+        let kept = nearest_view(&scene, &pfs[i], &before, i, L_ELBOW);
+        for n in (0..4).filter(|&n| n != kept) {
             let (c, k) = det(n);
             scene.detections[c][pfs[i].frame][k].joints[L_ELBOW][2] = 0.0;
         }
@@ -373,6 +423,70 @@ fn a_hand_out_of_its_arms_reach_is_left_to_the_priors() {
     assert_eq!([wrist(&views, two_far), wrist(&views, one_far), wrist(&views, right)], [0, 0, 2]);
     let moved = [two_far * NUM_JOINTS + L_WRIST, one_far * NUM_JOINTS + L_WRIST];
     assert!((0..unchecked.len()).filter(|v| !moved.contains(v)).all(|v| views.cameras[v] == unchecked[v]), "only the moved wrists' views are cleared");
+}
+
+/// The limbs' reach on a joint one view saw (`evidence::check_reach`): an elbow whose one view's
+/// ray passes 1.5 times the margin times the upper arm from the triangulated shoulder, and a
+/// wrist whose one view's ray passes that far (in forearms) from the triangulated elbow but
+/// within the arm's reach of the shoulder, lose their view; an elbow one view saw where it is
+/// keeps it, and so does every other joint. Neither moved joint is triangulated, so the bone
+/// check cannot see them, and the wrist's ray is not out of the two bones' reach.
+#[test]
+fn a_joint_one_view_saw_off_its_bone_is_left_to_the_priors() {
+    use posefuse::evidence::{JointViews, REACH_MARGIN, check_bones, check_reach, joint_views};
+    use posefuse::model::skeleton::{BONES, NUM_BONES};
+    let mut scene = generate(&SynthConfig { frames: 20, ..Default::default() });
+    let pfs = posefuse::associate::associate(&scene, &Default::default());
+    let before = joint_views(&scene, &pfs);
+    let four: Vec<usize> = (0..pfs.len()).filter(|&i| [L_SHOULDER, L_ELBOW, L_WRIST].iter().all(|&j| before.count(i * NUM_JOINTS + j) == 4)).collect();
+    assert!(four.len() >= 10, "{} person-frames with a left arm in four views", four.len());
+    let (off_arm, off_forearm, in_place) = (four[0], four[1], four[2]);
+    let lengths = before.bone_lengths(&pfs);
+    let bone = |i: usize, name: &str| lengths[pfs[i].person * NUM_BONES + BONES.iter().position(|b| b.name == name).unwrap()] as f64;
+    let at = |i: usize, j: usize| before.points[i * NUM_JOINTS + j].unwrap();
+    // Each moved joint left to its last view, the elbow in place to its most accurate one: the
+    // others' scores zeroed.
+    for (i, j) in [(off_arm, L_ELBOW), (off_forearm, L_WRIST), (in_place, L_ELBOW)] {
+        let kept = if i == in_place { nearest_view(&scene, &pfs[i], &before, i, j) } else { 3 };
+        for n in (0..4).filter(|&n| n != kept) {
+            let (c, k) = pfs[i].views[n];
+            scene.detections[c][pfs[i].frame][k].joints[j][2] = 0.0;
+        }
+    }
+    // The last view's keypoint moved to `from + d` with d across that view's line of sight
+    // (towards `towards`), `distance` long; returns the moved ray's distance from `from`.
+    let mut move_across = |i: usize, j: usize, from: DVec3, towards: DVec3, distance: f64| {
+        let (c, k) = pfs[i].views[3];
+        let sight = (from - scene.cameras[c].ray(scene.cameras[c].project(from).unwrap()).origin).normalize();
+        let across = (towards - from).reject_from(sight).normalize();
+        let q = scene.cameras[c].project(from + across * distance).unwrap();
+        let kp = &mut scene.detections[c][pfs[i].frame][k].joints[j];
+        (kp[0], kp[1]) = (q.x as f32, q.y as f32);
+        let ray = scene.cameras[c].ray(q);
+        (from - ray.origin).cross(ray.dir).length()
+    };
+    let upper_arm = bone(off_arm, "upper_arm_l");
+    let d = move_across(off_arm, L_ELBOW, at(off_arm, L_SHOULDER), at(off_arm, L_ELBOW), 1.5 * REACH_MARGIN * upper_arm);
+    assert!(d > REACH_MARGIN * upper_arm, "the elbow's ray passes {d:.2} m from the shoulder (upper arm {upper_arm:.2} m)");
+    let forearm = bone(off_forearm, "forearm_l");
+    let d = move_across(off_forearm, L_WRIST, at(off_forearm, L_ELBOW), at(off_forearm, L_SHOULDER), 1.5 * REACH_MARGIN * forearm);
+    assert!(d > REACH_MARGIN * forearm, "the wrist's ray passes {d:.2} m from the elbow (forearm {forearm:.2} m)");
+    let shoulder = at(off_forearm, L_SHOULDER);
+    let (c, k) = pfs[off_forearm].views[3];
+    let wrist = scene.detections[c][pfs[off_forearm].frame][k].joints[L_WRIST];
+    let ray = scene.cameras[c].ray(glam::DVec2::new(wrist[0] as f64, wrist[1] as f64));
+    let reach = REACH_MARGIN * (bone(off_forearm, "upper_arm_l") + forearm);
+    assert!((shoulder - ray.origin).cross(ray.dir).length() < reach, "the wrist's ray is within the arm's reach of the shoulder");
+
+    let mut views = joint_views(&scene, &pfs);
+    let count = |v: &JointViews, i: usize, j: usize| v.count(i * NUM_JOINTS + j);
+    assert_eq!([count(&views, off_arm, L_ELBOW), count(&views, off_forearm, L_WRIST), count(&views, in_place, L_ELBOW)], [1, 1, 1]);
+    assert_eq!(check_bones(&scene, &pfs, &mut views), 0, "the bone check cannot see joints one view saw");
+    let unchecked = views.cameras.clone();
+    assert_eq!(check_reach(&scene, &pfs, &mut views), 2);
+    assert_eq!([count(&views, off_arm, L_ELBOW), count(&views, off_forearm, L_WRIST), count(&views, in_place, L_ELBOW)], [0, 0, 1]);
+    let moved = [off_arm * NUM_JOINTS + L_ELBOW, off_forearm * NUM_JOINTS + L_WRIST];
+    assert!((0..unchecked.len()).filter(|v| !moved.contains(v)).all(|v| views.cameras[v] == unchecked[v]), "only the moved joints' views are cleared");
 }
 
 /// The floor's check (`evidence::check_floor`): an ankle whose two views agree on a point 0.3 m
