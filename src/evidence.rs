@@ -211,6 +211,38 @@ pub const REACH_MARGIN: f64 = 1.25;
 /// true joint, one bone from the neighbour, so a ray passing further than `REACH_MARGIN` times
 /// that bone from it is on something else (Panoptic, a knee whose one view's ray passed 0.59 m
 /// from the hip with a 0.42 m thigh: the thigh 0.66 m). Returns the number of joints cleared.
+/// Below this score both of a joint's two views are weak (`check_weak_pairs`).
+pub const WEAK_SCORE: f32 = 0.4;
+
+/// Two weak views that disagree place nothing: a joint exactly two views saw, both with a
+/// score below `WEAK_SCORE`, whose rays pass at least `CLEAR_RAY_DISTANCE_M` apart (one of them
+/// is on something else, and neither is sure) loses both views and is left to the priors, as
+/// `check_bones` clears a blamed joint. Its triangulation is a point neither view saw, and the
+/// joint's hypotheses, drawn from those two views alone, held nothing else: on Panoptic a
+/// wrist with scores 0.30 and 0.38, its rays 8 cm apart, beside an elbow one view saw, made a
+/// forearm of 0.40 m against 0.22. Runs before the other checks, so that they measure bones on
+/// joints that are placed. Returns the number of joints cleared.
+pub fn check_weak_pairs(scene: &Scene, pfs: &[PersonFrame], views: &mut JointViews) -> usize {
+    let mut cleared = 0;
+    for (i, pf) in pfs.iter().enumerate() {
+        for j in 0..NUM_JOINTS {
+            let v = i * NUM_JOINTS + j;
+            if views.count(v) != 2 {
+                continue;
+            }
+            let weak = pf.views_with(scene, j, MIN_EVIDENCE_SCORE).filter(|(c, _)| views.cameras[v] & (1 << c) != 0).all(|(_, d)| d.joints[j][2] < WEAK_SCORE);
+            if let [a, b] = counted_rays(scene, pf, views, v, j)[..]
+                && weak
+                && crate::model::camera::ray_distance(&a, &b) >= CLEAR_RAY_DISTANCE_M
+            {
+                (views.cameras[v], views.points[v]) = (0, None);
+                cleared += 1;
+            }
+        }
+    }
+    cleared
+}
+
 pub fn check_reach(scene: &Scene, pfs: &[PersonFrame], views: &mut JointViews) -> usize {
     use crate::model::body::*;
     use crate::model::skeleton::{NUM_BONES, bone_between};

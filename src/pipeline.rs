@@ -272,13 +272,14 @@ impl Window {
         let pf_range = |f0: usize, f1: usize| graph.frame_vars[f0] / NUM_JOINTS..graph.frame_vars[f1] / NUM_JOINTS;
         let mut positions = vec![[0.0f32; 4]; pfs.len() * NUM_JOINTS * m];
         let mut views = crate::evidence::joint_views(scene, &pfs);
+        let weak = crate::evidence::check_weak_pairs(scene, &pfs, &mut views);
         let cleared = crate::evidence::check_bones(scene, &pfs, &mut views);
         let out_of_reach = crate::evidence::check_reach(scene, &pfs, &mut views);
         let up = world_up(&pfs, &views, cfg.up);
         let below_floor = up.as_ref().and_then(|u| u.floor).map_or(0, |n| crate::evidence::check_floor(&pfs, &mut views, glam::DVec3::from(n)));
-        if cleared + out_of_reach + below_floor > 0 {
+        if weak + cleared + out_of_reach + below_floor > 0 {
             log::debug!(
-                "{cleared} joints that two disagreeing views placed off the person's bone lengths, {out_of_reach} hands or feet placed out of their limb's reach, {below_floor} joints placed below the floor, left to the skeleton and temporal terms (frames {}..{})",
+                "{weak} joints that two weak views disagree on, {cleared} joints that two disagreeing views placed off the person's bone lengths, {out_of_reach} hands or feet placed out of their limb's reach, {below_floor} joints placed below the floor, left to the skeleton and temporal terms (frames {}..{})",
                 scene.first_frame,
                 scene.first_frame + scene.frames - 1
             );

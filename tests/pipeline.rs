@@ -310,6 +310,59 @@ fn a_knee_two_views_disagree_on_is_left_to_the_priors() {
     assert!((predicted.centre - knee).length() < 0.1, "predicted {} m from the knee", (predicted.centre - knee).length());
 }
 
+/// Two weak views that disagree (`evidence::check_weak_pairs`): a wrist whose two views both
+/// score below `WEAK_SCORE` and whose rays pass 15 cm apart loses them; the same with one view
+/// sure of it, or with two weak views that meet, keeps them, and so does every other joint.
+#[test]
+fn a_joint_two_weak_views_disagree_on_is_left_to_the_priors() {
+    use posefuse::evidence::{JointViews, WEAK_SCORE, check_weak_pairs, joint_views};
+    let mut scene = generate(&SynthConfig { frames: 20, ..Default::default() });
+    let pfs = posefuse::associate::associate(&scene, &Default::default());
+    let before = joint_views(&scene, &pfs);
+    let ray_of = |scene: &posefuse::Scene, i: usize, n: usize| {
+        let (c, k) = pfs[i].views[n];
+        let kp = scene.detections[c][pfs[i].frame][k].joints[L_WRIST];
+        scene.cameras[c].ray(glam::DVec2::new(kp[0] as f64, kp[1] as f64))
+    };
+    let meets = |i: usize| posefuse::model::camera::ray_distance(&ray_of(&scene, i, 2), &ray_of(&scene, i, 3)) < 0.02;
+    let four: Vec<usize> = (0..pfs.len()).filter(|&i| before.count(i * NUM_JOINTS + L_WRIST) == 4 && meets(i)).collect();
+    assert!(four.len() >= 3, "{} person-frames with a wrist in four views, two of them meeting", four.len());
+    let (weak_apart, sure_apart, weak_meeting) = (four[0], four[1], four[2]);
+    let weak = WEAK_SCORE - 0.05;
+    for i in [weak_apart, sure_apart, weak_meeting] {
+        for n in 0..4 {
+            let (c, k) = pfs[i].views[n];
+            let score = match n {
+                0 | 1 => 0.0,
+                3 if i == sure_apart => 0.9,
+                _ => weak,
+            };
+            scene.detections[c][pfs[i].frame][k].joints[L_WRIST][2] = score;
+        }
+    }
+    // View 3's keypoint moved to where a point 15 cm across its line of sight projects.
+    for i in [weak_apart, sure_apart] {
+        let (c, k) = pfs[i].views[3];
+        let wrist = before.points[i * NUM_JOINTS + L_WRIST].unwrap();
+        let sight = (wrist - ray_of(&scene, i, 3).origin).normalize();
+        let q = scene.cameras[c].project(wrist + DVec3::Z.reject_from(sight).normalize() * 0.15).unwrap();
+        let kp = &mut scene.detections[c][pfs[i].frame][k].joints[L_WRIST];
+        (kp[0], kp[1]) = (q.x as f32, q.y as f32);
+        let apart = posefuse::model::camera::ray_distance(&ray_of(&scene, i, 2), &ray_of(&scene, i, 3));
+        assert!(apart > 0.1, "the moved view's ray passes {apart:.3} m from the other's");
+    }
+
+    let mut views = joint_views(&scene, &pfs);
+    let count = |v: &JointViews, i: usize| v.count(i * NUM_JOINTS + L_WRIST);
+    assert_eq!([count(&views, weak_apart), count(&views, sure_apart), count(&views, weak_meeting)], [2, 2, 2]);
+    let unchecked = views.cameras.clone();
+    assert_eq!(check_weak_pairs(&scene, &pfs, &mut views), 1);
+    assert_eq!([count(&views, weak_apart), count(&views, sure_apart), count(&views, weak_meeting)], [0, 2, 2]);
+    assert!(views.points[weak_apart * NUM_JOINTS + L_WRIST].is_none());
+    let moved = weak_apart * NUM_JOINTS + L_WRIST;
+    assert!((0..unchecked.len()).filter(|&v| v != moved).all(|v| views.cameras[v] == unchecked[v]), "only the weak, disagreeing wrist's views are cleared");
+}
+
 /// A hidden ankle beyond a knee one view saw (`hypotheses::predict`): its hypotheses stand on
 /// the shank's sphere about the point of the knee's ray nearest the knee's prediction, not
 /// about the prediction itself, which the knee's own view cannot reach.
