@@ -193,24 +193,6 @@ pub fn check_bones(scene: &Scene, pfs: &[PersonFrame], views: &mut JointViews) -
     cleared
 }
 
-/// A hand or foot further from its shoulder or hip than `REACH_MARGIN` times the two bones
-/// between them (upper arm and forearm, thigh and shank) is on something else (`check_reach`).
-pub const REACH_MARGIN: f64 = 1.25;
-
-/// The limbs' reach on the evidence: where the shoulder (hip) is triangulated, a wrist (ankle)
-/// that one or two views saw, placed further from it than `REACH_MARGIN` times the person's
-/// upper arm plus forearm (thigh plus shank), or whose one view's ray passes that far from it,
-/// is not this person's hand (foot) whether or not the two views agree (both on a neighbour's
-/// hand): its views are cleared, as `check_bones` clears a blamed joint. The bone check needs
-/// the elbow (knee) placed to see a wrong wrist; an elbow one view saw leaves it unchecked, and
-/// the data term then stretched the forearm to what the views saw (Panoptic, a man at the table:
-/// 0.51 m against 0.22, the wrist 0.69 m from his shoulder). Three or more views are left to the
-/// hypotheses' camera pairs, as in `check_bones` (clearing them lost a right wrist on Panoptic).
-/// The same holds bone by bone for any limb joint one view saw next to a placed one (an elbow
-/// beside its shoulder or wrist, a wrist beside its elbow): the view's ray passes through the
-/// true joint, one bone from the neighbour, so a ray passing further than `REACH_MARGIN` times
-/// that bone from it is on something else (Panoptic, a knee whose one view's ray passed 0.59 m
-/// from the hip with a 0.42 m thigh: the thigh 0.66 m). Returns the number of joints cleared.
 /// Below this score both of a joint's two views are weak (`check_weak_pairs`).
 pub const WEAK_SCORE: f32 = 0.4;
 
@@ -243,6 +225,24 @@ pub fn check_weak_pairs(scene: &Scene, pfs: &[PersonFrame], views: &mut JointVie
     cleared
 }
 
+/// A hand or foot further from its shoulder or hip than `REACH_MARGIN` times the two bones
+/// between them (upper arm and forearm, thigh and shank) is on something else (`check_reach`).
+pub const REACH_MARGIN: f64 = 1.25;
+
+/// The limbs' reach on the evidence: where the shoulder (hip) is triangulated, a wrist (ankle)
+/// that one or two views saw, placed further from it than `REACH_MARGIN` times the person's
+/// upper arm plus forearm (thigh plus shank), or whose one view's ray passes that far from it,
+/// is not this person's hand (foot) whether or not the two views agree (both on a neighbour's
+/// hand): its views are cleared, as `check_bones` clears a blamed joint. The bone check needs
+/// the elbow (knee) placed to see a wrong wrist; an elbow one view saw leaves it unchecked, and
+/// the data term then stretched the forearm to what the views saw (Panoptic, a man at the table:
+/// 0.51 m against 0.22, the wrist 0.69 m from his shoulder). Three or more views are left to the
+/// hypotheses' camera pairs, as in `check_bones` (clearing them lost a right wrist on Panoptic).
+/// The same holds bone by bone for any limb joint one view saw next to a placed one (an elbow
+/// beside its shoulder or wrist, a wrist beside its elbow): the view's ray passes through the
+/// true joint, one bone from the neighbour, so a ray passing further than `REACH_MARGIN` times
+/// that bone from it is on something else (Panoptic, a knee whose one view's ray passed 0.59 m
+/// from the hip with a 0.42 m thigh: the thigh 0.66 m). Returns the number of joints cleared.
 pub fn check_reach(scene: &Scene, pfs: &[PersonFrame], views: &mut JointViews) -> usize {
     use crate::model::body::*;
     use crate::model::skeleton::{NUM_BONES, bone_between};

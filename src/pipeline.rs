@@ -279,7 +279,7 @@ impl Window {
         let below_floor = up.as_ref().and_then(|u| u.floor).map_or(0, |n| crate::evidence::check_floor(&pfs, &mut views, glam::DVec3::from(n)));
         if weak + cleared + out_of_reach + below_floor > 0 {
             log::debug!(
-                "{weak} joints that two weak views disagree on, {cleared} joints that two disagreeing views placed off the person's bone lengths, {out_of_reach} hands or feet placed out of their limb's reach, {below_floor} joints placed below the floor, left to the skeleton and temporal terms (frames {}..{})",
+                "{weak} joints that two weak views disagree on, {cleared} joints that two disagreeing views placed off the person's bone lengths, {out_of_reach} joints placed out of their limb's or bone's reach, {below_floor} joints placed below the floor, left to the skeleton and temporal terms (frames {}..{})",
                 scene.first_frame,
                 scene.first_frame + scene.frames - 1
             );
