@@ -29,6 +29,11 @@ impl JointViews {
         self.cameras[v].count_ones() as usize
     }
 
+    /// Variable `v` loses its views: a check found them on something else.
+    pub fn clear(&mut self, v: usize) {
+        (self.cameras[v], self.points[v]) = (0, None);
+    }
+
     /// Each person's bone lengths (`skeleton::lengths`) from the joints two or more views
     /// triangulated.
     pub fn bone_lengths(&self, pfs: &[PersonFrame]) -> Vec<f32> {
@@ -48,6 +53,12 @@ fn view_rays<'a>(scene: &'a Scene, pf: &'a PersonFrame, j: usize) -> impl Iterat
 /// may have cleared some).
 pub(crate) fn counted_rays(scene: &Scene, pf: &PersonFrame, views: &JointViews, v: usize, j: usize) -> Vec<crate::model::camera::Ray> {
     view_rays(scene, pf, j).filter(|&(c, _)| views.cameras[v] & (1 << c) != 0).map(|(_, ray)| ray).collect()
+}
+
+/// Variable `v` (joint `j` of `pf`) is still counted by exactly two views whose rays pass at
+/// least `CLEAR_RAY_DISTANCE_M` apart: one of them is on something else.
+fn two_views_disagree(scene: &Scene, pf: &PersonFrame, views: &JointViews, v: usize, j: usize) -> bool {
+    matches!(counted_rays(scene, pf, views, v, j)[..], [a, b] if crate::model::camera::ray_distance(&a, &b) >= CLEAR_RAY_DISTANCE_M)
 }
 
 pub fn joint_views(scene: &Scene, pfs: &[PersonFrame]) -> JointViews {
@@ -182,10 +193,8 @@ pub fn check_bones(scene: &Scene, pfs: &[PersonFrame], views: &mut JointViews) -
         }
         for j in (0..NUM_JOINTS).filter(|&j| blamed[j]) {
             let v = i * NUM_JOINTS + j;
-            if let [a, b] = counted_rays(scene, pf, views, v, j)[..]
-                && crate::model::camera::ray_distance(&a, &b) >= CLEAR_RAY_DISTANCE_M
-            {
-                (views.cameras[v], views.points[v]) = (0, None);
+            if two_views_disagree(scene, pf, views, v, j) {
+                views.clear(v);
                 cleared += 1;
             }
         }
@@ -213,11 +222,8 @@ pub fn check_weak_pairs(scene: &Scene, pfs: &[PersonFrame], views: &mut JointVie
                 continue;
             }
             let weak = pf.views_with(scene, j, MIN_EVIDENCE_SCORE).filter(|(c, _)| views.cameras[v] & (1 << c) != 0).all(|(_, d)| d.joints[j][2] < WEAK_SCORE);
-            if let [a, b] = counted_rays(scene, pf, views, v, j)[..]
-                && weak
-                && crate::model::camera::ray_distance(&a, &b) >= CLEAR_RAY_DISTANCE_M
-            {
-                (views.cameras[v], views.points[v]) = (0, None);
+            if weak && two_views_disagree(scene, pf, views, v, j) {
+                views.clear(v);
                 cleared += 1;
             }
         }
@@ -260,11 +266,11 @@ pub fn check_reach(scene: &Scene, pfs: &[PersonFrame], views: &mut JointViews) -
                 let reach = REACH_MARGIN * (len[bone(root, mid)] + len[bone(mid, end)]) as f64;
                 let distance = match (views.points[v], &counted_rays(scene, pf, views, v, end)[..]) {
                     (Some(p), _) => Some((p - r).length()),
-                    (None, [ray]) => Some((r - ray.origin).cross(ray.dir).length()),
+                    (None, [ray]) => Some(ray.distance_to(r)),
                     _ => None,
                 };
                 if distance.is_some_and(|d| d > reach) {
-                    (views.cameras[v], views.points[v]) = (0, None);
+                    views.clear(v);
                     cleared += 1;
                 }
             }
@@ -276,9 +282,9 @@ pub fn check_reach(scene: &Scene, pfs: &[PersonFrame], views: &mut JointViews) -
                     let Some(p) = views.points[i * NUM_JOINTS + placed] else { continue };
                     let v = i * NUM_JOINTS + one;
                     if let [ray] = counted_rays(scene, pf, views, v, one)[..]
-                        && (p - ray.origin).cross(ray.dir).length() > REACH_MARGIN * len[bone(a, b)] as f64
+                        && ray.distance_to(p) > REACH_MARGIN * len[bone(a, b)] as f64
                     {
-                        views.cameras[v] = 0;
+                        views.clear(v);
                         cleared += 1;
                     }
                 }
@@ -317,7 +323,7 @@ pub fn check_floor(pfs: &[PersonFrame], views: &mut JointViews, up: DVec3) -> us
     let mut cleared = 0;
     for v in 0..views.points.len() {
         if views.count(v) <= 2 && views.points[v].is_some_and(|p| p.dot(up) < floor) {
-            (views.cameras[v], views.points[v]) = (0, None);
+            views.clear(v);
             cleared += 1;
         }
     }

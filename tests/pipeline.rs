@@ -389,7 +389,7 @@ fn a_hidden_ankle_follows_the_ray_of_a_knee_one_view_saw() {
     let (c, k) = pfs[i].views[kept];
     let kp = scene.detections[c][pfs[i].frame][k].joints[L_KNEE];
     let ray = scene.cameras[c].ray(glam::DVec2::new(kp[0] as f64, kp[1] as f64));
-    let off_ray = |p: DVec3| (p - ray.origin).cross(ray.dir).length();
+    let off_ray = |p: DVec3| ray.distance_to(p);
     assert!(off_ray(knee.centre) > 0.001, "the knee's prediction is {:.4} m off its ray: nothing to show", off_ray(knee.centre));
     let (base, shank) = ankle.bone.expect("the ankle's bone to the knee");
     assert!(off_ray(base) < 1e-9, "the ankle's sphere stands {:.4} m off the knee's ray", off_ray(base));
@@ -405,7 +405,7 @@ fn nearest_view(scene: &posefuse::Scene, pf: &posefuse::associate::PersonFrame, 
         let (c, k) = pf.views[n];
         let kp = scene.detections[c][pf.frame][k].joints[j];
         let ray = scene.cameras[c].ray(glam::DVec2::new(kp[0] as f64, kp[1] as f64));
-        (at - ray.origin).cross(ray.dir).length()
+        ray.distance_to(at)
     };
     (0..pf.views.len()).min_by(|&a, &b| distance(a).total_cmp(&distance(b))).unwrap()
 }
@@ -463,7 +463,7 @@ fn a_hand_out_of_its_arms_reach_is_left_to_the_priors() {
     project(two_far, 2, p);
     project(two_far, 3, p);
     let ray = project(one_far, 3, q);
-    let ray_distance = (shoulder(one_far) - ray.origin).cross(ray.dir).length();
+    let ray_distance = ray.distance_to(shoulder(one_far));
     assert!(ray_distance > REACH_MARGIN * arm(one_far), "the moved view's ray passes {ray_distance:.2} m from the shoulder");
 
     let mut views = joint_views(&scene, &pfs);
@@ -516,7 +516,7 @@ fn a_joint_one_view_saw_off_its_bone_is_left_to_the_priors() {
         let kp = &mut scene.detections[c][pfs[i].frame][k].joints[j];
         (kp[0], kp[1]) = (q.x as f32, q.y as f32);
         let ray = scene.cameras[c].ray(q);
-        (from - ray.origin).cross(ray.dir).length()
+        ray.distance_to(from)
     };
     let upper_arm = bone(off_arm, "upper_arm_l");
     let d = move_across(off_arm, L_ELBOW, at(off_arm, L_SHOULDER), at(off_arm, L_ELBOW), 1.5 * REACH_MARGIN * upper_arm);
@@ -529,7 +529,7 @@ fn a_joint_one_view_saw_off_its_bone_is_left_to_the_priors() {
     let wrist = scene.detections[c][pfs[off_forearm].frame][k].joints[L_WRIST];
     let ray = scene.cameras[c].ray(glam::DVec2::new(wrist[0] as f64, wrist[1] as f64));
     let reach = REACH_MARGIN * (bone(off_forearm, "upper_arm_l") + forearm);
-    assert!((shoulder - ray.origin).cross(ray.dir).length() < reach, "the wrist's ray is within the arm's reach of the shoulder");
+    assert!(ray.distance_to(shoulder) < reach, "the wrist's ray is within the arm's reach of the shoulder");
 
     let mut views = joint_views(&scene, &pfs);
     let count = |v: &JointViews, i: usize, j: usize| v.count(i * NUM_JOINTS + j);

@@ -76,6 +76,13 @@ pub struct Ray {
     pub dir: DVec3,
 }
 
+impl Ray {
+    /// How far point `p` is from the ray's line.
+    pub fn distance_to(&self, p: DVec3) -> f64 {
+        (p - self.origin).cross(self.dir).length()
+    }
+}
+
 impl Camera {
     /// What is wrong with this camera as a calibration, if anything: values not finite, a
     /// focal length or image size that is not positive, a rotation that is not one (rows
