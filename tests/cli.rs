@@ -47,6 +47,18 @@ fn reconstruct_json_summary_has_the_documented_fields() {
     assert_eq!(actors.len(), 2);
     assert!(actors.iter().all(|a| a["switches"].as_u64().is_some() && !a["identities"].as_array().unwrap().is_empty()));
     assert!(v["tracking"]["ghosts"].is_array());
+    // The measures that need no ground truth are there beside it: every person's bones, none
+    // leaving its usual range on the synthetic people, and the reprojection error of keypoints
+    // drawn with a few pixels of noise.
+    let motion = v["motion"].as_array().unwrap();
+    assert_eq!(motion.len(), ids.len());
+    for m in motion {
+        let bones = m["bones"].as_array().unwrap();
+        assert_eq!(bones.len(), 8);
+        assert!(bones.iter().all(|b| b["outside_frames"].as_array().unwrap().is_empty() && b["max_over_median"].as_f64().unwrap() < 1.5), "{m}");
+    }
+    let reprojection = v["reprojection"]["median_px"].as_f64().unwrap();
+    assert!(reprojection > 0.0 && reprojection < 6.0, "reprojection median {reprojection} px");
     let poses = std::fs::read_to_string(&out).unwrap();
     assert!(poses.contains("\"format\": \"posefuse.poses/1\"") && !poses.contains("backend") && !poses.contains("timings"));
 }

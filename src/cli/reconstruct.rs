@@ -181,25 +181,24 @@ fn print_table(s: &Summary) {
     }
     let names: Vec<String> = s.written.iter().map(|p| p.display().to_string()).collect();
     println!("  written: {}", names.join(", "));
-    if let (Some(people), Some(reproj)) = (&s.motion, &s.reprojection) {
-        for m in people {
-            let bones: Vec<String> = m.bones.iter().map(|b| format!("{} {:.0}+-{:.0}", b.name, b.median_mm, b.std_mm)).collect();
-            let worst = m.bones.iter().map(|b| b.max_over_median).fold(0.0, f64::max);
-            println!("  person {} ({} frames): bones (median+-std mm) {}", m.person, m.frames, bones.join(", "));
-            println!("    jitter {:.2} mm (median |second difference|), longest bone {:.2}x its median", m.jitter_mm, worst);
-            let outside: Vec<String> = m.bones.iter().filter(|b| !b.outside_frames.is_empty()).map(|b| format!("{} in frames {}", b.name, frame_runs(&b.outside_frames))).collect();
-            if !outside.is_empty() {
-                let r = posefuse::eval::motion::USUAL_RANGE;
-                println!("    bones outside 1/{r}-{r}x their median: {}", outside.join("; "));
-            }
+    for m in &s.motion {
+        let bones: Vec<String> = m.bones.iter().map(|b| format!("{} {:.0}+-{:.0}", b.name, b.median_mm, b.std_mm)).collect();
+        let worst = m.bones.iter().map(|b| b.max_over_median).fold(0.0, f64::max);
+        println!("  person {} ({} frames): bones (median+-std mm) {}", m.person, m.frames, bones.join(", "));
+        println!("    jitter {:.2} mm (median |second difference|), longest bone {:.2}x its median", m.jitter_mm, worst);
+        let outside: Vec<String> = m.bones.iter().filter(|b| !b.outside_frames.is_empty()).map(|b| format!("{} in frames {}", b.name, frame_runs(&b.outside_frames))).collect();
+        if !outside.is_empty() {
+            let r = posefuse::eval::motion::USUAL_RANGE;
+            println!("    bones outside 1/{r}-{r}x their median: {}", outside.join("; "));
         }
-        let cams: Vec<String> = reproj.per_camera_median_px.iter().map(|e| format!("{e:.1}")).collect();
-        println!(
-            "  reprojection error (limb joints, detections with score >= {}): median {:.1} px (per camera {}), mean {:.1} px",
-            posefuse::evidence::MIN_EVIDENCE_SCORE,
-            reproj.median_px,
-            cams.join(" / "),
-            reproj.mean_px
-        );
     }
+    let reproj = &s.reprojection;
+    let cams: Vec<String> = reproj.per_camera_median_px.iter().map(|e| format!("{e:.1}")).collect();
+    println!(
+        "  reprojection error (limb joints, detections with score >= {}): median {:.1} px (per camera {}), mean {:.1} px",
+        posefuse::evidence::MIN_EVIDENCE_SCORE,
+        reproj.median_px,
+        cams.join(" / "),
+        reproj.mean_px
+    );
 }

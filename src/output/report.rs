@@ -1,6 +1,6 @@
 //! The summary of a reconstruction that `posefuse reconstruct` prints (as a table, or as one
 //! JSON object with `--json`): the scene, the people found, seconds per stage, the files
-//! written, and the scores: PCP and MPJPE against ground truth where the scene has it, else the
+//! written, and the scores: PCP and MPJPE against ground truth where the scene has it, and the
 //! measures that need none (`motion`: bone lengths, jitter, reprojection error).
 
 use crate::eval::identity::IdentityEvaluation;
@@ -59,9 +59,10 @@ pub struct Summary {
     /// Seconds per stage, in pipeline order.
     pub timings_s: Vec<(String, f64)>,
     pub written: Vec<PathBuf>,
-    /// Without ground truth: bones and jitter per person, and the reprojection error.
-    pub motion: Option<Vec<Motion>>,
-    pub reprojection: Option<Reprojection>,
+    /// Bones and jitter per person, and the reprojection error: they need no ground truth, and
+    /// with it they still show a limb that stretches where PCP only counts a miss.
+    pub motion: Vec<Motion>,
+    pub reprojection: Reprojection,
     /// The world's up, as the y-up exports took it (None when none was written).
     pub up: Option<crate::output::up::Up>,
     #[serde(skip)]
@@ -71,9 +72,8 @@ pub struct Summary {
 impl Summary {
     pub fn new(scene: &Scene, rec: &Reconstruction, written: Vec<PathBuf>) -> Summary {
         let evaluation = scene.gt.as_ref().map(|gt| evaluate(gt, &rec.poses, None, None));
-        let without_gt = evaluation.is_none();
-        let reprojection = without_gt.then(|| reprojection(scene, &rec.poses, MIN_EVIDENCE_SCORE, 0));
-        if let Some((c, worst, rest)) = reprojection.as_ref().and_then(Reprojection::suspect_camera) {
+        let reprojection = reprojection(scene, &rec.poses, MIN_EVIDENCE_SCORE, 0);
+        if let Some((c, worst, rest)) = reprojection.suspect_camera() {
             log::warn!(
                 "camera {}: reprojection median {worst:.0} px, the other cameras {rest:.0} px: its detections disagree with the others' (check its calibration's units and orientation, that its keypoint folder is its own, and the detector's output on it)",
                 scene.cameras[c].name
@@ -92,7 +92,7 @@ impl Summary {
             tracking: rec.tracking.clone(),
             timings_s: rec.timings.iter().map(|(n, s)| (n.to_string(), *s)).collect(),
             written,
-            motion: without_gt.then(|| motion(&rec.poses)),
+            motion: motion(&rec.poses),
             reprojection,
             up: None,
             evaluation,
