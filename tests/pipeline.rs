@@ -319,11 +319,7 @@ fn a_joint_two_weak_views_disagree_on_is_left_to_the_priors() {
     let mut scene = generate(&SynthConfig { frames: 20, ..Default::default() });
     let pfs = posefuse::associate::associate(&scene, &Default::default());
     let before = joint_views(&scene, &pfs);
-    let ray_of = |scene: &posefuse::Scene, i: usize, n: usize| {
-        let (c, k) = pfs[i].views[n];
-        let kp = scene.detections[c][pfs[i].frame][k].joints[L_WRIST];
-        scene.cameras[c].ray(glam::DVec2::new(kp[0] as f64, kp[1] as f64))
-    };
+    let ray_of = |scene: &posefuse::Scene, i: usize, n: usize| view_ray(scene, &pfs[i], n, L_WRIST);
     let meets = |i: usize| posefuse::model::camera::ray_distance(&ray_of(&scene, i, 2), &ray_of(&scene, i, 3)) < 0.02;
     let four: Vec<usize> = (0..pfs.len()).filter(|&i| before.count(i * NUM_JOINTS + L_WRIST) == 4 && meets(i)).collect();
     assert!(four.len() >= 3, "{} person-frames with a wrist in four views, two of them meeting", four.len());
@@ -386,9 +382,7 @@ fn a_hidden_ankle_follows_the_ray_of_a_knee_one_view_saw() {
     let predicted = posefuse::hypotheses::predict(&scene, &pfs, &views);
     let knee = predicted[i * NUM_JOINTS + L_KNEE].expect("the one-view knee is predicted");
     let ankle = predicted[i * NUM_JOINTS + L_ANKLE].expect("the hidden ankle is predicted");
-    let (c, k) = pfs[i].views[kept];
-    let kp = scene.detections[c][pfs[i].frame][k].joints[L_KNEE];
-    let ray = scene.cameras[c].ray(glam::DVec2::new(kp[0] as f64, kp[1] as f64));
+    let ray = view_ray(&scene, &pfs[i], kept, L_KNEE);
     let off_ray = |p: DVec3| ray.distance_to(p);
     assert!(off_ray(knee.centre) > 0.001, "the knee's prediction is {:.4} m off its ray: nothing to show", off_ray(knee.centre));
     let (base, shank) = ankle.bone.expect("the ankle's bone to the knee");
@@ -401,13 +395,15 @@ fn a_hidden_ankle_follows_the_ray_of_a_knee_one_view_saw() {
 /// triangulated it (`views`, person-frame `i`).
 fn nearest_view(scene: &posefuse::Scene, pf: &posefuse::associate::PersonFrame, views: &posefuse::evidence::JointViews, i: usize, j: usize) -> usize {
     let at = views.points[i * NUM_JOINTS + j].unwrap();
-    let distance = |n: usize| {
-        let (c, k) = pf.views[n];
-        let kp = scene.detections[c][pf.frame][k].joints[j];
-        let ray = scene.cameras[c].ray(glam::DVec2::new(kp[0] as f64, kp[1] as f64));
-        ray.distance_to(at)
-    };
+    let distance = |n: usize| view_ray(scene, pf, n, j).distance_to(at);
     (0..pf.views.len()).min_by(|&a, &b| distance(a).total_cmp(&distance(b))).unwrap()
+}
+
+/// The ray of joint `j`'s keypoint in view `n` (index into `pf.views`).
+fn view_ray(scene: &posefuse::Scene, pf: &posefuse::associate::PersonFrame, n: usize, j: usize) -> posefuse::model::camera::Ray {
+    let (c, k) = pf.views[n];
+    let kp = scene.detections[c][pf.frame][k].joints[j];
+    scene.cameras[c].ray(glam::DVec2::new(kp[0] as f64, kp[1] as f64))
 }
 
 /// The limbs' reach on the evidence (`evidence::check_reach`): a wrist that its two views agree
@@ -525,9 +521,7 @@ fn a_joint_one_view_saw_off_its_bone_is_left_to_the_priors() {
     let d = move_across(off_forearm, L_WRIST, at(off_forearm, L_ELBOW), at(off_forearm, L_SHOULDER), 1.5 * REACH_MARGIN * forearm);
     assert!(d > REACH_MARGIN * forearm, "the wrist's ray passes {d:.2} m from the elbow (forearm {forearm:.2} m)");
     let shoulder = at(off_forearm, L_SHOULDER);
-    let (c, k) = pfs[off_forearm].views[3];
-    let wrist = scene.detections[c][pfs[off_forearm].frame][k].joints[L_WRIST];
-    let ray = scene.cameras[c].ray(glam::DVec2::new(wrist[0] as f64, wrist[1] as f64));
+    let ray = view_ray(&scene, &pfs[off_forearm], 3, L_WRIST);
     let reach = REACH_MARGIN * (bone(off_forearm, "upper_arm_l") + forearm);
     assert!(ray.distance_to(shoulder) < reach, "the wrist's ray is within the arm's reach of the shoulder");
 
