@@ -81,6 +81,7 @@ pub fn to_detection(layout: Layout, kp: &[[f32; 3]], min_conf: f32) -> Detection
             joints[j] = p;
         }
     }
+    drop_coincident_limb_keypoints(&mut joints);
     let (neck, shoulders, ears, eyes, nose) = layout.head_sources();
     let keypoints = crate::head::Keypoints { neck: neck.and_then(at), shoulders: shoulders.map(at), ears: ears.map(at), eyes: eyes.map(at), nose: at(nose) };
     let (neck, head) = crate::head::evidence(&keypoints);
@@ -90,6 +91,26 @@ pub fn to_detection(layout: Layout, kp: &[[f32; 3]], min_conf: f32) -> Detection
         }
     }
     Detection2D { joints }
+}
+
+/// The limb bones whose two keypoints `drop_coincident_limb_keypoints` compares.
+const LIMB_BONES: [(usize, usize); 8] = {
+    use crate::model::body::*;
+    [(R_SHOULDER, R_ELBOW), (R_ELBOW, R_WRIST), (L_SHOULDER, L_ELBOW), (L_ELBOW, L_WRIST), (R_HIP, R_KNEE), (R_KNEE, R_ANKLE), (L_HIP, L_KNEE), (L_KNEE, L_ANKLE)]
+};
+
+/// Two keypoints of one bone on the same pixel: the lower-scored one (the outer one on a tie)
+/// is not a detection. OpenPose writes such pairs (0.05% of Panoptic's limb pairs on exactly
+/// one pixel, against 0.003% 0.5-3 px apart, where a limb seen end on would put as many), an
+/// elbow on its shoulder, a knee on its hip; the copy's ray then pulls the joint onto its
+/// neighbour (docs/DESIGN.md).
+fn drop_coincident_limb_keypoints(joints: &mut [[f32; 3]; NUM_JOINTS]) {
+    for (a, b) in LIMB_BONES {
+        let (pa, pb) = (joints[a], joints[b]);
+        if pa[2] > 0.0 && pb[2] > 0.0 && (pa[0] - pb[0]).hypot(pa[1] - pb[1]) < 0.5 {
+            joints[if pa[2] > pb[2] { b } else if pb[2] > pa[2] { a } else { b }] = [0.0; 3];
+        }
+    }
 }
 
 #[derive(Deserialize)]
@@ -306,6 +327,37 @@ fn check_span(dir: &Path, listed: &[std::collections::BTreeMap<usize, PathBuf>])
 
 #[cfg(test)]
 mod tests {
+    use super::Layout;
+    use crate::model::body::{R_ELBOW, R_KNEE, R_SHOULDER, R_WRIST};
+
+    /// A BODY_25 person with every part at its own pixel, score 0.8.
+    fn body25() -> Vec<[f32; 3]> {
+        (0..25).map(|i| [100.0 + 10.0 * i as f32, 200.0 + 7.0 * i as f32, 0.8]).collect()
+    }
+
+    #[test]
+    fn a_limb_keypoint_on_its_neighbours_pixel_is_dropped() {
+        let kept = super::to_detection(Layout::Body25, &body25(), 0.1);
+        assert!([R_SHOULDER, R_ELBOW, R_WRIST, R_KNEE].iter().all(|&j| kept.joints[j][2] == 0.8));
+        // The elbow (score 0.6) on the shoulder's pixel (0.8): the elbow goes, the shoulder stays.
+        let mut kp = body25();
+        kp[3] = [kp[2][0], kp[2][1], 0.6];
+        let d = super::to_detection(Layout::Body25, &kp, 0.1);
+        assert_eq!(d.joints[R_ELBOW][2], 0.0);
+        assert_eq!(d.joints[R_SHOULDER], kp[2]);
+        assert_eq!(d.joints[R_WRIST], kp[4]);
+        // The lower-scored one goes whichever end it is: the wrist on the elbow's pixel, scoring more.
+        let mut kp = body25();
+        kp[4] = [kp[3][0], kp[3][1], 0.9];
+        let d = super::to_detection(Layout::Body25, &kp, 0.1);
+        assert_eq!((d.joints[R_ELBOW][2], d.joints[R_WRIST]), (0.0, kp[4]));
+        // A pixel apart is a limb seen nearly end on, and both stay.
+        let mut kp = body25();
+        kp[3] = [kp[2][0] + 1.0, kp[2][1], 0.6];
+        let d = super::to_detection(Layout::Body25, &kp, 0.1);
+        assert_eq!((d.joints[R_ELBOW], d.joints[R_SHOULDER]), (kp[3], kp[2]));
+    }
+
     #[test]
     fn part_candidates_are_read_per_part_and_checked() {
         let file = r#"{"people": [], "part_candidates": [{"0": [1.5, 2.5, 0.9, 3, 4, 0.2], "2": [], "10": [5, 6, 1.5]}]}"#;
