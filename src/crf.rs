@@ -96,6 +96,19 @@ pub struct CrfParams {
 /// capped, 37 / 40 without).
 pub const UNSEEN_LIMB_CAP_NATS: f32 = f32::MAX;
 
+/// The cap of the limb factor of `bone` (`skeleton::BONES`) whose joints `views_a` and
+/// `views_b` views saw: `UNSEEN_LIMB_CAP_NATS` where a joint no view saw, and where a torso
+/// link joins a joint one view saw to one two or more triangulated; else `cap`. The torso
+/// barely changes its lengths, and a one-view joint's data term places it only along its ray:
+/// capped, a shoulder one view saw slid along that ray, its flank to a hip three views placed
+/// from 0.59 to 0.98 m, the upper arm to 2.8x its median (Shelf 511-512); with its flank
+/// uncapped 1.98x. Limbs keep the cap there: lifted for them too, Panoptic's worst bone moved
+/// elsewhere (docs/DESIGN.md, "Factors and their defaults").
+pub fn limb_cap(bone: &crate::model::skeleton::Bone, views_a: usize, views_b: usize, cap: f32) -> f32 {
+    let torso_on_a_ray = bone.kind == crate::model::skeleton::BoneKind::Torso && views_a.min(views_b) == 1 && views_a.max(views_b) >= 2;
+    if views_a == 0 || views_b == 0 || torso_on_a_ray { UNSEEN_LIMB_CAP_NATS } else { cap }
+}
+
 /// The knee's least height above its ankle, metres, before the shin's rise term counts.
 pub const SHIN_RISE_MARGIN_M: f64 = 0.1;
 
@@ -453,6 +466,24 @@ impl Graph {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_cap_is_lifted_for_unseen_joints_and_torso_links_to_a_ray() {
+        use crate::model::skeleton::{BONES, bone_between};
+        use crate::model::body::*;
+        let bone = |a, b| &BONES[bone_between(a, b).unwrap()];
+        let (flank, thigh) = (bone(R_SHOULDER, R_HIP), bone(R_HIP, R_KNEE));
+        for b in [flank, thigh] {
+            assert_eq!(limb_cap(b, 0, 3, 4.0), UNSEEN_LIMB_CAP_NATS, "{}", b.name);
+            assert_eq!(limb_cap(b, 2, 0, 4.0), UNSEEN_LIMB_CAP_NATS, "{}", b.name);
+            assert_eq!(limb_cap(b, 2, 3, 4.0), 4.0, "{}", b.name);
+            assert_eq!(limb_cap(b, 1, 1, 4.0), 4.0, "{}", b.name);
+        }
+        // A one-view joint on a triangulated one: the torso link uncapped, the limb capped.
+        assert_eq!(limb_cap(flank, 1, 3, 4.0), UNSEEN_LIMB_CAP_NATS);
+        assert_eq!(limb_cap(flank, 2, 1, 4.0), UNSEEN_LIMB_CAP_NATS);
+        assert_eq!(limb_cap(thigh, 1, 3, 4.0), 4.0);
+    }
 
     /// Blocks cover every temporal factor once; each variable of a chain gets exactly one owner
     /// (one written slot), the slot of one of its own factors; neighbours point at each other

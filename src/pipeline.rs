@@ -382,8 +382,7 @@ impl Window {
     /// let the lengths follow where the priors put it (on the Panoptic clip, a man's ankles
     /// seen only from overhead held at the point of the ray nearest the knee, shins 0.28 m).
     /// The shins' rise term (`CrfParams::shin_rise_coef`) where `up` is known. The cap
-    /// (`CrfParams::limb_cap_nats`) is lifted where a joint of the bone no view saw
-    /// (`crf::UNSEEN_LIMB_CAP_NATS`).
+    /// (`CrfParams::limb_cap_nats`) as `crf::limb_cap` gives it.
     fn limb_bones(&self, logs: &[f32], cfg: &Config, reliable: Reliable, up: Option<glam::DVec3>) -> Vec<LimbBone> {
         let m = self.graph.m;
         let r2 = crate::bp::types::CONFIDENCE_RADIUS_M * crate::bp::types::CONFIDENCE_RADIUS_M;
@@ -415,13 +414,14 @@ impl Window {
             };
             LimbBone { length: 0.0, coef: cfg.crf.limb_coef(&b), rise_margin, cap: cfg.crf.limb_cap_nats, rise }
         });
-        let unseen = |v: u32| self.views.count(v as usize) == 0;
-        let cap = |f: &[u32; 2]| if unseen(f[0]) || unseen(f[1]) { crate::crf::UNSEEN_LIMB_CAP_NATS } else { cfg.crf.limb_cap_nats };
+        let views = |v: u32| self.views.count(v as usize);
+        let bone = |i: u32| &crate::model::skeleton::BONES[i as usize % crate::model::skeleton::NUM_BONES];
+        let cap = |i: u32, f: &[u32; 2]| crate::crf::limb_cap(bone(i), views(f[0]), views(f[1]), cfg.crf.limb_cap_nats);
         self.graph
             .limb_bone
             .iter()
             .zip(&self.graph.limb)
-            .map(|(&i, f)| LimbBone { length: lengths[i as usize], cap: cap(f), ..shape[i as usize % crate::model::skeleton::NUM_BONES] })
+            .map(|(&i, f)| LimbBone { length: lengths[i as usize], cap: cap(i, f), ..shape[i as usize % crate::model::skeleton::NUM_BONES] })
             .collect()
     }
 
