@@ -76,8 +76,8 @@ pub struct CrfParams {
     /// ... and of the torso and head links, which bend and twist.
     pub torso_sigma_m: f32,
     /// The most a limb factor takes off (nats): a length that is wrong (a bone estimated on a
-    /// mixture of frames) cannot outweigh a data term that places both joints. Not for a bone
-    /// to a joint no view saw (`UNSEEN_LIMB_CAP_NATS`).
+    /// mixture of frames) cannot outweigh a data term that places both joints. Not where
+    /// `limb_cap` lifts it (a joint no view saw, a torso link from a one-view joint).
     pub limb_cap_nats: f32,
     /// Rounds of limb messages after each collision update (a round moves evidence one bone
     /// along the skeleton).

@@ -100,10 +100,10 @@ const LIMB_BONES: [(usize, usize); 8] = {
 };
 
 /// Two keypoints of one bone on the same pixel: the lower-scored one (the outer one on a tie)
-/// is not a detection. OpenPose writes such pairs (0.05% of Panoptic's limb pairs on exactly
-/// one pixel, against 0.003% 0.5-3 px apart, where a limb seen end on would put as many), an
-/// elbow on its shoulder, a knee on its hip; the copy's ray then pulls the joint onto its
-/// neighbour (docs/DESIGN.md).
+/// is not a detection. OpenPose writes such pairs, an elbow on its shoulder, a knee on its hip
+/// (0.05% of Panoptic's limb pairs on exactly one pixel, against 0.003% 0.5-3 px apart, where
+/// limbs seen end on would put some 35 times as many); the copy's ray then pulls the joint
+/// onto its neighbour (docs/DESIGN.md).
 fn drop_coincident_limb_keypoints(joints: &mut [[f32; 3]; NUM_JOINTS]) {
     for (a, b) in LIMB_BONES {
         let (pa, pb) = (joints[a], joints[b]);
