@@ -415,13 +415,15 @@ impl Window {
             LimbBone { length: 0.0, coef: cfg.crf.limb_coef(&b), rise_margin, cap: cfg.crf.limb_cap_nats, rise }
         });
         let views = |v: u32| self.views.count(v as usize);
-        let bone = |i: u32| &crate::model::skeleton::BONES[i as usize % crate::model::skeleton::NUM_BONES];
-        let cap = |i: u32, f: &[u32; 2]| crate::crf::limb_cap(bone(i), views(f[0]), views(f[1]), cfg.crf.limb_cap_nats);
         self.graph
             .limb_bone
             .iter()
             .zip(&self.graph.limb)
-            .map(|(&i, f)| LimbBone { length: lengths[i as usize], cap: cap(i, f), ..shape[i as usize % crate::model::skeleton::NUM_BONES] })
+            .map(|(&i, f)| {
+                let k = i as usize % crate::model::skeleton::NUM_BONES;
+                let cap = crate::crf::limb_cap(&crate::model::skeleton::BONES[k], views(f[0]), views(f[1]), cfg.crf.limb_cap_nats);
+                LimbBone { length: lengths[i as usize], cap, ..shape[k] }
+            })
             .collect()
     }
 

@@ -93,22 +93,17 @@ pub fn to_detection(layout: Layout, kp: &[[f32; 3]], min_conf: f32) -> Detection
     Detection2D { joints }
 }
 
-/// The limb bones whose two keypoints `drop_coincident_limb_keypoints` compares.
-const LIMB_BONES: [(usize, usize); 8] = {
-    use crate::model::body::*;
-    [(R_SHOULDER, R_ELBOW), (R_ELBOW, R_WRIST), (L_SHOULDER, L_ELBOW), (L_ELBOW, L_WRIST), (R_HIP, R_KNEE), (R_KNEE, R_ANKLE), (L_HIP, L_KNEE), (L_KNEE, L_ANKLE)]
-};
-
-/// Two keypoints of one bone on the same pixel: the lower-scored one (the outer one on a tie)
-/// is not a detection. OpenPose writes such pairs, an elbow on its shoulder, a knee on its hip
+/// Two keypoints of one limb bone (`skeleton::BONES` of kind `Limb`) on the same pixel: the
+/// lower-scored one (the outer one, the bone's `b`, on a tie) is not a detection. OpenPose writes such pairs, an elbow on its shoulder, a knee on its hip
 /// (0.05% of Panoptic's limb pairs on exactly one pixel, against 0.003% 0.5-3 px apart, where
 /// limbs seen end on would put some 35 times as many); the copy's ray then pulls the joint
 /// onto its neighbour (docs/DESIGN.md).
 fn drop_coincident_limb_keypoints(joints: &mut [[f32; 3]; NUM_JOINTS]) {
-    for (a, b) in LIMB_BONES {
-        let (pa, pb) = (joints[a], joints[b]);
+    use crate::model::skeleton::{BONES, BoneKind};
+    for bone in BONES.iter().filter(|b| b.kind == BoneKind::Limb) {
+        let (pa, pb) = (joints[bone.a], joints[bone.b]);
         if pa[2] > 0.0 && pb[2] > 0.0 && (pa[0] - pb[0]).hypot(pa[1] - pb[1]) < 0.5 {
-            joints[if pa[2] > pb[2] { b } else if pb[2] > pa[2] { a } else { b }] = [0.0; 3];
+            joints[if pb[2] > pa[2] { bone.a } else { bone.b }] = [0.0; 3];
         }
     }
 }
