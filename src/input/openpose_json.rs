@@ -94,10 +94,11 @@ pub fn to_detection(layout: Layout, kp: &[[f32; 3]], min_conf: f32) -> Detection
 }
 
 /// Two keypoints of one limb bone (`skeleton::BONES` of kind `Limb`) on the same pixel: the
-/// lower-scored one (the outer one, the bone's `b`, on a tie) is not a detection. OpenPose writes such pairs, an elbow on its shoulder, a knee on its hip
-/// (0.05% of Panoptic's limb pairs on exactly one pixel, against 0.003% 0.5-3 px apart, where
-/// limbs seen end on would put some 35 times as many); the copy's ray then pulls the joint
-/// onto its neighbour (docs/DESIGN.md).
+/// lower-scored one (the outer one, the bone's `b`, on a tie) is not a detection. OpenPose
+/// writes such pairs, an elbow on its shoulder, a knee on its hip (0.05% of Panoptic's limb
+/// pairs on exactly one pixel, against 0.003% 0.5-3 px apart, where limbs seen end on would put
+/// some 35 times as many); the copy's ray then pulls the joint onto its neighbour
+/// (docs/DESIGN.md).
 fn drop_coincident_limb_keypoints(joints: &mut [[f32; 3]; NUM_JOINTS]) {
     use crate::model::skeleton::{BONES, BoneKind};
     for bone in BONES.iter().filter(|b| b.kind == BoneKind::Limb) {
