@@ -12,6 +12,10 @@ pub enum Error {
     /// An option out of its range.
     #[error("invalid option: {0}")]
     Config(String),
+    /// Something the run needs besides its inputs and options (a tool, a model) is not there;
+    /// the message says what and where it comes from.
+    #[error("{0}")]
+    Missing(String),
     /// The data holds nothing to reconstruct.
     #[error("nothing to reconstruct: {0}")]
     EmptyScene(String),

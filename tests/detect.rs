@@ -220,6 +220,25 @@ fn bad_inputs_are_one_line_errors_and_write_nothing() {
         assert!(last.starts_with("posefuse: error:") && last.contains(culprit), "{culprit}: {err}");
         assert!(!out.join("cam01_json").exists(), "{culprit}: a keypoint folder was written");
     }
+    // What the run needs besides its inputs: the system ffmpeg (here off the PATH), a model
+    // (none given, none in POSEFUSE_MODEL, no shared models beside the working folder).
+    let out = dir.join("out");
+    let no_tools = Command::new(BIN)
+        .args(["detect", "--videos", videos.to_str().unwrap(), "--model", model.to_str().unwrap(), "--out-dir", out.to_str().unwrap()])
+        .env("PATH", &empty)
+        .output()
+        .unwrap();
+    let no_model = Command::new(BIN)
+        .args(["detect", "--videos", videos.to_str().unwrap(), "--out-dir", out.to_str().unwrap()])
+        .env_remove("POSEFUSE_MODEL")
+        .current_dir(&empty)
+        .output()
+        .unwrap();
+    for (o, says) in [(no_tools, "cannot run `ffprobe`"), (no_model, "no model given or found")] {
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && err.trim().lines().count() == 1 && err.trim().starts_with(&format!("posefuse: error: {says}")), "{says}: {err}");
+        assert!(!out.exists(), "{says}: something was written");
+    }
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

@@ -40,7 +40,7 @@ pub fn find_model(given: Option<&Path>) -> Result<PathBuf> {
     if beside.is_file() {
         return Ok(beside.to_path_buf());
     }
-    Err(Error::Config(format!("no model given or found: {WHERE_MODELS_COME_FROM}")))
+    Err(Error::Missing(format!("no model given or found: {WHERE_MODELS_COME_FROM}")))
 }
 
 /// A person as the network decoded them: COCO-17 keypoints (x, y in image pixels, score), and

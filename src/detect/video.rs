@@ -106,7 +106,7 @@ fn probe(path: &Path, camera: String) -> Result<Recording> {
 }
 
 fn no_ffmpeg(tool: &str, e: std::io::Error) -> Error {
-    Error::Config(format!("cannot run `{tool}` ({e}): the videos are decoded by the system ffmpeg (`apt-get install ffmpeg`)"))
+    Error::Missing(format!("cannot run `{tool}` ({e}): the videos are decoded by the system ffmpeg (`apt-get install ffmpeg`)"))
 }
 
 /// Frames of a recording, scaled and padded into the network's input (`Letterbox`), from frame
