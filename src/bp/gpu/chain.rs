@@ -51,7 +51,7 @@ pub(super) fn prepare(e: &mut GpuEngine, p: &Problem) -> Result<()> {
     let table = blocks.table();
     e.chain_stride = (blocks.max_vars + 1) * mm + blocks.max_vars * m;
     let region_bytes = (e.chain_stride * 4) as u64;
-    let binding = e.gpu.limits.max_storage_buffer_binding_size as u64;
+    let binding = e.gpu.limits.max_storage_buffer_binding_size;
     if !blocks.blocks.is_empty() && region_bytes > binding {
         return Err(Error::Gpu(format!(
             "a temporal block of {} frames needs {} MiB of GPU scratch but {} binds at most {} MiB per buffer; use --schedule parallel, a shorter --window, or fewer --hypotheses",

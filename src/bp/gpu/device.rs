@@ -30,7 +30,7 @@ fn summary(a: &wgpu::Adapter) -> AdapterSummary {
         device_type: format!("{:?}", i.device_type),
         software: i.device_type == wgpu::DeviceType::Cpu,
         driver: format!("{} {}", i.driver, i.driver_info).trim().to_string(),
-        max_storage_buffer_binding_size: l.max_storage_buffer_binding_size as u64,
+        max_storage_buffer_binding_size: l.max_storage_buffer_binding_size,
         max_buffer_size: l.max_buffer_size,
         max_compute_workgroups_per_dimension: l.max_compute_workgroups_per_dimension,
         max_compute_workgroup_storage_size: l.max_compute_workgroup_storage_size,

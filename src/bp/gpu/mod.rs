@@ -137,7 +137,7 @@ pub struct GpuEngine {
 
 /// A clear error when a buffer of `bytes` would exceed the adapter's binding limit.
 fn check_binding(gpu: &Gpu, label: &str, bytes: u64) -> Result<()> {
-    let limit = gpu.limits.max_storage_buffer_binding_size as u64;
+    let limit = gpu.limits.max_storage_buffer_binding_size;
     if bytes > limit {
         return Err(Error::Gpu(format!(
             "the {label} buffer needs {} MiB but {} binds at most {} MiB per buffer; use a shorter --window, fewer --hypotheses, or --backend cpu",
@@ -170,7 +170,7 @@ impl GpuEngine {
         let gpu = Gpu::open()?;
         let limits = ChunkLimits {
             max_workgroups: gpu.limits.max_compute_workgroups_per_dimension,
-            max_heat_bytes: gpu.limits.max_storage_buffer_binding_size as u64,
+            max_heat_bytes: gpu.limits.max_storage_buffer_binding_size,
         };
         let kernels = STAGES.iter().map(|s| Ok((s.name, Kernel::new(&gpu, s)?))).collect::<Result<_>>()?;
         Ok(GpuEngine {

@@ -20,7 +20,7 @@ pub(super) fn record(e: &mut GpuEngine, factors: Range<usize>) -> Result<()> {
     let stride = 6 * e.graph.m * e.graph.m;
     if !e.buffers.contains_key("temporal_scratch") {
         let region_bytes = (stride * 4) as u64;
-        let fit = (SCRATCH_BYTES.min(e.gpu.limits.max_storage_buffer_binding_size as u64) / region_bytes).max(1) as usize;
+        let fit = (SCRATCH_BYTES.min(e.gpu.limits.max_storage_buffer_binding_size) / region_bytes).max(1) as usize;
         e.temporal_per_dispatch = fit.min(e.limits.max_workgroups as usize).min(e.graph.temporal.len()).max(1);
         let bytes = e.temporal_per_dispatch as u64 * region_bytes;
         let gpu = &e.gpu;
