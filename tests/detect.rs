@@ -29,12 +29,18 @@ fn tmp(name: &str) -> PathBuf {
     d
 }
 
+/// `posefuse detect` on `videos` into `out`, with `--model` where `model` is given.
+fn detect_command(videos: &Path, model: Option<&Path>, out: &Path) -> Command {
+    let mut c = Command::new(BIN);
+    c.args(["detect", "--videos", videos.to_str().unwrap(), "--out-dir", out.to_str().unwrap()]);
+    if let Some(m) = model {
+        c.args(["--model", m.to_str().unwrap()]);
+    }
+    c
+}
+
 fn detect(videos: &Path, model: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
-    Command::new(BIN)
-        .args(["detect", "--videos", videos.to_str().unwrap(), "--model", model.to_str().unwrap(), "--out-dir", out.to_str().unwrap()])
-        .args(extra)
-        .output()
-        .unwrap()
+    detect_command(videos, Some(model), out).args(extra).output().unwrap()
 }
 
 /// (x, y) of BlazePose-33 keypoint `k` of the first person in a demo file.
@@ -223,17 +229,8 @@ fn bad_inputs_are_one_line_errors_and_write_nothing() {
     // What the run needs besides its inputs: the system ffmpeg (here off the PATH), a model
     // (none given, none in POSEFUSE_MODEL, no shared models beside the working folder).
     let out = dir.join("out");
-    let no_tools = Command::new(BIN)
-        .args(["detect", "--videos", videos.to_str().unwrap(), "--model", model.to_str().unwrap(), "--out-dir", out.to_str().unwrap()])
-        .env("PATH", &empty)
-        .output()
-        .unwrap();
-    let no_model = Command::new(BIN)
-        .args(["detect", "--videos", videos.to_str().unwrap(), "--out-dir", out.to_str().unwrap()])
-        .env_remove("POSEFUSE_MODEL")
-        .current_dir(&empty)
-        .output()
-        .unwrap();
+    let no_tools = detect_command(&videos, Some(&model), &out).env("PATH", &empty).output().unwrap();
+    let no_model = detect_command(&videos, None, &out).env_remove("POSEFUSE_MODEL").current_dir(&empty).output().unwrap();
     for (o, says) in [(no_tools, "cannot run `ffprobe`"), (no_model, "no model given or found")] {
         let err = String::from_utf8_lossy(&o.stderr);
         assert!(!o.status.success() && err.trim().lines().count() == 1 && err.trim().starts_with(&format!("posefuse: error: {says}")), "{says}: {err}");
