@@ -180,8 +180,13 @@ impl Laps {
     fn new() -> Laps {
         Laps { clock: Instant::now(), laps: Vec::new() }
     }
+    /// A stage timed again (a window solved twice) adds to its lap.
     fn lap(&mut self, name: &'static str) {
-        self.laps.push((name, self.clock.elapsed().as_secs_f64()));
+        let t = self.clock.elapsed().as_secs_f64();
+        match self.laps.iter_mut().find(|(n, _)| *n == name) {
+            Some(lap) => lap.1 += t,
+            None => self.laps.push((name, t)),
+        }
         self.clock = Instant::now();
     }
 }
@@ -427,6 +432,62 @@ impl Window {
             .collect()
     }
 
+    /// The variables two or more views saw at an end of a limb bone that the `chosen`
+    /// hypotheses put outside `USUAL_RANGE` of the person's length. The chosen hypotheses, not
+    /// the estimate: both engines choose the same ones, so both redraw the same joints.
+    fn stretched_joints(&self, chosen: &[u32]) -> Vec<usize> {
+        use crate::model::skeleton::{BONES, BoneKind, NUM_BONES};
+        let lengths = self.views.bone_lengths(&self.pfs);
+        let range = crate::eval::motion::USUAL_RANGE as f32;
+        let mut out = Vec::new();
+        for (i, pf) in self.pfs.iter().enumerate() {
+            for (k, b) in BONES.iter().enumerate().filter(|(_, b)| b.kind == BoneKind::Limb) {
+                let l = lengths[pf.person * NUM_BONES + k];
+                let (va, vb) = (i * NUM_JOINTS + b.a, i * NUM_JOINTS + b.b);
+                let m = self.graph.m;
+                let (pa, pb) = (self.positions[va * m + chosen[va] as usize], self.positions[vb * m + chosen[vb] as usize]);
+                let d = ((pa[0] - pb[0]).powi(2) + (pa[1] - pb[1]).powi(2) + (pa[2] - pb[2]).powi(2)).sqrt();
+                if !(l > 0.0) || (d <= range * l && d * range >= l) {
+                    continue;
+                }
+                out.extend([va, vb].into_iter().filter(|&v| self.views.count(v) >= 2));
+            }
+        }
+        out.sort_unstable();
+        out.dedup();
+        out
+    }
+
+    /// Each of `vars` (sorted) drawn again as a joint fewer than two views saw is: half of its
+    /// hypotheses from its views, half about its prediction from the frames around
+    /// (`hypotheses::predict`, its own triangulation left out).
+    fn redraw_about_predictions(&mut self, scene: &Scene, cfg: &Config, vars: &[usize]) -> Result<()> {
+        let m = cfg.hypotheses.m;
+        let mut without = JointViews { cameras: self.views.cameras.clone(), points: self.views.points.clone() };
+        for &v in vars {
+            without.points[v] = None;
+        }
+        let predicted = hypotheses::predict(scene, &self.pfs, &without);
+        let mut drawn = vec![[0.0f32; 4]; NUM_JOINTS * m];
+        for &(f0, f1) in &self.chunks {
+            let here: Vec<usize> = vars.iter().copied().filter(|&v| (f0..f1).contains(&self.pfs[v / NUM_JOINTS].frame)).collect();
+            if here.is_empty() {
+                continue;
+            }
+            let heat = scene.heat_chunk(f0, f1 - f0)?;
+            for pf_vars in here.chunk_by(|a, b| a / NUM_JOINTS == b / NUM_JOINTS) {
+                let i = pf_vars[0] / NUM_JOINTS;
+                let all = i * NUM_JOINTS..(i + 1) * NUM_JOINTS;
+                hypotheses::generate_into(scene, &heat, &self.pfs[i..i + 1], &self.views.cameras[all.clone()], &predicted[all.clone()], &cfg.hypotheses, &mut drawn);
+                for &v in pf_vars {
+                    let j = v - all.start;
+                    self.positions[v * m..(v + 1) * m].copy_from_slice(&drawn[j * m..(j + 1) * m]);
+                }
+            }
+        }
+        Ok(())
+    }
+
     /// The poses of `estimate`, the head joints as the datasets annotate them (`head`),
     /// positions rounded to 0.1 mm, absolute frame numbers. A joint's confidence is its belief
     /// mass near the estimate, scaled by the views that saw it (`evidence`): a joint no camera
@@ -457,7 +518,20 @@ const VIEWS_FOR_FULL_CONFIDENCE: f32 = 2.0;
 /// iteration).
 fn reconstruct_window(scene: &Scene, cfg: &Config, engine: &mut dyn Engine, step_done: &mut dyn FnMut(u64)) -> Result<Reconstruction> {
     let Some(mut window) = Window::prepare(scene, cfg)? else { return Err(no_person(scene)) };
-    let solved = window.solve(scene, cfg, engine, step_done, &mut |_, _| Ok(()))?;
+    let mut solved = window.solve(scene, cfg, engine, step_done, &mut |_, _| Ok(()))?;
+    // A limb bone out of its usual range where a joint's views agree on something else: the
+    // hypotheses held no alternative, so the window is solved again with one.
+    let stretched = window.stretched_joints(&solved.chosen);
+    if !stretched.is_empty() {
+        log::debug!(
+            "{} joints at an end of a bone out of its usual range drawn again, half about their predictions; the window solved again (frames {}..{})",
+            stretched.len(),
+            scene.first_frame,
+            scene.first_frame + scene.frames - 1
+        );
+        window.redraw_about_predictions(scene, cfg, &stretched)?;
+        solved = window.solve(scene, cfg, engine, &mut |_| {}, &mut |_, _| Ok(()))?;
+    }
     let people = window.pfs.iter().map(|p| p.person).max().map_or(0, |p| p + 1);
     let poses = window.poses(scene, &solved.estimate);
     Ok(Reconstruction { poses, people, chosen: solved.chosen, timings: window.laps.laps, backend: engine.backend(), tracking: Default::default() })

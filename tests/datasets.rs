@@ -237,6 +237,27 @@ fn panoptic_bones_to_joints_no_camera_saw_keep_their_length() {
     assert!(judged >= 2, "{judged} bones with 50 frames of a joint no camera saw: the clip no longer tests this");
 }
 
+/// A wrist whose two views agree on something else for one frame: on Panoptic 1698 one view's
+/// keypoint jumps 110-160 px for a frame and still meets the other's ray, so every hypothesis
+/// the pair gives is there and the forearm came out 1.78x its median. The stretched bone has
+/// its joints drawn again, half about where the frames around put them, and the window solved
+/// again: every limb of every person within `USUAL_RANGE` of its median from the clip's second
+/// frame on (its first has no frames before it to predict from).
+#[test]
+fn panoptic_a_wrist_two_views_agree_on_wrongly_keeps_its_forearm() {
+    let Some(dir) = common::shared("datasets/panoptic-pizza1") else { return };
+    use posefuse::input::datasets::{Maps, VIDEO_MAP_SCALE, VIDEO_SIGMA_PX, keypoint_scene_with_heatmaps};
+    let scene = keypoint_scene_with_heatmaps(&dir.join("calibration/Calib.toml"), &dir.join("pose"), &Maps::Keypoints, 29.97, VIDEO_MAP_SCALE, VIDEO_SIGMA_PX, Some((1680, 1715))).unwrap();
+    let rec = posefuse::reconstruct(&scene, &posefuse::Config::for_frame_rate(29.97), &mut posefuse::bp::cpu::CpuEngine::new()).unwrap();
+    assert_eq!(rec.people, 5);
+    for m in posefuse::eval::motion::motion(&rec.poses) {
+        for b in &m.bones {
+            let after_first: Vec<_> = b.outside_frames.iter().filter(|r| r.1 > 1680).collect();
+            assert!(after_first.is_empty(), "person {} {}: outside {}x its median in frames {after_first:?}", m.person, b.name, posefuse::eval::motion::USUAL_RANGE);
+        }
+    }
+}
+
 /// Qualisys's own `.qca.txt` and the `Calib.toml` Pose2Sim converted it to describe the same
 /// cameras: known points project to the same pixels (the .toml keeps 6 to 9 significant digits,
 /// hence 1e-3 px rather than 1e-6), and the reconstruction is the same.
