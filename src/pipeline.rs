@@ -180,14 +180,16 @@ impl Laps {
     fn new() -> Laps {
         Laps { clock: Instant::now(), laps: Vec::new() }
     }
-    /// A stage timed again (a window solved twice) adds to its lap.
     fn lap(&mut self, name: &'static str) {
-        let t = self.clock.elapsed().as_secs_f64();
+        self.add(name, self.clock.elapsed().as_secs_f64());
+        self.clock = Instant::now();
+    }
+    /// A stage timed again (people solved twice) adds to its lap.
+    fn add(&mut self, name: &'static str, t: f64) {
         match self.laps.iter_mut().find(|(n, _)| *n == name) {
             Some(lap) => lap.1 += t,
             None => self.laps.push((name, t)),
         }
-        self.clock = Instant::now();
     }
 }
 
@@ -439,12 +441,12 @@ impl Window {
         use crate::model::skeleton::{BONES, BoneKind, NUM_BONES};
         let lengths = self.views.bone_lengths(&self.pfs);
         let range = crate::eval::motion::USUAL_RANGE as f32;
+        let m = self.graph.m;
         let mut out = Vec::new();
         for (i, pf) in self.pfs.iter().enumerate() {
             for (k, b) in BONES.iter().enumerate().filter(|(_, b)| b.kind == BoneKind::Limb) {
                 let l = lengths[pf.person * NUM_BONES + k];
                 let (va, vb) = (i * NUM_JOINTS + b.a, i * NUM_JOINTS + b.b);
-                let m = self.graph.m;
                 let (pa, pb) = (self.positions[va * m + chosen[va] as usize], self.positions[vb * m + chosen[vb] as usize]);
                 let d = ((pa[0] - pb[0]).powi(2) + (pa[1] - pb[1]).powi(2) + (pa[2] - pb[2]).powi(2)).sqrt();
                 if !(l > 0.0) || (d <= range * l && d * range >= l) {
@@ -456,6 +458,24 @@ impl Window {
         out.sort_unstable();
         out.dedup();
         out
+    }
+
+    /// The window's problem for `people` (sorted) alone, and the person-frame of the window
+    /// that each of its person-frames is. No factor joins two people, so their BP is the same
+    /// without the others.
+    fn of_people(&self, people: &[usize], cfg: &Config) -> (Window, Vec<usize>) {
+        let pf_of: Vec<usize> = (0..self.pfs.len()).filter(|&i| people.binary_search(&self.pfs[i].person).is_ok()).collect();
+        let vars = |i: &usize| *i * NUM_JOINTS..(*i + 1) * NUM_JOINTS;
+        let m = self.graph.m;
+        let pfs: Vec<PersonFrame> = pf_of.iter().map(|&i| self.pfs[i].clone()).collect();
+        let views = JointViews {
+            cameras: pf_of.iter().flat_map(|i| self.views.cameras[vars(i)].iter().copied()).collect(),
+            points: pf_of.iter().flat_map(|i| self.views.points[vars(i)].iter().copied()).collect(),
+        };
+        let positions = pf_of.iter().flat_map(|i| self.positions[vars(i).start * m..vars(i).end * m].iter().copied()).collect();
+        let graph = Graph::build(&pfs, self.graph.frame_vars.len() - 1, m, cfg.crf.factors);
+        let window = Window { pfs, views, graph, positions, chunks: self.chunks.clone(), kept: None, laps: Laps::new(), up: self.up.clone() };
+        (window, pf_of)
     }
 
     /// Each of `vars` (sorted) drawn again as a joint fewer than two views saw is: half of its
@@ -520,19 +540,60 @@ fn reconstruct_window(scene: &Scene, cfg: &Config, engine: &mut dyn Engine, step
     let Some(mut window) = Window::prepare(scene, cfg)? else { return Err(no_person(scene)) };
     let mut solved = window.solve(scene, cfg, engine, step_done, &mut |_, _| Ok(()))?;
     // A limb bone out of its usual range where a joint's views agree on something else: the
-    // hypotheses held no alternative, so the window is solved again with one.
+    // hypotheses held no alternative, so its people are solved again with one.
     let stretched = window.stretched_joints(&solved.chosen);
     if !stretched.is_empty() {
         log::debug!(
-            "{} joints at an end of a bone out of its usual range drawn again, half about their predictions; the window solved again (frames {}..{})",
+            "{} joints at an end of a bone out of its usual range drawn again, half about their predictions; their people solved again (frames {}..{})",
             stretched.len(),
             scene.first_frame,
             scene.first_frame + scene.frames - 1
         );
         window.redraw_about_predictions(scene, cfg, &stretched)?;
-        solved = window.solve(scene, cfg, engine, &mut |_| {}, &mut |_, _| Ok(()))?;
+        let mut people: Vec<usize> = stretched.iter().map(|&v| window.pfs[v / NUM_JOINTS].person).collect();
+        people.sort_unstable();
+        people.dedup();
+        let (mut theirs, pf_of) = window.of_people(&people, cfg);
+        let again = theirs.solve(scene, cfg, engine, &mut |_| {}, &mut |_, _| Ok(()))?;
+        for (k, &i) in pf_of.iter().enumerate() {
+            let (to, from) = (i * NUM_JOINTS..(i + 1) * NUM_JOINTS, k * NUM_JOINTS..(k + 1) * NUM_JOINTS);
+            solved.chosen[to.clone()].copy_from_slice(&again.chosen[from.clone()]);
+            solved.estimate[to].copy_from_slice(&again.estimate[from]);
+        }
+        for &(name, t) in &theirs.laps.laps {
+            window.laps.add(name, t);
+        }
     }
     let people = window.pfs.iter().map(|p| p.person).max().map_or(0, |p| p + 1);
     let poses = window.poses(scene, &solved.estimate);
     Ok(Reconstruction { poses, people, chosen: solved.chosen, timings: window.laps.laps, backend: engine.backend(), tracking: Default::default() })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// No factor joins two people: the people of a window solved on their own choose what the
+    /// whole window chose for them (what solving only the people with a stretched limb again
+    /// rests on).
+    #[test]
+    fn people_solved_alone_choose_as_in_the_whole_window() {
+        let scene = crate::input::synth::generate(&crate::input::synth::SynthConfig { people: 3, cameras: 3, frames: 12, seed: 2, ..Default::default() });
+        let cfg = Config::default();
+        let mut engine = crate::bp::cpu::CpuEngine::new();
+        let mut window = Window::prepare(&scene, &cfg).unwrap().unwrap();
+        let all = window.solve(&scene, &cfg, &mut engine, &mut |_| {}, &mut |_, _| Ok(())).unwrap();
+        let people: Vec<usize> = (0..window.pfs.iter().map(|p| p.person + 1).max().unwrap()).collect();
+        assert!(people.len() >= 3);
+        for some in [&people[..1], &people[1..]] {
+            let (mut theirs, pf_of) = window.of_people(some, &cfg);
+            assert!(!pf_of.is_empty() && pf_of.len() < window.pfs.len());
+            let alone = theirs.solve(&scene, &cfg, &mut engine, &mut |_| {}, &mut |_, _| Ok(())).unwrap();
+            for (k, &i) in pf_of.iter().enumerate() {
+                let (a, b) = (&alone.chosen[k * NUM_JOINTS..(k + 1) * NUM_JOINTS], &all.chosen[i * NUM_JOINTS..(i + 1) * NUM_JOINTS]);
+                assert_eq!(a, b, "person {} frame {}", window.pfs[i].person, window.pfs[i].frame);
+                assert_eq!(&alone.estimate[k * NUM_JOINTS..(k + 1) * NUM_JOINTS], &all.estimate[i * NUM_JOINTS..(i + 1) * NUM_JOINTS]);
+            }
+        }
+    }
 }

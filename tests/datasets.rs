@@ -240,7 +240,7 @@ fn panoptic_bones_to_joints_no_camera_saw_keep_their_length() {
 /// A wrist whose two views agree on something else for one frame: on Panoptic 1698 one view's
 /// keypoint jumps 110-160 px for a frame and still meets the other's ray, so every hypothesis
 /// the pair gives is there and the forearm came out 1.78x its median. The stretched bone has
-/// its joints drawn again, half about where the frames around put them, and the window solved
+/// its joints drawn again, half about where the frames around put them, and its person solved
 /// again: every limb of every person within `USUAL_RANGE` of its median from the clip's second
 /// frame on (its first has no frames before it to predict from).
 #[test]
