@@ -449,7 +449,8 @@ impl Window {
                 let (va, vb) = (i * NUM_JOINTS + b.a, i * NUM_JOINTS + b.b);
                 let (pa, pb) = (self.positions[va * m + chosen[va] as usize], self.positions[vb * m + chosen[vb] as usize]);
                 let d = ((pa[0] - pb[0]).powi(2) + (pa[1] - pb[1]).powi(2) + (pa[2] - pb[2]).powi(2)).sqrt();
-                if !(l > 0.0) || (d <= range * l && d * range >= l) {
+                let outside = l > 0.0 && (d > range * l || d * range < l);
+                if !outside {
                     continue;
                 }
                 out.extend([va, vb].into_iter().filter(|&v| self.views.count(v) >= 2));

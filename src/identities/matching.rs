@@ -91,10 +91,20 @@ pub fn min_cost_links(n: usize, edges: &[(usize, usize, f64)], reward: f64) -> V
     (0..n).filter_map(|a| next[a].map(|b| (a, b))).collect()
 }
 
-/// An f64 ordered for the heap (the distances are never NaN).
-#[derive(PartialEq, PartialOrd)]
+/// An f64 ordered for the heap (the distances are never NaN), by `total_cmp` for every
+/// comparison.
 struct Ordered(f64);
+impl PartialEq for Ordered {
+    fn eq(&self, other: &Self) -> bool {
+        self.cmp(other).is_eq()
+    }
+}
 impl Eq for Ordered {}
+impl PartialOrd for Ordered {
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
+    }
+}
 impl Ord for Ordered {
     fn cmp(&self, other: &Self) -> std::cmp::Ordering {
         self.0.total_cmp(&other.0)
