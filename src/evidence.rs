@@ -18,6 +18,7 @@ pub const MIN_EVIDENCE_SCORE: f32 = 0.3;
 
 /// Per variable (pf * NUM_JOINTS + joint): the views that saw it (bit c for camera c) and,
 /// where two or more did, where their rays meet.
+#[derive(Clone)]
 pub struct JointViews {
     pub cameras: Vec<u32>,
     pub points: Vec<Option<DVec3>>,

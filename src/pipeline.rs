@@ -484,7 +484,7 @@ impl Window {
     /// (`hypotheses::predict`, its own triangulation left out).
     fn redraw_about_predictions(&mut self, scene: &Scene, cfg: &Config, vars: &[usize]) -> Result<()> {
         let m = cfg.hypotheses.m;
-        let mut without = JointViews { cameras: self.views.cameras.clone(), points: self.views.points.clone() };
+        let mut without = self.views.clone();
         for &v in vars {
             without.points[v] = None;
         }
@@ -550,11 +550,13 @@ fn reconstruct_window(scene: &Scene, cfg: &Config, engine: &mut dyn Engine, step
             scene.first_frame,
             scene.first_frame + scene.frames - 1
         );
-        window.redraw_about_predictions(scene, cfg, &stretched)?;
         let mut people: Vec<usize> = stretched.iter().map(|&v| window.pfs[v / NUM_JOINTS].person).collect();
         people.sort_unstable();
         people.dedup();
         let (mut theirs, pf_of) = window.of_people(&people, cfg);
+        // The stretched variables as the people's own window numbers them (both in pf order).
+        let sub_vars: Vec<usize> = stretched.iter().map(|&v| pf_of.binary_search(&(v / NUM_JOINTS)).unwrap() * NUM_JOINTS + v % NUM_JOINTS).collect();
+        theirs.redraw_about_predictions(scene, cfg, &sub_vars)?;
         let again = theirs.solve(scene, cfg, engine, &mut |_| {}, &mut |_, _| Ok(()))?;
         for (k, &i) in pf_of.iter().enumerate() {
             let (to, from) = (i * NUM_JOINTS..(i + 1) * NUM_JOINTS, k * NUM_JOINTS..(k + 1) * NUM_JOINTS);

@@ -306,23 +306,15 @@ fn gpu_and_cpu_keep_the_contract_end_to_end() {
 /// the window's first solve chose alike.
 #[test]
 fn people_with_a_stretched_limb_are_solved_again_on_the_gpu() {
-    let Some(dir) = common::shared("datasets/panoptic-pizza1") else { return };
+    let Some(scene) = common::panoptic_clip(1680, 1715) else { return };
     let Some(mut gpu) = gpu_engine() else { return };
-    use posefuse::input::datasets::{Maps, VIDEO_MAP_SCALE, VIDEO_SIGMA_PX, keypoint_scene_with_heatmaps};
-    let scene = keypoint_scene_with_heatmaps(&dir.join("calibration/Calib.toml"), &dir.join("pose"), &Maps::Keypoints, 29.97, VIDEO_MAP_SCALE, VIDEO_SIGMA_PX, Some((1680, 1715))).unwrap();
     let cfg = posefuse::Config::for_frame_rate(29.97);
     let on_gpu = posefuse::reconstruct(&scene, &cfg, &mut gpu).unwrap();
     let on_cpu = posefuse::reconstruct(&scene, &cfg, &mut posefuse::bp::cpu::CpuEngine::new()).unwrap();
     let same = on_gpu.chosen.iter().zip(&on_cpu.chosen).filter(|(a, b)| a == b).count();
     eprintln!("{same} of {} chosen hypotheses the same", on_cpu.chosen.len());
     assert!(same * 100 >= on_cpu.chosen.len() * 99, "{same} of {} chosen hypotheses the same", on_cpu.chosen.len());
-    // From the clip's second frame on, as there (its first has no frames before it to predict from).
-    for m in posefuse::eval::motion::motion(&on_gpu.poses) {
-        for b in &m.bones {
-            let after_first: Vec<_> = b.outside_frames.iter().filter(|r| r.1 > 1680).collect();
-            assert!(after_first.is_empty(), "person {} {}: outside its usual range in frames {after_first:?}", m.person, b.name);
-        }
-    }
+    common::assert_limbs_in_range_after(&on_gpu.poses, 1680);
 }
 
 #[test]

@@ -136,3 +136,22 @@ pub fn snapshot(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
     }
     out
 }
+
+/// Frames `first..=last` of the shared Panoptic recording (keypoints rendered as maps, 29.97
+/// fps), or `None` (test skipped) where the shared data is missing.
+pub fn panoptic_clip(first: usize, last: usize) -> Option<Scene> {
+    use posefuse::input::datasets::{Maps, VIDEO_MAP_SCALE, VIDEO_SIGMA_PX, keypoint_scene_with_heatmaps};
+    let dir = shared("datasets/panoptic-pizza1")?;
+    Some(keypoint_scene_with_heatmaps(&dir.join("calibration/Calib.toml"), &dir.join("pose"), &Maps::Keypoints, 29.97, VIDEO_MAP_SCALE, VIDEO_SIGMA_PX, Some((first, last))).unwrap())
+}
+
+/// Every limb of every person of `poses` within `USUAL_RANGE` of its median after frame
+/// `after` (a clip's first frame has no frames before it to predict from).
+pub fn assert_limbs_in_range_after(poses: &[PoseFrame], after: usize) {
+    for m in posefuse::eval::motion::motion(poses) {
+        for b in &m.bones {
+            let outside: Vec<_> = b.outside_frames.iter().filter(|r| r.1 > after).collect();
+            assert!(outside.is_empty(), "person {} {}: outside {}x its median in frames {outside:?}", m.person, b.name, posefuse::eval::motion::USUAL_RANGE);
+        }
+    }
+}
